@@ -1,0 +1,581 @@
+//! Offline evaluation on a CARMEN log: the log's scans go straight through
+//! `fuzzyloc_core::Localizer` (no IPC), odometry between consecutive evaluated scans is either
+//! the log's derived odometry or synthetic (true increments + [`SkidSteerNoise`]), and every
+//! estimate is scored against the log's ground truth.
+//!
+//! Definitions (the same as the bench's report, issue #7):
+//! - convergence = the first estimate that is `localized` with a position error below
+//!   `converged_error_m`; `converged_after_scans` counts estimates from the first one (1 = the
+//!   first scan already converged); `converged_after_m` is the true path length until then;
+//! - position/heading errors and the truth-in-box ratio are taken from the convergence on;
+//! - cycle times are the wall-clock time of `handle_odometry` + `handle_scan`, over all scans;
+//! - quantiles interpolate between closest ranks (numpy's default).
+//!
+//! Global mode: `starts` runs from total ignorance, their first scans evenly spaced over the
+//! evaluated scans, each lasting `window_m` of true path (or to the end of the log). A run
+//! succeeds when it converges and then stays: at least `stay_ratio` of its remaining estimates
+//! have an error below `converged_error_m`. "Confident wrong" = `localized` with an error above
+//! `wrong_error_m`; its longest streak is reported per run.
+
+use std::time::Instant;
+
+use fuzzyloc_core::geometry::{angle_diff, Pose2};
+use fuzzyloc_core::localizer::{Estimate, Localizer};
+use fuzzyloc_core::odometry::Displacement;
+use fuzzyloc_hw::carmen::{CarmenLog, SkidSteerNoise, SyntheticOdometry};
+
+/// Which odometry feeds the localizer.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum OdometryKind {
+    /// The log's ODOM increments chained (re-anchoring copies skipped): real, lossy.
+    Derived,
+    /// Ground-truth increments corrupted by the declared skid-steer noise model (seeded).
+    Synthetic,
+}
+
+/// Tracking from a known start, or global localization from ignorance.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Mode {
+    Tracking,
+    Global,
+}
+
+/// Knobs of the scoring (not of the algorithm).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EvalConfig {
+    pub odometry: OdometryKind,
+    pub seed: u64,
+    pub mode: Mode,
+    pub starts: usize,
+    pub window_m: f64,
+    pub converged_error_m: f64,
+    pub wrong_error_m: f64,
+    pub stay_ratio: f64,
+    /// Tracking start: box half-width and heading half-width.
+    pub start_sigma_xy_m: f64,
+    pub start_sigma_heading_rad: f64,
+    /// Odometry is fed in pieces no longer than this (a live source reports at a high rate).
+    pub max_odometry_step_m: f64,
+    pub max_odometry_step_rad: f64,
+    pub noise: SkidSteerNoise,
+}
+
+impl Default for EvalConfig {
+    fn default() -> Self {
+        Self {
+            odometry: OdometryKind::Derived,
+            seed: 1,
+            mode: Mode::Tracking,
+            starts: 20,
+            window_m: 30.0,
+            converged_error_m: 0.3,
+            wrong_error_m: 1.0,
+            stay_ratio: 0.9,
+            start_sigma_xy_m: 0.3,
+            start_sigma_heading_rad: 5f64.to_radians(),
+            max_odometry_step_m: 0.25,
+            max_odometry_step_rad: 10f64.to_radians(),
+            noise: SkidSteerNoise::default(),
+        }
+    }
+}
+
+/// One scored estimate.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Scored {
+    /// Index into the log's scans.
+    pub scan: usize,
+    pub truth: Pose2,
+    pub estimate: Pose2,
+    pub position_error_m: f64,
+    pub heading_error_deg: f64,
+    pub truth_in_box: bool,
+    pub localized: bool,
+    pub cycle_ms: f64,
+    /// True path length from the run's first scan, metres.
+    pub path_m: f64,
+    pub n_segments: u32,
+}
+
+/// One run (tracking: the only one; global: one per start).
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Run {
+    pub start_scan: usize,
+    pub series: Vec<Scored>,
+    pub converged_at: Option<usize>,
+    pub success: bool,
+    pub max_confident_wrong_run: usize,
+    pub odometry_rejected: usize,
+}
+
+pub use crate::stats::{
+    median_p95_max, median_p99_max, quantile_sorted, MedianP95Max, MedianP99Max,
+};
+
+/// The whole evaluation's result.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Evaluation {
+    pub runs: Vec<Run>,
+    pub scans: usize,
+    pub converged_after_scans: Option<f64>,
+    pub converged_after_m: Option<f64>,
+    pub position_error_m: Option<MedianP95Max>,
+    pub heading_error_deg: Option<MedianP95Max>,
+    pub truth_in_box_ratio: Option<f64>,
+    pub cycle_ms: Option<MedianP99Max>,
+    pub global_success_ratio: Option<f64>,
+    pub starts: usize,
+    pub odometry_rejected: usize,
+    pub confident_wrong_scans: usize,
+    pub scans_without_segments: usize,
+}
+
+/// Feeds odometry, then a scan, to the localizer; `on_scan` is called after each scan.
+struct Driver<'a> {
+    log: &'a CarmenLog,
+    cfg: EvalConfig,
+    synth: SyntheticOdometry,
+}
+
+impl Driver<'_> {
+    fn displacement(&mut self, a: usize, b: usize) -> Displacement {
+        match self.cfg.odometry {
+            OdometryKind::Derived => self.log.derived_displacement(a, b),
+            OdometryKind::Synthetic => {
+                let t = self
+                    .log
+                    .true_displacement(a, b)
+                    .unwrap_or(Displacement::ZERO);
+                self.synth.corrupt(&t)
+            }
+        }
+    }
+
+    /// Feeds `d` in pieces; returns how many pieces the localizer rejected.
+    fn feed(&self, loc: &mut Localizer, d: &Displacement) -> usize {
+        let pieces = (d.translation_m() / self.cfg.max_odometry_step_m)
+            .max(d.dtheta_rad.abs() / self.cfg.max_odometry_step_rad)
+            .ceil()
+            .max(1.0) as usize;
+        // Equal arc pieces, the last one closing exactly on `d` (an arc's pieces only compose
+        // to `d` when `d` itself is an arc).
+        let step = d.fraction(1.0 / pieces as f64);
+        let target = d.as_pose();
+        let mut at = Pose2::IDENTITY;
+        let mut rejected = 0;
+        for i in 0..pieces {
+            let next = if i + 1 == pieces {
+                target
+            } else {
+                at.compose(&step.as_pose())
+            };
+            let rel = at.between(&next);
+            let piece = Displacement {
+                dx_m: rel.x_m,
+                dy_m: rel.y_m,
+                dtheta_rad: rel.heading_rad,
+            };
+            rejected += loc.handle_odometry(piece).is_err() as usize;
+            at = next;
+        }
+        rejected
+    }
+
+    fn score(&self, k: usize, e: &Estimate, cycle_ms: f64, path_m: f64, n_segments: u32) -> Scored {
+        let truth = self.log.scans[k]
+            .truth
+            .expect("evaluated scans have a truth");
+        let p = e.pose;
+        Scored {
+            scan: k,
+            truth,
+            estimate: p,
+            position_error_m: (p.x_m - truth.x_m).hypot(p.y_m - truth.y_m),
+            heading_error_deg: angle_diff(p.heading_rad, truth.heading_rad)
+                .abs()
+                .to_degrees(),
+            truth_in_box: e.box_min_x_m <= truth.x_m
+                && truth.x_m <= e.box_max_x_m
+                && e.box_min_y_m <= truth.y_m
+                && truth.y_m <= e.box_max_y_m,
+            localized: e.localized,
+            cycle_ms,
+            path_m,
+            n_segments,
+        }
+    }
+
+    /// One run over `scans` (indices into the log), starting as the mode says.
+    fn run(&mut self, loc: &mut Localizer, scans: &[usize], progress: &mut dyn FnMut()) -> Run {
+        let mut run = Run {
+            start_scan: scans[0],
+            ..Default::default()
+        };
+        match self.cfg.mode {
+            Mode::Tracking => {
+                let t = self.log.scans[scans[0]].truth.expect("truth");
+                // A start outside the map's bounds is the map's problem; the run shows it.
+                if let Err(e) = loc.set_pose(
+                    t,
+                    self.cfg.start_sigma_xy_m,
+                    self.cfg.start_sigma_heading_rad,
+                ) {
+                    tracing::warn!("set_pose at the first scan failed: {e}");
+                }
+            }
+            Mode::Global => loc.reset_global(),
+        }
+        let mut path_m = 0.0;
+        for (i, &k) in scans.iter().enumerate() {
+            let t0 = Instant::now();
+            if i > 0 {
+                let prev = scans[i - 1];
+                let d = self.displacement(prev, k);
+                run.odometry_rejected += self.feed(loc, &d);
+                if let (Some(a), Some(b)) = (self.log.scans[prev].truth, self.log.scans[k].truth) {
+                    path_m += (b.x_m - a.x_m).hypot(b.y_m - a.y_m);
+                }
+            }
+            let summary = loc.handle_scan(&self.log.scans[k].scan);
+            let cycle_ms = t0.elapsed().as_secs_f64() * 1e3;
+            let s = self.score(
+                k,
+                loc.estimate(),
+                cycle_ms,
+                path_m,
+                summary.n_segments_extracted,
+            );
+            run.series.push(s);
+            progress();
+        }
+        finish_run(&mut run, &self.cfg);
+        run
+    }
+}
+
+fn finish_run(run: &mut Run, cfg: &EvalConfig) {
+    let conv = |s: &Scored| s.localized && s.position_error_m < cfg.converged_error_m;
+    run.converged_at = run.series.iter().position(conv);
+    let mut streak = 0;
+    for s in &run.series {
+        if s.localized && s.position_error_m > cfg.wrong_error_m {
+            streak += 1;
+            run.max_confident_wrong_run = run.max_confident_wrong_run.max(streak);
+        } else {
+            streak = 0;
+        }
+    }
+    run.success = run.converged_at.is_some_and(|c| {
+        let after = &run.series[c..];
+        let good = after
+            .iter()
+            .filter(|s| s.position_error_m < cfg.converged_error_m)
+            .count();
+        good as f64 >= cfg.stay_ratio * after.len() as f64
+    });
+}
+
+/// The start indices (positions in `scans`) of the global runs and each run's end (exclusive).
+pub fn global_windows(path_m: &[f64], starts: usize, window_m: f64) -> Vec<(usize, usize)> {
+    let n = path_m.len();
+    if n == 0 || starts == 0 {
+        return Vec::new();
+    }
+    let total = path_m[n - 1];
+    // Space the starts over the part of the log that leaves each a full window, if possible.
+    let last_start_m = (total - window_m).max(0.0);
+    (0..starts)
+        .map(|i| {
+            let at_m = if starts == 1 {
+                0.0
+            } else {
+                last_start_m * i as f64 / (starts - 1) as f64
+            };
+            let s = path_m.partition_point(|&p| p < at_m).min(n - 1);
+            let e = path_m
+                .partition_point(|&p| p <= path_m[s] + window_m)
+                .max(s + 1);
+            (s, e)
+        })
+        .collect()
+}
+
+/// Runs the evaluation. `scans` are indices into the log (each with a truth), in order.
+pub fn evaluate(
+    log: &CarmenLog,
+    scans: &[usize],
+    loc: &mut Localizer,
+    cfg: &EvalConfig,
+    progress: &mut dyn FnMut(),
+) -> Evaluation {
+    let mut d = Driver {
+        log,
+        cfg: *cfg,
+        synth: SyntheticOdometry::new(cfg.noise, cfg.seed),
+    };
+    let runs = match cfg.mode {
+        Mode::Tracking if !scans.is_empty() => vec![d.run(loc, scans, progress)],
+        Mode::Tracking => Vec::new(),
+        Mode::Global => {
+            let mut path = Vec::with_capacity(scans.len());
+            let mut acc = 0.0;
+            for (i, &k) in scans.iter().enumerate() {
+                if i > 0 {
+                    let (a, b) = (
+                        log.scans[scans[i - 1]].truth.unwrap(),
+                        log.scans[k].truth.unwrap(),
+                    );
+                    acc += (b.x_m - a.x_m).hypot(b.y_m - a.y_m);
+                }
+                path.push(acc);
+            }
+            global_windows(&path, cfg.starts, cfg.window_m)
+                .into_iter()
+                .map(|(s, e)| d.run(loc, &scans[s..e], progress))
+                .collect()
+        }
+    };
+    summarise(runs, cfg)
+}
+
+/// Pools the runs into the report's metrics.
+pub fn summarise(runs: Vec<Run>, cfg: &EvalConfig) -> Evaluation {
+    let mut pos = Vec::new();
+    let mut head = Vec::new();
+    let mut in_box = 0usize;
+    let mut cycle = Vec::new();
+    let mut conv_scans = Vec::new();
+    let mut conv_m = Vec::new();
+    let mut scans = 0;
+    let mut ev = Evaluation::default();
+    for r in &runs {
+        scans += r.series.len();
+        cycle.extend(r.series.iter().map(|s| s.cycle_ms));
+        ev.odometry_rejected += r.odometry_rejected;
+        ev.confident_wrong_scans += r
+            .series
+            .iter()
+            .filter(|s| s.localized && s.position_error_m > cfg.wrong_error_m)
+            .count();
+        ev.scans_without_segments += r.series.iter().filter(|s| s.n_segments == 0).count();
+        if let Some(c) = r.converged_at {
+            conv_scans.push((c + 1) as f64);
+            conv_m.push(r.series[c].path_m);
+            for s in &r.series[c..] {
+                pos.push(s.position_error_m);
+                head.push(s.heading_error_deg);
+                in_box += s.truth_in_box as usize;
+            }
+        }
+    }
+    ev.scans = scans;
+    // One run: its values; several: the median over the runs that converged.
+    ev.converged_after_scans = median_p95_max(&conv_scans).map(|m| m.median);
+    ev.converged_after_m = median_p95_max(&conv_m).map(|m| m.median);
+    ev.position_error_m = median_p95_max(&pos);
+    ev.heading_error_deg = median_p95_max(&head);
+    ev.truth_in_box_ratio = (!pos.is_empty()).then(|| in_box as f64 / pos.len() as f64);
+    ev.cycle_ms = median_p99_max(&cycle);
+    ev.starts = runs.len();
+    if cfg.mode == Mode::Global && !runs.is_empty() {
+        ev.global_success_ratio =
+            Some(runs.iter().filter(|r| r.success).count() as f64 / runs.len() as f64);
+    }
+    ev.runs = runs;
+    ev
+}
+
+impl Evaluation {
+    /// The report as JSON: the bench's report.json keys plus `global_success_ratio`, `starts`
+    /// and per-run details.
+    pub fn to_json(&self) -> serde_json::Value {
+        use serde_json::json;
+        let m95 = |m: &Option<MedianP95Max>| {
+            m.map(|m| json!({"median": m.median, "p95": m.p95, "max": m.max}))
+        };
+        json!({
+            "scans": self.scans,
+            "converged_after_scans": self.converged_after_scans,
+            "converged_after_m": self.converged_after_m,
+            "position_error_m": m95(&self.position_error_m),
+            "heading_error_deg": m95(&self.heading_error_deg),
+            "truth_in_box_ratio": self.truth_in_box_ratio,
+            "cycle_ms": self.cycle_ms.map(|m| json!({"median": m.median, "p99": m.p99, "max": m.max})),
+            "global_success_ratio": self.global_success_ratio,
+            "starts": self.starts,
+            "odometry_rejected": self.odometry_rejected,
+            "confident_wrong_scans": self.confident_wrong_scans,
+            "scans_without_segments": self.scans_without_segments,
+            "runs": self.runs.iter().map(|r| json!({
+                "start_scan": r.start_scan,
+                "scans": r.series.len(),
+                "converged_after_scans": r.converged_at.map(|c| c + 1),
+                "converged_after_m": r.converged_at.map(|c| r.series[c].path_m),
+                "success": r.success,
+                "max_confident_wrong_run": r.max_confident_wrong_run,
+            })).collect::<Vec<_>>(),
+        })
+    }
+}
+
+/// How well a map explains a log: the fraction of the usable beams (range below `max_range_m`,
+/// every `stride`-th) of `scans`, placed with the true poses, whose endpoint lies within
+/// `max_dist_m` of a wall at least `min_wall_m` long. Independent of the localizer: it tells a
+/// bad map from a bad localization.
+pub fn map_agreement(
+    log: &CarmenLog,
+    scans: &[usize],
+    map: &fuzzyloc_core::map::Map,
+    max_dist_m: f64,
+    min_wall_m: f64,
+    max_range_m: f64,
+    stride: usize,
+) -> Option<f64> {
+    let walls: Vec<_> = map
+        .walls
+        .iter()
+        .filter(|w| w.length_m() >= min_wall_m)
+        .collect();
+    let mut pts = Vec::new();
+    let (mut near, mut total) = (0usize, 0usize);
+    for &k in scans {
+        let s = &log.scans[k];
+        let Some(t) = s.truth else { continue };
+        s.scan.points_in_robot_frame(&log.laser_mount, &mut pts);
+        let o = t.transform_point(fuzzyloc_core::geometry::Point2::new(
+            log.laser_mount.x_m,
+            log.laser_mount.y_m,
+        ));
+        for p in pts.iter().step_by(stride.max(1)) {
+            let w = t.transform_point(*p);
+            if (w - o).norm() >= max_range_m {
+                continue;
+            }
+            total += 1;
+            let close = walls.iter().any(|wall| {
+                let d = wall.b - wall.a;
+                let u = ((w - wall.a).dot(&d) / d.norm_squared()).clamp(0.0, 1.0);
+                (wall.a + d * u - w).norm() <= max_dist_m
+            });
+            near += close as usize;
+        }
+    }
+    (total > 0).then(|| near as f64 / total as f64)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn scored(err: f64, localized: bool) -> Scored {
+        Scored {
+            scan: 0,
+            truth: Pose2::IDENTITY,
+            estimate: Pose2::new(err, 0.0, 0.0),
+            position_error_m: err,
+            heading_error_deg: 1.0,
+            truth_in_box: err < 0.5,
+            localized,
+            cycle_ms: 1.0,
+            path_m: 0.0,
+            n_segments: 3,
+        }
+    }
+
+    #[test]
+    fn quantiles_interpolate_like_numpy() {
+        let s = [1.0, 2.0, 3.0, 4.0];
+        assert_eq!(quantile_sorted(&s, 0.5), Some(2.5));
+        assert!((quantile_sorted(&s, 0.95).unwrap() - 3.85).abs() < 1e-12);
+        assert_eq!(quantile_sorted(&[], 0.5), None);
+        let m = median_p95_max(&[3.0, f64::NAN, 1.0, 2.0]).unwrap();
+        assert_eq!((m.median, m.max), (2.0, 3.0));
+    }
+
+    #[test]
+    fn success_needs_convergence_and_staying() {
+        let cfg = EvalConfig::default();
+        let mut r = Run {
+            series: vec![scored(5.0, false), scored(0.2, true), scored(0.1, true)],
+            ..Default::default()
+        };
+        finish_run(&mut r, &cfg);
+        assert_eq!(r.converged_at, Some(1));
+        assert!(r.success);
+        // Converges, then leaves for good: not a success.
+        let mut series = vec![scored(0.1, true)];
+        series.extend((0..5).map(|_| scored(2.0, true)));
+        let mut r = Run {
+            series,
+            ..Default::default()
+        };
+        finish_run(&mut r, &cfg);
+        assert_eq!(r.converged_at, Some(0));
+        assert!(!r.success);
+        assert_eq!(r.max_confident_wrong_run, 5);
+        // Never localized: no convergence even when close.
+        let mut r = Run {
+            series: vec![scored(0.1, false); 4],
+            ..Default::default()
+        };
+        finish_run(&mut r, &cfg);
+        assert_eq!(r.converged_at, None);
+        assert!(!r.success);
+    }
+
+    #[test]
+    fn summary_pools_after_convergence() {
+        let cfg = EvalConfig {
+            mode: Mode::Global,
+            ..Default::default()
+        };
+        let mut a = Run {
+            series: vec![scored(3.0, false), scored(0.2, true), scored(0.1, true)],
+            ..Default::default()
+        };
+        let mut b = Run {
+            series: vec![scored(3.0, false); 3],
+            ..Default::default()
+        };
+        finish_run(&mut a, &cfg);
+        finish_run(&mut b, &cfg);
+        let ev = summarise(vec![a, b], &cfg);
+        assert_eq!(ev.scans, 6);
+        assert_eq!(ev.starts, 2);
+        assert_eq!(ev.global_success_ratio, Some(0.5));
+        assert_eq!(ev.converged_after_scans, Some(2.0));
+        let p = ev.position_error_m.unwrap();
+        assert!((p.median - 0.15).abs() < 1e-12 && (p.max - 0.2).abs() < 1e-12);
+        assert_eq!(ev.truth_in_box_ratio, Some(1.0));
+        let j = ev.to_json();
+        for key in [
+            "scans",
+            "converged_after_scans",
+            "converged_after_m",
+            "position_error_m",
+            "heading_error_deg",
+            "truth_in_box_ratio",
+            "cycle_ms",
+            "global_success_ratio",
+            "starts",
+        ] {
+            assert!(j.get(key).is_some(), "missing {key}");
+        }
+        assert_eq!(
+            j["position_error_m"]["p95"]
+                .as_f64()
+                .map(|v| (v * 1000.0).round()),
+            Some(195.0)
+        );
+    }
+
+    #[test]
+    fn global_windows_are_spread_and_full() {
+        let path: Vec<f64> = (0..101).map(|i| i as f64).collect(); // 100 m, 1 m per scan
+        let w = global_windows(&path, 5, 20.0);
+        assert_eq!(w, vec![(0, 21), (20, 41), (40, 61), (60, 81), (80, 101)]);
+        // A log shorter than the window: every run covers it all.
+        let w = global_windows(&path[..10], 3, 20.0);
+        assert!(w.iter().all(|&(s, e)| s == 0 && e == 10), "{w:?}");
+    }
+}

@@ -1,0 +1,568 @@
+//! Building a line map of walls from scans taken at known poses, with the project's own
+//! perception: each scan goes through `fuzzyloc_core`'s fuzzy-segment extractor (breakpoints,
+//! IEPF, orthogonal fit), every segment is moved into the world frame with the scan's
+//! ground-truth pose, and collinear overlapping segments are fused (evaluation.md §3.1 step 2):
+//!
+//! * a segment joins a wall when their directions differ by less than `max_angle_rad`, both of
+//!   its endpoints lie within `max_offset_m` of the wall's line and the gap between them along
+//!   the line is below `max_gap_m`; it joins the closest such wall;
+//! * a wall is the total-least-squares line of all its members' readings: each member adds the
+//!   second moments of its readings, modelled as `n_points` readings spread uniformly along the
+//!   segment (mean = midpoint, covariance = `d dᵀ / 12`), so long, dense observations weigh
+//!   most; its extent is the union of its members' extents projected on that line;
+//! * after all scans, walls that became mergeable as they grew are merged the same way;
+//! * only walls at least `min_length_m` long and observed in at least `min_scans` different
+//!   scans are kept (people, doors that moved and one-off clutter are dropped).
+//!
+//! Segments whose ρ support is wider than `max_support_m` (poor fits, far, grazing) are not
+//! used. Last, a free-space check with the same scans drops walls that most beams meeting them
+//! pass through (phantom lines bridging objects across free space, doors open in other scans).
+//! Pure code: scans and poses in, walls out.
+
+use fuzzyloc_core::geometry::{Point2, Pose2, Vector2};
+use fuzzyloc_core::map::Wall;
+use fuzzyloc_core::scan::{LaserMount, Scan};
+use fuzzyloc_core::segment::{ExtractorConfig, FuzzySegment, SegmentExtractor};
+
+/// Parameters of [`MapBuilder`] (defaults from evaluation.md §3.1).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MapBuildConfig {
+    /// Largest direction difference for fusing, radians. Default 3°.
+    pub max_angle_rad: f64,
+    /// Largest distance of a segment's endpoints from the wall line, metres. Default 0.05 m.
+    pub max_offset_m: f64,
+    /// Largest gap along the line between a segment and a wall, metres. Default 0.20 m.
+    pub max_gap_m: f64,
+    /// Shortest wall kept, metres. Default 1.0 m.
+    pub min_length_m: f64,
+    /// Fewest distinct scans a kept wall was observed in. Default 3.
+    pub min_scans: u32,
+    /// Segments with a wider ρ support are not used, metres. Default 0.15 m.
+    pub max_support_m: f64,
+    /// Free-space check: a wall is dropped when more than this fraction of the laser beams
+    /// that meet it pass through it (a phantom line across free space, a door that was open
+    /// in other scans). 1 disables. Default 0.3.
+    pub max_pass_through: f64,
+    /// Free-space check: use every n-th beam of each scan. Default 2.
+    pub carve_beam_stride: usize,
+}
+
+impl Default for MapBuildConfig {
+    fn default() -> Self {
+        Self {
+            max_angle_rad: 3f64.to_radians(),
+            max_offset_m: 0.05,
+            max_gap_m: 0.20,
+            min_length_m: 1.0,
+            min_scans: 3,
+            max_support_m: 0.15,
+            max_pass_through: 0.3,
+            carve_beam_stride: 2,
+        }
+    }
+}
+
+/// A wall being built: weighted moments of its readings and its extent.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Cluster {
+    w: f64,
+    sx: f64,
+    sy: f64,
+    sxx: f64,
+    sxy: f64,
+    syy: f64,
+    /// Extreme member endpoints along the line.
+    ext_a: Point2<f64>,
+    ext_b: Point2<f64>,
+    n_scans: u32,
+    last_scan: usize,
+    /// Cached line: centroid and unit direction.
+    centre: Point2<f64>,
+    dir: Vector2<f64>,
+}
+
+impl Cluster {
+    fn new(p: Point2<f64>, q: Point2<f64>, weight: f64, scan: usize) -> Cluster {
+        let mut c = Cluster {
+            w: 0.0,
+            sx: 0.0,
+            sy: 0.0,
+            sxx: 0.0,
+            sxy: 0.0,
+            syy: 0.0,
+            ext_a: p,
+            ext_b: q,
+            n_scans: 1,
+            last_scan: scan,
+            centre: p,
+            dir: Vector2::new(1.0, 0.0),
+        };
+        c.add_moments(p, q, weight);
+        c.refit();
+        c
+    }
+
+    fn add_moments(&mut self, p: Point2<f64>, q: Point2<f64>, weight: f64) {
+        let m = Point2::new(0.5 * (p.x + q.x), 0.5 * (p.y + q.y));
+        let d = q - p;
+        self.w += weight;
+        self.sx += weight * m.x;
+        self.sy += weight * m.y;
+        self.sxx += weight * (d.x * d.x / 12.0 + m.x * m.x);
+        self.sxy += weight * (d.x * d.y / 12.0 + m.x * m.y);
+        self.syy += weight * (d.y * d.y / 12.0 + m.y * m.y);
+    }
+
+    /// Total least squares: the direction is the major eigenvector of the covariance.
+    fn refit(&mut self) {
+        let (mx, my) = (self.sx / self.w, self.sy / self.w);
+        let cxx = self.sxx / self.w - mx * mx;
+        let cxy = self.sxy / self.w - mx * my;
+        let cyy = self.syy / self.w - my * my;
+        let angle = 0.5 * (2.0 * cxy).atan2(cxx - cyy);
+        self.centre = Point2::new(mx, my);
+        self.dir = Vector2::new(angle.cos(), angle.sin());
+        let (ta, tb) = (self.t(self.ext_a), self.t(self.ext_b));
+        if ta > tb {
+            std::mem::swap(&mut self.ext_a, &mut self.ext_b);
+        }
+    }
+
+    fn t(&self, p: Point2<f64>) -> f64 {
+        (p - self.centre).dot(&self.dir)
+    }
+
+    fn offset(&self, p: Point2<f64>) -> f64 {
+        let v = p - self.centre;
+        (v.x * self.dir.y - v.y * self.dir.x).abs()
+    }
+
+    fn extent(&self) -> (f64, f64) {
+        (self.t(self.ext_a), self.t(self.ext_b))
+    }
+
+    fn length_m(&self) -> f64 {
+        let (a, b) = self.extent();
+        b - a
+    }
+
+    /// How well the segment `p`–`q` fits this wall: its largest endpoint offset, when it fits.
+    fn fit(&self, p: Point2<f64>, q: Point2<f64>, cfg: &MapBuildConfig) -> Option<f64> {
+        let d = q - p;
+        let len = d.norm();
+        if len <= 0.0 {
+            return None;
+        }
+        let cos = (d.dot(&self.dir) / len).abs().min(1.0);
+        if cos.acos() > cfg.max_angle_rad {
+            return None;
+        }
+        let off = self.offset(p).max(self.offset(q));
+        if off > cfg.max_offset_m {
+            return None;
+        }
+        let (a, b) = self.extent();
+        let (tp, tq) = (self.t(p), self.t(q));
+        let (lo, hi) = (tp.min(tq), tp.max(tq));
+        let gap = (lo - b).max(a - hi).max(0.0);
+        (gap <= cfg.max_gap_m).then_some(off)
+    }
+
+    fn absorb(&mut self, p: Point2<f64>, q: Point2<f64>, weight: f64, scan: usize) {
+        self.add_moments(p, q, weight);
+        if scan != self.last_scan {
+            self.n_scans += 1;
+            self.last_scan = scan;
+        }
+        self.refit();
+        self.extend_to(p);
+        self.extend_to(q);
+    }
+
+    fn extend_to(&mut self, p: Point2<f64>) {
+        let (a, b) = self.extent();
+        let t = self.t(p);
+        if t < a {
+            self.ext_a = p;
+        } else if t > b {
+            self.ext_b = p;
+        }
+    }
+
+    fn merge(&mut self, o: &Cluster) {
+        self.w += o.w;
+        self.sx += o.sx;
+        self.sy += o.sy;
+        self.sxx += o.sxx;
+        self.sxy += o.sxy;
+        self.syy += o.syy;
+        // Scans are counted per cluster; after a merge a scan seen by both counts twice at
+        // most, which only matters for the `min_scans` filter of very short walls.
+        self.n_scans += o.n_scans;
+        self.last_scan = self.last_scan.max(o.last_scan);
+        self.refit();
+        self.extend_to(o.ext_a);
+        self.extend_to(o.ext_b);
+    }
+
+    fn wall(&self) -> Wall {
+        let (a, b) = self.extent();
+        let pa = self.centre + self.dir * a;
+        let pb = self.centre + self.dir * b;
+        Wall::new(pa.x, pa.y, pb.x, pb.y)
+    }
+}
+
+/// What a map build did (for the command's summary).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct BuildStats {
+    pub scans_used: usize,
+    pub segments_extracted: usize,
+    pub segments_used: usize,
+    pub clusters: usize,
+    /// Walls dropped by the free-space check.
+    pub walls_carved: usize,
+    pub walls_kept: usize,
+}
+
+/// Accumulates scans at known poses into walls (see the module docs).
+#[derive(Debug, Clone)]
+pub struct MapBuilder {
+    config: MapBuildConfig,
+    extractor: SegmentExtractor,
+    mount: LaserMount,
+    clusters: Vec<Cluster>,
+    segs: Vec<FuzzySegment>,
+    stats: BuildStats,
+    /// Laser origins (world) and beam endpoints (world, index of their origin).
+    origins: Vec<Point2<f64>>,
+    beams: Vec<(u32, Point2<f64>)>,
+}
+
+impl MapBuilder {
+    pub fn new(config: MapBuildConfig, extractor: ExtractorConfig, mount: LaserMount) -> Self {
+        Self {
+            config,
+            extractor: SegmentExtractor::new(extractor),
+            mount,
+            clusters: Vec::new(),
+            segs: Vec::with_capacity(64),
+            stats: BuildStats::default(),
+            origins: Vec::new(),
+            beams: Vec::new(),
+        }
+    }
+
+    /// Adds one scan taken with the robot at `pose` (world frame).
+    pub fn add_scan(&mut self, scan: &Scan, pose: &Pose2) {
+        let mut segs = std::mem::take(&mut self.segs);
+        self.extractor.extract(scan, &self.mount, &mut segs);
+        let scan_id = self.stats.scans_used;
+        self.stats.scans_used += 1;
+        self.stats.segments_extracted += segs.len();
+        if self.config.max_pass_through < 1.0 {
+            let o = pose.transform_point(Point2::new(self.mount.x_m, self.mount.y_m));
+            let k = self.origins.len() as u32;
+            self.origins.push(o);
+            let stride = self.config.carve_beam_stride.max(1);
+            let pts = self.extractor.last_points();
+            self.beams.extend(
+                pts.iter()
+                    .step_by(stride)
+                    .map(|p| (k, pose.transform_point(*p))),
+            );
+        }
+        for s in &segs {
+            if !s.is_finite() || s.rho_support_m > self.config.max_support_m {
+                continue;
+            }
+            self.stats.segments_used += 1;
+            self.add_segment(
+                pose.transform_point(s.start),
+                pose.transform_point(s.end),
+                s.n_points as f64,
+                scan_id,
+            );
+        }
+        self.segs = segs;
+    }
+
+    /// Adds one world-frame segment with `weight` readings, seen in scan number `scan`.
+    pub fn add_segment(&mut self, p: Point2<f64>, q: Point2<f64>, weight: f64, scan: usize) {
+        let best = self
+            .clusters
+            .iter()
+            .enumerate()
+            .filter_map(|(i, c)| c.fit(p, q, &self.config).map(|off| (i, off)))
+            .min_by(|a, b| a.1.total_cmp(&b.1));
+        match best {
+            Some((i, _)) => self.clusters[i].absorb(p, q, weight, scan),
+            None => self.clusters.push(Cluster::new(p, q, weight, scan)),
+        }
+    }
+
+    /// Merges walls that became compatible, filters, and returns the walls, longest first.
+    pub fn finish(mut self) -> (Vec<Wall>, BuildStats) {
+        let cfg = self.config;
+        // Largest first, so small fragments join the big walls.
+        self.clusters.sort_by(|a, b| b.w.total_cmp(&a.w));
+        loop {
+            let mut merged = false;
+            let mut i = 0;
+            while i < self.clusters.len() {
+                let mut j = i + 1;
+                while j < self.clusters.len() {
+                    let o = self.clusters[j];
+                    if self.clusters[i].fit(o.ext_a, o.ext_b, &cfg).is_some() {
+                        self.clusters[i].merge(&o);
+                        self.clusters.swap_remove(j);
+                        merged = true;
+                    } else {
+                        j += 1;
+                    }
+                }
+                i += 1;
+            }
+            if !merged {
+                break;
+            }
+        }
+        self.stats.clusters = self.clusters.len();
+        let mut kept: Vec<&Cluster> = self
+            .clusters
+            .iter()
+            .filter(|c| c.length_m() >= cfg.min_length_m && c.n_scans >= cfg.min_scans)
+            .collect();
+        kept.sort_by(|a, b| b.length_m().total_cmp(&a.length_m()));
+        let mut walls: Vec<Wall> = kept.iter().map(|c| c.wall()).collect();
+        if cfg.max_pass_through < 1.0 && !self.beams.is_empty() {
+            let before = walls.len();
+            walls.retain(|w| {
+                let (hits, crossings) = beam_interactions(w, &self.origins, &self.beams);
+                crossings as f64 <= cfg.max_pass_through * (hits + crossings) as f64
+            });
+            self.stats.walls_carved = before - walls.len();
+        }
+        self.stats.walls_kept = walls.len();
+        (walls, self.stats)
+    }
+}
+
+/// Beams ending on wall `w` (within 0.1 m of its line, inside its extent) and beams passing
+/// through it (crossing it at least 0.15 m before their end, away from its last 0.1 m).
+fn beam_interactions(
+    w: &Wall,
+    origins: &[Point2<f64>],
+    beams: &[(u32, Point2<f64>)],
+) -> (usize, usize) {
+    const HIT_M: f64 = 0.1;
+    const SHORT_M: f64 = 0.15;
+    const END_M: f64 = 0.1;
+    let len = w.length_m();
+    if len <= 2.0 * END_M {
+        return (0, 0);
+    }
+    let u = (w.b - w.a) / len;
+    let n = Vector2::new(-u.y, u.x);
+    let (lo_x, hi_x) = (w.a.x.min(w.b.x) - HIT_M, w.a.x.max(w.b.x) + HIT_M);
+    let (lo_y, hi_y) = (w.a.y.min(w.b.y) - HIT_M, w.a.y.max(w.b.y) + HIT_M);
+    let (mut hits, mut crossings) = (0, 0);
+    for &(k, e) in beams {
+        let o = origins[k as usize];
+        // Quick reject: the beam's box misses the wall's box.
+        if o.x.max(e.x) < lo_x || o.x.min(e.x) > hi_x || o.y.max(e.y) < lo_y || o.y.min(e.y) > hi_y
+        {
+            continue;
+        }
+        let de = (e - w.a).dot(&n);
+        let te = (e - w.a).dot(&u);
+        if de.abs() < HIT_M && te >= 0.0 && te <= len {
+            hits += 1;
+            continue;
+        }
+        let d0 = (o - w.a).dot(&n);
+        if d0.signum() == de.signum() {
+            continue;
+        }
+        // Where the beam crosses the wall's line: along the wall and along the beam.
+        let f = d0 / (d0 - de);
+        let t = (o + (e - o) * f - w.a).dot(&u);
+        let beam_len = (e - o).norm();
+        if t > END_M && t < len - END_M && (1.0 - f) * beam_len > SHORT_M {
+            crossings += 1;
+        }
+    }
+    (hits, crossings)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use fuzzyloc_core::map::builtin;
+
+    fn dist_to_wall(p: Point2<f64>, w: &Wall) -> f64 {
+        let d = w.b - w.a;
+        let t = ((p - w.a).dot(&d) / d.norm_squared()).clamp(0.0, 1.0);
+        (w.a + d * t - p).norm()
+    }
+
+    #[test]
+    fn fragments_of_one_wall_fuse_into_one() {
+        let mut b = MapBuilder::new(
+            MapBuildConfig::default(),
+            ExtractorConfig::default(),
+            Pose2::IDENTITY,
+        );
+        // Three overlapping pieces of y = 2 (x from 0 to 5), slightly noisy, in three scans.
+        b.add_segment(Point2::new(0.0, 2.01), Point2::new(2.0, 1.99), 40.0, 0);
+        b.add_segment(Point2::new(1.8, 2.0), Point2::new(3.5, 2.01), 30.0, 1);
+        b.add_segment(Point2::new(3.6, 1.995), Point2::new(5.0, 2.0), 20.0, 2);
+        // A parallel wall 0.5 m away is another wall, seen once: dropped by min_scans.
+        b.add_segment(Point2::new(0.0, 2.5), Point2::new(4.0, 2.5), 50.0, 2);
+        let (walls, stats) = b.finish();
+        assert_eq!(stats.clusters, 2);
+        assert_eq!(walls.len(), 1, "{walls:?}");
+        let w = walls[0];
+        let (x0, x1) = (w.a.x.min(w.b.x), w.a.x.max(w.b.x));
+        assert!(x0.abs() < 0.01 && (x1 - 5.0).abs() < 0.01, "{w:?}");
+        assert!(
+            (w.a.y - 2.0).abs() < 0.01 && (w.b.y - 2.0).abs() < 0.01,
+            "{w:?}"
+        );
+    }
+
+    #[test]
+    fn beams_through_a_wall_count_as_crossings() {
+        let w = Wall::new(0.0, 2.0, 4.0, 2.0);
+        let origins = [Point2::new(2.0, 0.0)];
+        let mut beams = Vec::new();
+        for i in 0..10 {
+            let x = 0.5 + 0.3 * i as f64;
+            beams.push((0, Point2::new(x, 2.03))); // ends on the wall
+            beams.push((0, Point2::new(x, 5.0))); // passes through it
+            beams.push((0, Point2::new(x, 2.1))); // ends 0.1 m behind: neither (too close)
+            beams.push((0, Point2::new(x, 1.0))); // ends before it
+        }
+        beams.push((0, Point2::new(-3.0, 5.0))); // crosses the line outside the wall
+        assert_eq!(beam_interactions(&w, &origins, &beams), (10, 10));
+    }
+
+    #[test]
+    fn a_phantom_wall_across_free_space_is_carved() {
+        let office = builtin("office").expect("office");
+        let inc = 0.5f64.to_radians();
+        let mut b = MapBuilder::new(
+            MapBuildConfig::default(),
+            ExtractorConfig::default(),
+            Pose2::IDENTITY,
+        );
+        let poses: Vec<Pose2> = (0..6)
+            .map(|k| Pose2::new(2.0 + 1.5 * k as f64, 4.85, 0.0))
+            .collect();
+        for pose in &poses {
+            let ranges: Vec<f32> = (0..361)
+                .map(|i| {
+                    let a = pose.heading_rad - std::f64::consts::FRAC_PI_2 + i as f64 * inc;
+                    office
+                        .cast_ray(Point2::new(pose.x_m, pose.y_m), a, 30.0, false)
+                        .map_or(81.0, |r| r as f32)
+                })
+                .collect();
+            b.add_scan(
+                &Scan::from_ranges(0, -std::f64::consts::FRAC_PI_2, inc, 80.0, ranges),
+                pose,
+            );
+        }
+        // A line the robot drove through, "seen" in four scans: beams cross it everywhere.
+        for k in 0..4 {
+            b.add_segment(Point2::new(3.0, 4.0), Point2::new(3.0, 5.7), 30.0, 100 + k);
+        }
+        let (walls, stats) = b.finish();
+        assert!(stats.walls_carved >= 1, "{stats:?}");
+        let phantom = walls
+            .iter()
+            .any(|w| (w.a.x - 3.0).abs() < 0.05 && (w.b.x - 3.0).abs() < 0.05);
+        assert!(!phantom, "the phantom survived: {walls:?}");
+        assert!(walls.len() >= 2, "the corridor walls must stay: {walls:?}");
+    }
+
+    #[test]
+    fn perpendicular_and_distant_segments_stay_apart() {
+        let cfg = MapBuildConfig {
+            min_scans: 1,
+            ..Default::default()
+        };
+        let mut b = MapBuilder::new(cfg, ExtractorConfig::default(), Pose2::IDENTITY);
+        b.add_segment(Point2::new(0.0, 0.0), Point2::new(3.0, 0.0), 10.0, 0);
+        b.add_segment(Point2::new(3.0, 0.0), Point2::new(3.0, 3.0), 10.0, 0); // corner
+        b.add_segment(Point2::new(3.5, 0.0), Point2::new(6.0, 0.0), 10.0, 1); // 0.5 m door gap
+        let (walls, _) = b.finish();
+        assert_eq!(walls.len(), 3, "{walls:?}");
+    }
+
+    /// Scans ray-cast in the built-in office along a path: the built map must lie on the real
+    /// walls, and the long real walls must be covered.
+    #[test]
+    fn office_scans_rebuild_the_office_walls() {
+        let office = builtin("office").expect("built-in office map");
+        let n = 361;
+        let inc = 0.5f64.to_radians();
+        let path = [
+            (2.0, 2.0),
+            (4.0, 2.2),
+            (6.0, 4.5),
+            (8.5, 4.5),
+            (10.5, 2.5),
+            (10.5, 6.5),
+            (3.0, 6.5),
+        ];
+        let mut b = MapBuilder::new(
+            MapBuildConfig::default(),
+            ExtractorConfig::default(),
+            Pose2::IDENTITY,
+        );
+        for (k, w) in path.windows(2).enumerate() {
+            for s in 0..8 {
+                let f = s as f64 / 8.0;
+                let (x, y) = (
+                    w[0].0 + f * (w[1].0 - w[0].0),
+                    w[0].1 + f * (w[1].1 - w[0].1),
+                );
+                let pose = Pose2::new(x, y, 0.3 * k as f64 + 0.1 * s as f64);
+                let origin = Point2::new(x, y);
+                let ranges: Vec<f32> = (0..n)
+                    .map(|i| {
+                        let a = pose.heading_rad - std::f64::consts::FRAC_PI_2 + i as f64 * inc;
+                        office
+                            .cast_ray(origin, a, 30.0, false)
+                            .map_or(81.0, |r| r as f32)
+                    })
+                    .collect();
+                let scan = Scan::from_ranges(0, -std::f64::consts::FRAC_PI_2, inc, 80.0, ranges);
+                b.add_scan(&scan, &pose);
+            }
+        }
+        let (walls, stats) = b.finish();
+        assert!(stats.segments_used > 100, "{stats:?}");
+        assert!(walls.len() >= 8, "{} walls: {walls:?}", walls.len());
+        for w in &walls {
+            for p in [
+                w.a,
+                w.b,
+                Point2::new(0.5 * (w.a.x + w.b.x), 0.5 * (w.a.y + w.b.y)),
+            ] {
+                let d = office
+                    .walls
+                    .iter()
+                    .map(|ow| dist_to_wall(p, ow))
+                    .fold(f64::INFINITY, f64::min);
+                assert!(
+                    d < 0.05,
+                    "built wall {w:?} is {d:.3} m off the office walls"
+                );
+            }
+        }
+        let built_len: f64 = walls.iter().map(|w| w.length_m()).sum();
+        assert!(built_len > 30.0, "only {built_len:.1} m of walls rebuilt");
+    }
+}

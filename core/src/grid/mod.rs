@@ -1,0 +1,1561 @@
+//! The 2½-D fuzzy possibility grid: predict, observe, update, estimate (paper Section III,
+//! algorithm.md §2). (Owner: core-localization issue #3.)
+//!
+//! Each cell `(x, y)` stores one heading trapezoid `G = (h, c, w1, w0, b)` ([`HeadingTrap`]) in
+//! structure-of-arrays form. One cycle:
+//!
+//! * **predict** ([`PossibilityGrid::predict`]): odometry is accumulated until it is worth a step
+//!   (never dropped). A step pushes every cell forward by its **own** heading (default,
+//!   [`MotionModel::PerCell`]; the paper's global shift by the estimated heading is
+//!   [`MotionModel::GlobalShift`]) with max aggregation. Each cell keeps its sub-cell offset, so
+//!   no motion is lost to rounding and no bilinear diffusion is added. Then a fuzzy dilation
+//!   (max–product, separable 3×3) whose reach grows with the distance travelled, not with the
+//!   number of odometry messages: a blur budget `blur_per_m·|Δd| + blur_per_rad·|Δθ|` is
+//!   accumulated in cells and every whole cell of it is one full-strength dilation; each step
+//!   also has a soft edge `blur_edge` ([TCS] `BlurPosBias`). Heading widths grow with rotation
+//!   and distance. Dilation is monotone (`h' ≥ h`).
+//! * **observe + update** ([`PossibilityGrid::observe`]): for a wall segment `(ρ, φ)` each
+//!   candidate map wall (long enough, visible from the cell, at matching distance, and long
+//!   enough along its visible extent to hold the observed segment: the paper's "rectangle")
+//!   gives a band with the segment's ρ trapezoid as cross-section and the heading trapezoid
+//!   `c = β − φ` (both sides of every wall, β side-dependent). The union over candidates (with
+//!   unwrapping) is intersected with the cell's trapezoid by the product, kept as its outer
+//!   envelope ([`EnvelopeMode`]); cells in no band get the floor. Then the grid is normalised
+//!   (additive by default) and reset to ignorance if the maximum collapsed.
+//! * **estimate** ([`PossibilityGrid::estimate`]): CoG of the top region (`h > 0.8`),
+//!   circular-mean heading, heading width, box, reliability `H − B`, focus, and the hypotheses
+//!   (8-connected components of the top region).
+//!
+//! **Cost.** All loops run over an *active window*: the bounding box of cells above the floor,
+//! grown by the motion and blur of the step. Outside it every cell is at the floor, so the
+//! result equals the full-grid computation while the belief is consistent. A full pass runs
+//! after a reset, every `window.full_pass_every` scans, and whenever reliability falls below
+//! `window.full_pass_below_reliability` (a kidnapped robot), so relocalisation still covers
+//! the whole map. Observation bands come from [`walls::WallTable`] (per tile and wall, sorted by
+//! distance), so only cells in candidate bands are touched.
+//!
+//! Deviations from [TCS], all documented in the config: per-cell push-forward with sub-cell
+//! offsets; rate-independent blur; continuous ρ ramp with half-widths and a cell-size allowance;
+//! along-wall bounds; cells in no band (including those that see no wall) go to the floor;
+//! flat trapezoids count their height as bias in the reliability; optional tight envelope.
+
+pub mod trapezoid;
+pub mod walls;
+
+use std::f32::consts::TAU;
+
+use crate::geometry::wrap_angle;
+use crate::localizer::{Estimate, Hypothesis, MAX_HYPOTHESES};
+use crate::map::Map;
+use crate::odometry::Displacement;
+use crate::segment::FuzzySegment;
+
+pub use trapezoid::{EnvelopeMode, HeadingTrap};
+use walls::{Layout, WallTable, SIDE_BIT, TILE};
+
+/// Heading weights in the estimate fall as `1 / (1 + core / HEADING_PRECISION_RAD)`.
+const HEADING_PRECISION_RAD: f64 = 0.1;
+
+/// Normalisation after each update (algorithm.md §2.5).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Normalisation {
+    /// [TCS] add `1 − H` to every h and b: conflict becomes uniform ignorance (bias rises).
+    #[default]
+    Additive,
+    /// Divide every h and b by `H` (the commented-out older [TCS] variant).
+    Divide,
+}
+
+/// How predict moves the belief.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum MotionModel {
+    /// [ENG] Every cell moves by `R(c_cell)·(dx, dy)`, max aggregation: hypotheses with
+    /// different headings move correctly during global localization.
+    #[default]
+    PerCell,
+    /// [TCS/PAPER] One shift for the whole grid, from the current estimated heading.
+    GlobalShift,
+}
+
+/// Heading trapezoid of the sensor model.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum ObsHeading {
+    /// [ENG §2.4] core = segment's φ core + `core_extra_rad`, support = φ support +
+    /// `support_extra_rad` (absorbs discretisation and the per-cell heading spread).
+    FromSegment {
+        core_extra_rad: f64,
+        support_extra_rad: f64,
+    },
+    /// [TCS] fixed widths (20° core, 110° support in the reference code).
+    Fixed { core_rad: f64, support_rad: f64 },
+}
+
+/// Active-window settings (cost in proportion to the belief's extent).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct WindowConfig {
+    /// Off: every operation covers the whole grid.
+    pub enabled: bool,
+    /// A cell is active when `h > floor + active_margin`.
+    pub active_margin: f32,
+    /// A full pass at least every this many scans (0: only when triggered by low reliability
+    /// or by a scan none of whose walls matched inside the window). Off by default: a full
+    /// pass costs the whole map.
+    pub full_pass_every: u32,
+    /// A full pass on the next scan when the reliability falls below this.
+    pub full_pass_below_reliability: f64,
+}
+
+impl Default for WindowConfig {
+    fn default() -> Self {
+        Self {
+            enabled: true,
+            active_margin: 0.02,
+            full_pass_every: 0,
+            full_pass_below_reliability: 0.7,
+        }
+    }
+}
+
+/// Parameters of the grid. Defaults are documented per field; sources in algorithm.md §4.
+#[derive(Debug, Clone, PartialEq)]
+pub struct GridConfig {
+    /// Cell side, metres. [PAPER] 0.10.
+    pub cell_size_m: f64,
+    /// Border around the map's bounding box, metres. [TCS] 0.3. Border cells stay at the floor.
+    pub border_m: f64,
+    /// Refuse grids with more cells than this (memory: ~60 B per cell plus the wall table).
+    pub max_cells: usize,
+    /// Laser maximum range used for visibility, metres (cells farther from a wall than this
+    /// never match it). 8 m: a SICK LMS in mm mode.
+    pub max_range_m: f64,
+    /// Map walls shorter than this are never matched by observations (they still occlude).
+    /// [TCS] 2.0 m.
+    pub min_wall_length_m: f64,
+    /// Cell bias floor. [TCS] 0.01.
+    pub bias: f32,
+    pub envelope: EnvelopeMode,
+    pub normalisation: Normalisation,
+    pub motion: MotionModel,
+    /// Odometry is accumulated until its translation reaches this or its rotation
+    /// `step_rotation_rad` (then applied in full, never dropped).
+    pub step_translation_m: f64,
+    pub step_rotation_rad: f64,
+    /// Position blur, metres of dilation reach per metre travelled and per radian turned.
+    pub blur_per_m: f64,
+    pub blur_per_rad: f64,
+    /// Soft edge of every step's dilation (SE weight at one cell). [TCS] BlurPosBias 0.08.
+    pub blur_edge: f32,
+    /// Heading core growth per radian turned and per metre travelled; the support grows by
+    /// twice as much. [TCS] ≈ 10°/60° = 0.17 per radian.
+    pub heading_growth_per_rad: f64,
+    pub heading_growth_per_m: f64,
+    /// Cells whose heading core is wider than this have no usable heading: per-cell predict
+    /// leaves them in place instead of pushing them along an arbitrary centre.
+    pub push_max_core_rad: f64,
+    pub obs_heading: ObsHeading,
+    /// Slack when fitting the observed segment inside a wall's visible extent, metres.
+    pub along_tolerance_m: f64,
+    /// Band cross-section: half-widths are `rho_width_scale/2` times the segment's full ρ
+    /// widths, plus the cell allowance (`g/2` core, `g/√2` support). 1 = the segment's own
+    /// trapezoid [ENG §2.4]; 2 = [TCS], which compares half-distances with full widths.
+    pub rho_width_scale: f64,
+    /// Observations whose best cell `max h·μ` is below this are skipped as clutter
+    /// ([ENG] pitfall 5); 0 disables.
+    pub min_consistency: f32,
+    /// After this many consecutive full-pass scans whose observations were all rejected as
+    /// inconsistent with the belief, the belief is reset to ignorance (relocalisation after a
+    /// kidnap); 0 disables.
+    pub reset_after_rejected_scans: u32,
+    /// [ENG] An applied observation moves each cell's sub-cell position, along the normal of
+    /// its best-matching wall, onto the observed distance (cells stay inside their square).
+    pub snap_offsets: bool,
+    /// [ENG] Candidates of one observation in one cell whose heading supports do not overlap
+    /// (a segment at the same distance from two perpendicular walls) are alternatives: keep
+    /// the one the cell's belief supports best instead of their hull. `false` = [TCS] hull.
+    pub disjoint_candidates_pick_best: bool,
+    /// Top region threshold. [TCS] CoGThreshold 0.8.
+    pub top_threshold: f32,
+    /// Boxes extend this many cells beyond the top region's sub-cell positions: ½ for the
+    /// cell itself, ½ for the sensor model's cell-size allowance. Default 1.
+    pub box_margin_cells: f32,
+    /// `localized` needs one hypothesis and `reliability · focus ≥ localized_quality`.
+    pub localized_quality: f64,
+    pub window: WindowConfig,
+}
+
+impl Default for GridConfig {
+    fn default() -> Self {
+        Self {
+            cell_size_m: 0.10,
+            border_m: 0.30,
+            max_cells: 4_000_000,
+            max_range_m: 8.0,
+            min_wall_length_m: 2.0,
+            bias: 0.01,
+            envelope: EnvelopeMode::Faithful,
+            normalisation: Normalisation::Additive,
+            motion: MotionModel::PerCell,
+            step_translation_m: 0.005,
+            step_rotation_rad: 0.25f64.to_radians(),
+            blur_per_m: 0.10,
+            blur_per_rad: 0.05,
+            blur_edge: 0.08,
+            heading_growth_per_rad: 0.15,
+            heading_growth_per_m: 2.0f64.to_radians(),
+            push_max_core_rad: 90f64.to_radians(),
+            obs_heading: ObsHeading::FromSegment {
+                core_extra_rad: 2f64.to_radians(),
+                support_extra_rad: 15f64.to_radians(),
+            },
+            along_tolerance_m: 0.5,
+            rho_width_scale: 1.0,
+            min_consistency: 0.7,
+            reset_after_rejected_scans: 5,
+            snap_offsets: true,
+            disjoint_candidates_pick_best: true,
+            top_threshold: 0.8,
+            box_margin_cells: 1.0,
+            localized_quality: 0.5,
+            window: WindowConfig::default(),
+        }
+    }
+}
+
+/// Why a grid could not be built.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum GridBuildError {
+    #[error("the grid would have {n_cells} cells, more than the configured maximum {max_cells}")]
+    TooManyCells { n_cells: usize, max_cells: usize },
+    #[error("the map has no wall")]
+    EmptyMap,
+    #[error("invalid parameter {name}: {reason}")]
+    InvalidParameter { name: &'static str, reason: String },
+}
+
+/// What one observation did.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum ObserveOutcome {
+    /// Applied; `consistency` = max h after the product (before normalisation).
+    Applied { consistency: f32, n_cells: u32 },
+    /// No cell of the window can explain it (or it is malformed): belief untouched.
+    NoCandidate,
+    /// Best match below `min_consistency`: skipped as clutter, belief untouched.
+    Rejected { consistency: f32 },
+}
+
+/// Counters (monotone over the grid's life).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct GridStats {
+    pub predict_steps: u64,
+    pub observations_applied: u64,
+    pub observations_rejected: u64,
+    pub observations_unmatched: u64,
+    pub resets_on_collapse: u64,
+    /// Resets to ignorance after `reset_after_rejected_scans` scans of rejected observations.
+    pub resets_on_rejection: u64,
+    pub full_passes: u64,
+    pub window_passes: u64,
+}
+
+/// Cells `[c0, c1) × [r0, r1)`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Rect {
+    pub c0: usize,
+    pub c1: usize,
+    pub r0: usize,
+    pub r1: usize,
+}
+
+impl Rect {
+    /// The smallest rectangle holding `acc` (if any) and cell `(c, r)`.
+    #[inline]
+    fn including(acc: Option<Rect>, c: usize, r: usize) -> Rect {
+        match acc {
+            None => Rect {
+                c0: c,
+                c1: c + 1,
+                r0: r,
+                r1: r + 1,
+            },
+            Some(a) => Rect {
+                c0: a.c0.min(c),
+                c1: a.c1.max(c + 1),
+                r0: a.r0.min(r),
+                r1: a.r1.max(r + 1),
+            },
+        }
+    }
+
+    #[inline]
+    fn contains(&self, c: usize, r: usize) -> bool {
+        c >= self.c0 && c < self.c1 && r >= self.r0 && r < self.r1
+    }
+    fn grow(&self, n: usize, within: &Rect) -> Rect {
+        Rect {
+            c0: self.c0.saturating_sub(n).max(within.c0),
+            c1: (self.c1 + n).min(within.c1),
+            r0: self.r0.saturating_sub(n).max(within.r0),
+            r1: (self.r1 + n).min(within.r1),
+        }
+    }
+    pub fn n_cells(&self) -> usize {
+        (self.c1 - self.c0) * (self.r1 - self.r0)
+    }
+}
+
+/// Structure-of-arrays cell storage.
+#[derive(Debug, Clone, Default)]
+struct Cells {
+    h: Vec<f32>,
+    c: Vec<f32>,
+    core: Vec<f32>,
+    sup: Vec<f32>,
+    b: Vec<f32>,
+    /// Sub-cell offset of the cell's belief from its centre, in cells, `[-0.5, 0.5]`.
+    ox: Vec<f32>,
+    oy: Vec<f32>,
+}
+
+impl Cells {
+    fn new(n: usize, t: HeadingTrap) -> Self {
+        Self {
+            h: vec![t.h; n],
+            c: vec![t.c; n],
+            core: vec![t.core; n],
+            sup: vec![t.support; n],
+            b: vec![t.b; n],
+            ox: vec![0.0; n],
+            oy: vec![0.0; n],
+        }
+    }
+    #[inline]
+    fn get(&self, i: usize) -> HeadingTrap {
+        HeadingTrap {
+            h: self.h[i],
+            c: self.c[i],
+            core: self.core[i],
+            support: self.sup[i],
+            b: self.b[i],
+        }
+    }
+    #[inline]
+    fn set(&mut self, i: usize, t: HeadingTrap) {
+        self.h[i] = t.h;
+        self.c[i] = t.c;
+        self.core[i] = t.core;
+        self.sup[i] = t.support;
+        self.b[i] = t.b;
+    }
+    #[inline]
+    fn set_flat(&mut self, i: usize, v: f32) {
+        self.set(i, HeadingTrap::flat(v));
+        self.ox[i] = 0.0;
+        self.oy[i] = 0.0;
+    }
+    /// Writes `t` (offsets 0) into the cells of `win` (row slices: vectorised fills).
+    fn fill_rect(&mut self, win: &Rect, width: usize, t: HeadingTrap) {
+        for r in win.r0..win.r1 {
+            let (a, b) = (r * width + win.c0, r * width + win.c1);
+            self.h[a..b].fill(t.h);
+            self.c[a..b].fill(t.c);
+            self.core[a..b].fill(t.core);
+            self.sup[a..b].fill(t.support);
+            self.b[a..b].fill(t.b);
+            self.ox[a..b].fill(0.0);
+            self.oy[a..b].fill(0.0);
+        }
+    }
+    /// Copies the cells `[a, b)` from `src`.
+    fn copy_range(&mut self, src: &Cells, a: usize, b: usize) {
+        self.h[a..b].copy_from_slice(&src.h[a..b]);
+        self.c[a..b].copy_from_slice(&src.c[a..b]);
+        self.core[a..b].copy_from_slice(&src.core[a..b]);
+        self.sup[a..b].copy_from_slice(&src.sup[a..b]);
+        self.b[a..b].copy_from_slice(&src.b[a..b]);
+        self.ox[a..b].copy_from_slice(&src.ox[a..b]);
+        self.oy[a..b].copy_from_slice(&src.oy[a..b]);
+    }
+    #[inline]
+    fn copy_from(&mut self, src: &Cells, i: usize, j: usize) {
+        self.h[i] = src.h[j];
+        self.c[i] = src.c[j];
+        self.core[i] = src.core[j];
+        self.sup[i] = src.sup[j];
+        self.b[i] = src.b[j];
+        self.ox[i] = src.ox[j];
+        self.oy[i] = src.oy[j];
+    }
+}
+
+/// One connected component being summarised.
+#[derive(Debug, Clone, Copy, Default)]
+struct Comp {
+    sw: f64,
+    sx: f64,
+    sy: f64,
+    sc: f64,
+    ss: f64,
+    peak: f32,
+    n: u32,
+    x0: f64,
+    x1: f64,
+    y0: f64,
+    y1: f64,
+    first: u32,
+}
+
+/// The possibility grid (see the module docs).
+#[derive(Debug, Clone)]
+pub struct PossibilityGrid {
+    cfg: GridConfig,
+    width: usize,
+    height: usize,
+    g: f64,
+    origin_x_m: f64,
+    origin_y_m: f64,
+    /// Cells whose centre lies inside the map's bounding box (the rest is border, at floor).
+    inner: Rect,
+    map_area_m2: f64,
+    front: Cells,
+    back: Cells,
+    // Observation scratch (the per-cell union S, then the product result).
+    s_h: Vec<f32>,
+    s_c: Vec<f32>,
+    s_core: Vec<f32>,
+    s_sup: Vec<f32>,
+    s_b: Vec<f32>,
+    /// Best candidate of the union: its μ, the normal direction β towards its wall and the
+    /// sub-cell offset along β (cells) that puts the cell's belief at the observed distance.
+    s_mu: Vec<f32>,
+    s_beta: Vec<f32>,
+    s_snap: Vec<f32>,
+    s_ox: Vec<f32>,
+    s_oy: Vec<f32>,
+    /// Per row: some cell above the floor (dilation skips floor rows).
+    row_active: Vec<bool>,
+    /// Per row: the value at which the front buffer's window part of that row is entirely
+    /// flat (offsets 0), or NaN. Lets an update skip rows that are already at the new floor.
+    row_floor: Vec<f32>,
+    stamp: Vec<u32>,
+    epoch: u32,
+    touched: Vec<u32>,
+    // Connected components.
+    comp_stamp: Vec<u32>,
+    comp_epoch: u32,
+    stack: Vec<u32>,
+    comps: Vec<Comp>,
+    walls: WallTable,
+    window: Rect,
+    active: Option<Rect>,
+    /// Logical value of every cell outside the window (they are stored at `bias`).
+    floor_h: f32,
+    pending: Displacement,
+    blur_acc_cells: f64,
+    heading_ref_rad: f64,
+    force_full: bool,
+    scans_since_full: u32,
+    full_this_scan: bool,
+    /// Minimum consistency `H − B` of the observations of the current scan.
+    scan_consistency: Option<f32>,
+    last_shift: f32,
+    last_scale: f32,
+    scan_attempted: u32,
+    scan_applied: u32,
+    scan_rejected: u32,
+    /// Consecutive scans whose observations were all rejected or unmatched.
+    scans_all_rejected: u32,
+    stats: GridStats,
+}
+
+impl PossibilityGrid {
+    /// Builds the grid for `map`: geometry, cell–wall table, total ignorance.
+    pub fn new(map: &Map, cfg: &GridConfig) -> Result<Self, GridBuildError> {
+        if map.walls.is_empty() {
+            return Err(GridBuildError::EmptyMap);
+        }
+        let bad = |name: &'static str, reason: &str| GridBuildError::InvalidParameter {
+            name,
+            reason: reason.into(),
+        };
+        if !(cfg.cell_size_m > 0.001 && cfg.cell_size_m.is_finite()) {
+            return Err(bad("cell_size_m", "must be a finite size above 1 mm"));
+        }
+        if !(cfg.border_m >= 0.0 && cfg.border_m.is_finite()) {
+            return Err(bad("border_m", "must be finite and non-negative"));
+        }
+        if !(cfg.max_range_m > 0.0 && cfg.max_range_m.is_finite()) {
+            return Err(bad("max_range_m", "must be positive"));
+        }
+        if !(cfg.bias > 0.0 && cfg.bias < 0.5) {
+            return Err(bad("bias", "must be in (0, 0.5)"));
+        }
+        if !(cfg.top_threshold > cfg.bias && cfg.top_threshold < 1.0) {
+            return Err(bad("top_threshold", "must be in (bias, 1)"));
+        }
+        if !(cfg.blur_edge >= 0.0 && cfg.blur_edge < 1.0) {
+            return Err(bad("blur_edge", "must be in [0, 1)"));
+        }
+        let g = cfg.cell_size_m;
+        let b = map.bounds();
+        let width = ((b.width_m() + 2.0 * cfg.border_m) / g).ceil() as usize + 1;
+        let height = ((b.height_m() + 2.0 * cfg.border_m) / g).ceil() as usize + 1;
+        let n = width.saturating_mul(height);
+        if n > cfg.max_cells {
+            return Err(GridBuildError::TooManyCells {
+                n_cells: n,
+                max_cells: cfg.max_cells,
+            });
+        }
+        if width >= (SIDE_BIT as usize) || height >= (SIDE_BIT as usize) {
+            return Err(bad(
+                "cell_size_m",
+                "the grid would be wider than 32767 cells",
+            ));
+        }
+        let origin_x_m = b.min_x_m - cfg.border_m;
+        let origin_y_m = b.min_y_m - cfg.border_m;
+        let first_in = |o: f64, m: f64| ((m - o) / g - 1e-9).ceil().max(0.0) as usize;
+        let c0 = first_in(origin_x_m, b.min_x_m);
+        let r0 = first_in(origin_y_m, b.min_y_m);
+        // The 1e-9 keeps a wall exactly on a cell centre inside despite rounding.
+        let c1 = (((b.max_x_m - origin_x_m) / g + 1e-9).floor() as usize + 1).min(width);
+        let r1 = (((b.max_y_m - origin_y_m) / g + 1e-9).floor() as usize + 1).min(height);
+        let inner = Rect { c0, c1, r0, r1 };
+        let layout = Layout {
+            width,
+            height,
+            cell_m: g,
+            origin_x_m,
+            origin_y_m,
+            inner: (c0, c1, r0, r1),
+        };
+        let walls = WallTable::build(
+            map,
+            &layout,
+            cfg.min_wall_length_m,
+            cfg.max_range_m,
+            0.5 * g,
+        );
+        let flat = HeadingTrap::flat(cfg.bias);
+        let mut grid = PossibilityGrid {
+            cfg: cfg.clone(),
+            width,
+            height,
+            g,
+            origin_x_m,
+            origin_y_m,
+            inner,
+            map_area_m2: (b.width_m() * b.height_m()).max(g * g),
+            front: Cells::new(n, flat),
+            back: Cells::new(n, flat),
+            s_h: vec![0.0; n],
+            s_c: vec![0.0; n],
+            s_core: vec![0.0; n],
+            s_sup: vec![0.0; n],
+            s_b: vec![0.0; n],
+            s_mu: vec![0.0; n],
+            s_beta: vec![0.0; n],
+            s_snap: vec![0.0; n],
+            s_ox: vec![0.0; n],
+            s_oy: vec![0.0; n],
+            row_active: vec![false; height],
+            row_floor: vec![f32::NAN; height],
+            stamp: vec![0; n],
+            epoch: 0,
+            touched: Vec::with_capacity(n),
+            comp_stamp: vec![0; n],
+            comp_epoch: 0,
+            stack: Vec::with_capacity(n),
+            comps: Vec::with_capacity(4096),
+            walls,
+            window: inner,
+            active: Some(inner),
+            floor_h: cfg.bias,
+            pending: Displacement::ZERO,
+            blur_acc_cells: 0.0,
+            heading_ref_rad: 0.0,
+            force_full: true,
+            scans_since_full: 0,
+            full_this_scan: true,
+            scan_consistency: None,
+            last_shift: 0.0,
+            last_scale: 1.0,
+            scan_attempted: 0,
+            scan_applied: 0,
+            scan_rejected: 0,
+            scans_all_rejected: 0,
+            stats: GridStats::default(),
+        };
+        grid.reset_ignorance();
+        Ok(grid)
+    }
+
+    // ----- accessors (contract: contracts.md §2) -----
+
+    pub fn width(&self) -> usize {
+        self.width
+    }
+    pub fn height(&self) -> usize {
+        self.height
+    }
+    pub fn cell_size_m(&self) -> f64 {
+        self.g
+    }
+    /// World x of the **centre** of cell (0, 0).
+    pub fn origin_x_m(&self) -> f64 {
+        self.origin_x_m
+    }
+    pub fn origin_y_m(&self) -> f64 {
+        self.origin_y_m
+    }
+    /// Heights `h`, index `row·width + col`, row along +y. Cells outside the active window are
+    /// stored at the bias; their logical value is [`PossibilityGrid::floor_height`].
+    pub fn heights(&self) -> &[f32] {
+        &self.front.h
+    }
+    /// Heading centres, radians in `[0, 2π)`.
+    pub fn centres_rad(&self) -> &[f32] {
+        &self.front.c
+    }
+    /// Full core widths, radians.
+    pub fn cores_rad(&self) -> &[f32] {
+        &self.front.core
+    }
+    /// Full support widths, radians.
+    pub fn supports_rad(&self) -> &[f32] {
+        &self.front.sup
+    }
+    pub fn biases(&self) -> &[f32] {
+        &self.front.b
+    }
+    /// The value of every cell outside the active window.
+    pub fn floor_height(&self) -> f32 {
+        self.floor_h
+    }
+    /// The cells processed by the current scan.
+    pub fn window(&self) -> Rect {
+        self.window
+    }
+    /// Cells whose centres lie inside the map's bounds.
+    pub fn inner(&self) -> Rect {
+        self.inner
+    }
+    pub fn config(&self) -> &GridConfig {
+        &self.cfg
+    }
+    pub fn stats(&self) -> GridStats {
+        self.stats
+    }
+    /// The precomputed cell–wall table.
+    pub fn wall_table(&self) -> &WallTable {
+        &self.walls
+    }
+    /// Odometry accumulated but not yet applied.
+    pub fn pending(&self) -> Displacement {
+        self.pending
+    }
+    /// The trapezoid of cell `(col, row)` (logical value: the floor outside the window).
+    pub fn cell(&self, col: usize, row: usize) -> HeadingTrap {
+        if self.window.contains(col, row) {
+            self.front.get(row * self.width + col)
+        } else {
+            HeadingTrap::flat(self.floor_h)
+        }
+    }
+    /// World centre of cell `(col, row)`.
+    pub fn cell_centre(&self, col: usize, row: usize) -> (f64, f64) {
+        (
+            self.origin_x_m + col as f64 * self.g,
+            self.origin_y_m + row as f64 * self.g,
+        )
+    }
+    /// The cell containing world point `(x, y)`, if it is on the grid.
+    pub fn cell_at(&self, x_m: f64, y_m: f64) -> Option<(usize, usize)> {
+        let c = ((x_m - self.origin_x_m) / self.g).round();
+        let r = ((y_m - self.origin_y_m) / self.g).round();
+        (c >= 0.0 && r >= 0.0 && (c as usize) < self.width && (r as usize) < self.height)
+            .then_some((c as usize, r as usize))
+    }
+
+    // ----- state changes -----
+
+    /// Total ignorance (G0 = 1 everywhere inside the map).
+    pub fn reset_ignorance(&mut self) {
+        self.row_floor.fill(f32::NAN);
+        let ign = HeadingTrap::ignorance(self.cfg.bias);
+        let inner = self.inner;
+        self.fill_all_outside(self.cfg.bias);
+        for r in inner.r0..inner.r1 {
+            for c in inner.c0..inner.c1 {
+                let i = r * self.width + c;
+                for cells in [&mut self.front, &mut self.back] {
+                    cells.set(i, ign);
+                    cells.ox[i] = 0.0;
+                    cells.oy[i] = 0.0;
+                }
+            }
+        }
+        self.window = inner;
+        self.active = Some(inner);
+        self.floor_h = self.cfg.bias;
+        self.pending = Displacement::ZERO;
+        self.blur_acc_cells = 0.0;
+        self.force_full = true;
+        self.scan_consistency = None;
+        self.last_shift = 0.0;
+        self.last_scale = 1.0;
+    }
+
+    /// Writes `v` (flat) into every cell of both buffers (construction and resets only).
+    fn fill_all_outside(&mut self, v: f32) {
+        for cells in [&mut self.front, &mut self.back] {
+            cells.h.fill(v);
+            cells.b.fill(v);
+            cells.c.fill(0.0);
+            cells.core.fill(TAU);
+            cells.sup.fill(TAU);
+            cells.ox.fill(0.0);
+            cells.oy.fill(0.0);
+        }
+    }
+
+    /// A known start [TCS `initialiseMap`]: `h = 1` in the box of half-size `half_xy_m`, falling
+    /// as `1 − distance` (metres) outside; heading core `2·half_heading_rad`, support core + 90°.
+    pub fn set_pose(
+        &mut self,
+        x_m: f64,
+        y_m: f64,
+        heading_rad: f64,
+        half_xy_m: f64,
+        half_heading_rad: f64,
+    ) {
+        self.row_floor.fill(f32::NAN);
+        let bias = self.cfg.bias;
+        self.fill_all_outside(bias);
+        let core = (2.0 * half_heading_rad).min(std::f64::consts::TAU) as f32;
+        let support = (core + std::f32::consts::FRAC_PI_2).min(TAU);
+        let c = trapezoid::wrap_positive(heading_rad as f32);
+        let inner = self.inner;
+        let mut act: Option<Rect> = None;
+        for r in inner.r0..inner.r1 {
+            for col in inner.c0..inner.c1 {
+                let (cx, cy) = self.cell_centre(col, r);
+                let dx = ((cx - x_m).abs() - half_xy_m).max(0.0);
+                let dy = ((cy - y_m).abs() - half_xy_m).max(0.0);
+                let h = (1.0 - dx.hypot(dy)) as f32;
+                let i = r * self.width + col;
+                let t = HeadingTrap {
+                    h: h.max(bias),
+                    c,
+                    core,
+                    support,
+                    b: bias,
+                }
+                .clamped(bias);
+                self.front.set(i, t);
+                self.back.set(i, t);
+                if t.h > bias {
+                    act = Some(Rect::including(act, col, r));
+                }
+            }
+        }
+        self.window = inner;
+        self.active = act.or(Some(inner));
+        self.floor_h = bias;
+        self.pending = Displacement::ZERO;
+        self.blur_acc_cells = 0.0;
+        self.heading_ref_rad = heading_rad;
+        self.force_full = true;
+        self.scan_consistency = None;
+    }
+
+    /// Starts a scan: chooses a full pass or the active window for this scan's operations.
+    pub fn begin_scan(&mut self) {
+        let w = &self.cfg.window;
+        let full = !w.enabled
+            || self.force_full
+            || self.active.is_none()
+            || (w.full_pass_every > 0 && self.scans_since_full + 1 >= w.full_pass_every);
+        self.full_this_scan = full;
+        self.force_full = false;
+        if full {
+            self.scans_since_full = 0;
+            self.stats.full_passes += 1;
+        } else {
+            self.scans_since_full += 1;
+            self.stats.window_passes += 1;
+        }
+        self.scan_consistency = None;
+        self.scan_attempted = 0;
+        self.scan_applied = 0;
+        self.scan_rejected = 0;
+        let target = if full {
+            self.inner
+        } else {
+            self.active.unwrap_or(self.inner).grow(1, &self.inner)
+        };
+        self.set_window(target);
+    }
+
+    /// Moves the window to `new`: cells entering it take the logical floor, cells leaving it
+    /// are stored at the bias (both buffers, so buffer swaps keep the outside consistent).
+    fn set_window(&mut self, new: Rect) {
+        let old = self.window;
+        if old == new {
+            return;
+        }
+        self.row_floor.fill(f32::NAN);
+        let (fl, bias, w) = (self.floor_h, self.cfg.bias, self.width);
+        for r in new.r0..new.r1 {
+            for c in new.c0..new.c1 {
+                if !old.contains(c, r) {
+                    self.front.set_flat(r * w + c, fl);
+                    self.back.set_flat(r * w + c, fl);
+                }
+            }
+        }
+        for r in old.r0..old.r1 {
+            for c in old.c0..old.c1 {
+                if !new.contains(c, r) {
+                    self.front.set_flat(r * w + c, bias);
+                    self.back.set_flat(r * w + c, bias);
+                }
+            }
+        }
+        self.window = new;
+    }
+
+    /// Accumulates `d` (robot frame at its start) and, when it is worth a step, applies it:
+    /// push-forward, rotation, heading growth, dilation. Returns whether a step ran.
+    pub fn predict(&mut self, d: &Displacement) -> bool {
+        if !d.is_finite() {
+            return false;
+        }
+        self.pending = self.pending.then(d);
+        let p = self.pending;
+        if p.translation_m() < self.cfg.step_translation_m
+            && p.dtheta_rad.abs() < self.cfg.step_rotation_rad
+        {
+            return false;
+        }
+        self.pending = Displacement::ZERO;
+        self.step(&p);
+        true
+    }
+
+    /// Applies any pending odometry now, however small.
+    pub fn flush_pending(&mut self) {
+        let p = self.pending;
+        if p.translation_m() > 0.0 || p.dtheta_rad != 0.0 {
+            self.pending = Displacement::ZERO;
+            self.step(&p);
+        }
+    }
+
+    fn step(&mut self, p: &Displacement) {
+        self.row_floor.fill(f32::NAN);
+        self.stats.predict_steps += 1;
+        let g = self.g;
+        let trans = p.translation_m();
+        let rot = p.dtheta_rad.abs();
+        self.blur_acc_cells += (self.cfg.blur_per_m * trans + self.cfg.blur_per_rad * rot) / g;
+        let n_full = self.blur_acc_cells.floor();
+        self.blur_acc_cells -= n_full;
+        let n_full = n_full as usize;
+        let grow_core =
+            (self.cfg.heading_growth_per_rad * rot + self.cfg.heading_growth_per_m * trans) as f32;
+        let grow_sup = 2.0 * grow_core;
+        // Window: where the belief can be after this step.
+        if !self.full_this_scan {
+            let reach = (trans / g).ceil() as usize + n_full + 2;
+            let base = self.active.unwrap_or(self.inner);
+            let target = base.grow(reach, &self.inner);
+            let union = Rect {
+                c0: target.c0.min(self.window.c0),
+                c1: target.c1.max(self.window.c1),
+                r0: target.r0.min(self.window.r0),
+                r1: target.r1.max(self.window.r1),
+            };
+            self.set_window(union);
+        }
+        let win = self.window;
+        let w = self.width;
+        let fl = self.floor_h;
+        self.back.fill_rect(&win, w, HeadingTrap::flat(fl));
+        let (dx, dy, dth) = (p.dx_m / g, p.dy_m / g, p.dtheta_rad as f32);
+        let global = self.cfg.motion == MotionModel::GlobalShift;
+        let (gs, gc) = self.heading_ref_rad.sin_cos();
+        let max_core = self.cfg.push_max_core_rad as f32;
+        for r in win.r0..win.r1 {
+            for c in win.c0..win.c1 {
+                let i = r * w + c;
+                let h = self.front.h[i];
+                if h <= fl + 1e-7 {
+                    continue;
+                }
+                let core = self.front.core[i];
+                let (tc, tr, ox, oy) = if !global && core > max_core {
+                    (
+                        c as f64,
+                        r as f64,
+                        self.front.ox[i] as f64,
+                        self.front.oy[i] as f64,
+                    )
+                } else {
+                    let (s, co) = if global {
+                        (gs, gc)
+                    } else {
+                        (self.front.c[i] as f64).sin_cos()
+                    };
+                    let px = c as f64 + self.front.ox[i] as f64 + co * dx - s * dy;
+                    let py = r as f64 + self.front.oy[i] as f64 + s * dx + co * dy;
+                    let (tc, tr) = (px.round(), py.round());
+                    (tc, tr, px - tc, py - tr)
+                };
+                if tc < win.c0 as f64
+                    || tr < win.r0 as f64
+                    || tc >= win.c1 as f64
+                    || tr >= win.r1 as f64
+                {
+                    continue; // moved off the map
+                }
+                let j = tr as usize * w + tc as usize;
+                if h > self.back.h[j] {
+                    let flat_src = core >= TAU;
+                    self.back.h[j] = h;
+                    self.back.b[j] = self.front.b[i];
+                    if flat_src {
+                        self.back.c[j] = 0.0;
+                        self.back.core[j] = TAU;
+                        self.back.sup[j] = TAU;
+                    } else {
+                        self.back.c[j] = trapezoid::wrap_positive(self.front.c[i] + dth);
+                        self.back.core[j] = (core + grow_core).min(TAU);
+                        self.back.sup[j] = (self.front.sup[i] + grow_sup).min(TAU);
+                        if self.back.core[j] > self.back.sup[j] {
+                            self.back.core[j] = self.back.sup[j];
+                        }
+                    }
+                    self.back.ox[j] = ox as f32;
+                    self.back.oy[j] = oy as f32;
+                }
+            }
+        }
+        std::mem::swap(&mut self.front, &mut self.back);
+        self.heading_ref_rad = wrap_angle(self.heading_ref_rad + p.dtheta_rad);
+        for _ in 0..n_full {
+            self.dilate(1.0);
+        }
+        if self.cfg.blur_edge > 0.0 {
+            self.dilate(self.cfg.blur_edge);
+        }
+    }
+
+    /// Separable max–product dilation of the window with SE weight `e` at one cell (e² at
+    /// the diagonals). Monotone: `h' ≥ h`.
+    fn dilate(&mut self, e: f32) {
+        let win = self.window;
+        let w = self.width;
+        let thr = self.floor_h + 1e-6;
+        for pass in 0..2 {
+            let (src, dst) = (&self.front, &mut self.back);
+            for r in win.r0..win.r1 {
+                let row = &src.h[r * w + win.c0..r * w + win.c1];
+                self.row_active[r] = row.iter().any(|&h| h > thr);
+            }
+            for r in win.r0..win.r1 {
+                let busy = if pass == 0 {
+                    self.row_active[r]
+                } else {
+                    self.row_active[r]
+                        || (r > win.r0 && self.row_active[r - 1])
+                        || (r + 1 < win.r1 && self.row_active[r + 1])
+                };
+                if !busy {
+                    // Floor in, floor out.
+                    dst.copy_range(src, r * w + win.c0, r * w + win.c1);
+                    continue;
+                }
+                for c in win.c0..win.c1 {
+                    let i = r * w + c;
+                    let mut best = i;
+                    let mut hb = src.h[i];
+                    let mut bb = src.b[i];
+                    let neighbours: [Option<usize>; 2] = if pass == 0 {
+                        [(c > win.c0).then(|| i - 1), (c + 1 < win.c1).then(|| i + 1)]
+                    } else {
+                        [(r > win.r0).then(|| i - w), (r + 1 < win.r1).then(|| i + w)]
+                    };
+                    for j in neighbours.into_iter().flatten() {
+                        let v = e * src.h[j];
+                        if v > hb {
+                            hb = v;
+                            best = j;
+                        }
+                        bb = bb.max(e * src.b[j]);
+                    }
+                    dst.copy_from(src, i, best);
+                    dst.h[i] = hb;
+                    dst.b[i] = bb.min(hb);
+                    if dst.h[i] - dst.b[i] <= 1e-6 {
+                        dst.b[i] = dst.h[i];
+                        dst.core[i] = TAU;
+                        dst.sup[i] = TAU;
+                        dst.c[i] = 0.0;
+                    }
+                }
+            }
+            std::mem::swap(&mut self.front, &mut self.back);
+        }
+    }
+
+    /// The sensor model for one wall segment (robot frame) followed by the update.
+    pub fn observe(&mut self, seg: &FuzzySegment) -> ObserveOutcome {
+        let cfg = &self.cfg;
+        let vals = [
+            seg.rho_m,
+            seg.phi_rad,
+            seg.rho_core_m,
+            seg.rho_support_m,
+            seg.phi_core_rad,
+            seg.phi_support_rad,
+        ];
+        if vals.iter().any(|v| !v.is_finite())
+            || seg.rho_m < 0.0
+            || !seg.start.x.is_finite()
+            || !seg.end.x.is_finite()
+        {
+            self.stats.observations_unmatched += 1;
+            return ObserveOutcome::NoCandidate;
+        }
+        let g = self.g;
+        let bias = cfg.bias;
+        let k = 0.5 * cfg.rho_width_scale;
+        let hc = (k * seg.rho_core_m.max(0.0) + 0.5 * g) as f32;
+        let hs = ((k * seg.rho_support_m.max(seg.rho_core_m).max(0.0)
+            + g * std::f64::consts::FRAC_1_SQRT_2) as f32)
+            .max(hc + 1e-3);
+        let (core_o, sup_o) = match cfg.obs_heading {
+            ObsHeading::FromSegment {
+                core_extra_rad,
+                support_extra_rad,
+            } => (
+                seg.phi_core_rad + core_extra_rad,
+                seg.phi_support_rad.max(seg.phi_core_rad) + support_extra_rad,
+            ),
+            ObsHeading::Fixed {
+                core_rad,
+                support_rad,
+            } => (core_rad, support_rad.max(core_rad)),
+        };
+        let (core_o, sup_o) = ((core_o as f32).min(TAU), (sup_o as f32).min(TAU));
+        let (sp, cp) = seg.phi_rad.sin_cos();
+        let s1 = -sp * seg.start.x + cp * seg.start.y;
+        let s2 = -sp * seg.end.x + cp * seg.end.y;
+        let (lo_p, hi_p) = (s1.min(s2) as f32, s1.max(s2) as f32);
+        let seg_len = hi_p - lo_p;
+        let tol = cfg.along_tolerance_m as f32;
+        let rho = seg.rho_m as f32;
+        let phi = seg.phi_rad;
+        let inv_g = (1.0 / g) as f32;
+        let floor_is_bias = self.floor_h <= bias + 1e-7;
+        let bias_floor = bias + 1e-7;
+        let mut skipped_floor = 0usize;
+        let snap_offsets = self.cfg.snap_offsets;
+
+        self.epoch = self.epoch.wrapping_add(1);
+        if self.epoch == 0 {
+            self.stamp.fill(0);
+            self.epoch = 1;
+        }
+        let epoch = self.epoch;
+        self.touched.clear();
+        let win = self.window;
+        let t = &self.walls;
+        let tx0 = win.c0 / TILE;
+        let tx1 = (win.c1 - 1) / TILE;
+        let ty0 = win.r0 / TILE;
+        let ty1 = (win.r1 - 1) / TILE;
+        for ty in ty0..=ty1 {
+            for tx in tx0..=tx1 {
+                let tile = ty * t.tiles_x + tx;
+                let inside = tx * TILE >= win.c0
+                    && (tx + 1) * TILE <= win.c1
+                    && ty * TILE >= win.r0
+                    && (ty + 1) * TILE <= win.r1;
+                for grp in &t.groups[t.tile_start[tile] as usize..t.tile_start[tile + 1] as usize] {
+                    let ow = &t.walls[grp.wall as usize];
+                    if seg_len > ow.length_m + tol {
+                        continue;
+                    }
+                    let ds = &t.dist_m[grp.start as usize..grp.end as usize];
+                    let lo = ds.partition_point(|&d| d < rho - hs);
+                    let hi = ds.partition_point(|&d| d <= rho + hs);
+                    if lo >= hi {
+                        continue;
+                    }
+                    // β = θ on the negative side (the wall lies along +n), θ + π on the positive.
+                    let c_neg = trapezoid::wrap_positive((ow.theta_rad - phi) as f32);
+                    let c_pos = trapezoid::wrap_positive(
+                        (ow.theta_rad + std::f64::consts::PI - phi) as f32,
+                    );
+                    let sig_neg = ow.u_dot_t;
+                    let beta_neg = ow.theta_rad as f32;
+                    let beta_pos = beta_neg + std::f32::consts::PI;
+                    for k in grp.start as usize + lo..grp.start as usize + hi {
+                        let col = t.col[k] as usize;
+                        let rs = t.row_side[k];
+                        let row = (rs & !SIDE_BIT) as usize;
+                        if !inside && !win.contains(col, row) {
+                            continue;
+                        }
+                        let delta = (t.dist_m[k] - rho).abs();
+                        let mu = if delta <= hc {
+                            1.0
+                        } else {
+                            1.0 - (1.0 - bias) * (delta - hc) / (hs - hc)
+                        };
+                        if mu <= bias {
+                            continue;
+                        }
+                        let pos = rs & SIDE_BIT != 0;
+                        let sig = if pos { -sig_neg } else { sig_neg };
+                        let (a, b) = if sig > 0.0 {
+                            (lo_p, hi_p)
+                        } else {
+                            (-hi_p, -lo_p)
+                        };
+                        let foot = t.foot_m[k];
+                        if foot + a < t.vis_min_m[k] - tol || foot + b > t.vis_max_m[k] + tol {
+                            continue;
+                        }
+                        let cand = HeadingTrap {
+                            h: mu,
+                            c: if pos { c_pos } else { c_neg },
+                            core: core_o,
+                            support: sup_o,
+                            b: bias,
+                        };
+                        let idx = row * self.width + col;
+                        // A floor cell stays at the floor whatever the candidate (bias · μ ≤
+                        // bias, then clamped): skip it while the floor is the bias itself.
+                        if floor_is_bias && self.front.h[idx] <= bias_floor {
+                            skipped_floor += 1;
+                            continue;
+                        }
+                        let beta = if pos { beta_pos } else { beta_neg };
+                        let snap = (t.dist_m[k] - rho) * inv_g;
+                        if self.stamp[idx] != epoch {
+                            self.stamp[idx] = epoch;
+                            self.touched.push(idx as u32);
+                            self.s_mu[idx] = mu;
+                            self.s_beta[idx] = beta;
+                            self.s_snap[idx] = snap;
+                            self.s_h[idx] = cand.h;
+                            self.s_c[idx] = cand.c;
+                            self.s_core[idx] = cand.core;
+                            self.s_sup[idx] = cand.support;
+                            self.s_b[idx] = cand.b;
+                        } else {
+                            let s = HeadingTrap {
+                                h: self.s_h[idx],
+                                c: self.s_c[idx],
+                                core: self.s_core[idx],
+                                support: self.s_sup[idx],
+                                b: self.s_b[idx],
+                            };
+                            // Candidates from different walls (typically perpendicular ones at
+                            // the same distance) whose heading supports do not overlap are
+                            // alternatives, not one fuzzy heading: their hull would be a wide
+                            // trapezoid centred between them (45° off for perpendicular
+                            // walls), and the product would drag the cell's heading there.
+                            // One trapezoid per cell cannot hold both, so keep the one the
+                            // cell's belief supports best (μ × prior possibility at its
+                            // centre); overlapping candidates are united as before.
+                            let apart = trapezoid::circ_dist(s.c, cand.c)
+                                > 0.5 * (s.support + cand.support);
+                            if apart && self.cfg.disjoint_candidates_pick_best {
+                                let prior = self.front.get(idx);
+                                let score_s = s.h * prior.membership(s.c);
+                                let score_c = cand.h * prior.membership(cand.c);
+                                if score_c > score_s {
+                                    self.s_mu[idx] = mu;
+                                    self.s_beta[idx] = beta;
+                                    self.s_snap[idx] = snap;
+                                    self.s_h[idx] = cand.h;
+                                    self.s_c[idx] = cand.c;
+                                    self.s_core[idx] = cand.core;
+                                    self.s_sup[idx] = cand.support;
+                                    self.s_b[idx] = cand.b;
+                                }
+                                continue;
+                            }
+                            if mu > self.s_mu[idx] {
+                                self.s_mu[idx] = mu;
+                                self.s_beta[idx] = beta;
+                                self.s_snap[idx] = snap;
+                            }
+                            let u = s.union(&cand, bias);
+                            self.s_h[idx] = u.h;
+                            self.s_c[idx] = u.c;
+                            self.s_core[idx] = u.core;
+                            self.s_sup[idx] = u.support;
+                            self.s_b[idx] = u.b;
+                        }
+                    }
+                }
+            }
+        }
+        self.scan_attempted += 1;
+        if self.touched.is_empty() && skipped_floor > 0 {
+            // Only cells at the floor could explain it: a total conflict (H = bias).
+            if bias < self.cfg.min_consistency {
+                self.stats.observations_rejected += 1;
+                self.scan_rejected += 1;
+                return ObserveOutcome::Rejected { consistency: bias };
+            }
+            self.stats.observations_applied += 1;
+            self.scan_applied += 1;
+            self.stats.resets_on_collapse += 1;
+            self.reset_ignorance();
+            return ObserveOutcome::Applied {
+                consistency: bias,
+                n_cells: 0,
+            };
+        }
+        if self.touched.is_empty() {
+            self.stats.observations_unmatched += 1;
+            return ObserveOutcome::NoCandidate;
+        }
+        // Pass 1: the product on the touched cells, into the scratch.
+        let mode = self.cfg.envelope;
+        let mut hmax = bias;
+        let mut bmax = bias;
+        for &idx in &self.touched {
+            let i = idx as usize;
+            let s = HeadingTrap {
+                h: self.s_h[i],
+                c: self.s_c[i],
+                core: self.s_core[i],
+                support: self.s_sup[i],
+                b: self.s_b[i],
+            };
+            let r = self.front.get(i).intersect(&s, mode, bias);
+            self.s_h[i] = r.h;
+            self.s_c[i] = r.c;
+            self.s_core[i] = r.core;
+            self.s_sup[i] = r.support;
+            self.s_b[i] = r.b;
+            hmax = hmax.max(r.h);
+            bmax = bmax.max(r.b);
+        }
+        if hmax < self.cfg.min_consistency {
+            self.stats.observations_rejected += 1;
+            self.scan_rejected += 1;
+            return ObserveOutcome::Rejected { consistency: hmax };
+        }
+        self.stats.observations_applied += 1;
+        self.scan_applied += 1;
+        let consistency = hmax - bmax;
+        self.scan_consistency = Some(
+            self.scan_consistency
+                .map_or(consistency, |c| c.min(consistency)),
+        );
+        if hmax <= bias + 1e-4 {
+            // Every cell at the floor: the belief collapsed.
+            self.stats.resets_on_collapse += 1;
+            self.reset_ignorance();
+            return ObserveOutcome::Applied {
+                consistency: hmax,
+                n_cells: 0,
+            };
+        }
+        // Pass 2: write the window, normalised.
+        let (shift, scale) = match self.cfg.normalisation {
+            Normalisation::Additive => (1.0 - hmax, 1.0),
+            Normalisation::Divide => (0.0, 1.0 / hmax),
+        };
+        self.last_shift = shift;
+        self.last_scale = scale;
+        let floor = (bias * scale + shift).min(1.0);
+        // The offsets of the touched cells, before the window is overwritten.
+        for &idx in &self.touched {
+            let i = idx as usize;
+            self.s_ox[i] = self.front.ox[i];
+            self.s_oy[i] = self.front.oy[i];
+        }
+        // Rows already flat at the new floor (the usual case once converged: H = 1, so the
+        // floor does not move) are skipped; the others are filled once.
+        let flat = HeadingTrap::flat(floor);
+        for r in win.r0..win.r1 {
+            if self.row_floor[r] != floor {
+                let row = Rect {
+                    r0: r,
+                    r1: r + 1,
+                    ..win
+                };
+                self.front.fill_rect(&row, self.width, flat);
+                self.row_floor[r] = floor;
+            }
+        }
+        for &idx in &self.touched {
+            let i = idx as usize;
+            let h = (self.s_h[i] * scale + shift).min(1.0);
+            let b = (self.s_b[i] * scale + shift).min(h);
+            let t = HeadingTrap {
+                h,
+                c: self.s_c[i],
+                core: self.s_core[i],
+                support: self.s_sup[i],
+                b,
+            };
+            self.front.set(i, t.clamped(bias));
+            self.row_floor[i / self.width] = f32::NAN;
+            let (ox, oy) = (self.s_ox[i], self.s_oy[i]);
+            if snap_offsets {
+                // Move the sub-cell position along the best wall's normal onto the observed
+                // distance (the observation measures exactly that component).
+                let (sb, cb) = self.s_beta[i].sin_cos();
+                let corr = self.s_snap[i] - (ox * cb + oy * sb);
+                self.front.ox[i] = (ox + corr * cb).clamp(-0.5, 0.5);
+                self.front.oy[i] = (oy + corr * sb).clamp(-0.5, 0.5);
+            } else {
+                self.front.ox[i] = ox;
+                self.front.oy[i] = oy;
+            }
+        }
+        self.floor_h = floor;
+        let n = self.touched.len() as u32;
+        ObserveOutcome::Applied {
+            consistency: hmax,
+            n_cells: n,
+        }
+    }
+
+    /// Centre of gravity, heading, box, reliability, focus and hypotheses (algorithm.md §2.6),
+    /// written into `out` without allocating (its hypothesis vector keeps its capacity). Also
+    /// records the active region for the next scan's window.
+    pub fn estimate(&mut self, out: &mut Estimate) {
+        // Only conflicts seen by a full pass count towards the reset: a segment that no wall
+        // can explain anywhere is clutter, and the window may simply miss the robot.
+        if self.full_this_scan && self.scan_rejected > 0 && self.scan_applied == 0 {
+            self.scans_all_rejected += 1;
+            let limit = self.cfg.reset_after_rejected_scans;
+            if limit > 0 && self.scans_all_rejected >= limit {
+                self.stats.resets_on_rejection += 1;
+                self.scans_all_rejected = 0;
+                self.reset_ignorance();
+            }
+        } else if self.scan_applied > 0 {
+            self.scans_all_rejected = 0;
+        }
+        let win = self.window;
+        let w = self.width;
+        let g = self.g;
+        let top = self.cfg.top_threshold;
+        let act_thr = self.floor_h + self.cfg.window.active_margin;
+        let mut hmax = self.floor_h;
+        let mut bmax = self.floor_h;
+        let mut act: Option<Rect> = None;
+        self.comp_epoch = self.comp_epoch.wrapping_add(1);
+        if self.comp_epoch == 0 {
+            self.comp_stamp.fill(0);
+            self.comp_epoch = 1;
+        }
+        let ce = self.comp_epoch;
+        self.comps.clear();
+        let (mut sw, mut sx, mut sy, mut sc, mut ss, mut swid, mut shd) =
+            (0f64, 0f64, 0f64, 0f64, 0f64, 0f64, 0f64);
+        let (mut bx0, mut bx1, mut by0, mut by1) = (
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+        );
+        for r in win.r0..win.r1 {
+            for c in win.c0..win.c1 {
+                let i = r * w + c;
+                let h = self.front.h[i];
+                let flat = self.front.core[i] >= TAU;
+                hmax = hmax.max(h);
+                bmax = bmax.max(self.front.b[i]);
+                if h > act_thr {
+                    act = Some(Rect::including(act, c, r));
+                }
+                if h > top {
+                    let hw = h as f64;
+                    let x = self.origin_x_m + (c as f64 + self.front.ox[i] as f64) * g;
+                    let y = self.origin_y_m + (r as f64 + self.front.oy[i] as f64) * g;
+                    sw += hw;
+                    sx += hw * x;
+                    sy += hw * y;
+                    swid += hw
+                        * (if flat {
+                            TAU
+                        } else {
+                            self.front.core[i] * 0.8 + self.front.sup[i] * 0.2
+                        }) as f64;
+                    if !flat {
+                        // Weighted by possibility and by heading precision: a cell whose
+                        // core is a hull of candidates 90° apart says little about heading.
+                        let wh = hw / (1.0 + self.front.core[i] as f64 / HEADING_PRECISION_RAD);
+                        let (s, co) = (self.front.c[i] as f64).sin_cos();
+                        sc += wh * co;
+                        ss += wh * s;
+                        shd += wh;
+                    }
+                    bx0 = bx0.min(x);
+                    bx1 = bx1.max(x);
+                    by0 = by0.min(y);
+                    by1 = by1.max(y);
+                    if self.comp_stamp[i] != ce {
+                        self.flood(c, r, ce);
+                    }
+                }
+            }
+        }
+        self.active = act;
+        let reliability_state = (hmax - bmax).max(0.0);
+        let reliability = self
+            .scan_consistency
+            .map_or(reliability_state, |sc| sc.min(reliability_state))
+            .max(0.0) as f64;
+        out.reliability = reliability;
+        out.hypotheses.clear();
+        if sw <= 0.0 {
+            // No top region (cannot happen after a normalisation; kept for safety).
+            out.localized = false;
+            out.focus = 0.0;
+            return;
+        }
+        let heading = if shd > 0.0 { ss.atan2(sc) } else { 0.0 };
+        out.pose.x_m = sx / sw;
+        out.pose.y_m = sy / sw;
+        out.pose.heading_rad = wrap_angle(heading);
+        out.heading_width_rad = swid / sw;
+        // Each particle stands for its cell (±g/2) and the band allows another g/2 for the
+        // discretisation (the sensor model's cell-size allowance): ±g around the particles.
+        let m = self.cfg.box_margin_cells as f64 * g;
+        out.box_min_x_m = bx0 - m;
+        out.box_min_y_m = by0 - m;
+        out.box_max_x_m = bx1 + m;
+        out.box_max_y_m = by1 + m;
+        let area = (out.box_max_x_m - out.box_min_x_m) * (out.box_max_y_m - out.box_min_y_m);
+        out.focus = (1.0 - area / self.map_area_m2).clamp(0.0, 1.0);
+        // Hypotheses: best peaks first (ties: larger, then first in scan order).
+        // Unstable sort: no allocation; `first` is unique, so the order is total anyway.
+        self.comps.sort_unstable_by(|a, b| {
+            b.peak
+                .total_cmp(&a.peak)
+                .then(b.n.cmp(&a.n))
+                .then(a.first.cmp(&b.first))
+        });
+        for k in self.comps.iter().take(MAX_HYPOTHESES) {
+            let peak = match self.cfg.normalisation {
+                Normalisation::Additive => k.peak - self.last_shift,
+                Normalisation::Divide => k.peak / self.last_scale,
+            };
+            out.hypotheses.push(Hypothesis {
+                x_m: k.sx / k.sw,
+                y_m: k.sy / k.sw,
+                heading_rad: if k.sc == 0.0 && k.ss == 0.0 {
+                    0.0
+                } else {
+                    wrap_angle(k.ss.atan2(k.sc))
+                },
+                box_min_x_m: k.x0 - m,
+                box_min_y_m: k.y0 - m,
+                box_max_x_m: k.x1 + m,
+                box_max_y_m: k.y1 + m,
+                peak: peak as f64,
+                n_cells: k.n,
+            });
+        }
+        out.localized =
+            self.comps.len() == 1 && reliability * out.focus >= self.cfg.localized_quality;
+        // The next scan's window: a full pass when the belief is in conflict or nothing in the
+        // window explained this scan's walls (the robot may be elsewhere).
+        if reliability < self.cfg.window.full_pass_below_reliability
+            || (self.scan_attempted > 0 && self.scan_applied == 0)
+        {
+            self.force_full = true;
+        }
+    }
+
+    /// 8-connected flood fill of the top region from `(c, r)` within the window.
+    fn flood(&mut self, c: usize, r: usize, ce: u32) {
+        let win = self.window;
+        let w = self.width;
+        let g = self.g;
+        let top = self.cfg.top_threshold;
+        let start = r * w + c;
+        self.stack.clear();
+        self.stack.push(start as u32);
+        self.comp_stamp[start] = ce;
+        let mut k = Comp {
+            x0: f64::INFINITY,
+            x1: f64::NEG_INFINITY,
+            y0: f64::INFINITY,
+            y1: f64::NEG_INFINITY,
+            first: start as u32,
+            ..Default::default()
+        };
+        while let Some(i) = self.stack.pop() {
+            let i = i as usize;
+            let (cc, rr) = (i % w, i / w);
+            let h = self.front.h[i];
+            let hw = h as f64;
+            k.sw += hw;
+            let px = self.origin_x_m + (cc as f64 + self.front.ox[i] as f64) * g;
+            let py = self.origin_y_m + (rr as f64 + self.front.oy[i] as f64) * g;
+            k.sx += hw * px;
+            k.sy += hw * py;
+            k.x0 = k.x0.min(px);
+            k.x1 = k.x1.max(px);
+            k.y0 = k.y0.min(py);
+            k.y1 = k.y1.max(py);
+            if self.front.core[i] < TAU {
+                let wh = hw / (1.0 + self.front.core[i] as f64 / HEADING_PRECISION_RAD);
+                let (s, co) = (self.front.c[i] as f64).sin_cos();
+                k.sc += wh * co;
+                k.ss += wh * s;
+            }
+            k.peak = k.peak.max(h);
+            k.n += 1;
+
+            let rlo = if rr > win.r0 { rr - 1 } else { rr };
+            let rhi = if rr + 1 < win.r1 { rr + 1 } else { rr };
+            let clo = if cc > win.c0 { cc - 1 } else { cc };
+            let chi = if cc + 1 < win.c1 { cc + 1 } else { cc };
+            for nr in rlo..=rhi {
+                for nc in clo..=chi {
+                    let j = nr * w + nc;
+                    if self.comp_stamp[j] != ce && self.front.h[j] > top {
+                        self.comp_stamp[j] = ce;
+                        self.stack.push(j as u32);
+                    }
+                }
+            }
+        }
+        if self.comps.len() < self.comps.capacity() {
+            self.comps.push(k);
+        } else if let Some(worst) = self
+            .comps
+            .iter_mut()
+            .min_by(|a, b| a.peak.total_cmp(&b.peak))
+        {
+            // Bounded memory: keep the best peaks.
+            if k.peak > worst.peak {
+                *worst = k;
+            }
+        }
+    }
+
+    /// The number of hypotheses found by the last estimate (before truncation).
+    pub fn n_components(&self) -> usize {
+        self.comps.len()
+    }
+}
+
+#[cfg(test)]
+mod tests;

@@ -1,0 +1,570 @@
+//! Unit and property tests of the grid (algorithm.md §5). Scenario tests with the simulated
+//! laser live in `core/tests/localization*.rs`.
+
+use super::*;
+use crate::geometry::Point2;
+use crate::map::Wall;
+use proptest::prelude::*;
+use std::f64::consts::{FRAC_PI_2, PI};
+
+fn room(w: f64, h: f64) -> Map {
+    Map::new(
+        "room",
+        vec![
+            Wall::new(0.0, 0.0, w, 0.0),
+            Wall::new(w, 0.0, w, h),
+            Wall::new(w, h, 0.0, h),
+            Wall::new(0.0, h, 0.0, 0.0),
+        ],
+    )
+}
+
+fn grid(map: &Map) -> PossibilityGrid {
+    PossibilityGrid::new(map, &GridConfig::default()).unwrap()
+}
+
+fn est(g: &mut PossibilityGrid) -> Estimate {
+    let mut e = Estimate {
+        hypotheses: Vec::with_capacity(MAX_HYPOTHESES),
+        ..Default::default()
+    };
+    g.estimate(&mut e);
+    e
+}
+
+/// Everything at the floor except the given cells.
+fn paint(g: &mut PossibilityGrid, cells: &[((f64, f64), HeadingTrap)]) {
+    let inner = g.inner;
+    let bias = g.cfg.bias;
+    for r in inner.r0..inner.r1 {
+        for c in inner.c0..inner.c1 {
+            let i = r * g.width + c;
+            g.front.set_flat(i, bias);
+            g.back.set_flat(i, bias);
+        }
+    }
+    for &((x, y), t) in cells {
+        let (c, r) = g.cell_at(x, y).unwrap();
+        g.front.set(r * g.width + c, t);
+    }
+    g.window = inner;
+    g.active = Some(inner);
+    g.floor_h = bias;
+    g.force_full = true;
+    g.row_floor.fill(f32::NAN);
+}
+
+fn seg(rho: f64, phi: f64, half_len: f64) -> FuzzySegment {
+    let n = Point2::new(rho * phi.cos(), rho * phi.sin());
+    let t = crate::geometry::Vector2::new(-phi.sin(), phi.cos());
+    FuzzySegment {
+        rho_m: rho,
+        phi_rad: phi,
+        rho_core_m: 0.02,
+        rho_support_m: 0.05,
+        phi_core_rad: 0.01,
+        phi_support_rad: 0.03,
+        start: n - t * half_len,
+        end: n + t * half_len,
+        n_points: 100,
+        n_observations: 3,
+        scans_since_seen: 0,
+    }
+}
+
+#[test]
+fn too_many_cells_is_refused_with_the_numbers() {
+    let cfg = GridConfig {
+        max_cells: 1000,
+        ..Default::default()
+    };
+    let e = PossibilityGrid::new(&room(10.0, 10.0), &cfg).unwrap_err();
+    match e {
+        GridBuildError::TooManyCells { n_cells, max_cells } => {
+            assert_eq!(max_cells, 1000);
+            assert!(n_cells > 10_000, "{n_cells}");
+        }
+        other => panic!("{other:?}"),
+    }
+    assert!(e_string(&room(10.0, 10.0), cfg).contains("more than the configured maximum 1000"));
+    let bad = GridConfig {
+        cell_size_m: f64::NAN,
+        ..Default::default()
+    };
+    assert!(matches!(
+        PossibilityGrid::new(&room(4.0, 3.0), &bad),
+        Err(GridBuildError::InvalidParameter {
+            name: "cell_size_m",
+            ..
+        })
+    ));
+    assert_eq!(
+        PossibilityGrid::new(&Map::default(), &GridConfig::default()).unwrap_err(),
+        GridBuildError::EmptyMap
+    );
+}
+
+fn e_string(m: &Map, cfg: GridConfig) -> String {
+    PossibilityGrid::new(m, &cfg).unwrap_err().to_string()
+}
+
+#[test]
+fn geometry_and_ignorance() {
+    let m = room(4.0, 3.0);
+    let mut g = grid(&m);
+    // 4 m + 2·0.3 m border at 0.1 m: 47 cells (centres from −0.3 to 4.3).
+    assert_eq!(g.width(), 47);
+    assert_eq!(g.height(), 37);
+    assert!((g.origin_x_m() + 0.3).abs() < 1e-12 && (g.cell_size_m() - 0.1).abs() < 1e-12);
+    let (cx, cy) = g.cell_centre(3, 3);
+    assert!(cx.abs() < 1e-9 && cy.abs() < 1e-9);
+    // G0 = 1 inside the map, floor on the border.
+    assert_eq!(g.heights()[3 * 47 + 3], 1.0);
+    assert_eq!(g.heights()[0], 0.01);
+    assert_eq!(g.heights().len(), 47 * 37);
+    let e = est(&mut g);
+    assert!(e.focus < 0.01, "ignorance has no focus");
+    println!("{:?}", e.pose);
+    assert!(!e.localized);
+    assert!((e.pose.x_m - 2.0).abs() < 0.01 && (e.pose.y_m - 1.5).abs() < 0.01);
+}
+
+#[test]
+fn a_bright_cell_moves_by_plus_delta_in_world_coordinates() {
+    for motion in [MotionModel::PerCell, MotionModel::GlobalShift] {
+        let m = room(10.0, 8.0);
+        let cfg = GridConfig {
+            motion,
+            blur_edge: 0.0,
+            blur_per_m: 0.0,
+            blur_per_rad: 0.0,
+            ..Default::default()
+        };
+        let mut g = PossibilityGrid::new(&m, &cfg).unwrap();
+        let heading = 30f64.to_radians();
+        g.set_pose(3.0, 2.0, heading, 0.01, 0.05);
+        paint(
+            &mut g,
+            &[(
+                (3.0, 2.0),
+                HeadingTrap {
+                    h: 1.0,
+                    c: heading as f32,
+                    core: 0.1,
+                    support: 0.5,
+                    b: 0.01,
+                },
+            )],
+        );
+        g.heading_ref_rad = heading;
+        // 1.3 m forward and 0.2 m to the left in the robot frame, in several pieces.
+        let d = Displacement {
+            dx_m: 0.13,
+            dy_m: 0.02,
+            dtheta_rad: 0.0,
+        };
+        for _ in 0..10 {
+            g.begin_scan();
+            g.predict(&d);
+            est(&mut g);
+        }
+        let e = est(&mut g);
+        let (s, c) = heading.sin_cos();
+        let (ex, ey) = (3.0 + c * 1.3 - s * 0.2, 2.0 + s * 1.3 + c * 0.2);
+        assert_eq!(e.hypotheses.len(), 1, "{motion:?}");
+        assert!(
+            (e.pose.x_m - ex).abs() < 1e-4 && (e.pose.y_m - ey).abs() < 1e-4,
+            "{motion:?} {:?} vs ({ex}, {ey})",
+            e.pose
+        );
+        // The cell holding it is the one nearest to the moved position.
+        let (col, row) = g.cell_at(ex, ey).unwrap();
+        assert_eq!(g.cell(col, row).h, 1.0);
+        assert!((e.pose.heading_rad - heading).abs() < 1e-5);
+    }
+}
+
+#[test]
+fn rotation_turns_every_heading_and_widens_it() {
+    let m = room(6.0, 4.0);
+    let mut g = grid(&m);
+    g.set_pose(3.0, 2.0, 0.0, 0.3, 0.05);
+    let before = g.cell(30 + 3, 20 + 3);
+    g.begin_scan();
+    g.predict(&Displacement {
+        dx_m: 0.0,
+        dy_m: 0.0,
+        dtheta_rad: 0.5,
+    });
+    let after = g.cell(33, 23);
+    assert!((after.c - 0.5).abs() < 1e-6);
+    assert!(after.core > before.core && after.support > before.support);
+    assert!((after.core - before.core - (0.15 * 0.5) as f32).abs() < 1e-5);
+}
+
+#[test]
+fn small_motions_accumulate_and_are_never_dropped() {
+    let m = room(6.0, 4.0);
+    let cfg = GridConfig {
+        step_translation_m: 0.05,
+        blur_edge: 0.0,
+        ..Default::default()
+    };
+    let mut g = PossibilityGrid::new(&m, &cfg).unwrap();
+    g.set_pose(2.0, 2.0, 0.0, 0.01, 0.05);
+    paint(
+        &mut g,
+        &[(
+            (2.0, 2.0),
+            HeadingTrap {
+                h: 1.0,
+                c: 0.0,
+                core: 0.1,
+                support: 0.5,
+                b: 0.01,
+            },
+        )],
+    );
+    let tiny = Displacement {
+        dx_m: 0.004,
+        dy_m: 0.0,
+        dtheta_rad: 0.0,
+    };
+    let mut steps = 0;
+    for _ in 0..250 {
+        g.begin_scan();
+        if g.predict(&tiny) {
+            steps += 1;
+        }
+    }
+    g.flush_pending();
+    let e = est(&mut g);
+    assert!((15..=20).contains(&steps), "{steps} steps of ≥ 5 cm");
+    assert!(
+        (e.pose.x_m - 3.0).abs() < 1e-3,
+        "250 × 4 mm = 1 m: {}",
+        e.pose.x_m
+    );
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 24, ..ProptestConfig::default() })]
+    #[test]
+    fn dilation_is_monotone(dth in -0.5f64..0.5, blur in 0.0f64..0.5, edge in 0.0f32..0.99) {
+        let m = room(5.0, 4.0);
+        let cfg = GridConfig { blur_per_rad: blur, blur_edge: edge, ..Default::default() };
+        let mut g = PossibilityGrid::new(&m, &cfg).unwrap();
+        g.set_pose(2.5, 2.0, 1.0, 0.2, 0.1);
+        paint(&mut g, &[
+            ((2.5, 2.0), HeadingTrap { h: 1.0, c: 1.0, core: 0.2, support: 1.0, b: 0.01 }),
+            ((1.0, 1.0), HeadingTrap { h: 0.6, c: 2.0, core: 0.3, support: 1.5, b: 0.2 }),
+            ((1.1, 1.0), HeadingTrap { h: 0.4, c: 2.0, core: 0.3, support: 1.5, b: 0.1 }),
+        ]);
+        let before = g.heights().to_vec();
+        g.begin_scan();
+        // Pure rotation: nothing moves, so the dilation alone decides.
+        g.predict(&Displacement { dx_m: 0.0, dy_m: 0.0, dtheta_rad: dth });
+        g.flush_pending();
+        for (i, (&a, &b)) in before.iter().zip(g.heights()).enumerate() {
+            prop_assert!(b >= a, "cell {} fell from {} to {}", i, a, b);
+        }
+        for (&h, &b) in g.heights().iter().zip(g.biases()) {
+            prop_assert!(b <= h && b >= 0.01 && h <= 1.0);
+        }
+    }
+}
+
+#[test]
+fn two_symmetric_blobs_give_two_hypotheses_and_low_focus() {
+    let m = room(10.0, 4.0);
+    let mut g = grid(&m);
+    let t = HeadingTrap {
+        h: 1.0,
+        c: 0.5,
+        core: 0.2,
+        support: 1.0,
+        b: 0.01,
+    };
+    let mut cells = Vec::new();
+    for dx in [-0.1, 0.0, 0.1] {
+        for dy in [-0.1, 0.0, 0.1] {
+            cells.push(((2.0 + dx, 1.0 + dy), t));
+            cells.push(((8.0 + dx, 3.0 + dy), t));
+        }
+    }
+    paint(&mut g, &cells);
+    let e = est(&mut g);
+    assert_eq!(e.hypotheses.len(), 2);
+    for h in &e.hypotheses {
+        assert_eq!(h.n_cells, 9);
+        let near_a = (h.x_m - 2.0).abs() < 1e-6 && (h.y_m - 1.0).abs() < 1e-6;
+        let near_b = (h.x_m - 8.0).abs() < 1e-6 && (h.y_m - 3.0).abs() < 1e-6;
+        assert!(near_a || near_b, "{h:?}");
+    }
+    // The CoG lies between them, where nothing is: that is why the hypotheses exist.
+    assert!((e.pose.x_m - 5.0).abs() < 1e-6 && (e.pose.y_m - 2.0).abs() < 1e-6);
+    assert!(!e.localized);
+    let two = e.focus;
+    // One blob alone: high focus, localized.
+    paint(
+        &mut g,
+        &cells
+            .iter()
+            .copied()
+            .filter(|c| c.0 .0 < 5.0)
+            .collect::<Vec<_>>(),
+    );
+    let one = est(&mut g);
+    assert_eq!(one.hypotheses.len(), 1);
+    assert!(
+        two < 0.7 && one.focus > 0.99,
+        "focus two {two}, one {}",
+        one.focus
+    );
+    assert!(one.localized);
+}
+
+#[test]
+fn observation_makes_a_band_at_the_segment_distance_on_both_sides_of_walls() {
+    // Two rooms sharing a wall at x = 4: the shared wall is seen from both sides.
+    let mut m = room(8.0, 4.0);
+    m.walls.push(Wall::new(4.0, 0.0, 4.0, 4.0));
+    let mut g = grid(&m);
+    g.begin_scan();
+    // A wall straight ahead (φ = 0) at 1.5 m, 1 m long.
+    let out = g.observe(&seg(1.5, 0.0, 0.5));
+    assert!(matches!(out, ObserveOutcome::Applied { .. }), "{out:?}");
+    let e = est(&mut g);
+    // Cells 1.5 m from x = 4 on the left (heading 0) and on the right (heading π), and from
+    // the outer walls x = 8 (heading 0) and x = 0 (heading π).
+    for (x, heading) in [(2.5, 0.0), (5.5, PI), (6.5, 0.0), (1.5, PI)] {
+        let (c, r) = g.cell_at(x, 2.0).unwrap();
+        let t = g.cell(c, r);
+        assert_eq!(t.h, 1.0, "x = {x}");
+        assert!(
+            crate::geometry::angle_diff(t.c as f64, heading).abs() < 0.02,
+            "x = {x}: {}",
+            t.c
+        );
+    }
+    // Far from every band: the floor.
+    let (c, r) = g.cell_at(2.0, 2.0).unwrap();
+    assert!(g.cell(c, r).h < 0.02);
+    // A wall 1.5 m away along y exists too (y = 0 and y = 4 from y = 1.5 / 2.5), with the
+    // heading turned by ±90°.
+    let (c, r) = g.cell_at(3.0, 1.5).unwrap();
+    let t = g.cell(c, r);
+    assert_eq!(t.h, 1.0);
+    assert!(crate::geometry::angle_diff(t.c as f64, -FRAC_PI_2).abs() < 0.02);
+    // A single segment is ambiguous: the bands cover the whole building.
+    assert!(!e.localized && e.focus < 0.5, "{} {}", e.localized, e.focus);
+    // The band follows the segment's trapezoid: full at the core, floor beyond the support.
+    let (c, r) = g.cell_at(2.3, 2.0).unwrap();
+    assert!(g.cell(c, r).h < 0.02, "0.2 m off the band");
+}
+
+#[test]
+fn a_segment_longer_than_the_visible_wall_matches_nothing_there() {
+    let mut m = room(8.0, 4.0);
+    m.walls.push(Wall::new(4.0, 0.0, 4.0, 4.0));
+    let mut g = grid(&m);
+    g.begin_scan();
+    // 6 m long, 1.5 m ahead: only the 8 m walls (y = 0, y = 4) can hold it.
+    g.observe(&seg(1.5, 0.0, 3.0));
+    let (c, r) = g.cell_at(2.5, 2.0).unwrap();
+    assert!(
+        g.cell(c, r).h < 0.02,
+        "the 4 m shared wall cannot explain a 6 m segment"
+    );
+    let (c, r) = g.cell_at(4.0, 2.5).unwrap();
+    assert_eq!(g.cell(c, r).h, 1.0, "1.5 m below y = 4, facing it");
+}
+
+#[test]
+fn malformed_segments_leave_the_belief_untouched() {
+    let m = room(6.0, 4.0);
+    let mut g = grid(&m);
+    g.set_pose(3.0, 2.0, 0.3, 0.3, 0.1);
+    let before = (
+        g.heights().to_vec(),
+        g.centres_rad().to_vec(),
+        g.cores_rad().to_vec(),
+    );
+    g.begin_scan();
+    let mut s = seg(1.0, 0.0, 0.5);
+    s.rho_m = f64::NAN;
+    assert_eq!(g.observe(&s), ObserveOutcome::NoCandidate);
+    let mut s = seg(1.0, 0.0, 0.5);
+    s.end.x = f64::INFINITY;
+    assert_eq!(g.observe(&s), ObserveOutcome::NoCandidate);
+    // Nothing at 20 m in a 6 m room.
+    assert_eq!(g.observe(&seg(20.0, 0.0, 0.5)), ObserveOutcome::NoCandidate);
+    assert_eq!(
+        before,
+        (
+            g.heights().to_vec(),
+            g.centres_rad().to_vec(),
+            g.cores_rad().to_vec()
+        )
+    );
+    assert!(!g.predict(&Displacement {
+        dx_m: f64::NAN,
+        dy_m: 0.0,
+        dtheta_rad: 0.0
+    }));
+    assert_eq!(before.0, g.heights().to_vec());
+}
+
+#[test]
+fn update_normalises_and_keeps_the_invariants() {
+    let m = room(6.0, 4.0);
+    let mut g = grid(&m);
+    for (rho, phi) in [(2.0, 0.0), (1.5, FRAC_PI_2), (2.5, -FRAC_PI_2)] {
+        g.begin_scan();
+        g.observe(&seg(rho, phi, 0.4));
+        est(&mut g);
+        let hmax = g.heights().iter().copied().fold(0.0f32, f32::max);
+        assert_eq!(hmax, 1.0, "normalised");
+        for i in 0..g.heights().len() {
+            let (h, b) = (g.heights()[i], g.biases()[i]);
+            assert!(h.is_normal() && b.is_normal(), "no subnormals");
+            assert!((0.01..=1.0).contains(&b) && b <= h && h <= 1.0);
+            assert!(g.cores_rad()[i] <= g.supports_rad()[i] + 1e-6);
+            assert!((0.0..TAU).contains(&g.centres_rad()[i]));
+        }
+    }
+    // Walls 2 m ahead, 1.5 m left, 2.5 m right in a 6 × 4 room: (4, 2.5) facing +x, or the
+    // point-symmetric (2, 1.5) facing −x.
+    let e = est(&mut g);
+    assert_eq!(e.hypotheses.len(), 2, "{:?}", e.hypotheses);
+    let mut xs: Vec<f64> = e.hypotheses.iter().map(|h| h.x_m).collect();
+    xs.sort_by(f64::total_cmp);
+    assert!(
+        (xs[0] - 2.0).abs() < 0.06 && (xs[1] - 4.0).abs() < 0.06,
+        "{xs:?}"
+    );
+    assert!(!e.localized);
+}
+
+#[test]
+fn divide_normalisation_scales() {
+    let m = room(6.0, 4.0);
+    let cfg = GridConfig {
+        normalisation: Normalisation::Divide,
+        ..Default::default()
+    };
+    let mut g = PossibilityGrid::new(&m, &cfg).unwrap();
+    g.begin_scan();
+    g.observe(&seg(2.0, 0.0, 0.4));
+    let hmax = g.heights().iter().copied().fold(0.0f32, f32::max);
+    assert_eq!(hmax, 1.0);
+}
+
+#[test]
+fn a_collapsed_belief_is_reset_to_ignorance() {
+    let m = room(6.0, 4.0);
+    let cfg = GridConfig {
+        min_consistency: 0.0,
+        ..Default::default()
+    };
+    let mut g = PossibilityGrid::new(&m, &cfg).unwrap();
+    // Certain at (4, 2) facing +x, nothing anywhere else.
+    paint(
+        &mut g,
+        &[(
+            (4.0, 2.0),
+            HeadingTrap {
+                h: 1.0,
+                c: 0.0,
+                core: 0.1,
+                support: 0.4,
+                b: 0.01,
+            },
+        )],
+    );
+    g.begin_scan();
+    // A wall 2 m ahead: at (4, 2) facing +x the wall is 2 m ahead, so choose 0.7 m: only cells
+    // elsewhere (all at the floor) can explain it.
+    g.observe(&seg(0.7, 0.0, 0.4));
+    assert_eq!(g.stats().resets_on_collapse, 1);
+    assert!(
+        g.heights()[g.inner.r0 * g.width + g.inner.c0] == 1.0,
+        "back to G0 = 1"
+    );
+}
+
+#[test]
+fn reliability_is_height_minus_bias() {
+    let m = room(6.0, 4.0);
+    let cfg = GridConfig {
+        min_consistency: 0.0,
+        ..Default::default()
+    };
+    let mut g = PossibilityGrid::new(&m, &cfg).unwrap();
+    let t = HeadingTrap {
+        h: 1.0,
+        c: 0.0,
+        core: 0.1,
+        support: 0.4,
+        b: 0.01,
+    };
+    paint(&mut g, &[((3.0, 2.0), t)]);
+    g.floor_h = 0.01;
+    assert!((est(&mut g).reliability - 0.99).abs() < 1e-6);
+    // A conflicting observation raises the bias: reliability falls.
+    g.begin_scan();
+    // x = 0 is 3 m behind (3, 2) facing +x; observed at 2.922 m, on the band's ramp (μ ≈ ½).
+    let out = g.observe(&seg(2.922, PI, 0.4));
+    let ObserveOutcome::Applied { consistency, .. } = out else {
+        panic!("{out:?}")
+    };
+    assert!((0.3..0.7).contains(&consistency), "{consistency}");
+    let e = est(&mut g);
+    assert!(
+        (e.reliability - (consistency as f64 - 0.01)).abs() < 1e-3,
+        "{} {consistency}",
+        e.reliability
+    );
+}
+
+#[test]
+fn disjoint_candidates_keep_the_one_the_belief_supports() {
+    // The cell (1.55, 1.55) is 1.55 m from the walls x = 0 and y = 0. A segment 1.55 m behind
+    // the robot (φ = π) is the wall x = 0 at heading 0, or the wall y = 0 at heading +90°:
+    // two candidates 90° apart in one cell. The belief there says heading 0, but vaguely (as
+    // after a turn in place with skid-steer odometry): core 60°, support 120°.
+    let m = room(6.0, 4.0);
+    let prior = HeadingTrap {
+        h: 1.0,
+        c: 0.0,
+        core: 60f32.to_radians(),
+        support: 120f32.to_radians(),
+        b: 0.01,
+    };
+    let heading_after = |pick_best: bool| {
+        let cfg = GridConfig {
+            disjoint_candidates_pick_best: pick_best,
+            ..Default::default()
+        };
+        let mut g = PossibilityGrid::new(&m, &cfg).unwrap();
+        paint(&mut g, &[((1.55, 1.55), prior)]);
+        let out = g.observe(&seg(1.55, PI, 0.4));
+        assert!(matches!(out, ObserveOutcome::Applied { .. }), "{out:?}");
+        let (c, r) = g.cell_at(1.55, 1.55).unwrap();
+        let t = g.front.get(r * g.width + c);
+        (
+            trapezoid::unwrap_near(t.c, 0.0).to_degrees(),
+            t.core.to_degrees(),
+        )
+    };
+    let (c_best, core_best) = heading_after(true);
+    assert!(c_best.abs() < 3.0, "centre {c_best:.1}°");
+    assert!(core_best < 12.0, "core {core_best:.1}°");
+    // The [TCS] hull unites both: the product keeps the prior's core from 0° to 30°, the
+    // centre pulled ~15° towards the other wall's heading.
+    let (c_hull, core_hull) = heading_after(false);
+    assert!(
+        c_hull > 10.0 && core_hull > 25.0,
+        "{c_hull:.1}° / {core_hull:.1}°"
+    );
+}

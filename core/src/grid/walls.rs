@@ -1,0 +1,464 @@
+//! Precomputed cell–wall geometry (algorithm.md §2.2): for every observable map wall and every
+//! cell within laser range that can see it, the distance to the wall's line, the side (which
+//! fixes the normal direction β from the cell towards the wall), and the **visible extent**
+//! along the wall (occlusion by all other walls, computed exactly, and the range limit).
+//!
+//! Records are grouped by (tile of 32×32 cells, wall) and sorted by distance inside a group,
+//! so that an observation at distance ρ finds its band by binary search and a window of the
+//! grid visits only the tiles it overlaps: the cost of an observation is the number of cells
+//! in its candidate bands, never cells × walls.
+
+use crate::geometry::{NormalLine, Point2};
+use crate::map::{Map, Wall};
+
+/// Side length of a tile, cells.
+pub const TILE: usize = 32;
+
+/// Bit of `row_side` telling that the cell is on the positive side of the wall's line.
+pub const SIDE_BIT: u16 = 0x8000;
+
+/// One map wall that observations may be matched against.
+#[derive(Debug, Clone, Copy)]
+pub struct ObsWall {
+    /// Index in `Map::walls`.
+    pub map_index: u32,
+    /// Normal form of the wall line, `x cos θ + y sin θ = ρ`.
+    pub theta_rad: f64,
+    pub rho_m: f64,
+    /// Along-wall direction `u = (b − a)/L` dotted with the line direction `(−sin θ, cos θ)`.
+    pub u_dot_t: f32,
+    pub length_m: f32,
+}
+
+/// A (tile, wall) group of records `[start, end)`.
+#[derive(Debug, Clone, Copy)]
+pub struct Group {
+    pub wall: u32,
+    pub start: u32,
+    pub end: u32,
+}
+
+/// Structure-of-arrays cell–wall records.
+#[derive(Debug, Default, Clone)]
+pub struct WallTable {
+    pub walls: Vec<ObsWall>,
+    /// Groups of tile `t` are `groups[tile_start[t] .. tile_start[t + 1]]`.
+    pub tile_start: Vec<u32>,
+    pub groups: Vec<Group>,
+    pub tiles_x: usize,
+    pub tiles_y: usize,
+    pub col: Vec<u16>,
+    /// Row of the cell, with [`SIDE_BIT`] set when the cell is on the positive side.
+    pub row_side: Vec<u16>,
+    /// Distance from the cell centre to the wall's line, metres (sorted within a group).
+    pub dist_m: Vec<f32>,
+    /// Along-wall coordinate (from the wall's first endpoint) of the cell's foot point.
+    pub foot_m: Vec<f32>,
+    /// Visible extent along the wall, `[vis_min_m, vis_max_m]`.
+    pub vis_min_m: Vec<f32>,
+    pub vis_max_m: Vec<f32>,
+}
+
+/// Grid geometry needed to build the table.
+#[derive(Debug, Clone, Copy)]
+pub struct Layout {
+    pub width: usize,
+    pub height: usize,
+    pub cell_m: f64,
+    pub origin_x_m: f64,
+    pub origin_y_m: f64,
+    /// Cells that may hold belief: `[col0, col1) × [row0, row1)`.
+    pub inner: (usize, usize, usize, usize),
+}
+
+#[inline]
+fn cross(ax: f64, ay: f64, bx: f64, by: f64) -> f64 {
+    ax * by - ay * bx
+}
+
+/// Interval of `t ∈ [lo, hi]` where `a + b·t > 0` (strict), as `(lo', hi')` with `lo' ≥ hi'`
+/// meaning empty.
+#[inline]
+fn positive_part(a: f64, b: f64, lo: f64, hi: f64) -> (f64, f64) {
+    if b.abs() < 1e-12 {
+        if a > 1e-12 {
+            (lo, hi)
+        } else {
+            (hi, lo)
+        }
+    } else {
+        let t0 = -a / b;
+        if b > 0.0 {
+            (lo.max(t0), hi)
+        } else {
+            (lo, hi.min(t0))
+        }
+    }
+}
+
+/// Part of wall `j` (as `A + t·u`, `t ∈ [lo, hi]`) hidden from `p` by wall `k`, if any.
+fn occluded(
+    p: Point2<f64>,
+    a: Point2<f64>,
+    u: (f64, f64),
+    lo: f64,
+    hi: f64,
+    k: &Wall,
+) -> Option<(f64, f64)> {
+    let (e1x, e1y) = (k.a.x - p.x, k.a.y - p.y);
+    let (e2x, e2y) = (k.b.x - p.x, k.b.y - p.y);
+    let s0 = cross(e1x, e1y, e2x, e2y);
+    if s0.abs() < 1e-12 {
+        return None; // seen edge-on
+    }
+    let sg = s0.signum();
+    let (apx, apy) = (a.x - p.x, a.y - p.y);
+    // Inside the wedge p→k.a … p→k.b.
+    let (mut l, mut h) = positive_part(
+        sg * cross(e1x, e1y, apx, apy),
+        sg * cross(e1x, e1y, u.0, u.1),
+        lo,
+        hi,
+    );
+    let (l2, h2) = positive_part(
+        sg * cross(apx, apy, e2x, e2y),
+        sg * cross(u.0, u.1, e2x, e2y),
+        lo,
+        hi,
+    );
+    l = l.max(l2);
+    h = h.min(h2);
+    // Beyond k's line (on the other side from p).
+    let line = NormalLine::through(k.a, k.b);
+    let side_p = line.signed_distance(p);
+    if side_p.abs() < 1e-9 {
+        return None;
+    }
+    let n = line.normal();
+    let base = n.x * a.x + n.y * a.y - line.rho_m;
+    let slope = n.x * u.0 + n.y * u.1;
+    let (l3, h3) = positive_part(-side_p.signum() * base, -side_p.signum() * slope, lo, hi);
+    l = l.max(l3);
+    h = h.min(h3);
+    (h - l > 1e-9).then_some((l, h))
+}
+
+/// Hull of `[lo, hi]` minus the union of `occ` (which is sorted in place).
+fn visible_hull(lo: f64, hi: f64, occ: &mut [(f64, f64)]) -> Option<(f64, f64)> {
+    occ.sort_by(|x, y| x.0.total_cmp(&y.0));
+    // First visible point from the left.
+    let mut first = lo;
+    for &(l, h) in occ.iter() {
+        if l <= first + 1e-9 {
+            first = first.max(h);
+        } else {
+            break;
+        }
+    }
+    if first >= hi - 1e-9 {
+        return None;
+    }
+    // Last visible point from the right.
+    occ.sort_by(|x, y| y.1.total_cmp(&x.1));
+    let mut last = hi;
+    for &(l, h) in occ.iter() {
+        if h >= last - 1e-9 {
+            last = last.min(l);
+        } else {
+            break;
+        }
+    }
+    (last > first).then_some((first, last))
+}
+
+impl WallTable {
+    /// Builds the table. `min_wall_m`: shorter walls are never matched (they still occlude).
+    /// `max_range_m`: laser range; `min_visible_m`: shortest visible piece that counts.
+    pub fn build(
+        map: &Map,
+        layout: &Layout,
+        min_wall_m: f64,
+        max_range_m: f64,
+        min_visible_m: f64,
+    ) -> WallTable {
+        let g = layout.cell_m;
+        let mut t = WallTable {
+            tiles_x: layout.width.div_ceil(TILE),
+            tiles_y: layout.height.div_ceil(TILE),
+            ..Default::default()
+        };
+        for (i, w) in map.walls.iter().enumerate() {
+            if w.length_m() < min_wall_m {
+                continue;
+            }
+            let line = w.line();
+            let u = (w.b - w.a) / w.length_m();
+            let tdir = line.direction();
+            t.walls.push(ObsWall {
+                map_index: i as u32,
+                theta_rad: line.phi_rad,
+                rho_m: line.rho_m,
+                u_dot_t: (u.dot(&tdir)).signum() as f32,
+                length_m: w.length_m() as f32,
+            });
+        }
+        // Occluders worth testing per observable wall: those near the wall's range box.
+        let bbox = |w: &Wall| {
+            (
+                w.a.x.min(w.b.x),
+                w.a.y.min(w.b.y),
+                w.a.x.max(w.b.x),
+                w.a.y.max(w.b.y),
+            )
+        };
+        let occluders: Vec<Vec<usize>> = t
+            .walls
+            .iter()
+            .map(|ow| {
+                let (x0, y0, x1, y1) = bbox(&map.walls[ow.map_index as usize]);
+                let r = max_range_m;
+                (0..map.walls.len())
+                    .filter(|&k| {
+                        let (a0, b0, a1, b1) = bbox(&map.walls[k]);
+                        k != ow.map_index as usize
+                            && a1 >= x0 - r
+                            && a0 <= x1 + r
+                            && b1 >= y0 - r
+                            && b0 <= y1 + r
+                    })
+                    .collect()
+            })
+            .collect();
+        let (c0, c1, r0, r1) = layout.inner;
+        let mut occ: Vec<(f64, f64)> = Vec::new();
+        let mut tmp: Vec<(f32, u16, u16, f32, f32, f32)> = Vec::new();
+        t.tile_start.push(0);
+        for ty in 0..t.tiles_y {
+            for tx in 0..t.tiles_x {
+                let (tc0, tc1) = ((tx * TILE).max(c0), ((tx + 1) * TILE).min(c1));
+                let (tr0, tr1) = ((ty * TILE).max(r0), ((ty + 1) * TILE).min(r1));
+                // Tile centre box for a quick range cull.
+                let bx0 = layout.origin_x_m + tc0 as f64 * g;
+                let bx1 = layout.origin_x_m + tc1 as f64 * g;
+                let by0 = layout.origin_y_m + tr0 as f64 * g;
+                let by1 = layout.origin_y_m + tr1 as f64 * g;
+                for (wi, ow) in t.walls.iter().enumerate() {
+                    if tc0 >= tc1 || tr0 >= tr1 {
+                        break;
+                    }
+                    let w = &map.walls[ow.map_index as usize];
+                    let (x0, y0, x1, y1) = bbox(w);
+                    let r = max_range_m + g;
+                    if x1 < bx0 - r || x0 > bx1 + r || y1 < by0 - r || y0 > by1 + r {
+                        continue;
+                    }
+                    let len = w.length_m();
+                    let u = ((w.b.x - w.a.x) / len, (w.b.y - w.a.y) / len);
+                    let (st, ct) = ow.theta_rad.sin_cos();
+                    tmp.clear();
+                    for row in tr0..tr1 {
+                        let y = layout.origin_y_m + row as f64 * g;
+                        for col in tc0..tc1 {
+                            let x = layout.origin_x_m + col as f64 * g;
+                            let s = x * ct + y * st - ow.rho_m;
+                            let d = s.abs();
+                            if d < 1e-6 || d > max_range_m {
+                                continue;
+                            }
+                            let foot = (x - w.a.x) * u.0 + (y - w.a.y) * u.1;
+                            let half = (max_range_m * max_range_m - d * d).sqrt();
+                            let lo = (foot - half).max(0.0);
+                            let hi = (foot + half).min(len);
+                            if hi - lo < min_visible_m {
+                                continue;
+                            }
+                            let p = Point2::new(x, y);
+                            occ.clear();
+                            for &k in &occluders[wi] {
+                                if let Some(iv) = occluded(p, w.a, u, lo, hi, &map.walls[k]) {
+                                    occ.push(iv);
+                                }
+                            }
+                            let Some((vmin, vmax)) = visible_hull(lo, hi, &mut occ) else {
+                                continue;
+                            };
+                            if vmax - vmin < min_visible_m {
+                                continue;
+                            }
+                            let side = if s > 0.0 { SIDE_BIT } else { 0 };
+                            tmp.push((
+                                d as f32,
+                                col as u16,
+                                row as u16 | side,
+                                foot as f32,
+                                vmin as f32,
+                                vmax as f32,
+                            ));
+                        }
+                    }
+                    if tmp.is_empty() {
+                        continue;
+                    }
+                    tmp.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.2.cmp(&b.2)).then(a.1.cmp(&b.1)));
+                    let start = t.dist_m.len() as u32;
+                    for &(d, col, rs, foot, vmin, vmax) in &tmp {
+                        t.dist_m.push(d);
+                        t.col.push(col);
+                        t.row_side.push(rs);
+                        t.foot_m.push(foot);
+                        t.vis_min_m.push(vmin);
+                        t.vis_max_m.push(vmax);
+                    }
+                    t.groups.push(Group {
+                        wall: wi as u32,
+                        start,
+                        end: t.dist_m.len() as u32,
+                    });
+                }
+                t.tile_start.push(t.groups.len() as u32);
+            }
+        }
+        t
+    }
+
+    /// Number of cell–wall records.
+    pub fn len(&self) -> usize {
+        self.dist_m.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.dist_m.is_empty()
+    }
+
+    /// Bytes held by the records (for the README's memory figures).
+    pub fn bytes(&self) -> usize {
+        self.len() * (2 + 2 + 4 * 4) + self.groups.len() * std::mem::size_of::<Group>()
+    }
+
+    /// The visibility record of `(col, row)` for observable wall `wi`, if the cell sees it:
+    /// `(distance, positive side, foot, vis_min, vis_max)`. Linear in the group size: tests only.
+    pub fn lookup(&self, col: usize, row: usize, wi: usize) -> Option<(f32, bool, f32, f32, f32)> {
+        let tile = (row / TILE) * self.tiles_x + col / TILE;
+        let gs = &self.groups[self.tile_start[tile] as usize..self.tile_start[tile + 1] as usize];
+        let g = gs.iter().find(|g| g.wall as usize == wi)?;
+        (g.start as usize..g.end as usize)
+            .find(|&i| {
+                self.col[i] as usize == col && (self.row_side[i] & !SIDE_BIT) as usize == row
+            })
+            .map(|i| {
+                (
+                    self.dist_m[i],
+                    self.row_side[i] & SIDE_BIT != 0,
+                    self.foot_m[i],
+                    self.vis_min_m[i],
+                    self.vis_max_m[i],
+                )
+            })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn layout_for(map: &Map, g: f64) -> Layout {
+        let b = map.bounds();
+        let w = ((b.width_m()) / g).ceil() as usize + 1;
+        let h = ((b.height_m()) / g).ceil() as usize + 1;
+        Layout {
+            width: w,
+            height: h,
+            cell_m: g,
+            origin_x_m: b.min_x_m,
+            origin_y_m: b.min_y_m,
+            inner: (0, w, 0, h),
+        }
+    }
+
+    #[test]
+    fn occlusion_interval_is_exact() {
+        // Wall j along y = 4 from x = 0 to 10; an occluder along y = 2 from x = 4 to 6.
+        // Seen from (5, 0) the occluder hides x ∈ [3, 7] of wall j.
+        let k = Wall::new(4.0, 2.0, 6.0, 2.0);
+        let iv = occluded(
+            Point2::new(5.0, 0.0),
+            Point2::new(0.0, 4.0),
+            (1.0, 0.0),
+            0.0,
+            10.0,
+            &k,
+        )
+        .unwrap();
+        assert!(
+            (iv.0 - 3.0).abs() < 1e-9 && (iv.1 - 7.0).abs() < 1e-9,
+            "{iv:?}"
+        );
+        // From above the wall (beyond it) nothing is hidden.
+        assert!(occluded(
+            Point2::new(5.0, 5.0),
+            Point2::new(0.0, 4.0),
+            (1.0, 0.0),
+            0.0,
+            10.0,
+            &k
+        )
+        .is_none());
+        let mut occ = vec![iv];
+        assert_eq!(visible_hull(0.0, 10.0, &mut occ), Some((0.0, 10.0)));
+        let mut occ = vec![(0.0, 3.0), (2.0, 4.0), (8.0, 10.0)];
+        assert_eq!(visible_hull(0.0, 10.0, &mut occ), Some((4.0, 8.0)));
+    }
+
+    #[test]
+    fn two_rooms_see_only_their_walls() {
+        // Two 4 × 3 rooms side by side sharing the wall x = 4, with no door.
+        let map = Map::new(
+            "two",
+            vec![
+                Wall::new(0.0, 0.0, 8.0, 0.0),
+                Wall::new(8.0, 0.0, 8.0, 3.0),
+                Wall::new(8.0, 3.0, 0.0, 3.0),
+                Wall::new(0.0, 3.0, 0.0, 0.0),
+                Wall::new(4.0, 0.0, 4.0, 3.0),
+            ],
+        );
+        let lay = layout_for(&map, 0.1);
+        let t = WallTable::build(&map, &lay, 2.0, 8.0, 0.05);
+        // Cell (2.0, 1.5): wall 1 (x = 8) is hidden by the shared wall; wall 3 (x = 0) is seen.
+        let (col, row) = (20, 15);
+        assert!(t.lookup(col, row, 1).is_none());
+        let (d, _, _, vmin, vmax) = t.lookup(col, row, 3).unwrap();
+        assert!((d - 2.0).abs() < 1e-5 && vmin.abs() < 1e-5 && (vmax - 3.0).abs() < 1e-5);
+        // The shared wall is seen from both sides with opposite sides.
+        let (d1, s1, ..) = t.lookup(20, 15, 4).unwrap();
+        let (d2, s2, ..) = t.lookup(60, 15, 4).unwrap();
+        assert!((d1 - 2.0).abs() < 1e-5 && (d2 - 2.0).abs() < 1e-5 && s1 != s2);
+        // The bottom wall, seen from the left room, is visible only over x ∈ [0, 4].
+        let (_, _, foot, vmin, vmax) = t.lookup(20, 15, 0).unwrap();
+        assert!(
+            (foot - 2.0).abs() < 1e-5 && vmin.abs() < 1e-5 && (vmax - 4.0).abs() < 1e-4,
+            "{vmin} {vmax}"
+        );
+        // Groups are sorted by distance.
+        for g in &t.groups {
+            let d = &t.dist_m[g.start as usize..g.end as usize];
+            assert!(d.windows(2).all(|w| w[0] <= w[1]));
+        }
+    }
+
+    #[test]
+    fn range_limit_bounds_the_extent() {
+        let map = Map::new(
+            "line",
+            vec![
+                Wall::new(0.0, 0.0, 30.0, 0.0),
+                Wall::new(0.0, 5.0, 30.0, 5.0),
+            ],
+        );
+        let lay = layout_for(&map, 0.1);
+        let t = WallTable::build(&map, &lay, 2.0, 5.0, 0.05);
+        // From (10, 3) the range circle of 5 m cuts y = 0 at x = 10 ± 4.
+        let (d, _, _, vmin, vmax) = t.lookup(100, 30, 0).unwrap();
+        assert!((d - 3.0).abs() < 1e-5 && (vmin - 6.0).abs() < 1e-4 && (vmax - 14.0).abs() < 1e-4);
+    }
+}

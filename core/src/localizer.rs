@@ -1,0 +1,356 @@
+//! The `Localizer` facade: one owner of the perception state and the grid, one call per input.
+//! (Owner: core-localization issue #3. The public signatures below are the contract that the
+//! daemon, the bench and the offline evaluation are written against: keep them.)
+
+use crate::geometry::Pose2;
+use crate::grid::{GridBuildError, GridConfig, GridStats, ObserveOutcome, PossibilityGrid};
+use crate::lps::{LocalPerceptualState, LpsConfig};
+use crate::map::Map;
+use crate::odometry::Displacement;
+use crate::scan::{LaserMount, Scan};
+use crate::segment::{ExtractorConfig, FuzzySegment, SegmentExtractor};
+
+/// Most hypotheses reported in an [`Estimate`].
+pub const MAX_HYPOTHESES: usize = 8;
+
+/// Everything the localizer needs besides the map. Algorithm parameters have documented
+/// defaults; the laser mounting pose is a deployment fact and must be given.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LocalizerConfig {
+    pub laser_mount: LaserMount,
+    /// Scan → fuzzy segments (breakpoints, IEPF, orthogonal fit, uncertainty).
+    pub extractor: ExtractorConfig,
+    /// The local perceptual state (odometry, matching, fusion, cleaning, wall filter).
+    pub lps: LpsConfig,
+    /// The possibility grid (predict, observe, update, estimate).
+    pub grid: GridConfig,
+    /// A single odometry message moving more than this is rejected as absurd (metres,
+    /// radians). Defaults 2 m and 60° [TCS motion gating].
+    pub max_odometry_jump_m: f64,
+    pub max_odometry_jump_rad: f64,
+    /// Wall segments not re-observed for more than this many scans are kept in the LPS but
+    /// not fed to the grid (they carry the odometry error since they were last seen).
+    /// Default 0: only segments seen in the current scan.
+    pub max_scans_since_seen: u32,
+}
+
+impl LocalizerConfig {
+    /// The documented defaults of every stage, for a laser mounted at `laser_mount`.
+    pub fn new(laser_mount: LaserMount) -> Self {
+        Self {
+            laser_mount,
+            extractor: ExtractorConfig::default(),
+            lps: LpsConfig::default(),
+            grid: GridConfig::default(),
+            max_odometry_jump_m: 2.0,
+            max_odometry_jump_rad: std::f64::consts::FRAC_PI_3,
+            max_scans_since_seen: 0,
+        }
+    }
+}
+
+/// One mode of the belief: a connected component of the top region.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Hypothesis {
+    pub x_m: f64,
+    pub y_m: f64,
+    pub heading_rad: f64,
+    pub box_min_x_m: f64,
+    pub box_min_y_m: f64,
+    pub box_max_x_m: f64,
+    pub box_max_y_m: f64,
+    /// Highest cell possibility in the component (before normalisation).
+    pub peak: f64,
+    pub n_cells: u32,
+}
+
+/// The localizer's output after each cycle.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Estimate {
+    /// Centre of gravity of the top region and its circular-mean heading (world frame).
+    pub pose: Pose2,
+    /// α-cut width of the heading at the estimate, radians.
+    pub heading_width_rad: f64,
+    /// Bounding box of the top region.
+    pub box_min_x_m: f64,
+    pub box_min_y_m: f64,
+    pub box_max_x_m: f64,
+    pub box_max_y_m: f64,
+    /// `max h − max b` before normalisation (algorithm.md §2.6).
+    pub reliability: f64,
+    /// `1 − box area / map area`.
+    pub focus: f64,
+    /// One mode and high reliability.
+    pub localized: bool,
+    /// Modes sorted by peak, best first, at most [`MAX_HYPOTHESES`].
+    pub hypotheses: Vec<Hypothesis>,
+}
+
+/// What one [`Localizer::handle_scan`] did (cheap to copy; the estimate is read by reference).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct ScanSummary {
+    pub n_segments_extracted: u32,
+    pub n_segments_lps: u32,
+    pub n_segments_observed: u32,
+    /// True when there was no usable segment and the belief was only predicted.
+    pub only_predicted: bool,
+    /// Observations skipped as clutter (best match below `min_consistency`) or unmatched.
+    pub n_segments_rejected: u32,
+}
+
+/// Counters over the localizer's life.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct LocalizerStats {
+    pub scans: u64,
+    pub scans_only_predicted: u64,
+    pub odometry_accepted: u64,
+    /// Absurd odometry messages (NaN, jumps): rejected, the belief untouched.
+    pub odometry_rejected: u64,
+    /// Scans whose accumulated odometry the LPS refused (it was cleared).
+    pub lps_resets: u64,
+    pub grid: GridStats,
+}
+
+/// Why a localizer could not be built (e.g. the map's grid exceeds the configured cell cap).
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum LocalizerBuildError {
+    #[error("the grid would have {n_cells} cells, more than the configured maximum {max_cells}")]
+    TooManyCells { n_cells: usize, max_cells: usize },
+    #[error("the map has no wall")]
+    EmptyMap,
+    #[error("invalid parameter {name}: {reason}")]
+    InvalidParameter { name: &'static str, reason: String },
+}
+
+impl From<GridBuildError> for LocalizerBuildError {
+    fn from(e: GridBuildError) -> Self {
+        match e {
+            GridBuildError::TooManyCells { n_cells, max_cells } => {
+                Self::TooManyCells { n_cells, max_cells }
+            }
+            GridBuildError::EmptyMap => Self::EmptyMap,
+            GridBuildError::InvalidParameter { name, reason } => {
+                Self::InvalidParameter { name, reason }
+            }
+        }
+    }
+}
+
+/// Why an odometry displacement was rejected (the belief is left untouched).
+#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
+pub enum OdometryRejected {
+    #[error("odometry is not finite")]
+    NotFinite,
+    #[error("odometry jump too large: {translation_m:.3} m, {rotation_rad:.3} rad")]
+    TooLarge {
+        translation_m: f64,
+        rotation_rad: f64,
+    },
+}
+
+/// Why a pose could not be set.
+#[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
+pub enum SetPoseError {
+    #[error("pose ({x_m:.2}, {y_m:.2}) is outside the map")]
+    OutsideMap { x_m: f64, y_m: f64 },
+    #[error("pose or uncertainty is not finite or not positive")]
+    Invalid,
+}
+
+/// The localizer: one owner of the perception state and the grid, one call per input.
+/// Deterministic (same inputs, same outputs, bit for bit) and allocation-free per scan once
+/// built (all buffers are sized at construction).
+#[derive(Debug)]
+pub struct Localizer {
+    map: Map,
+    config: LocalizerConfig,
+    estimate: Estimate,
+    extractor: SegmentExtractor,
+    lps: LocalPerceptualState,
+    grid: PossibilityGrid,
+    segments: Vec<FuzzySegment>,
+    observe_buf: Vec<FuzzySegment>,
+    /// Odometry accumulated since the last scan (robot frame at the last scan).
+    since_scan: Displacement,
+    stats: LocalizerStats,
+}
+
+impl Localizer {
+    pub fn new(map: Map, config: LocalizerConfig) -> Result<Localizer, LocalizerBuildError> {
+        if map.walls.is_empty() {
+            return Err(LocalizerBuildError::EmptyMap);
+        }
+        config
+            .extractor
+            .validate()
+            .map_err(|e| LocalizerBuildError::InvalidParameter {
+                name: e.name,
+                reason: e.reason,
+            })?;
+        if !(config.max_odometry_jump_m > 0.0 && config.max_odometry_jump_rad > 0.0) {
+            return Err(LocalizerBuildError::InvalidParameter {
+                name: "max_odometry_jump_m/rad",
+                reason: "must be positive".into(),
+            });
+        }
+        let grid = PossibilityGrid::new(&map, &config.grid)?;
+        let mut estimate = Estimate {
+            hypotheses: Vec::with_capacity(MAX_HYPOTHESES),
+            ..Default::default()
+        };
+        let mut grid = grid;
+        grid.estimate(&mut estimate);
+        Ok(Localizer {
+            extractor: SegmentExtractor::new(config.extractor),
+            lps: LocalPerceptualState::new(config.lps),
+            segments: Vec::with_capacity(256),
+            observe_buf: Vec::with_capacity(256),
+            map,
+            config,
+            estimate,
+            grid,
+            since_scan: Displacement::ZERO,
+            stats: LocalizerStats::default(),
+        })
+    }
+    pub fn map(&self) -> &Map {
+        &self.map
+    }
+    pub fn config(&self) -> &LocalizerConfig {
+        &self.config
+    }
+    pub fn estimate(&self) -> &Estimate {
+        &self.estimate
+    }
+    /// The possibility grid (read-only: cells, window, counters).
+    pub fn grid(&self) -> &PossibilityGrid {
+        &self.grid
+    }
+    pub fn stats(&self) -> LocalizerStats {
+        LocalizerStats {
+            grid: self.grid.stats(),
+            ..self.stats
+        }
+    }
+    /// The full local perceptual state (robot frame).
+    pub fn lps(&self) -> &[FuzzySegment] {
+        self.lps.segments()
+    }
+    /// The wall-filtered subset of the LPS that feeds the grid.
+    pub fn wall_segments(&self) -> &[FuzzySegment] {
+        self.lps.wall_segments()
+    }
+    /// Segments extracted from the last scan (robot frame), before LPS fusion.
+    pub fn last_scan_segments(&self) -> &[FuzzySegment] {
+        &self.segments
+    }
+    /// Accumulates one odometry displacement (robot frame at its start). NaN and jumps above
+    /// the configured limits are rejected and counted; nothing is changed then.
+    pub fn handle_odometry(&mut self, d: Displacement) -> Result<(), OdometryRejected> {
+        if !d.is_finite() {
+            self.stats.odometry_rejected += 1;
+            return Err(OdometryRejected::NotFinite);
+        }
+        let t = d.translation_m();
+        if t > self.config.max_odometry_jump_m
+            || d.dtheta_rad.abs() > self.config.max_odometry_jump_rad
+        {
+            self.stats.odometry_rejected += 1;
+            return Err(OdometryRejected::TooLarge {
+                translation_m: t,
+                rotation_rad: d.dtheta_rad,
+            });
+        }
+        self.stats.odometry_accepted += 1;
+        self.since_scan = self.since_scan.then(&d);
+        Ok(())
+    }
+    /// Runs the full cycle for one scan: perception (extract → LPS predict → integrate), grid
+    /// predict with the odometry since the last scan, one observation per wall segment, and
+    /// the estimate. A scan without usable segments only predicts.
+    pub fn handle_scan(&mut self, scan: &Scan) -> ScanSummary {
+        self.stats.scans += 1;
+        let mount = self.config.laser_mount;
+        self.extractor.extract(scan, &mount, &mut self.segments);
+        let d = self.since_scan;
+        self.since_scan = Displacement::ZERO;
+        if self.lps.predict(&d).is_err() {
+            // A gap too long for the local map: start it afresh (the grid still moves).
+            self.lps.clear();
+            self.stats.lps_resets += 1;
+        }
+        self.lps.integrate(&self.segments);
+        self.grid.begin_scan();
+        self.grid.predict(&d);
+        // Observe the wall segments re-observed in this scan (carried-only segments hold the
+        // odometry error since they were last seen), the best supported first: with the
+        // consistency gate, order matters slightly, and a fixed order keeps runs reproducible.
+        self.observe_buf.clear();
+        self.observe_buf.extend(
+            self.lps
+                .wall_segments()
+                .iter()
+                .filter(|s| s.scans_since_seen <= self.config.max_scans_since_seen),
+        );
+        // Unstable (no allocation) with a total key: equal keys are identical segments.
+        self.observe_buf.sort_unstable_by(|a, b| {
+            b.n_points
+                .cmp(&a.n_points)
+                .then(b.length_m().total_cmp(&a.length_m()))
+                .then(a.rho_m.total_cmp(&b.rho_m))
+                .then(a.phi_rad.total_cmp(&b.phi_rad))
+        });
+        let mut observed = 0u32;
+        let mut rejected = 0u32;
+        for seg in &self.observe_buf {
+            match self.grid.observe(seg) {
+                ObserveOutcome::Applied { .. } => observed += 1,
+                ObserveOutcome::Rejected { .. } | ObserveOutcome::NoCandidate => rejected += 1,
+            }
+        }
+        self.grid.estimate(&mut self.estimate);
+        let only_predicted = observed == 0;
+        if only_predicted {
+            self.stats.scans_only_predicted += 1;
+        }
+        ScanSummary {
+            n_segments_extracted: self.segments.len() as u32,
+            n_segments_lps: self.lps.segments().len() as u32,
+            n_segments_observed: observed,
+            only_predicted,
+            n_segments_rejected: rejected,
+        }
+    }
+    /// Back to total ignorance (global localization). The LPS is kept: it is local.
+    pub fn reset_global(&mut self) {
+        self.grid.reset_ignorance();
+        self.grid.estimate(&mut self.estimate);
+    }
+    /// A known start: a box of ±`sigma_xy_m` around the pose, heading ±`sigma_heading_rad`.
+    pub fn set_pose(
+        &mut self,
+        pose: Pose2,
+        sigma_xy_m: f64,
+        sigma_heading_rad: f64,
+    ) -> Result<(), SetPoseError> {
+        let positive = |v: f64| v.is_finite() && v > 0.0;
+        if !pose.is_finite() || !positive(sigma_xy_m) || !positive(sigma_heading_rad) {
+            return Err(SetPoseError::Invalid);
+        }
+        if !self.map.bounds().contains(pose.x_m, pose.y_m) {
+            return Err(SetPoseError::OutsideMap {
+                x_m: pose.x_m,
+                y_m: pose.y_m,
+            });
+        }
+        self.grid.set_pose(
+            pose.x_m,
+            pose.y_m,
+            pose.heading_rad,
+            sigma_xy_m,
+            sigma_heading_rad,
+        );
+        self.grid.estimate(&mut self.estimate);
+        Ok(())
+    }
+}

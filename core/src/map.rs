@@ -1,0 +1,525 @@
+//! The line map of walls, the clutter that only a simulated world has, and a ray caster.
+//!
+//! File format (TOML, metres):
+//! ```toml
+//! name = "office"                      # optional
+//! walls = [[x1, y1, x2, y2], ...]      # the localization map
+//! clutter = [                          # optional: in the world, never in the localizer
+//!   { box = [cx, cy, width, height], angle_deg = 0.0 },
+//!   { circle = [cx, cy, radius] },
+//! ]
+//! ```
+//! Parsing a string is not I/O: the caller reads the file and passes its name for errors.
+
+use std::fmt;
+
+use crate::geometry::{NormalLine, Point2, Vector2};
+
+/// A wall: a line segment between two distinct points.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Wall {
+    pub a: Point2<f64>,
+    pub b: Point2<f64>,
+}
+
+impl Wall {
+    pub fn new(x1: f64, y1: f64, x2: f64, y2: f64) -> Self {
+        Self {
+            a: Point2::new(x1, y1),
+            b: Point2::new(x2, y2),
+        }
+    }
+    pub fn length_m(&self) -> f64 {
+        (self.b - self.a).norm()
+    }
+    pub fn line(&self) -> NormalLine {
+        NormalLine::through(self.a, self.b)
+    }
+}
+
+/// An object of the simulated world that the localization map does not contain.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Clutter {
+    /// A rectangle centred at `centre`, of full `width_m` × `height_m`, rotated by `angle_rad`.
+    Box {
+        centre: Point2<f64>,
+        width_m: f64,
+        height_m: f64,
+        angle_rad: f64,
+    },
+    /// A round object (radiator seen from above, a person, a bin).
+    Circle { centre: Point2<f64>, radius_m: f64 },
+}
+
+impl Clutter {
+    /// The four edges of a box (empty for a circle).
+    pub fn edges(&self) -> Vec<Wall> {
+        match *self {
+            Clutter::Box {
+                centre,
+                width_m,
+                height_m,
+                angle_rad,
+            } => {
+                let (s, c) = angle_rad.sin_cos();
+                let hx = Vector2::new(c, s) * (width_m / 2.0);
+                let hy = Vector2::new(-s, c) * (height_m / 2.0);
+                let p = [
+                    centre + hx + hy,
+                    centre - hx + hy,
+                    centre - hx - hy,
+                    centre + hx - hy,
+                ];
+                (0..4)
+                    .map(|i| Wall {
+                        a: p[i],
+                        b: p[(i + 1) % 4],
+                    })
+                    .collect()
+            }
+            Clutter::Circle { .. } => Vec::new(),
+        }
+    }
+
+    /// Distance along the ray to the first hit, if any.
+    pub fn ray_hit(&self, origin: Point2<f64>, dir: Vector2<f64>) -> Option<f64> {
+        match *self {
+            Clutter::Circle { centre, radius_m } => ray_circle(origin, dir, centre, radius_m),
+            Clutter::Box { .. } => self
+                .edges()
+                .iter()
+                .filter_map(|w| ray_segment(origin, dir, w.a, w.b))
+                .reduce(f64::min),
+        }
+    }
+}
+
+/// Axis-aligned bounds of a map.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Bounds {
+    pub min_x_m: f64,
+    pub min_y_m: f64,
+    pub max_x_m: f64,
+    pub max_y_m: f64,
+}
+
+impl Bounds {
+    pub fn width_m(&self) -> f64 {
+        self.max_x_m - self.min_x_m
+    }
+    pub fn height_m(&self) -> f64 {
+        self.max_y_m - self.min_y_m
+    }
+    pub fn contains(&self, x_m: f64, y_m: f64) -> bool {
+        x_m >= self.min_x_m && x_m <= self.max_x_m && y_m >= self.min_y_m && y_m <= self.max_y_m
+    }
+}
+
+/// A map: walls (what the localizer knows) and clutter (what only the world has).
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Map {
+    pub name: String,
+    pub walls: Vec<Wall>,
+    pub clutter: Vec<Clutter>,
+}
+
+/// Why a map could not be loaded. Names the file, the entry and the reason.
+#[derive(Debug, Clone, PartialEq)]
+pub struct MapLoadError {
+    /// The file (or other origin) the text came from.
+    pub source: String,
+    /// The offending key and entry index, e.g. `walls[3]`, when there is one.
+    pub entry: Option<String>,
+    pub reason: String,
+}
+
+impl fmt::Display for MapLoadError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match &self.entry {
+            Some(e) => write!(f, "{}: {}: {}", self.source, e, self.reason),
+            None => write!(f, "{}: {}", self.source, self.reason),
+        }
+    }
+}
+
+impl std::error::Error for MapLoadError {}
+
+impl Map {
+    pub fn new(name: impl Into<String>, walls: Vec<Wall>) -> Self {
+        Self {
+            name: name.into(),
+            walls,
+            clutter: Vec::new(),
+        }
+    }
+
+    /// Parses the TOML map format (see the module docs). `source` names the origin in errors.
+    pub fn from_toml_str(text: &str, source: &str) -> Result<Map, MapLoadError> {
+        let err = |entry: Option<String>, reason: String| MapLoadError {
+            source: source.to_string(),
+            entry,
+            reason,
+        };
+        let table: toml::Table = text
+            .parse()
+            .map_err(|e: toml::de::Error| err(None, format!("not valid TOML: {}", e.message())))?;
+        for key in table.keys() {
+            if !matches!(key.as_str(), "name" | "walls" | "clutter") {
+                return Err(err(
+                    Some(key.clone()),
+                    "unknown key (expected name, walls, clutter)".into(),
+                ));
+            }
+        }
+        let name = match table.get("name") {
+            None => String::new(),
+            Some(toml::Value::String(s)) => s.clone(),
+            Some(_) => return Err(err(Some("name".into()), "must be a string".into())),
+        };
+        let walls_v = table
+            .get("walls")
+            .ok_or_else(|| err(None, "missing key `walls`".into()))?
+            .as_array()
+            .ok_or_else(|| {
+                err(
+                    Some("walls".into()),
+                    "must be an array of [x1, y1, x2, y2]".into(),
+                )
+            })?;
+        let mut walls = Vec::with_capacity(walls_v.len());
+        for (i, w) in walls_v.iter().enumerate() {
+            let entry = Some(format!("walls[{i}]"));
+            let nums = numbers(w, 4).map_err(|r| err(entry.clone(), r))?;
+            let wall = Wall::new(nums[0], nums[1], nums[2], nums[3]);
+            if wall.length_m() < 1e-6 {
+                return Err(err(
+                    entry,
+                    "zero-length wall (both endpoints coincide)".into(),
+                ));
+            }
+            walls.push(wall);
+        }
+        if walls.is_empty() {
+            return Err(err(Some("walls".into()), "the map has no walls".into()));
+        }
+        let mut clutter = Vec::new();
+        if let Some(c) = table.get("clutter") {
+            let arr = c
+                .as_array()
+                .ok_or_else(|| err(Some("clutter".into()), "must be an array of tables".into()))?;
+            for (i, item) in arr.iter().enumerate() {
+                let entry = Some(format!("clutter[{i}]"));
+                let t = item
+                    .as_table()
+                    .ok_or_else(|| err(entry.clone(), "must be a table".into()))?;
+                clutter.push(parse_clutter(t).map_err(|r| err(entry.clone(), r))?);
+            }
+        }
+        Ok(Map {
+            name,
+            walls,
+            clutter,
+        })
+    }
+
+    /// Writes the map in the TOML format read by [`Map::from_toml_str`].
+    pub fn to_toml_string(&self) -> String {
+        let mut s = String::new();
+        if !self.name.is_empty() {
+            s.push_str(&format!("name = {:?}\n", self.name));
+        }
+        s.push_str("walls = [\n");
+        for w in &self.walls {
+            s.push_str(&format!(
+                "  [{:.4}, {:.4}, {:.4}, {:.4}],\n",
+                w.a.x, w.a.y, w.b.x, w.b.y
+            ));
+        }
+        s.push_str("]\n");
+        if !self.clutter.is_empty() {
+            s.push_str("clutter = [\n");
+            for c in &self.clutter {
+                match *c {
+                    Clutter::Box {
+                        centre,
+                        width_m,
+                        height_m,
+                        angle_rad,
+                    } => s.push_str(&format!(
+                        "  {{ box = [{:.4}, {:.4}, {:.4}, {:.4}], angle_deg = {:.3} }},\n",
+                        centre.x,
+                        centre.y,
+                        width_m,
+                        height_m,
+                        angle_rad.to_degrees()
+                    )),
+                    Clutter::Circle { centre, radius_m } => s.push_str(&format!(
+                        "  {{ circle = [{:.4}, {:.4}, {:.4}] }},\n",
+                        centre.x, centre.y, radius_m
+                    )),
+                }
+            }
+            s.push_str("]\n");
+        }
+        s
+    }
+
+    /// Bounds of the walls (clutter lies inside the building by construction).
+    pub fn bounds(&self) -> Bounds {
+        let mut b = Bounds {
+            min_x_m: f64::INFINITY,
+            min_y_m: f64::INFINITY,
+            max_x_m: f64::NEG_INFINITY,
+            max_y_m: f64::NEG_INFINITY,
+        };
+        for w in &self.walls {
+            for p in [w.a, w.b] {
+                b.min_x_m = b.min_x_m.min(p.x);
+                b.min_y_m = b.min_y_m.min(p.y);
+                b.max_x_m = b.max_x_m.max(p.x);
+                b.max_y_m = b.max_y_m.max(p.y);
+            }
+        }
+        b
+    }
+
+    /// The range along a ray from `origin` at world angle `angle_rad` to the first wall (and,
+    /// when `with_clutter`, clutter) closer than `max_range_m`; `None` when nothing is hit.
+    pub fn cast_ray(
+        &self,
+        origin: Point2<f64>,
+        angle_rad: f64,
+        max_range_m: f64,
+        with_clutter: bool,
+    ) -> Option<f64> {
+        let dir = Vector2::new(angle_rad.cos(), angle_rad.sin());
+        let mut best = f64::INFINITY;
+        for w in &self.walls {
+            if let Some(t) = ray_segment(origin, dir, w.a, w.b) {
+                best = best.min(t);
+            }
+        }
+        if with_clutter {
+            for c in &self.clutter {
+                if let Some(t) = c.ray_hit(origin, dir) {
+                    best = best.min(t);
+                }
+            }
+        }
+        (best < max_range_m).then_some(best)
+    }
+
+    /// Whether the open segment `p`→`q` crosses any wall (other than those in `skip`).
+    pub fn segment_blocked(&self, p: Point2<f64>, q: Point2<f64>, skip: Option<usize>) -> bool {
+        let d = q - p;
+        let len = d.norm();
+        if len < 1e-12 {
+            return false;
+        }
+        let dir = d / len;
+        self.walls.iter().enumerate().any(|(i, w)| {
+            Some(i) != skip
+                && ray_segment(p, dir, w.a, w.b).is_some_and(|t| t > 1e-9 && t < len - 1e-9)
+        })
+    }
+}
+
+/// Names of the maps compiled into the crate (see [`builtin`]).
+pub const BUILTIN_MAPS: &[&str] = &["office", "basement"];
+
+/// A built-in map by name: `office` (≈12.5 × 9.1 m, rooms off a corridor, the paper's office
+/// scale) or `basement` (≈15.3 × 42.6 m, long corridors). Both carry clutter (tables, radiators,
+/// cabinets) for the simulator; the localizer only ever sees `walls`. The text is compiled in
+/// with `include_str!`, so this does no I/O.
+pub fn builtin(name: &str) -> Option<Map> {
+    let text = match name {
+        "office" => include_str!("../maps/office.toml"),
+        "basement" => include_str!("../maps/basement.toml"),
+        _ => return None,
+    };
+    // The files are part of the crate and are checked by a test, so a failure here is a bug.
+    Some(Map::from_toml_str(text, &format!("builtin:{name}")).expect("built-in map parses"))
+}
+
+fn numbers(v: &toml::Value, n: usize) -> Result<Vec<f64>, String> {
+    let arr = v
+        .as_array()
+        .ok_or_else(|| format!("must be an array of {n} numbers"))?;
+    if arr.len() != n {
+        return Err(format!(
+            "must have exactly {n} numbers, found {}",
+            arr.len()
+        ));
+    }
+    arr.iter()
+        .enumerate()
+        .map(|(k, x)| {
+            let f = match x {
+                toml::Value::Float(f) => *f,
+                toml::Value::Integer(i) => *i as f64,
+                other => {
+                    return Err(format!(
+                        "element {k} is not a number ({})",
+                        other.type_str()
+                    ))
+                }
+            };
+            if f.is_finite() {
+                Ok(f)
+            } else {
+                Err(format!("element {k} is not finite ({f})"))
+            }
+        })
+        .collect()
+}
+
+fn parse_clutter(t: &toml::Table) -> Result<Clutter, String> {
+    if let Some(b) = t.get("box") {
+        let n = numbers(b, 4).map_err(|e| format!("box {e}"))?;
+        let angle_deg = match t.get("angle_deg") {
+            None => 0.0,
+            Some(v) => v
+                .as_float()
+                .or(v.as_integer().map(|i| i as f64))
+                .ok_or("angle_deg must be a number")?,
+        };
+        if n[2] <= 0.0 || n[3] <= 0.0 {
+            return Err("box width and height must be positive".into());
+        }
+        Ok(Clutter::Box {
+            centre: Point2::new(n[0], n[1]),
+            width_m: n[2],
+            height_m: n[3],
+            angle_rad: angle_deg.to_radians(),
+        })
+    } else if let Some(c) = t.get("circle") {
+        let n = numbers(c, 3).map_err(|e| format!("circle {e}"))?;
+        if n[2] <= 0.0 {
+            return Err("circle radius must be positive".into());
+        }
+        Ok(Clutter::Circle {
+            centre: Point2::new(n[0], n[1]),
+            radius_m: n[2],
+        })
+    } else {
+        Err("expected a `box = [cx, cy, w, h]` or `circle = [cx, cy, r]` entry".into())
+    }
+}
+
+/// Distance `t ≥ 0` along the unit ray `origin + t·dir` to segment `a`–`b`, if it is hit.
+#[inline]
+pub fn ray_segment(
+    origin: Point2<f64>,
+    dir: Vector2<f64>,
+    a: Point2<f64>,
+    b: Point2<f64>,
+) -> Option<f64> {
+    let e = b - a;
+    let denom = dir.x * e.y - dir.y * e.x;
+    if denom.abs() < 1e-15 {
+        return None;
+    }
+    let w = a - origin;
+    let t = (w.x * e.y - w.y * e.x) / denom;
+    let u = (w.x * dir.y - w.y * dir.x) / denom;
+    (t >= 0.0 && (0.0..=1.0).contains(&u)).then_some(t)
+}
+
+/// Distance along the unit ray to a circle, if it is hit from outside.
+#[inline]
+pub fn ray_circle(
+    origin: Point2<f64>,
+    dir: Vector2<f64>,
+    centre: Point2<f64>,
+    radius_m: f64,
+) -> Option<f64> {
+    let oc = origin - centre;
+    let b = oc.dot(&dir);
+    let c = oc.dot(&oc) - radius_m * radius_m;
+    let disc = b * b - c;
+    if disc < 0.0 {
+        return None;
+    }
+    let t = -b - disc.sqrt();
+    (t >= 0.0).then_some(t)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const ROOM: &str = "name = \"room\"\nwalls = [[0,0,4,0],[4,0,4,3],[4,3,0,3],[0,3,0,0]]\nclutter = [{ box = [2.0, 1.5, 0.4, 0.4] }, { circle = [3.0, 2.0, 0.2] }]\n";
+
+    #[test]
+    fn parses_and_round_trips() {
+        let m = Map::from_toml_str(ROOM, "room.toml").unwrap();
+        assert_eq!(m.walls.len(), 4);
+        assert_eq!(m.clutter.len(), 2);
+        let again = Map::from_toml_str(&m.to_toml_string(), "again").unwrap();
+        assert_eq!(again.walls.len(), 4);
+        assert!((again.walls[1].b.y - 3.0).abs() < 1e-9);
+        assert_eq!(again.clutter.len(), 2);
+    }
+
+    #[test]
+    fn errors_name_entry_and_reason() {
+        let e = Map::from_toml_str("walls = [[0,0,1,0],[1,1,1,1]]", "m.toml").unwrap_err();
+        assert_eq!(e.entry.as_deref(), Some("walls[1]"));
+        assert!(e.to_string().contains("m.toml: walls[1]: zero-length"));
+        let e = Map::from_toml_str("walls = [[0,0,\"a\",0]]", "m.toml").unwrap_err();
+        assert!(e.reason.contains("element 2 is not a number"), "{e}");
+        let e = Map::from_toml_str("walls = [[0,0,nan,0]]", "m.toml").unwrap_err();
+        assert!(e.reason.contains("not finite"), "{e}");
+        let e = Map::from_toml_str("wals = []", "m.toml").unwrap_err();
+        assert_eq!(e.entry.as_deref(), Some("wals"));
+    }
+
+    #[test]
+    fn ray_caster_hits_walls_and_clutter() {
+        let m = Map::from_toml_str(ROOM, "room").unwrap();
+        let o = Point2::new(1.0, 1.5);
+        let r = m.cast_ray(o, 0.0, 10.0, false).unwrap();
+        assert!((r - 3.0).abs() < 1e-12);
+        let r = m.cast_ray(o, 0.0, 10.0, true).unwrap();
+        assert!((r - 0.8).abs() < 1e-12);
+        let r = m
+            .cast_ray(
+                Point2::new(3.0, 1.0),
+                std::f64::consts::FRAC_PI_2,
+                10.0,
+                true,
+            )
+            .unwrap();
+        assert!((r - 0.8).abs() < 1e-12);
+        assert_eq!(m.cast_ray(o, 0.0, 2.0, false), None);
+        assert!(m.segment_blocked(Point2::new(1.0, 1.0), Point2::new(5.0, 1.0), None));
+        assert!(!m.segment_blocked(Point2::new(1.0, 1.0), Point2::new(3.0, 1.0), None));
+    }
+
+    #[test]
+    fn builtin_maps_parse_and_have_the_papers_scale() {
+        for &name in BUILTIN_MAPS {
+            let m = builtin(name).unwrap();
+            assert_eq!(m.name, name);
+            assert!(
+                !m.clutter.is_empty(),
+                "{name} has clutter for the simulator"
+            );
+            let b = m.bounds();
+            for c in &m.clutter {
+                let centre = match *c {
+                    Clutter::Box { centre, .. } | Clutter::Circle { centre, .. } => centre,
+                };
+                assert!(
+                    b.contains(centre.x, centre.y),
+                    "{name}: clutter inside the walls"
+                );
+            }
+        }
+        let o = builtin("office").unwrap().bounds();
+        assert!((o.width_m() - 12.5).abs() < 0.05 && (o.height_m() - 9.1).abs() < 0.05);
+        let b = builtin("basement").unwrap().bounds();
+        assert!((b.width_m() - 15.3).abs() < 0.05 && (b.height_m() - 42.6).abs() < 0.05);
+        assert!(builtin("nowhere").is_none());
+    }
+}

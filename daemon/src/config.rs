@@ -1,0 +1,741 @@
+//! The daemon's TOML configuration: every key documented, every error naming the key.
+//!
+//! ```toml
+//! root = "robot1"              # service root: services are fuzzyloc/<root>/...  (default "default")
+//! map = "office"               # a built-in map name (office, basement) or a map TOML file path,
+//!                              # relative paths are relative to the config file   (required)
+//! budget_ms = 18.0             # cycle budget; slower cycles count as overruns    (default 18)
+//! belief_rate_hz = 1.0         # belief snapshots per second, 0 = only on request (default 1)
+//! scan_timeout_ms = 500        # no scan for this long → state "no input", logged (default 500)
+//! state_file = "/var/lib/fuzzyloc/robot1.pose"  # last reliable pose              (default none)
+//! save_pose_period_s = 5.0     # how often the reliable pose is written           (default 5)
+//! start_from_state = false     # begin from the saved pose instead of ignorance   (default false)
+//! state_sigma_xy_m = 0.5       # uncertainty of that start, ± metres              (default 0.5)
+//! state_sigma_heading_deg = 10 # and ± degrees                                    (default 10)
+//!
+//! [laser_mount]                # the laser's pose in the robot frame              (required)
+//! x_m = 0.0
+//! y_m = 0.0
+//! heading_rad = 0.0
+//!
+//! max_odometry_jump_m = 2.0    # one odometry step above this is rejected        (core default)
+//! max_odometry_jump_rad = 1.047
+//!
+//! [extractor]                  # fuzzyloc_core::segment::ExtractorConfig, field names as keys
+//! [lps]                        # fuzzyloc_core::lps::LpsConfig, field names as keys
+//! [grid]                       # fuzzyloc_core::grid::GridConfig (cell_size_m = 0.10, ...);
+//!                              # enums as strings: envelope = "faithful" | "tight",
+//!                              # normalisation = "additive" | "divide",
+//!                              # motion = "per_cell" | "global_shift"
+//! [grid.obs_heading]           # mode = "from_segment" (core_extra_rad, support_extra_rad)
+//!                              #      | "fixed" (core_rad, support_rad)
+//! [grid.window]                # fuzzyloc_core::grid::WindowConfig
+//! ```
+//! `fuzzylocd --print-config` prints all keys with their default values. The defaults of the
+//! algorithm sections are those of the core (documented there, with their source).
+
+use std::collections::BTreeSet;
+use std::path::{Path, PathBuf};
+
+use fuzzyloc_core::grid::{
+    EnvelopeMode, GridConfig, MotionModel, Normalisation, ObsHeading, WindowConfig,
+};
+use fuzzyloc_core::lps::LpsConfig;
+use fuzzyloc_core::map::{builtin, BUILTIN_MAPS};
+use fuzzyloc_core::segment::ExtractorConfig;
+use fuzzyloc_core::{LaserMount, LocalizerConfig, Map, Pose2};
+
+/// Why a configuration was refused. Every variant names the key (dotted path) or the file.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum ConfigError {
+    #[error("{path}: cannot read: {reason}")]
+    Read { path: String, reason: String },
+    #[error("{path}: not valid TOML: {reason}")]
+    Syntax { path: String, reason: String },
+    #[error("{path}: unknown key `{key}`{hint}")]
+    UnknownKey {
+        path: String,
+        key: String,
+        hint: String,
+    },
+    #[error("{path}: key `{key}` must be {expected}, found {found}")]
+    WrongType {
+        path: String,
+        key: String,
+        expected: &'static str,
+        found: String,
+    },
+    #[error("{path}: missing required key `{key}`")]
+    Missing { path: String, key: String },
+    #[error("{path}: key `{key}`: {reason}")]
+    Invalid {
+        path: String,
+        key: String,
+        reason: String,
+    },
+    #[error("{path}: key `map`: {reason}")]
+    Map { path: String, reason: String },
+}
+
+/// The whole daemon configuration.
+#[derive(Debug, Clone)]
+pub struct DaemonConfig {
+    pub root: String,
+    /// What `map` said (for logs) and the loaded map.
+    pub map_source: String,
+    pub map: Map,
+    pub budget_ns: u64,
+    pub belief_rate_hz: f64,
+    pub scan_timeout_ms: u64,
+    pub state_file: Option<PathBuf>,
+    pub save_pose_period_s: f64,
+    pub start_from_state: bool,
+    pub state_sigma_xy_m: f64,
+    pub state_sigma_heading_rad: f64,
+    pub laser_mount: LaserMount,
+    /// The localizer configuration: laser mount, odometry gate and the algorithm sections.
+    pub localizer: LocalizerConfig,
+}
+
+impl DaemonConfig {
+    /// The localizer configuration (laser mount and the algorithm sections).
+    pub fn localizer_config(&self) -> LocalizerConfig {
+        self.localizer.clone()
+    }
+
+    /// Reads and validates a config file.
+    pub fn from_file(path: &Path) -> Result<DaemonConfig, ConfigError> {
+        let shown = path.display().to_string();
+        let text = std::fs::read_to_string(path).map_err(|e| ConfigError::Read {
+            path: shown.clone(),
+            reason: e.to_string(),
+        })?;
+        Self::from_toml_str(&text, &shown, path.parent())
+    }
+
+    /// Parses config text; `path` names the origin in errors, `base_dir` resolves relative map
+    /// paths.
+    pub fn from_toml_str(
+        text: &str,
+        path: &str,
+        base_dir: Option<&Path>,
+    ) -> Result<DaemonConfig, ConfigError> {
+        let table: toml::Table =
+            text.parse()
+                .map_err(|e: toml::de::Error| ConfigError::Syntax {
+                    path: path.to_string(),
+                    reason: e.message().to_string(),
+                })?;
+        let mut top = Section::new(path, "", &table);
+        let root = top.string("root")?.unwrap_or_else(|| "default".to_string());
+        if let Err(e) = fuzzyloc_shm::Root::new(&root) {
+            return Err(top.invalid("root", e.to_string()));
+        }
+        let map_source = top.string("map")?.ok_or_else(|| top.missing("map"))?;
+        let map = load_map(&map_source, path, base_dir)?;
+        let budget_ms = top.f64("budget_ms")?.unwrap_or(18.0);
+        top.check(
+            budget_ms > 0.0 && budget_ms < 10_000.0,
+            "budget_ms",
+            "must be in (0, 10000)",
+        )?;
+        let belief_rate_hz = top.f64("belief_rate_hz")?.unwrap_or(1.0);
+        top.check(
+            (0.0..=100.0).contains(&belief_rate_hz),
+            "belief_rate_hz",
+            "must be in [0, 100]",
+        )?;
+        let scan_timeout_ms = top.u64("scan_timeout_ms")?.unwrap_or(500);
+        top.check(
+            scan_timeout_ms >= 10,
+            "scan_timeout_ms",
+            "must be at least 10",
+        )?;
+        let state_file = top.string("state_file")?.map(PathBuf::from);
+        let save_pose_period_s = top.f64("save_pose_period_s")?.unwrap_or(5.0);
+        top.check(
+            save_pose_period_s >= 0.1,
+            "save_pose_period_s",
+            "must be at least 0.1",
+        )?;
+        let start_from_state = top.bool("start_from_state")?.unwrap_or(false);
+        if start_from_state && state_file.is_none() {
+            return Err(top.invalid("start_from_state", "needs `state_file`".to_string()));
+        }
+        let state_sigma_xy_m = top.f64("state_sigma_xy_m")?.unwrap_or(0.5);
+        top.check(state_sigma_xy_m > 0.0, "state_sigma_xy_m", "must be > 0")?;
+        let sigma_deg = top.f64("state_sigma_heading_deg")?.unwrap_or(10.0);
+        top.check(sigma_deg > 0.0, "state_sigma_heading_deg", "must be > 0")?;
+
+        let mount_table = top
+            .table("laser_mount")?
+            .ok_or_else(|| top.missing("laser_mount"))?;
+        let mut m = Section::new(path, "laser_mount", mount_table);
+        let laser_mount = Pose2::new(
+            m.f64("x_m")?.ok_or_else(|| m.missing("x_m"))?,
+            m.f64("y_m")?.ok_or_else(|| m.missing("y_m"))?,
+            m.f64("heading_rad")?
+                .ok_or_else(|| m.missing("heading_rad"))?,
+        );
+        m.finish()?;
+
+        let mut localizer = LocalizerConfig::new(laser_mount);
+        if let Some(v) = top.f64("max_odometry_jump_m")? {
+            top.check(v > 0.0, "max_odometry_jump_m", "must be > 0")?;
+            localizer.max_odometry_jump_m = v;
+        }
+        if let Some(v) = top.f64("max_odometry_jump_rad")? {
+            top.check(v > 0.0, "max_odometry_jump_rad", "must be > 0")?;
+            localizer.max_odometry_jump_rad = v;
+        }
+        if let Some(t) = top.table("extractor")? {
+            let mut s = Section::new(path, "extractor", t);
+            apply_extractor(&mut s, &mut localizer.extractor)?;
+            s.finish()?;
+            localizer
+                .extractor
+                .validate()
+                .map_err(|e| ConfigError::Invalid {
+                    path: path.to_string(),
+                    key: format!("extractor.{}", e.name),
+                    reason: e.reason.clone(),
+                })?;
+        }
+        if let Some(t) = top.table("lps")? {
+            let mut s = Section::new(path, "lps", t);
+            apply_lps(&mut s, &mut localizer.lps)?;
+            s.finish()?;
+        }
+        if let Some(t) = top.table("grid")? {
+            let mut s = Section::new(path, "grid", t);
+            apply_grid(&mut s, &mut localizer.grid)?;
+            if let Some(w) = s.table("window")? {
+                let mut ws = Section::new(path, "grid.window", w);
+                apply_window(&mut ws, &mut localizer.grid.window)?;
+                ws.finish()?;
+            }
+            if let Some(o) = s.table("obs_heading")? {
+                let mut os = Section::new(path, "grid.obs_heading", o);
+                localizer.grid.obs_heading = obs_heading(&mut os)?;
+                os.finish()?;
+            }
+            s.finish()?;
+        }
+        top.finish()?;
+        Ok(DaemonConfig {
+            root,
+            map_source,
+            map,
+            budget_ns: (budget_ms * 1e6) as u64,
+            belief_rate_hz,
+            scan_timeout_ms,
+            state_file,
+            save_pose_period_s,
+            start_from_state,
+            state_sigma_xy_m,
+            state_sigma_heading_rad: sigma_deg.to_radians(),
+            laser_mount,
+            localizer,
+        })
+    }
+}
+
+fn load_map(source: &str, path: &str, base_dir: Option<&Path>) -> Result<Map, ConfigError> {
+    if let Some(m) = builtin(source) {
+        return Ok(m);
+    }
+    let looks_like_file = source.contains('/') || source.ends_with(".toml");
+    if !looks_like_file {
+        return Err(ConfigError::Map {
+            path: path.to_string(),
+            reason: format!(
+                "{source:?} is neither a built-in map ({}) nor a .toml file path",
+                BUILTIN_MAPS.join(", ")
+            ),
+        });
+    }
+    let mut file = PathBuf::from(source);
+    if file.is_relative() {
+        if let Some(dir) = base_dir {
+            file = dir.join(file);
+        }
+    }
+    let text = std::fs::read_to_string(&file).map_err(|e| ConfigError::Map {
+        path: path.to_string(),
+        reason: format!("cannot read {}: {e}", file.display()),
+    })?;
+    Map::from_toml_str(&text, &file.display().to_string()).map_err(|e| ConfigError::Map {
+        path: path.to_string(),
+        reason: e.to_string(),
+    })
+}
+
+/// One TOML table being read; remembers which keys were used so leftovers can be refused.
+struct Section<'a> {
+    path: &'a str,
+    prefix: &'static str,
+    table: &'a toml::Table,
+    used: BTreeSet<&'a str>,
+    /// Every key asked for (present or not): the known keys, for typo hints.
+    asked: Vec<&'a str>,
+}
+
+impl<'a> Section<'a> {
+    fn new(path: &'a str, prefix: &'static str, table: &'a toml::Table) -> Self {
+        Section {
+            path,
+            prefix,
+            table,
+            used: BTreeSet::new(),
+            asked: Vec::new(),
+        }
+    }
+    fn key(&self, k: &str) -> String {
+        if self.prefix.is_empty() {
+            k.to_string()
+        } else {
+            format!("{}.{k}", self.prefix)
+        }
+    }
+    fn get(&mut self, k: &'a str) -> Option<&'a toml::Value> {
+        self.asked.push(k);
+        let v = self.table.get(k);
+        if v.is_some() {
+            self.used.insert(k);
+        }
+        v
+    }
+    fn wrong(&self, k: &str, expected: &'static str, v: &toml::Value) -> ConfigError {
+        ConfigError::WrongType {
+            path: self.path.to_string(),
+            key: self.key(k),
+            expected,
+            found: format!("{} `{v}`", v.type_str()),
+        }
+    }
+    fn missing(&self, k: &str) -> ConfigError {
+        ConfigError::Missing {
+            path: self.path.to_string(),
+            key: self.key(k),
+        }
+    }
+    fn invalid(&self, k: &str, reason: String) -> ConfigError {
+        ConfigError::Invalid {
+            path: self.path.to_string(),
+            key: self.key(k),
+            reason,
+        }
+    }
+    fn check(&self, ok: bool, k: &str, reason: &str) -> Result<(), ConfigError> {
+        if ok {
+            Ok(())
+        } else {
+            Err(self.invalid(k, reason.to_string()))
+        }
+    }
+    fn f64(&mut self, k: &'a str) -> Result<Option<f64>, ConfigError> {
+        match self.get(k) {
+            None => Ok(None),
+            Some(toml::Value::Float(f)) if f.is_finite() => Ok(Some(*f)),
+            Some(toml::Value::Integer(i)) => Ok(Some(*i as f64)),
+            Some(v) => Err(self.wrong(k, "a finite number", v)),
+        }
+    }
+    fn f32(&mut self, k: &'a str) -> Result<Option<f32>, ConfigError> {
+        Ok(self.f64(k)?.map(|v| v as f32))
+    }
+    /// A string that must be one of `choices` (given as `(text, value)`).
+    fn choice<T: Copy>(
+        &mut self,
+        k: &'a str,
+        choices: &[(&str, T)],
+    ) -> Result<Option<T>, ConfigError> {
+        let Some(v) = self.string(k)? else {
+            return Ok(None);
+        };
+        match choices.iter().find(|(name, _)| *name == v) {
+            Some((_, t)) => Ok(Some(*t)),
+            None => {
+                let names: Vec<String> = choices.iter().map(|(n, _)| format!("{n:?}")).collect();
+                Err(self.invalid(k, format!("{v:?} is not one of {}", names.join(", "))))
+            }
+        }
+    }
+    fn u64(&mut self, k: &'a str) -> Result<Option<u64>, ConfigError> {
+        match self.get(k) {
+            None => Ok(None),
+            Some(toml::Value::Integer(i)) if *i >= 0 => Ok(Some(*i as u64)),
+            Some(v) => Err(self.wrong(k, "a non-negative integer", v)),
+        }
+    }
+    fn u32(&mut self, k: &'a str) -> Result<Option<u32>, ConfigError> {
+        match self.u64(k)? {
+            None => Ok(None),
+            Some(v) => u32::try_from(v)
+                .map(Some)
+                .map_err(|_| self.invalid(k, "too large".into())),
+        }
+    }
+    fn usize(&mut self, k: &'a str) -> Result<Option<usize>, ConfigError> {
+        Ok(self.u32(k)?.map(|v| v as usize))
+    }
+    fn bool(&mut self, k: &'a str) -> Result<Option<bool>, ConfigError> {
+        match self.get(k) {
+            None => Ok(None),
+            Some(toml::Value::Boolean(b)) => Ok(Some(*b)),
+            Some(v) => Err(self.wrong(k, "true or false", v)),
+        }
+    }
+    fn string(&mut self, k: &'a str) -> Result<Option<String>, ConfigError> {
+        match self.get(k) {
+            None => Ok(None),
+            Some(toml::Value::String(s)) => Ok(Some(s.clone())),
+            Some(v) => Err(self.wrong(k, "a string", v)),
+        }
+    }
+    fn table(&mut self, k: &'a str) -> Result<Option<&'a toml::Table>, ConfigError> {
+        match self.get(k) {
+            None => Ok(None),
+            Some(toml::Value::Table(t)) => Ok(Some(t)),
+            Some(v) => Err(self.wrong(k, "a table", v)),
+        }
+    }
+    /// Refuses the first key that was not read.
+    fn finish(self) -> Result<(), ConfigError> {
+        match self.table.keys().find(|k| !self.used.contains(k.as_str())) {
+            None => Ok(()),
+            Some(k) => Err(ConfigError::UnknownKey {
+                path: self.path.to_string(),
+                key: self.key(k),
+                hint: self
+                    .asked
+                    .iter()
+                    .find(|c| close(c, k))
+                    .map(|c| format!(" (did you mean `{}`?)", self.key(c)))
+                    .unwrap_or_default(),
+            }),
+        }
+    }
+}
+
+/// A typo hint: same length ±1 and at most 2 differing positions after aligning the prefix.
+fn close(a: &str, b: &str) -> bool {
+    if a.len().abs_diff(b.len()) > 1 {
+        return false;
+    }
+    let common = a.bytes().zip(b.bytes()).take_while(|(x, y)| x == y).count();
+    let ra: Vec<u8> = a.bytes().rev().collect();
+    let rb: Vec<u8> = b.bytes().rev().collect();
+    let tail = ra.iter().zip(rb.iter()).take_while(|(x, y)| x == y).count();
+    common + tail + 2 >= a.len().max(b.len())
+}
+
+/// Declares, once, the keys of an algorithm section: a reader that applies them and a writer
+/// that prints the defaults (`--print-config`). Key = field name.
+macro_rules! section_fields {
+    ($apply:ident, $dump:ident, $ty:ty { $($kind:ident $field:ident),* $(,)? }) => {
+        fn $apply(s: &mut Section<'_>, c: &mut $ty) -> Result<(), ConfigError> {
+            $( if let Some(v) = s.$kind(stringify!($field))? { c.$field = v; } )*
+            Ok(())
+        }
+        fn $dump(c: &$ty, out: &mut String) {
+            $( out.push_str(&format!("{} = {:?}\n", stringify!($field), c.$field)); )*
+        }
+    };
+}
+
+section_fields!(apply_extractor, dump_extractor, ExtractorConfig {
+    f64 break_distance_m,
+    usize min_points,
+    f64 rho_max_m,
+    f64 rho_max_per_m,
+    f64 fit_core_quantile,
+    f64 fit_support_quantile,
+    f64 range_core_m,
+    f64 range_support_m,
+    f64 dead_reckoning_core_m,
+    f64 dead_reckoning_support_m,
+    f64 min_rho_width_m,
+    f64 min_length_m,
+});
+
+section_fields!(apply_lps, dump_lps, LpsConfig {
+    usize capacity,
+    f64 growth_per_m,
+    f64 growth_per_rad_per_m,
+    f64 phi_growth_per_rad,
+    f64 max_translation_m,
+    f64 max_rotation_rad,
+    f64 phi_match,
+    f64 rho_match,
+    f64 min_overlap_m,
+    u32 max_count,
+    f64 clean_max_angle_rad,
+    f64 clean_containment_tol_m,
+    u32 clean_min_points,
+    f64 clean_min_length_m,
+    f64 clean_shape_factor,
+    u32 forget_after_scans,
+    f64 forget_support_m,
+    f64 wall_min_length_m,
+    u32 wall_min_points,
+    f64 wall_max_support_m,
+    u32 wall_min_observations,
+    f64 wall_min_distance_m,
+});
+
+section_fields!(apply_grid_scalars, dump_grid_scalars, GridConfig {
+    f64 cell_size_m,
+    f64 border_m,
+    usize max_cells,
+    f64 max_range_m,
+    f64 min_wall_length_m,
+    f32 bias,
+    f64 step_translation_m,
+    f64 step_rotation_rad,
+    f64 blur_per_m,
+    f64 blur_per_rad,
+    f32 blur_edge,
+    f64 heading_growth_per_rad,
+    f64 heading_growth_per_m,
+    f64 push_max_core_rad,
+    f64 along_tolerance_m,
+    f32 min_consistency,
+    f32 top_threshold,
+    f64 localized_quality,
+});
+
+section_fields!(apply_window, dump_window, WindowConfig {
+    bool enabled,
+    f32 active_margin,
+    u32 full_pass_every,
+    f64 full_pass_below_reliability,
+});
+
+const ENVELOPES: [(&str, EnvelopeMode); 2] = [
+    ("faithful", EnvelopeMode::Faithful),
+    ("tight", EnvelopeMode::Tight),
+];
+const NORMALISATIONS: [(&str, Normalisation); 2] = [
+    ("additive", Normalisation::Additive),
+    ("divide", Normalisation::Divide),
+];
+const MOTIONS: [(&str, MotionModel); 2] = [
+    ("per_cell", MotionModel::PerCell),
+    ("global_shift", MotionModel::GlobalShift),
+];
+
+fn apply_grid(s: &mut Section<'_>, g: &mut GridConfig) -> Result<(), ConfigError> {
+    apply_grid_scalars(s, g)?;
+    if let Some(v) = s.choice("envelope", &ENVELOPES)? {
+        g.envelope = v;
+    }
+    if let Some(v) = s.choice("normalisation", &NORMALISATIONS)? {
+        g.normalisation = v;
+    }
+    if let Some(v) = s.choice("motion", &MOTIONS)? {
+        g.motion = v;
+    }
+    Ok(())
+}
+
+fn obs_heading(s: &mut Section<'_>) -> Result<ObsHeading, ConfigError> {
+    let modes = [("from_segment", 0), ("fixed", 1)];
+    let mode = s.choice("mode", &modes)?.ok_or_else(|| s.missing("mode"))?;
+    let mut num = |k| s.f64(k)?.ok_or_else(|| s.missing(k));
+    Ok(if mode == 0 {
+        ObsHeading::FromSegment {
+            core_extra_rad: num("core_extra_rad")?,
+            support_extra_rad: num("support_extra_rad")?,
+        }
+    } else {
+        ObsHeading::Fixed {
+            core_rad: num("core_rad")?,
+            support_rad: num("support_rad")?,
+        }
+    })
+}
+
+fn name_of<T: PartialEq + Copy>(choices: &[(&'static str, T)], v: T) -> &'static str {
+    choices
+        .iter()
+        .find(|(_, t)| *t == v)
+        .map_or("?", |(n, _)| n)
+}
+
+fn dump_grid(g: &GridConfig, out: &mut String) {
+    dump_grid_scalars(g, out);
+    out.push_str(&format!(
+        "envelope = {:?}\n",
+        name_of(&ENVELOPES, g.envelope)
+    ));
+    out.push_str(&format!(
+        "normalisation = {:?}\n",
+        name_of(&NORMALISATIONS, g.normalisation)
+    ));
+    out.push_str(&format!("motion = {:?}\n", name_of(&MOTIONS, g.motion)));
+    out.push_str("\n[grid.obs_heading]\n");
+    match g.obs_heading {
+        ObsHeading::FromSegment {
+            core_extra_rad,
+            support_extra_rad,
+        } => out.push_str(&format!(
+            "mode = \"from_segment\"\ncore_extra_rad = {core_extra_rad:?}\n\
+             support_extra_rad = {support_extra_rad:?}\n"
+        )),
+        ObsHeading::Fixed {
+            core_rad,
+            support_rad,
+        } => out.push_str(&format!(
+            "mode = \"fixed\"\ncore_rad = {core_rad:?}\nsupport_rad = {support_rad:?}\n"
+        )),
+    }
+    out.push_str("\n[grid.window]\n");
+    dump_window(&g.window, out);
+}
+
+/// A complete config with every key at its default (for `--print-config`).
+pub fn default_config_text() -> String {
+    let defaults = LocalizerConfig::new(Pose2::IDENTITY);
+    let mut out = String::from(
+        "# fuzzylocd configuration: every key with its default value.\n\
+         root = \"default\"\n\
+         map = \"office\"            # built-in name or path to a map .toml (required)\n\
+         budget_ms = 18.0\n\
+         belief_rate_hz = 1.0        # 0 = only on request\n\
+         scan_timeout_ms = 500\n\
+         # state_file = \"/var/lib/fuzzyloc/default.pose\"\n\
+         save_pose_period_s = 5.0\n\
+         start_from_state = false\n\
+         state_sigma_xy_m = 0.5\n\
+         state_sigma_heading_deg = 10.0\n\n\
+         [laser_mount]               # required: the laser's pose on the robot\n\
+         x_m = 0.0\n\
+         y_m = 0.0\n\
+         heading_rad = 0.0\n\n",
+    );
+    // Top-level keys must precede the tables: splice the odometry gate in before them.
+    let gate = format!(
+        "max_odometry_jump_m = {:?}\nmax_odometry_jump_rad = {:?}\n\n",
+        defaults.max_odometry_jump_m, defaults.max_odometry_jump_rad
+    );
+    let at = out.find("[laser_mount]").expect("template has the section");
+    out.insert_str(at, &gate);
+    out.push_str("[extractor]\n");
+    dump_extractor(&defaults.extractor, &mut out);
+    out.push_str("\n[lps]\n");
+    dump_lps(&defaults.lps, &mut out);
+    out.push_str("\n[grid]\n");
+    dump_grid(&defaults.grid, &mut out);
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const MINIMAL: &str = "map = \"office\"\n[laser_mount]\nx_m = 0.1\ny_m = 0\nheading_rad = 0\n";
+
+    fn parse(text: &str) -> Result<DaemonConfig, ConfigError> {
+        DaemonConfig::from_toml_str(text, "test.toml", None)
+    }
+
+    #[test]
+    fn minimal_config_gets_documented_defaults() {
+        let c = parse(MINIMAL).unwrap();
+        assert_eq!(c.root, "default");
+        assert_eq!(c.budget_ns, 18_000_000);
+        assert_eq!(c.belief_rate_hz, 1.0);
+        assert_eq!(c.laser_mount, Pose2::new(0.1, 0.0, 0.0));
+        assert_eq!(c.localizer, LocalizerConfig::new(Pose2::new(0.1, 0.0, 0.0)));
+        assert!(!c.map.walls.is_empty());
+    }
+
+    #[test]
+    fn the_printed_defaults_parse_back_to_the_defaults() {
+        let c = parse(&default_config_text()).unwrap();
+        assert_eq!(c.localizer, LocalizerConfig::new(Pose2::IDENTITY));
+        assert_eq!(c.budget_ns, 18_000_000);
+    }
+
+    #[test]
+    fn algorithm_keys_are_applied() {
+        let text = format!(
+            "max_odometry_jump_m = 1.5\n{MINIMAL}[extractor]\nmin_points = 9\n[lps]\ncapacity = 10\n\
+             [grid]\ncell_size_m = 0.2\nmotion = \"global_shift\"\n[grid.window]\nenabled = false\n\
+             [grid.obs_heading]\nmode = \"fixed\"\ncore_rad = 0.3\nsupport_rad = 1.9\n"
+        );
+        let c = parse(&text).unwrap();
+        let l = &c.localizer;
+        assert_eq!(l.extractor.min_points, 9);
+        assert_eq!(l.lps.capacity, 10);
+        assert_eq!(l.grid.cell_size_m, 0.2);
+        assert_eq!(l.grid.motion, MotionModel::GlobalShift);
+        assert!(!l.grid.window.enabled);
+        assert_eq!(
+            l.grid.obs_heading,
+            ObsHeading::Fixed {
+                core_rad: 0.3,
+                support_rad: 1.9
+            }
+        );
+        assert_eq!(l.max_odometry_jump_m, 1.5);
+        let e = parse(&format!("{MINIMAL}[grid]\nmotion = \"teleport\"\n")).unwrap_err();
+        assert!(
+            matches!(&e, ConfigError::Invalid { key, .. } if key == "grid.motion"),
+            "{e}"
+        );
+        let e = parse(&format!("{MINIMAL}[grid.window]\nenabeld = true\n")).unwrap_err();
+        assert!(e.to_string().contains("`grid.window.enabeld`"), "{e}");
+        let e = parse(&format!("{MINIMAL}[grid.obs_heading]\nmode = \"fixed\"\n")).unwrap_err();
+        assert!(
+            matches!(&e, ConfigError::Missing { key, .. } if key == "grid.obs_heading.core_rad"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn unknown_keys_are_named_with_their_section() {
+        let e = parse(&format!("{MINIMAL}[extractor]\nbreak_distanse_m = 1.0\n")).unwrap_err();
+        assert!(
+            matches!(&e, ConfigError::UnknownKey { key, .. } if key == "extractor.break_distanse_m"),
+            "{e}"
+        );
+        let e = parse(&format!("cell_sise = 1\n{MINIMAL}")).unwrap_err();
+        assert!(e.to_string().contains("`cell_sise`"), "{e}");
+        let e = parse(&format!("bugdet_ms = 1\n{MINIMAL}")).unwrap_err();
+        assert!(e.to_string().contains("did you mean `budget_ms`"), "{e}");
+    }
+
+    #[test]
+    fn type_and_range_errors_name_the_key() {
+        let e = parse(&format!("budget_ms = \"fast\"\n{MINIMAL}")).unwrap_err();
+        assert!(
+            matches!(&e, ConfigError::WrongType { key, .. } if key == "budget_ms"),
+            "{e}"
+        );
+        let e = parse(&format!("belief_rate_hz = -1\n{MINIMAL}")).unwrap_err();
+        assert!(matches!(&e, ConfigError::Invalid { key, .. } if key == "belief_rate_hz"));
+        let e = parse(&format!("{MINIMAL}[extractor]\nfit_core_quantile = 2.0\n")).unwrap_err();
+        assert!(
+            matches!(&e, ConfigError::Invalid { key, .. } if key == "extractor.fit_core_quantile"),
+            "{e}"
+        );
+        let e = parse("map = \"office\"\n[laser_mount]\nx_m = 0\ny_m = 0\n").unwrap_err();
+        assert!(matches!(&e, ConfigError::Missing { key, .. } if key == "laser_mount.heading_rad"));
+        let e = parse("root = \"a/b\"\nmap = \"office\"\n").unwrap_err();
+        assert!(matches!(&e, ConfigError::Invalid { key, .. } if key == "root"));
+        let e = parse(&format!("start_from_state = true\n{MINIMAL}")).unwrap_err();
+        assert!(e.to_string().contains("state_file"), "{e}");
+    }
+
+    #[test]
+    fn bad_maps_and_syntax_are_reported() {
+        let e = parse("map = \"atlantis\"\n").unwrap_err();
+        assert!(e.to_string().contains("office"), "{e}");
+        let e = parse("map = \"/nonexistent/x.toml\"\n").unwrap_err();
+        assert!(e.to_string().contains("/nonexistent/x.toml"), "{e}");
+        let e = parse("map = \n").unwrap_err();
+        assert!(matches!(e, ConfigError::Syntax { .. }));
+    }
+}

@@ -1,0 +1,581 @@
+//! The daemon's state without any IPC: one owner of the `Localizer`, the odometry tracker, the
+//! cycle statistics, and the conversions between shared-memory messages and core types. The
+//! IPC loop ([`crate::daemon`]) only moves samples in and out, so all of this is unit-tested.
+
+use fuzzyloc_core::localizer::{LocalizerBuildError, SetPoseError, MAX_HYPOTHESES as CORE_MAX};
+use fuzzyloc_core::{Localizer, Pose2, Scan};
+use fuzzyloc_shm::{
+    ControlKind, ControlRequest, ControlResponse, DaemonStatus, Hypothesis, LaserScan, LpsSegment,
+    LpsSegments, OdometrySample, PoseEstimate, ReasonCode, DAEMON_STATE_NO_INPUT,
+    DAEMON_STATE_RUNNING, DAEMON_STATE_WAITING, LPS_FLAG_WALL, MAX_HYPOTHESES, MAX_LPS_SEGMENTS,
+    POSE_FLAG_NO_ODOMETRY, POSE_FLAG_ODOMETRY_REJECTED, POSE_FLAG_ONLY_PREDICTED,
+};
+
+use crate::config::DaemonConfig;
+use crate::histogram::Histogram;
+use crate::odometry::OdometryTracker;
+use crate::state::SavedPose;
+
+const _: () = assert!(
+    CORE_MAX == MAX_HYPOTHESES,
+    "shm and core disagree on MAX_HYPOTHESES"
+);
+
+/// Why a scan was not processed.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+pub enum ScanRejected {
+    #[error("scan {seq}: beam count {n} exceeds the maximum or the geometry is not finite")]
+    Malformed { seq: u64, n: u32 },
+}
+
+/// Counters and histograms over the daemon's run.
+#[derive(Debug, Default)]
+pub struct Stats {
+    /// Core cycle (`handle_scan`).
+    pub cycle: Histogram,
+    /// Receive → published minus the core cycle.
+    pub overhead: Histogram,
+    /// Receive → published.
+    pub total: Histogram,
+    pub overruns: u64,
+    pub scans_seen: u64,
+    pub scans_processed: u64,
+    pub scans_skipped: u64,
+    pub scans_rejected: u64,
+    pub odometry_seen: u64,
+    pub odometry_rejected: u64,
+    pub requests: u64,
+    pub beliefs_published: u64,
+    /// Sends that failed (logged; never fatal).
+    pub publish_failures: u64,
+}
+
+pub struct Engine {
+    pub config: DaemonConfig,
+    pub localizer: Localizer,
+    pub odometry: OdometryTracker,
+    pub stats: Stats,
+    /// The scan in core form, reused (no allocation per scan once warmed up).
+    scan: Scan,
+    pose: PoseEstimate,
+    lps: Box<LpsSegments>,
+    last_scan_seq: Option<u64>,
+    skipped_since_pose: u32,
+    pub started_ns: u64,
+    pub last_scan_ns: Option<u64>,
+    pub status_seq: u64,
+    /// The newest pose that was localized (what the state file stores).
+    pub last_reliable: Option<SavedPose>,
+}
+
+impl std::fmt::Debug for Engine {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Engine")
+            .field("root", &self.config.root)
+            .finish_non_exhaustive()
+    }
+}
+
+/// Converts a shared-memory scan into the core's form, reusing `out`'s buffers. NaN, ≤ 0 and
+/// max-range beams are marked invalid.
+pub fn scan_from_shm(s: &LaserScan, out: &mut Scan) -> Result<(), ScanRejected> {
+    if !s.is_well_formed() {
+        return Err(ScanRejected::Malformed {
+            seq: s.seq,
+            n: s.n_ranges,
+        });
+    }
+    out.stamp_ns = s.stamp_ns;
+    out.start_angle_rad = s.start_angle_rad;
+    out.increment_rad = s.increment_rad;
+    out.max_range_m = s.max_range_m;
+    out.ranges_m.clear();
+    out.valid.clear();
+    for &r in s.ranges() {
+        out.ranges_m.push(r);
+        out.valid
+            .push(r.is_finite() && r > 0.0 && (r as f64) < s.max_range_m);
+    }
+    Ok(())
+}
+
+impl Engine {
+    pub fn new(config: DaemonConfig, now_ns: u64) -> Result<Engine, LocalizerBuildError> {
+        let localizer = Localizer::new(config.map.clone(), config.localizer_config())?;
+        Ok(Engine {
+            config,
+            localizer,
+            odometry: OdometryTracker::new(),
+            stats: Stats::default(),
+            scan: Scan {
+                ranges_m: Vec::with_capacity(fuzzyloc_shm::MAX_BEAMS),
+                valid: Vec::with_capacity(fuzzyloc_shm::MAX_BEAMS),
+                ..Default::default()
+            },
+            pose: PoseEstimate::default(),
+            lps: Box::default(),
+            last_scan_seq: None,
+            skipped_since_pose: 0,
+            started_ns: now_ns,
+            last_scan_ns: None,
+            status_seq: 0,
+            last_reliable: None,
+        })
+    }
+
+    /// Buffers one odometry sample (bad ones are counted and dropped).
+    pub fn push_odometry(&mut self, s: &OdometrySample) {
+        self.stats.odometry_seen += 1;
+        if self.odometry.push(s).is_err() {
+            self.stats.odometry_rejected += 1;
+        }
+    }
+
+    /// Accounts for the scans of one drain: `received` were taken out of shared memory and
+    /// only the newest, `newest_seq`, will be processed. Gaps in the sequence (scans dropped by
+    /// the publisher's overflow or by this drain) count as skipped.
+    pub fn note_scans(&mut self, received: u64, newest_seq: u64) {
+        self.stats.scans_seen += received;
+        if let Some(prev) = self.last_scan_seq {
+            if newest_seq > prev {
+                let skipped = newest_seq - prev - 1;
+                self.stats.scans_skipped += skipped;
+                self.skipped_since_pose = self.skipped_since_pose.saturating_add(skipped as u32);
+            }
+            // newest_seq <= prev: the publisher restarted; a new baseline, nothing skipped.
+        }
+        self.last_scan_seq = Some(newest_seq);
+    }
+
+    /// One cycle: odometry up to the scan time, `handle_scan`, build the pose and LPS messages.
+    /// `received_ns` is when the scan was taken out of shared memory (for the total time).
+    pub fn process_scan(
+        &mut self,
+        s: &LaserScan,
+        received_ns: u64,
+        clock: impl Fn() -> u64,
+    ) -> Result<(&PoseEstimate, &LpsSegments), ScanRejected> {
+        if let Err(e) = scan_from_shm(s, &mut self.scan) {
+            self.stats.scans_rejected += 1;
+            return Err(e);
+        }
+        let motion = self.odometry.displacement_to(s.stamp_ns);
+        let mut flags = 0;
+        if motion.no_odometry {
+            flags |= POSE_FLAG_NO_ODOMETRY;
+        }
+        if self.localizer.handle_odometry(motion.displacement).is_err() {
+            self.stats.odometry_rejected += 1;
+            flags |= POSE_FLAG_ODOMETRY_REJECTED;
+        }
+        let t0 = clock();
+        let summary = self.localizer.handle_scan(&self.scan);
+        let cycle_ns = clock().saturating_sub(t0);
+        self.stats.cycle.record(cycle_ns);
+        self.stats.scans_processed += 1;
+        self.last_scan_ns = Some(received_ns);
+        if summary.only_predicted {
+            flags |= POSE_FLAG_ONLY_PREDICTED;
+        }
+
+        let e = self.localizer.estimate();
+        let p = &mut self.pose;
+        p.seq += 1;
+        p.scan_stamp_ns = s.stamp_ns;
+        p.scan_seq = s.seq;
+        p.odometry_seq = motion.odometry_seq;
+        p.x_m = e.pose.x_m;
+        p.y_m = e.pose.y_m;
+        p.heading_rad = e.pose.heading_rad;
+        p.heading_width_rad = e.heading_width_rad;
+        p.box_min_x_m = e.box_min_x_m;
+        p.box_min_y_m = e.box_min_y_m;
+        p.box_max_x_m = e.box_max_x_m;
+        p.box_max_y_m = e.box_max_y_m;
+        p.reliability = e.reliability;
+        p.focus = e.focus;
+        p.cycle_ns = cycle_ns;
+        p.skipped_scans = std::mem::take(&mut self.skipped_since_pose);
+        p.localized = u32::from(e.localized);
+        p.flags = flags;
+        p.n_segments_extracted = summary.n_segments_extracted;
+        p.n_segments_lps = summary.n_segments_lps;
+        p.n_segments_observed = summary.n_segments_observed;
+        let n = e.hypotheses.len().min(MAX_HYPOTHESES);
+        p.n_hypotheses = n as u32;
+        for (dst, h) in p.hypotheses.iter_mut().zip(e.hypotheses.iter()) {
+            *dst = Hypothesis {
+                x_m: h.x_m,
+                y_m: h.y_m,
+                heading_rad: h.heading_rad,
+                box_min_x_m: h.box_min_x_m,
+                box_min_y_m: h.box_min_y_m,
+                box_max_x_m: h.box_max_x_m,
+                box_max_y_m: h.box_max_y_m,
+                peak: h.peak,
+                n_cells: h.n_cells,
+                _pad: 0,
+            };
+        }
+        for dst in p.hypotheses.iter_mut().skip(n) {
+            *dst = Hypothesis::default();
+        }
+        if e.localized {
+            self.last_reliable = Some(SavedPose {
+                map: self.config.map_source.clone(),
+                x_m: e.pose.x_m,
+                y_m: e.pose.y_m,
+                heading_rad: e.pose.heading_rad,
+                reliability: e.reliability,
+            });
+        }
+
+        let l = &mut *self.lps;
+        l.stamp_ns = s.stamp_ns;
+        l.scan_seq = s.seq;
+        l.pose_seq = p.seq;
+        l.robot_x_m = e.pose.x_m;
+        l.robot_y_m = e.pose.y_m;
+        l.robot_heading_rad = e.pose.heading_rad;
+        let segs = self.localizer.lps();
+        let walls = self.localizer.wall_segments();
+        let n = segs.len().min(MAX_LPS_SEGMENTS);
+        l.n_segments = n as u32;
+        l.n_dropped = (segs.len() - n) as u32;
+        for (dst, sg) in l.segments.iter_mut().zip(segs.iter()) {
+            *dst = LpsSegment {
+                rho_m: sg.rho_m as f32,
+                phi_rad: sg.phi_rad as f32,
+                rho_core_m: sg.rho_core_m as f32,
+                rho_support_m: sg.rho_support_m as f32,
+                phi_core_rad: sg.phi_core_rad as f32,
+                phi_support_rad: sg.phi_support_rad as f32,
+                start_x_m: sg.start.x as f32,
+                start_y_m: sg.start.y as f32,
+                end_x_m: sg.end.x as f32,
+                end_y_m: sg.end.y as f32,
+                n_points: sg.n_points,
+                n_observations: sg.n_observations,
+                scans_since_seen: sg.scans_since_seen,
+                flags: if walls.contains(sg) { LPS_FLAG_WALL } else { 0 },
+            };
+        }
+        p.total_ns = clock().saturating_sub(received_ns);
+        Ok((&self.pose, &self.lps))
+    }
+
+    /// Records the whole processing time of a scan once its outputs are published.
+    pub fn finish_cycle(&mut self, received_ns: u64, published_ns: u64) {
+        let total = published_ns.saturating_sub(received_ns);
+        self.stats.total.record(total);
+        self.stats
+            .overhead
+            .record(total.saturating_sub(self.pose.cycle_ns));
+        if total > self.config.budget_ns {
+            self.stats.overruns += 1;
+        }
+    }
+
+    pub fn last_pose(&self) -> &PoseEstimate {
+        &self.pose
+    }
+
+    /// The status sample at `now_ns`.
+    pub fn status(&mut self, now_ns: u64) -> DaemonStatus {
+        self.status_seq += 1;
+        let s = &self.stats;
+        let timeout_ns = self.config.scan_timeout_ms * 1_000_000;
+        let state = match self.last_scan_ns {
+            None => DAEMON_STATE_WAITING,
+            Some(t) if now_ns.saturating_sub(t) > timeout_ns => DAEMON_STATE_NO_INPUT,
+            Some(_) => DAEMON_STATE_RUNNING,
+        };
+        DaemonStatus {
+            stamp_ns: now_ns,
+            seq: self.status_seq,
+            uptime_ns: now_ns.saturating_sub(self.started_ns),
+            cycle_p50_ns: s.cycle.quantile(0.5),
+            cycle_p99_ns: s.cycle.quantile(0.99),
+            cycle_max_ns: s.cycle.max(),
+            overhead_p99_ns: s.overhead.quantile(0.99),
+            budget_ns: self.config.budget_ns,
+            overruns: s.overruns,
+            scans_seen: s.scans_seen,
+            scans_processed: s.scans_processed,
+            scans_skipped: s.scans_skipped,
+            scans_rejected: s.scans_rejected,
+            odometry_seen: s.odometry_seen,
+            odometry_rejected: s.odometry_rejected,
+            requests: s.requests,
+            beliefs_published: s.beliefs_published,
+            last_scan_seq: self.last_scan_seq.unwrap_or(0),
+            x_m: self.pose.x_m,
+            y_m: self.pose.y_m,
+            heading_rad: self.pose.heading_rad,
+            reliability: self.pose.reliability,
+            localized: self.pose.localized,
+            state,
+        }
+    }
+
+    /// Starts from a saved pose (`start_from_state`); refuses one from another map.
+    pub fn start_from(&mut self, saved: &SavedPose) -> Result<(), String> {
+        if saved.map != self.config.map_source {
+            return Err(format!(
+                "saved pose is for map {:?}, this daemon runs {:?}",
+                saved.map, self.config.map_source
+            ));
+        }
+        self.localizer
+            .set_pose(
+                Pose2::new(saved.x_m, saved.y_m, saved.heading_rad),
+                self.config.state_sigma_xy_m,
+                self.config.state_sigma_heading_rad,
+            )
+            .map_err(|e| e.to_string())
+    }
+
+    /// Carries out a control request. Returns the response and whether a belief snapshot must
+    /// be published (the caller publishes it and fills `belief_seq`). The status is filled in.
+    pub fn handle_request(&mut self, req: &ControlRequest, now_ns: u64) -> (ControlResponse, bool) {
+        self.stats.requests += 1;
+        let mut snapshot = false;
+        let (code, reason) = match req.kind() {
+            None => (
+                ReasonCode::UnknownKind,
+                format!("unknown request kind {}", req.kind),
+            ),
+            Some(ControlKind::Relocalize) => {
+                self.localizer.reset_global();
+                (
+                    ReasonCode::Ok,
+                    "belief reset to ignorance (global localization)".to_string(),
+                )
+            }
+            Some(ControlKind::SetPose) => self.set_pose(req),
+            Some(ControlKind::BeliefSnapshot) => {
+                snapshot = true;
+                (ReasonCode::Ok, "belief snapshot published".to_string())
+            }
+            Some(ControlKind::GetStatus) => (ReasonCode::Ok, "status".to_string()),
+        };
+        let mut r = ControlResponse::new(req, code, &reason);
+        r.status = self.status(now_ns);
+        (r, snapshot)
+    }
+
+    fn set_pose(&mut self, req: &ControlRequest) -> (ReasonCode, String) {
+        let vals = [
+            req.x_m,
+            req.y_m,
+            req.heading_rad,
+            req.sigma_xy_m,
+            req.sigma_heading_rad,
+        ];
+        if vals.iter().any(|v| !v.is_finite()) {
+            return (
+                ReasonCode::InvalidValue,
+                "pose or sigma is not finite".to_string(),
+            );
+        }
+        if req.sigma_xy_m <= 0.0 || req.sigma_heading_rad <= 0.0 {
+            return (
+                ReasonCode::InvalidValue,
+                format!(
+                    "sigmas must be > 0 (got {} m, {} rad)",
+                    req.sigma_xy_m, req.sigma_heading_rad
+                ),
+            );
+        }
+        let b = self.localizer.map().bounds();
+        if !b.contains(req.x_m, req.y_m) {
+            return (
+                ReasonCode::OutsideMap,
+                format!(
+                    "pose ({:.2}, {:.2}) is outside the map [{:.2}, {:.2}]x[{:.2}, {:.2}]",
+                    req.x_m, req.y_m, b.min_x_m, b.max_x_m, b.min_y_m, b.max_y_m
+                ),
+            );
+        }
+        let pose = Pose2::new(req.x_m, req.y_m, req.heading_rad);
+        match self
+            .localizer
+            .set_pose(pose, req.sigma_xy_m, req.sigma_heading_rad)
+        {
+            Ok(()) => (
+                ReasonCode::Ok,
+                format!("pose set to ({:.2}, {:.2})", req.x_m, req.y_m),
+            ),
+            Err(SetPoseError::OutsideMap { x_m, y_m }) => (
+                ReasonCode::OutsideMap,
+                format!("pose ({x_m:.2}, {y_m:.2}) is outside the map"),
+            ),
+            Err(e) => (ReasonCode::InvalidValue, e.to_string()),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::DaemonConfig;
+
+    fn engine() -> Engine {
+        let text = "map = \"office\"\n[laser_mount]\nx_m = 0\ny_m = 0\nheading_rad = 0\n";
+        Engine::new(DaemonConfig::from_toml_str(text, "t", None).unwrap(), 0).unwrap()
+    }
+
+    fn scan(seq: u64, t_ns: u64) -> LaserScan {
+        let mut s = LaserScan {
+            seq,
+            stamp_ns: t_ns,
+            start_angle_rad: -1.5,
+            increment_rad: 0.01,
+            max_range_m: 8.0,
+            ..Default::default()
+        };
+        s.set_ranges(&[1.0, f32::NAN, 8.0, 0.0, 2.0]).unwrap();
+        s
+    }
+
+    #[test]
+    fn scan_conversion_marks_invalid_beams() {
+        let mut out = Scan::default();
+        scan_from_shm(&scan(1, 5), &mut out).unwrap();
+        assert_eq!(out.valid, vec![true, false, false, false, true]);
+        assert_eq!(out.ranges_m.len(), 5);
+        assert_eq!(out.stamp_ns, 5);
+        let mut bad = scan(2, 5);
+        bad.max_range_m = f64::NAN;
+        assert_eq!(
+            scan_from_shm(&bad, &mut out),
+            Err(ScanRejected::Malformed { seq: 2, n: 5 })
+        );
+    }
+
+    #[test]
+    fn skipped_scans_are_counted_from_sequence_gaps() {
+        let mut e = engine();
+        e.note_scans(1, 10);
+        e.note_scans(3, 13); // drained 11, 12, 13: 11 and 12 skipped
+        assert_eq!(e.stats.scans_skipped, 2);
+        e.note_scans(1, 20); // 14..19 lost in shm overflow
+        assert_eq!(e.stats.scans_skipped, 8);
+        e.note_scans(1, 1); // publisher restarted
+        assert_eq!(e.stats.scans_skipped, 8);
+        assert_eq!(e.stats.scans_seen, 6);
+        let (p, _) = e.process_scan(&scan(2, 1_000), 1_000, || 2_000).unwrap();
+        assert_eq!(
+            p.skipped_scans, 8,
+            "skips since the previous pose are reported once"
+        );
+        let (p, _) = e.process_scan(&scan(3, 2_000), 2_000, || 3_000).unwrap();
+        assert_eq!(p.skipped_scans, 0);
+        assert_eq!(p.seq, 2);
+    }
+
+    #[test]
+    fn pose_message_carries_inputs_and_flags() {
+        let mut e = engine();
+        let (p, l) = e.process_scan(&scan(7, 1_000), 900, || 1_500).unwrap();
+        assert_eq!((p.scan_seq, p.scan_stamp_ns, p.odometry_seq), (7, 1_000, 0));
+        assert_ne!(p.flags & POSE_FLAG_NO_ODOMETRY, 0);
+        assert_eq!(p.total_ns, 600);
+        assert_eq!(l.pose_seq, p.seq);
+        e.finish_cycle(900, 900 + 20_000_000);
+        assert_eq!(e.stats.overruns, 1, "20 ms > 18 ms budget");
+        e.finish_cycle(900, 900 + 1_000_000);
+        assert_eq!(e.stats.overruns, 1);
+        let st = e.status(2_000);
+        assert_eq!(
+            (st.scans_processed, st.overruns, st.state),
+            (1, 1, DAEMON_STATE_RUNNING)
+        );
+        let st = e.status(10_000_000_000);
+        assert_eq!(st.state, DAEMON_STATE_NO_INPUT);
+        assert_eq!(st.seq, 2);
+    }
+
+    #[test]
+    fn malformed_scans_are_counted_and_change_nothing() {
+        let mut e = engine();
+        let mut s = scan(1, 0);
+        s.n_ranges = 5000;
+        assert!(e.process_scan(&s, 0, || 0).is_err());
+        assert_eq!((e.stats.scans_rejected, e.stats.scans_processed), (1, 0));
+        assert_eq!(e.last_pose().seq, 0);
+    }
+
+    #[test]
+    fn odometry_is_applied_to_the_scan_time() {
+        let mut e = engine();
+        for (seq, t_ms, x) in [(1u64, 0u64, 0.0), (2, 100, 1.0)] {
+            e.push_odometry(&OdometrySample {
+                seq,
+                stamp_ns: t_ms * 1_000_000,
+                x_m: x,
+                ..Default::default()
+            });
+        }
+        e.push_odometry(&OdometrySample {
+            seq: 3,
+            x_m: f64::NAN,
+            ..Default::default()
+        });
+        assert_eq!((e.stats.odometry_seen, e.stats.odometry_rejected), (3, 1));
+        let (p, _) = e.process_scan(&scan(1, 50_000_000), 0, || 0).unwrap();
+        assert_eq!(p.odometry_seq, 2);
+        assert_eq!(p.flags & POSE_FLAG_NO_ODOMETRY, 0);
+    }
+
+    #[test]
+    fn requests_are_validated_with_reasons() {
+        let mut e = engine();
+        let b = e.localizer.map().bounds();
+        let (r, snap) = e.handle_request(&ControlRequest::set_pose(1, 1e6, 0.0, 0.0, 0.5, 0.2), 0);
+        assert!(!r.is_accepted() && !snap);
+        assert_eq!(r.reason_code(), Some(ReasonCode::OutsideMap));
+        assert!(
+            r.reason_str().contains("outside the map"),
+            "{}",
+            r.reason_str()
+        );
+        let (r, _) = e.handle_request(&ControlRequest::set_pose(2, 1.0, 1.0, 0.0, 0.0, 0.2), 0);
+        assert_eq!(r.reason_code(), Some(ReasonCode::InvalidValue));
+        let (r, _) = e.handle_request(
+            &ControlRequest::set_pose(3, 1.0, f64::NAN, 0.0, 0.5, 0.2),
+            0,
+        );
+        assert_eq!(r.reason_code(), Some(ReasonCode::InvalidValue));
+        let cx = 0.5 * (b.min_x_m + b.max_x_m);
+        let cy = 0.5 * (b.min_y_m + b.max_y_m);
+        let (r, _) = e.handle_request(&ControlRequest::set_pose(4, cx, cy, 0.3, 0.5, 0.2), 0);
+        assert!(r.is_accepted(), "{}", r.reason_str());
+        assert_eq!(r.request_id, 4);
+        let unknown = ControlRequest {
+            kind: 99,
+            ..Default::default()
+        };
+        let (r, _) = e.handle_request(&unknown, 0);
+        assert_eq!(r.reason_code(), Some(ReasonCode::UnknownKind));
+        let (r, snap) = e.handle_request(&ControlRequest::new(ControlKind::BeliefSnapshot, 5), 0);
+        assert!(r.is_accepted() && snap);
+        let (r, _) = e.handle_request(&ControlRequest::new(ControlKind::GetStatus, 6), 0);
+        assert_eq!(r.status.requests, 7);
+        let (r, _) = e.handle_request(&ControlRequest::new(ControlKind::Relocalize, 7), 0);
+        assert!(r.is_accepted());
+    }
+
+    #[test]
+    fn a_saved_pose_from_another_map_is_refused() {
+        let mut e = engine();
+        let saved = SavedPose {
+            map: "basement".into(),
+            x_m: 1.0,
+            y_m: 1.0,
+            heading_rad: 0.0,
+            reliability: 1.0,
+        };
+        assert!(e.start_from(&saved).unwrap_err().contains("basement"));
+    }
+}

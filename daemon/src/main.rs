@@ -1,0 +1,106 @@
+//! `fuzzylocd`: the fuzzyloc localizer daemon. Exit codes: 0 clean stop (SIGINT/SIGTERM),
+//! 1 runtime failure, 2 bad usage or configuration.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use clap::Parser;
+use fuzzyloc_daemon::config::default_config_text;
+use fuzzyloc_daemon::engine::Engine;
+use fuzzyloc_daemon::{force_clean, run, DaemonConfig};
+
+/// The fuzzyloc localizer daemon: subscribes to laser scans and odometry of one robot
+/// (iceoryx2 services `fuzzyloc/<root>/scan` and `/odometry`), runs the fuzzy-segment
+/// localizer on every scan, publishes `/pose`, `/lps`, `/belief` and a 1 Hz `/daemon_status`,
+/// and answers control requests on `/control` (relocalize, set pose, belief snapshot, status).
+///
+/// Start with the documented defaults:  fuzzylocd --print-config > robot.toml
+/// then edit `map` and `[laser_mount]`, check it with  fuzzylocd --config robot.toml --check
+/// and run  fuzzylocd --config robot.toml.  Logs go to stderr (filter: FUZZYLOC_LOG=debug).
+/// Stop it with Ctrl-C or SIGTERM; it saves the last reliable pose if `state_file` is set.
+#[derive(Debug, Parser)]
+#[command(name = "fuzzylocd", version, verbatim_doc_comment)]
+struct Args {
+    /// The daemon's TOML configuration (see --print-config for every key and its default).
+    #[arg(long, value_name = "FILE", required_unless_present = "print_config")]
+    config: Option<PathBuf>,
+    /// Override the config's `root` (the robot name in service names).
+    #[arg(long, value_name = "NAME")]
+    root: Option<String>,
+    /// Validate the configuration (and build the localizer), then exit.
+    #[arg(long)]
+    check: bool,
+    /// Print a complete configuration with every default value and exit.
+    #[arg(long)]
+    print_config: bool,
+    /// Before starting, remove this root's daemon services by force (pose, lps, belief,
+    /// daemon_status, control). Only for services left broken by a crash during their creation
+    /// (open errors such as HangsInCreation); refused while a daemon serves the root.
+    #[arg(long)]
+    force_clean: bool,
+}
+
+fn main() -> ExitCode {
+    let args = Args::parse(); // usage errors exit with code 2
+    if args.print_config {
+        print!("{}", default_config_text());
+        return ExitCode::SUCCESS;
+    }
+    init_logging();
+    let path = args.config.expect("clap requires --config");
+    let mut config = match DaemonConfig::from_file(&path) {
+        Ok(c) => c,
+        Err(e) => {
+            eprintln!("fuzzylocd: bad configuration: {e}");
+            return ExitCode::from(2);
+        }
+    };
+    if let Some(root) = args.root {
+        if let Err(e) = fuzzyloc_shm::Root::new(&root) {
+            eprintln!("fuzzylocd: --root: {e}");
+            return ExitCode::from(2);
+        }
+        config.root = root;
+    }
+    let engine = match Engine::new(config, fuzzyloc_shm::now_ns()) {
+        Ok(e) => e,
+        Err(e) => {
+            eprintln!("fuzzylocd: bad configuration: {}: {e}", path.display());
+            return ExitCode::from(2);
+        }
+    };
+    if args.check {
+        println!("{}: ok", path.display());
+        return ExitCode::SUCCESS;
+    }
+    if args.force_clean {
+        let root = fuzzyloc_shm::Root::new(&engine.config.root).expect("validated root");
+        match force_clean(&root) {
+            Ok(removed) if removed.is_empty() => tracing::info!("--force-clean: nothing to remove"),
+            Ok(removed) => tracing::info!("--force-clean removed {}", removed.join(", ")),
+            Err(e) => {
+                eprintln!("fuzzylocd: --force-clean: {e}");
+                return ExitCode::from(1);
+            }
+        }
+    }
+    match run(engine) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("fuzzylocd: {e}");
+            ExitCode::from(1)
+        }
+    }
+}
+
+fn init_logging() {
+    use tracing_subscriber::EnvFilter;
+    let filter = EnvFilter::try_from_env("FUZZYLOC_LOG").unwrap_or_else(|_| EnvFilter::new("info"));
+    tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .init();
+    fuzzyloc_shm::iceoryx2::prelude::set_log_level_from_env_or(
+        fuzzyloc_shm::iceoryx2::prelude::LogLevel::Warn,
+    );
+}

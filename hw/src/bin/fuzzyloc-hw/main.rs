@@ -1,0 +1,53 @@
+//! `fuzzyloc-hw`: the device side of fuzzyloc.
+//!
+//! * `fuzzyloc-hw run` reads a SICK LMS 2xx and a wheel-odometry bridge (ros_arduino_bridge or
+//!   iRobot rFLEX) over serial ports and publishes scans, odometry and a 1 Hz status over
+//!   iceoryx2 (`fuzzyloc/<root>/{scan,odometry,hw_status}`).
+//! * `fuzzyloc-hw decode lms|rflex|arduino FILE` decodes a capture into one JSON object per
+//!   frame or event.
+//! * `fuzzyloc-hw replay …` replays a CARMEN log (see `replay.rs`, issue #8).
+
+mod decode;
+mod replay;
+mod run;
+
+use clap::{Parser, Subcommand};
+
+#[derive(Debug, Parser)]
+#[command(
+    name = "fuzzyloc-hw",
+    version,
+    about = "Serial device bridges for fuzzyloc: SICK LMS 2xx laser, wheel odometry, capture decoder",
+    long_about = "Serial device bridges for fuzzyloc.\n\n\
+        `run` initialises a SICK LMS 2xx (power-up or probe over a list of rates, switch to the \
+        target rate, variant, units, continuous mode) and polls a wheel-odometry bridge, and \
+        publishes zero-copy samples over iceoryx2 under fuzzyloc/<root>/.\n\n\
+        Examples:\n  \
+        fuzzyloc-hw run --laser-port /dev/ttyUSB0 --laser-baud 500000 --variant 180/0.5 \
+        --odometry arduino --odometry-port /dev/ttyACM0 --ticks-per-m 4000 --track-width 0.42\n  \
+        fuzzyloc-hw run --config robot.toml\n  \
+        fuzzyloc-hw decode lms capture.hex | jq 'select(.kind==\"scan\") | .n_values'"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Run the bridges and publish over iceoryx2 (Ctrl-C / SIGTERM to stop).
+    Run(Box<run::RunArgs>),
+    /// Decode a capture file (raw bytes or whitespace-separated hex) into JSON lines.
+    Decode(decode::DecodeArgs),
+    /// Replay a CARMEN log as if it came from the hardware.
+    Replay(replay::ReplayArgs),
+}
+
+fn main() -> anyhow::Result<()> {
+    let cli = Cli::parse();
+    match &cli.command {
+        Command::Run(a) => run::run(a),
+        Command::Decode(a) => decode::run(a),
+        Command::Replay(a) => replay::run(a),
+    }
+}

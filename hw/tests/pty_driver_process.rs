@@ -1,0 +1,419 @@
+//! The `fuzzyloc-hw run` process end to end over two pseudo-terminals: a scripted LMS peer and a
+//! scripted ros_arduino_bridge peer. The test subscribes over iceoryx2 and checks that the scans
+//! published equal what the LMS peer sent, that odometry integrates the peer's encoder counts,
+//! that the 1 Hz status counts, and that SIGTERM stops the process cleanly (it leaves continuous
+//! mode on its way out).
+
+mod sick_common;
+
+use std::io::Read;
+use std::os::fd::{AsRawFd, FromRawFd, OwnedFd};
+use std::path::PathBuf;
+use std::process::{Command, Stdio};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use fuzzyloc_hw::sick::protocol::{Command as LmsCommand, OperatingMode, Units, Variant};
+use fuzzyloc_shm::services::{self, Root};
+use sick_common::FakeLms;
+
+fn openpty_raw() -> (OwnedFd, OwnedFd, PathBuf) {
+    let (mut m, mut s) = (-1, -1);
+    // SAFETY: libc calls on fds we own; termios is filled by tcgetattr before use.
+    unsafe {
+        assert_eq!(
+            libc::openpty(
+                &mut m,
+                &mut s,
+                std::ptr::null_mut(),
+                std::ptr::null(),
+                std::ptr::null()
+            ),
+            0
+        );
+        // Not inherited by the spawned process, or an "unplug" could never close the master.
+        libc::fcntl(m, libc::F_SETFD, libc::FD_CLOEXEC);
+        libc::fcntl(s, libc::F_SETFD, libc::FD_CLOEXEC);
+        let mut t: libc::termios = std::mem::zeroed();
+        libc::tcgetattr(s, &mut t);
+        libc::cfmakeraw(&mut t);
+        libc::tcsetattr(s, libc::TCSANOW, &t);
+        let name = std::ffi::CStr::from_ptr(libc::ttyname(s))
+            .to_string_lossy()
+            .into_owned();
+        (
+            OwnedFd::from_raw_fd(m),
+            OwnedFd::from_raw_fd(s),
+            PathBuf::from(name),
+        )
+    }
+}
+
+fn speed(fd: &OwnedFd) -> u32 {
+    // SAFETY: TCGETS2 fills a termios2 we own.
+    unsafe {
+        let mut t: libc::termios2 = std::mem::zeroed();
+        if libc::ioctl(fd.as_raw_fd(), libc::TCGETS2, &mut t) != 0 {
+            return 0;
+        }
+        t.c_ospeed
+    }
+}
+
+fn write_fd(fd: &OwnedFd, b: &[u8]) {
+    let mut off = 0;
+    while off < b.len() {
+        // SAFETY: write from a live slice.
+        let n = unsafe { libc::write(fd.as_raw_fd(), b[off..].as_ptr().cast(), b.len() - off) };
+        if n <= 0 {
+            return; // the process closed its side
+        }
+        off += n as usize;
+    }
+}
+
+fn read_fd(fd: &OwnedFd, timeout_ms: i32, buf: &mut [u8]) -> usize {
+    let mut p = libc::pollfd {
+        fd: fd.as_raw_fd(),
+        events: libc::POLLIN,
+        revents: 0,
+    };
+    // SAFETY: poll/read on an fd we own into a live buffer.
+    unsafe {
+        if libc::poll(&mut p, 1, timeout_ms) <= 0 || p.revents & libc::POLLIN == 0 {
+            return 0;
+        }
+        libc::read(fd.as_raw_fd(), buf.as_mut_ptr().cast(), buf.len()).max(0) as usize
+    }
+}
+
+#[test]
+fn hw_process_publishes_peer_scans_and_odometry_and_stops_on_sigterm() {
+    let (lms_master, lms_slave, lms_path) = openpty_raw();
+    let (enc_master, enc_slave, enc_path) = openpty_raw();
+    let stop = Arc::new(AtomicBool::new(false));
+    let sent: Arc<Mutex<Vec<Vec<u16>>>> = Arc::default();
+    let lms_peer = {
+        let (stop, sent) = (stop.clone(), sent.clone());
+        std::thread::spawn(move || {
+            let _keep = lms_slave;
+            let mut lms = FakeLms::new(Units::Millimetres);
+            lms.variant = Variant::A180_R100;
+            let mut buf = [0u8; 2048];
+            let mut next = Instant::now();
+            while !stop.load(Ordering::Relaxed) {
+                let n = read_fd(&lms_master, 2, &mut buf);
+                let host = speed(&lms_master);
+                if n > 0 && host == lms.baud.bits_per_s() {
+                    for (_, b) in lms.receive(&buf[..n]) {
+                        write_fd(&lms_master, &b);
+                    }
+                }
+                if lms.streaming && Instant::now() >= next {
+                    next += Duration::from_millis(20);
+                    if host == lms.baud.bits_per_s() {
+                        let mut f = Vec::new();
+                        sent.lock().unwrap().push(lms.scan(&mut f));
+                        write_fd(&lms_master, &f);
+                    }
+                }
+            }
+            lms
+        })
+    };
+    let enc_peer = {
+        let stop = stop.clone();
+        std::thread::spawn(move || {
+            let _keep = enc_slave;
+            let (mut l, mut r, mut polls) = (1000i64, -500i64, 0u32);
+            let mut buf = [0u8; 256];
+            let mut line = Vec::new();
+            while !stop.load(Ordering::Relaxed) {
+                let n = read_fd(&enc_master, 5, &mut buf);
+                for &b in &buf[..n] {
+                    if b != b'\r' {
+                        line.push(b);
+                        continue;
+                    }
+                    if line == b"e" {
+                        write_fd(&enc_master, format!("{l} {r}\r\n").as_bytes());
+                        l += 40; // 4 cm per poll at 1000 ticks/m
+                        r += 60;
+                        polls += 1;
+                    } else {
+                        write_fd(&enc_master, b"Invalid Command\r\n");
+                    }
+                    line.clear();
+                }
+            }
+            polls
+        })
+    };
+
+    let root_name = format!("h3-proc-{}", std::process::id());
+    let root = Root::new(&root_name).unwrap();
+    let node = services::create_node("h3-proc-test").unwrap();
+    let scans = services::scan(&node, &root)
+        .unwrap()
+        .subscriber(None)
+        .unwrap();
+    let odo = services::odometry(&node, &root)
+        .unwrap()
+        .subscriber(None)
+        .unwrap();
+    let status = services::hw_status(&node, &root)
+        .unwrap()
+        .subscriber(None)
+        .unwrap();
+
+    let mut child = Command::new(env!("CARGO_BIN_EXE_fuzzyloc-hw"))
+        .args(["run", "--root", &root_name, "--laser-port"])
+        .arg(&lms_path)
+        .args([
+            "--laser-bauds",
+            "9600,38400",
+            "--laser-baud",
+            "38400",
+            "--variant",
+            "180/1",
+        ])
+        .args(["--units", "mm", "--odometry", "arduino", "--odometry-port"])
+        .arg(&enc_path)
+        .args([
+            "--ticks-per-m",
+            "1000",
+            "--track-width",
+            "0.5",
+            "--poll-hz",
+            "20",
+            "--json",
+        ])
+        .env("RUST_LOG", "warn")
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("spawn fuzzyloc-hw");
+
+    let deadline = Instant::now() + Duration::from_secs(30);
+    let mut got_scans = Vec::new();
+    let mut last_odo = None;
+    let mut last_status = None;
+    while Instant::now() < deadline && (got_scans.len() < 40 || last_status.is_none()) {
+        while let Some(s) = scans.subscriber.receive().unwrap() {
+            got_scans.push(*s);
+        }
+        while let Some(o) = odo.subscriber.receive().unwrap() {
+            last_odo = Some(*o);
+        }
+        while let Some(s) = status.subscriber.receive().unwrap() {
+            last_status = Some(*s);
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    // SAFETY: signalling our own child process.
+    unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
+    let t_kill = Instant::now();
+    let exit = loop {
+        if let Some(s) = child.try_wait().unwrap() {
+            break s;
+        }
+        assert!(
+            t_kill.elapsed() < Duration::from_secs(10),
+            "fuzzyloc-hw did not stop on SIGTERM"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    let mut stderr = String::new();
+    child
+        .stderr
+        .take()
+        .unwrap()
+        .read_to_string(&mut stderr)
+        .unwrap();
+    let mut stdout = String::new();
+    child
+        .stdout
+        .take()
+        .unwrap()
+        .read_to_string(&mut stdout)
+        .unwrap();
+    std::thread::sleep(Duration::from_millis(50));
+    stop.store(true, Ordering::Relaxed);
+    let lms = lms_peer.join().unwrap();
+    let polls = enc_peer.join().unwrap();
+
+    assert!(exit.success(), "exit {exit:?}; stderr:\n{stderr}");
+    assert!(
+        got_scans.len() >= 40,
+        "{} scans; stderr:\n{stderr}",
+        got_scans.len()
+    );
+    let sent = sent.lock().unwrap();
+    for s in &got_scans {
+        let k = s.seq as usize - 1;
+        assert_eq!(s.n_ranges, 181);
+        for (i, r) in s.ranges().iter().enumerate() {
+            assert!(
+                (r - sent[k][i] as f32 / 1000.0).abs() < 1e-6,
+                "scan {k} beam {i}"
+            );
+        }
+        assert!((s.increment_rad - 1f64.to_radians()).abs() < 1e-12);
+        assert!((s.max_range_m - 8.182).abs() < 1e-4);
+    }
+    assert!(got_scans
+        .windows(2)
+        .all(|w| w[1].seq > w[0].seq && w[1].stamp_ns > w[0].stamp_ns));
+    assert_eq!(lms.baud.bits_per_s(), 38400);
+    assert!(!lms.streaming, "SIGTERM must leave continuous mode");
+    assert!(matches!(
+        lms.commands.last(),
+        Some(LmsCommand::SwitchMode(OperatingMode::RequestOnly))
+    ));
+    // Odometry: cumulative wheel travel matches the counts the peer served (first reply is the
+    // baseline; the process may have published fewer samples than polls answered).
+    let o = last_odo.expect("odometry published");
+    assert!(polls >= 3 && o.seq >= 2, "polls {polls}, seq {}", o.seq);
+    assert!((o.left_m - 0.04 * o.seq as f64).abs() < 1e-9, "{o:?}");
+    assert!((o.right_m - 0.06 * o.seq as f64).abs() < 1e-9, "{o:?}");
+    let st = last_status.expect("hw status published");
+    assert!(
+        st.telegrams > 0 && st.scans_published > 0 && st.crc_errors == 0,
+        "{st:?}"
+    );
+    assert!(
+        stdout
+            .lines()
+            .next()
+            .is_some_and(|l| l.contains("\"scans_published\"")),
+        "{stdout}"
+    );
+}
+
+/// USB-serial unplug: the device (pty) disappears and a new one appears at the same path.
+#[test]
+fn hw_process_reconnects_after_the_device_comes_back() {
+    let dir = tempfile::tempdir().unwrap();
+    let link = dir.path().join("lms0");
+    let (m1, s1, p1) = openpty_raw();
+    std::os::unix::fs::symlink(&p1, &link).unwrap();
+    let stop = Arc::new(AtomicBool::new(false));
+    let unplugged = Arc::new(AtomicBool::new(false));
+    let scans_after_replug = Arc::new(std::sync::atomic::AtomicU64::new(0));
+    let peer = {
+        let (stop, unplugged, after) =
+            (stop.clone(), unplugged.clone(), scans_after_replug.clone());
+        let link = link.clone();
+        std::thread::spawn(move || {
+            let mut lms = FakeLms::new(Units::Millimetres);
+            let mut dev = Some((m1, s1));
+            let mut buf = [0u8; 2048];
+            let mut next = Instant::now();
+            let mut replugged = false;
+            let t0 = Instant::now();
+            while !stop.load(Ordering::Relaxed) {
+                if !replugged && lms.scans_sent >= 20 && dev.is_some() {
+                    drop(dev.take()); // unplug: both ends closed, the process sees a hangup
+                    std::fs::remove_file(&link).unwrap();
+                    unplugged.store(true, Ordering::Relaxed);
+                    std::thread::sleep(Duration::from_millis(1200));
+                    let (m, s, p) = openpty_raw();
+                    std::os::unix::fs::symlink(&p, &link).unwrap();
+                    dev = Some((m, s));
+                    replugged = true;
+                    lms.streaming = false; // the adapter lost what was in flight
+                }
+                let Some((m, _)) = &dev else { continue };
+                let n = read_fd(m, 2, &mut buf);
+                let host = speed(m);
+                if n > 0 && host == lms.baud.bits_per_s() {
+                    for (_, b) in lms.receive(&buf[..n]) {
+                        write_fd(m, &b);
+                    }
+                }
+                if lms.streaming && Instant::now() >= next {
+                    next = Instant::now() + Duration::from_millis(20);
+                    if host == lms.baud.bits_per_s() {
+                        let mut f = Vec::new();
+                        lms.scan(&mut f);
+                        write_fd(m, &f);
+                        if replugged {
+                            after.fetch_add(1, Ordering::Relaxed);
+                        }
+                    }
+                }
+                assert!(t0.elapsed() < Duration::from_secs(40), "peer ran too long");
+            }
+        })
+    };
+    let root_name = format!("h3-replug-{}", std::process::id());
+    let root = Root::new(&root_name).unwrap();
+    let node = services::create_node("h3-replug-test").unwrap();
+    let scans = services::scan(&node, &root)
+        .unwrap()
+        .subscriber(None)
+        .unwrap();
+    let status = services::hw_status(&node, &root)
+        .unwrap()
+        .subscriber(None)
+        .unwrap();
+    let mut child = Command::new(env!("CARGO_BIN_EXE_fuzzyloc-hw"))
+        .args(["run", "--root", &root_name, "--laser-port"])
+        .arg(&link)
+        .args([
+            "--laser-bauds",
+            "9600,38400",
+            "--laser-baud",
+            "38400",
+            "--variant",
+            "180/1",
+        ])
+        .env("RUST_LOG", "info")
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let deadline = Instant::now() + Duration::from_secs(30);
+    let mut seqs = Vec::new();
+    let mut reconnects = 0;
+    while Instant::now() < deadline
+        && (scans_after_replug.load(Ordering::Relaxed) < 20 || reconnects == 0)
+    {
+        while let Some(s) = scans.subscriber.receive().unwrap() {
+            seqs.push(s.seq);
+        }
+        while let Some(s) = status.subscriber.receive().unwrap() {
+            reconnects = s.reconnects;
+        }
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    // SAFETY: signalling our own child.
+    unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
+    let exit = child.wait().unwrap();
+    let mut stderr = String::new();
+    child
+        .stderr
+        .take()
+        .unwrap()
+        .read_to_string(&mut stderr)
+        .unwrap();
+    stop.store(true, Ordering::Relaxed);
+    peer.join().unwrap();
+    assert!(unplugged.load(Ordering::Relaxed));
+    assert!(exit.success(), "{exit:?}\n{stderr}");
+    assert!(reconnects >= 1, "no reconnect counted; stderr:\n{stderr}");
+    assert!(
+        scans_after_replug.load(Ordering::Relaxed) >= 20,
+        "stderr:\n{stderr}"
+    );
+    // Publishing went on after the replug, with the same increasing sequence.
+    assert!(
+        seqs.len() >= 35 && seqs.windows(2).all(|w| w[1] > w[0]),
+        "{seqs:?}"
+    );
+    assert!(
+        stderr.contains("disconnected") || stderr.contains("device"),
+        "{stderr}"
+    );
+}

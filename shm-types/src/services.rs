@@ -1,0 +1,666 @@
+//! The ONE place where fuzzyloc's iceoryx2 services are built, with their QoS.
+//!
+//! iceoryx2 lets the first creator of a service fix its QoS; a later opener that asks for more
+//! fails (`DoesNotSupportRequested…`). Every process therefore opens services only through the
+//! functions below. Service names are `fuzzyloc/<root>/<service>`; `<root>` names a robot (or a
+//! test) so several can share one machine. Every data service has an event service of the same
+//! name: publish-subscribe never wakes anyone, so publishers `send` and then `notify`
+//! ([`TopicPublisher::send_copy`] does both).
+//!
+//! | service | payload | history | max buffer | publishers | subscribers |
+//! |---|---|---|---|---|---|
+//! | `scan` | [`LaserScan`] | 0 | 4 (overflow drops the oldest) | 4 | 16 |
+//! | `odometry` | [`OdometrySample`] | 1 | 64 | 4 | 16 |
+//! | `pose` | [`PoseEstimate`] | 1 | 16 | 2 | 32 |
+//! | `lps` | [`LpsSegments`] | 1 | 2 | 2 | 16 |
+//! | `belief` | `[f32]` + [`BeliefHeader`] | 1 | 1 | 2 | 8 |
+//! | `truth` | [`Truth`] | 1 | 64 | 4 | 16 |
+//! | `hw_status` | [`HwStatus`] | 1 | 4 | 4 | 16 |
+//! | `daemon_status` | [`DaemonStatus`] | 1 | 4 | 2 | 16 |
+//! | `control` | [`ControlRequest`] → [`ControlResponse`] | – | – | **1 server** | 32 clients |
+//!
+//! `control` allows a single server: that is the "one daemon per root" lock (a dead daemon's
+//! server port is reclaimed by the dead-node cleanup that runs when a node is created).
+//! Requests wake the daemon through the `control` event service; the daemon's answers are
+//! announced on the `control_reply` event service.
+//!
+//! Max nodes is 64 for every service, event services allow 32 notifiers and 64 listeners. All
+//! event services emit [`EVENT_NOTIFIER_DEAD`] to their listeners when a dead notifier (a crashed
+//! publisher process) is cleaned up.
+
+use core::fmt::Debug;
+use std::time::Duration;
+
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::*;
+use iceoryx2::service::port_factory::{event, publish_subscribe, request_response};
+
+use crate::{
+    BeliefHeader, ControlRequest, ControlResponse, DaemonStatus, HwStatus, LaserScan, LpsSegments,
+    OdometrySample, PoseEstimate, Truth,
+};
+
+/// The iceoryx2 service variant used by every fuzzyloc process (inter-process, single-threaded
+/// ports: keep all ports of a node on one thread).
+pub type Ipc = ipc::Service;
+/// A publish-subscribe port factory of fuzzyloc.
+pub type PubSubFactory<T, H = ()> = publish_subscribe::PortFactory<Ipc, T, H>;
+/// An event port factory of fuzzyloc.
+pub type EventFactory = event::PortFactory<Ipc>;
+/// The control service's port factory.
+pub type ControlFactory =
+    request_response::PortFactory<Ipc, ControlRequest, (), ControlResponse, ()>;
+
+/// Event id of an ordinary "new sample" notification.
+pub const EVENT_SAMPLE: EventId = EventId::new(0);
+/// Event id listeners receive when a dead notifier of the service is cleaned up.
+pub const EVENT_NOTIFIER_DEAD: EventId = EventId::new(200);
+
+const MAX_NODES: usize = 64;
+const EVENT_MAX_NOTIFIERS: usize = 32;
+const EVENT_MAX_LISTENERS: usize = 64;
+/// Retries for the transient states of iceoryx2 issue #1578 (open while someone cleans up).
+const OPEN_RETRIES: u32 = 10;
+const OPEN_RETRY_PAUSE: Duration = Duration::from_millis(100);
+
+/// Why a service, a port or a node could not be made.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum ServiceError {
+    #[error("invalid root {root:?}: {reason}")]
+    InvalidRoot { root: String, reason: &'static str },
+    #[error("invalid service name {name:?}: {detail}")]
+    InvalidName { name: String, detail: String },
+    #[error("cannot open or create the {pattern} service {name}: {detail}")]
+    OpenOrCreate {
+        name: String,
+        pattern: &'static str,
+        detail: String,
+    },
+    #[error("cannot create a {port} on {name}: {detail}")]
+    Port {
+        name: String,
+        port: &'static str,
+        detail: String,
+    },
+    #[error("cannot create the iceoryx2 node {name:?}: {detail}")]
+    Node { name: String, detail: String },
+}
+
+/// A validated service root: 1–64 characters of `[A-Za-z0-9_.-]`.
+#[derive(Debug, Clone, PartialEq, Eq, Hash)]
+pub struct Root(String);
+
+impl Root {
+    pub fn new(root: &str) -> Result<Root, ServiceError> {
+        let bad = |reason| {
+            Err(ServiceError::InvalidRoot {
+                root: root.to_string(),
+                reason,
+            })
+        };
+        if root.is_empty() {
+            return bad("empty");
+        }
+        if root.len() > 64 {
+            return bad("longer than 64 characters");
+        }
+        if !root
+            .bytes()
+            .all(|b| b.is_ascii_alphanumeric() || b == b'_' || b == b'-' || b == b'.')
+        {
+            return bad("only letters, digits, '_', '-' and '.' are allowed");
+        }
+        Ok(Root(root.to_string()))
+    }
+    pub fn as_str(&self) -> &str {
+        &self.0
+    }
+    /// `fuzzyloc/<root>/<service>`.
+    pub fn service_name(&self, service: &str) -> String {
+        format!("fuzzyloc/{}/{}", self.0, service)
+    }
+}
+
+impl core::fmt::Display for Root {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.write_str(&self.0)
+    }
+}
+
+/// Creates a node with the process-wide iceoryx2 configuration. `name` is shown by
+/// `iox2 node list` (the daemon uses it to find a live daemon of the same root).
+pub fn create_node(name: &str) -> Result<Node<Ipc>, ServiceError> {
+    create_node_with(name, SignalHandlingMode::HandleTerminationRequests)
+}
+
+/// Like [`create_node`] with an explicit signal handling mode (use `Disabled` when the process
+/// handles SIGINT/SIGTERM itself, and then also on its WaitSet).
+pub fn create_node_with(name: &str, mode: SignalHandlingMode) -> Result<Node<Ipc>, ServiceError> {
+    let err = |detail: String| ServiceError::Node {
+        name: name.to_string(),
+        detail,
+    };
+    let node_name = NodeName::new(name).map_err(|e| err(format!("{e:?}")))?;
+    NodeBuilder::new()
+        .name(&node_name)
+        .signal_handling_mode(mode)
+        .create::<Ipc>()
+        .map_err(|e| err(format!("{e:?}")))
+}
+
+/// A data service plus its wake-up event service.
+#[derive(Debug)]
+pub struct Topic<T: Debug + IceoryxSend + ?Sized + 'static, H: Debug + ZeroCopySend = ()> {
+    pub name: String,
+    pub data: PubSubFactory<T, H>,
+    pub event: EventFactory,
+}
+
+/// A publisher with its notifier: [`TopicPublisher::send_copy`] sends and wakes subscribers.
+#[derive(Debug)]
+pub struct TopicPublisher<T: Debug + IceoryxSend + ?Sized + 'static, H: Debug + ZeroCopySend = ()> {
+    pub name: String,
+    pub publisher: Publisher<Ipc, T, H>,
+    pub notifier: Notifier<Ipc>,
+}
+
+/// A subscriber with its listener (attach the listener to a WaitSet; always drain it).
+#[derive(Debug)]
+pub struct TopicSubscriber<T: Debug + IceoryxSend + ?Sized + 'static, H: Debug + ZeroCopySend = ()>
+{
+    pub name: String,
+    pub subscriber: Subscriber<Ipc, T, H>,
+    pub listener: Listener<Ipc>,
+}
+
+impl<T: Debug + IceoryxSend + ?Sized + 'static, H: Debug + ZeroCopySend> Topic<T, H> {
+    /// The event notifier of this topic.
+    pub fn notifier(&self) -> Result<Notifier<Ipc>, ServiceError> {
+        self.event
+            .notifier_builder()
+            .default_event_id(EVENT_SAMPLE)
+            .create()
+            .map_err(|e| self.port_err("notifier", e))
+    }
+    pub fn listener(&self) -> Result<Listener<Ipc>, ServiceError> {
+        self.event
+            .listener_builder()
+            .create()
+            .map_err(|e| self.port_err("listener", e))
+    }
+    /// A subscriber and its listener. `buffer` is clamped to the service's maximum.
+    pub fn subscriber(&self, buffer: Option<usize>) -> Result<TopicSubscriber<T, H>, ServiceError> {
+        let mut b = self.data.subscriber_builder();
+        if let Some(n) = buffer {
+            b = b.buffer_size(n.min(self.data.static_config().subscriber_max_buffer_size()));
+        }
+        let subscriber = b.create().map_err(|e| self.port_err("subscriber", e))?;
+        Ok(TopicSubscriber {
+            name: self.name.clone(),
+            subscriber,
+            listener: self.listener()?,
+        })
+    }
+    fn port_err(&self, port: &'static str, e: impl Debug) -> ServiceError {
+        ServiceError::Port {
+            name: self.name.clone(),
+            port,
+            detail: format!("{e:?}"),
+        }
+    }
+}
+
+impl<T: Debug + ZeroCopySend + Copy + 'static, H: Debug + ZeroCopySend + Default> Topic<T, H> {
+    /// A publisher of fixed-size samples with its notifier.
+    pub fn publisher(&self) -> Result<TopicPublisher<T, H>, ServiceError> {
+        let publisher = self
+            .data
+            .publisher_builder()
+            .create()
+            .map_err(|e| self.port_err("publisher", e))?;
+        Ok(TopicPublisher {
+            name: self.name.clone(),
+            publisher,
+            notifier: self.notifier()?,
+        })
+    }
+}
+
+impl Topic<[f32], BeliefHeader> {
+    /// A belief publisher for exactly `n_floats` floats per snapshot (static allocation).
+    pub fn belief_publisher(
+        &self,
+        n_floats: usize,
+    ) -> Result<TopicPublisher<[f32], BeliefHeader>, ServiceError> {
+        let publisher = self
+            .data
+            .publisher_builder()
+            .initial_max_slice_len(n_floats.max(1))
+            .allocation_strategy(AllocationStrategy::Static)
+            .create()
+            .map_err(|e| self.port_err("publisher", e))?;
+        Ok(TopicPublisher {
+            name: self.name.clone(),
+            publisher,
+            notifier: self.notifier()?,
+        })
+    }
+}
+
+/// Why a sample could not be sent.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("cannot {what} on {name}: {detail}")]
+pub struct SendError {
+    pub name: String,
+    pub what: &'static str,
+    pub detail: String,
+}
+
+impl<T: Debug + ZeroCopySend + Copy + 'static, H: Debug + ZeroCopySend + Default>
+    TopicPublisher<T, H>
+{
+    /// Sends a copy of `value` and notifies the listeners.
+    pub fn send_copy(&self, value: T) -> Result<(), SendError> {
+        let err = |what, detail: String| SendError {
+            name: self.name.clone(),
+            what,
+            detail,
+        };
+        let sample = self
+            .publisher
+            .loan_uninit()
+            .map_err(|e| err("loan", format!("{e:?}")))?;
+        sample
+            .write_payload(value)
+            .send()
+            .map_err(|e| err("send", format!("{e:?}")))?;
+        self.notify()
+    }
+}
+
+impl<T: Debug + IceoryxSend + ?Sized + 'static, H: Debug + ZeroCopySend> TopicPublisher<T, H> {
+    /// Wakes the listeners (call after every send done by hand, e.g. an in-place loan).
+    pub fn notify(&self) -> Result<(), SendError> {
+        self.notifier.notify().map(|_| ()).map_err(|e| SendError {
+            name: self.name.clone(),
+            what: "notify",
+            detail: format!("{e:?}"),
+        })
+    }
+}
+
+impl<T: Debug + IceoryxSend + ?Sized + 'static, H: Debug + ZeroCopySend> TopicSubscriber<T, H> {
+    /// Consumes all pending events of the listener without blocking (must be done on every
+    /// WaitSet wake-up, else the WaitSet fires again immediately). Returns whether a dead
+    /// notifier was reported.
+    pub fn drain_events(&self) -> bool {
+        let mut dead = false;
+        let _ = self
+            .listener
+            .try_wait(|ev| dead |= ev.id == EVENT_NOTIFIER_DEAD);
+        dead
+    }
+}
+
+/// Retries the transient open/create failures of iceoryx2 (#1578, racing creators).
+fn with_retry<T, E: Debug>(
+    name: &str,
+    pattern: &'static str,
+    mut f: impl FnMut() -> Result<T, E>,
+) -> Result<T, ServiceError> {
+    const TRANSIENT: [&str; 6] = [
+        "SystemInFlux",
+        "ServiceInCorruptedState",
+        "IsMarkedForDestruction",
+        "HangsInCreation",
+        "IsBeingCreatedByAnotherInstance",
+        "AlreadyExists",
+    ];
+    let mut attempt = 0;
+    loop {
+        match f() {
+            Ok(v) => return Ok(v),
+            Err(e) => {
+                let detail = format!("{e:?}");
+                attempt += 1;
+                if attempt >= OPEN_RETRIES || !TRANSIENT.iter().any(|t| detail.contains(t)) {
+                    return Err(ServiceError::OpenOrCreate {
+                        name: name.to_string(),
+                        pattern,
+                        detail,
+                    });
+                }
+                std::thread::sleep(OPEN_RETRY_PAUSE);
+            }
+        }
+    }
+}
+
+fn service_name(name: &str) -> Result<ServiceName, ServiceError> {
+    ServiceName::new(name).map_err(|e| ServiceError::InvalidName {
+        name: name.to_string(),
+        detail: format!("{e:?}"),
+    })
+}
+
+fn event_service(node: &Node<Ipc>, name: &str) -> Result<EventFactory, ServiceError> {
+    let sn = service_name(name)?;
+    with_retry(name, "event", || {
+        node.service_builder(&sn)
+            .event()
+            .max_nodes(MAX_NODES)
+            .max_notifiers(EVENT_MAX_NOTIFIERS)
+            .max_listeners(EVENT_MAX_LISTENERS)
+            .event_id_max_value(255)
+            .notifier_dead_event(EVENT_NOTIFIER_DEAD)
+            .open_or_create()
+    })
+}
+
+/// QoS of one publish-subscribe service.
+#[derive(Debug, Clone, Copy)]
+struct Qos {
+    history: usize,
+    buffer: usize,
+    borrowed: usize,
+    publishers: usize,
+    subscribers: usize,
+}
+
+fn topic<T: Debug + ZeroCopySend + 'static>(
+    node: &Node<Ipc>,
+    root: &Root,
+    service: &str,
+    q: Qos,
+) -> Result<Topic<T>, ServiceError> {
+    let name = root.service_name(service);
+    let sn = service_name(&name)?;
+    let data = with_retry(&name, "publish-subscribe", || {
+        node.service_builder(&sn)
+            .publish_subscribe::<T>()
+            .history_size(q.history)
+            .subscriber_max_buffer_size(q.buffer)
+            .subscriber_max_borrowed_samples(q.borrowed)
+            .max_publishers(q.publishers)
+            .max_subscribers(q.subscribers)
+            .max_nodes(MAX_NODES)
+            .enable_safe_overflow(true)
+            .open_or_create()
+    })?;
+    let event = event_service(node, &name)?;
+    Ok(Topic { name, data, event })
+}
+
+/// `fuzzyloc/<root>/scan`: laser scans (hw, replay, emulator → daemon). No history: a daemon
+/// that (re)starts must not localize with an old scan.
+pub fn scan(node: &Node<Ipc>, root: &Root) -> Result<Topic<LaserScan>, ServiceError> {
+    let q = Qos {
+        history: 0,
+        buffer: 4,
+        borrowed: 2,
+        publishers: 4,
+        subscribers: 16,
+    };
+    topic(node, root, "scan", q)
+}
+
+/// `fuzzyloc/<root>/odometry`: cumulative dead reckoning (hw → daemon). Buffer 64 covers a
+/// 1 kHz encoder stream over a slow cycle; history 1 gives a late subscriber its baseline.
+pub fn odometry(node: &Node<Ipc>, root: &Root) -> Result<Topic<OdometrySample>, ServiceError> {
+    let q = Qos {
+        history: 1,
+        buffer: 64,
+        borrowed: 2,
+        publishers: 4,
+        subscribers: 16,
+    };
+    topic(node, root, "odometry", q)
+}
+
+/// `fuzzyloc/<root>/pose`: the daemon's estimates; history 1 = "latest pose" for new clients.
+pub fn pose(node: &Node<Ipc>, root: &Root) -> Result<Topic<PoseEstimate>, ServiceError> {
+    let q = Qos {
+        history: 1,
+        buffer: 16,
+        borrowed: 2,
+        publishers: 2,
+        subscribers: 32,
+    };
+    topic(node, root, "pose", q)
+}
+
+/// `fuzzyloc/<root>/lps`: the local perceptual state for viewers.
+pub fn lps(node: &Node<Ipc>, root: &Root) -> Result<Topic<LpsSegments>, ServiceError> {
+    let q = Qos {
+        history: 1,
+        buffer: 2,
+        borrowed: 2,
+        publishers: 2,
+        subscribers: 16,
+    };
+    topic(node, root, "lps", q)
+}
+
+/// `fuzzyloc/<root>/truth`: ground truth of the emulator (for the bench).
+pub fn truth(node: &Node<Ipc>, root: &Root) -> Result<Topic<Truth>, ServiceError> {
+    let q = Qos {
+        history: 1,
+        buffer: 64,
+        borrowed: 2,
+        publishers: 4,
+        subscribers: 16,
+    };
+    topic(node, root, "truth", q)
+}
+
+/// `fuzzyloc/<root>/hw_status`: counters of the hw process (1 Hz).
+pub fn hw_status(node: &Node<Ipc>, root: &Root) -> Result<Topic<HwStatus>, ServiceError> {
+    let q = Qos {
+        history: 1,
+        buffer: 4,
+        borrowed: 2,
+        publishers: 4,
+        subscribers: 16,
+    };
+    topic(node, root, "hw_status", q)
+}
+
+/// `fuzzyloc/<root>/daemon_status`: the daemon's health (1 Hz).
+pub fn daemon_status(node: &Node<Ipc>, root: &Root) -> Result<Topic<DaemonStatus>, ServiceError> {
+    let q = Qos {
+        history: 1,
+        buffer: 4,
+        borrowed: 2,
+        publishers: 2,
+        subscribers: 16,
+    };
+    topic(node, root, "daemon_status", q)
+}
+
+/// `fuzzyloc/<root>/belief`: possibility-grid snapshots, `[f32]` layers + [`BeliefHeader`]
+/// (layout documented on the header). Buffer 1: viewers want the newest, never a queue.
+pub fn belief(node: &Node<Ipc>, root: &Root) -> Result<Topic<[f32], BeliefHeader>, ServiceError> {
+    let name = root.service_name("belief");
+    let sn = service_name(&name)?;
+    let data = with_retry(&name, "publish-subscribe", || {
+        node.service_builder(&sn)
+            .publish_subscribe::<[f32]>()
+            .user_header::<BeliefHeader>()
+            .history_size(1)
+            .subscriber_max_buffer_size(1)
+            .subscriber_max_borrowed_samples(2)
+            .max_publishers(2)
+            .max_subscribers(8)
+            .max_nodes(MAX_NODES)
+            .enable_safe_overflow(true)
+            .open_or_create()
+    })?;
+    let event = event_service(node, &name)?;
+    Ok(Topic { name, data, event })
+}
+
+/// The control service: request-response plus the request and reply wake-up events.
+#[derive(Debug)]
+pub struct Control {
+    pub name: String,
+    pub rpc: ControlFactory,
+    /// Clients notify this after sending a request; the daemon listens.
+    pub requests: EventFactory,
+    /// The daemon notifies this after answering; clients listen.
+    pub replies: EventFactory,
+}
+
+/// `fuzzyloc/<root>/control` (+ `control_reply` event): relocalize, set pose, belief snapshot,
+/// status. One server only (see the module documentation).
+pub fn control(node: &Node<Ipc>, root: &Root) -> Result<Control, ServiceError> {
+    let name = root.service_name("control");
+    let sn = service_name(&name)?;
+    let rpc = with_retry(&name, "request-response", || {
+        node.service_builder(&sn)
+            .request_response::<ControlRequest, ControlResponse>()
+            .max_servers(1)
+            .max_clients(32)
+            .max_nodes(MAX_NODES)
+            .max_active_requests_per_client(4)
+            .max_response_buffer_size(4)
+            .enable_fire_and_forget_requests(true)
+            .open_or_create()
+    })?;
+    let requests = event_service(node, &name)?;
+    let replies = event_service(node, &root.service_name("control_reply"))?;
+    Ok(Control {
+        name,
+        rpc,
+        requests,
+        replies,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::{ControlKind, ReasonCode};
+
+    fn unique_root(tag: &str) -> Root {
+        Root::new(&format!(
+            "shmtest-{tag}-{}-{}",
+            std::process::id(),
+            crate::now_ns()
+        ))
+        .unwrap()
+    }
+
+    #[test]
+    fn roots_are_validated() {
+        assert_eq!(
+            Root::new("robot_1").unwrap().service_name("pose"),
+            "fuzzyloc/robot_1/pose"
+        );
+        for bad in ["", "a/b", "with space", &"x".repeat(65)] {
+            assert!(
+                matches!(Root::new(bad), Err(ServiceError::InvalidRoot { .. })),
+                "{bad:?}"
+            );
+        }
+    }
+
+    #[test]
+    fn scan_round_trip_through_shared_memory() {
+        let node = create_node("shm-test").unwrap();
+        let root = unique_root("scan");
+        let pub_topic = scan(&node, &root).unwrap();
+        let publisher = pub_topic.publisher().unwrap();
+        // A second open of the same service (another process would do this) must succeed.
+        let sub_topic = scan(&node, &root).unwrap();
+        let sub = sub_topic.subscriber(Some(4)).unwrap();
+        let mut s = LaserScan {
+            seq: 41,
+            stamp_ns: 123,
+            max_range_m: 8.0,
+            ..Default::default()
+        };
+        s.set_ranges(&[1.5, f32::NAN, 2.5]).unwrap();
+        publisher.send_copy(s).unwrap();
+        let mut woke = 0;
+        sub.listener.try_wait(|_| woke += 1).unwrap();
+        assert!(woke >= 1, "send_copy must notify");
+        let got = sub.subscriber.receive().unwrap().expect("sample");
+        assert_eq!(got.seq, 41);
+        assert_eq!(got.ranges().len(), 3);
+        assert_eq!(got.ranges()[2], 2.5);
+        assert!(got.ranges()[1].is_nan());
+    }
+
+    #[test]
+    fn belief_slice_and_header_round_trip() {
+        let node = create_node("shm-test").unwrap();
+        let root = unique_root("belief");
+        let topic = belief(&node, &root).unwrap();
+        let n = 2 * 3 * crate::BELIEF_LAYERS as usize;
+        let publisher = topic.belief_publisher(n).unwrap();
+        let sub = topic.subscriber(None).unwrap();
+        let mut sample = publisher
+            .publisher
+            .loan_slice_uninit(n)
+            .unwrap()
+            .write_from_fn(|i| i as f32 * 0.5);
+        *sample.user_header_mut() = BeliefHeader {
+            seq: 3,
+            width: 3,
+            height: 2,
+            n_layers: crate::BELIEF_LAYERS,
+            cell_size_m: 0.1,
+            ..Default::default()
+        };
+        sample.send().unwrap();
+        publisher.notify().unwrap();
+        let got = sub.subscriber.receive().unwrap().unwrap();
+        let h = *got.user_header();
+        assert_eq!((h.seq, h.width, h.height), (3, 3, 2));
+        assert_eq!(got.payload().len(), h.n_floats());
+        assert_eq!(
+            h.layer(got.payload(), crate::BELIEF_LAYER_BIAS).unwrap()[5],
+            14.5
+        );
+    }
+
+    #[test]
+    fn control_allows_exactly_one_server_and_round_trips() {
+        let node = create_node("shm-test").unwrap();
+        let root = unique_root("control");
+        let c = control(&node, &root).unwrap();
+        let server = c.rpc.server_builder().create().unwrap();
+        assert!(
+            c.rpc.server_builder().create().is_err(),
+            "the second server must be refused"
+        );
+        let client = c.rpc.client_builder().create().unwrap();
+        let req = ControlRequest::set_pose(9, 1.0, 2.0, 0.5, 0.3, 0.2);
+        let pending = client.send_copy(req).unwrap();
+        let active = server.receive().unwrap().expect("request");
+        assert_eq!(active.payload().kind(), Some(ControlKind::SetPose));
+        let resp = ControlResponse::new(active.payload(), ReasonCode::OutsideMap, "outside");
+        active.send_copy(resp).unwrap();
+        let got = pending.receive().unwrap().expect("response");
+        assert_eq!(got.request_id, 9);
+        assert!(!got.is_accepted());
+        assert_eq!(got.reason_str(), "outside");
+    }
+
+    #[test]
+    fn every_service_opens_twice_with_the_same_qos() {
+        let node = create_node("shm-test").unwrap();
+        let root = unique_root("all");
+        for _ in 0..2 {
+            odometry(&node, &root).unwrap();
+            pose(&node, &root).unwrap();
+            lps(&node, &root).unwrap();
+            truth(&node, &root).unwrap();
+            hw_status(&node, &root).unwrap();
+            daemon_status(&node, &root).unwrap();
+        }
+    }
+}

@@ -1,0 +1,645 @@
+//! One bench run end to end: write the run's scenario and daemon config, start the daemon, the
+//! emulator and the hw process, score until the duration is over, drain, stop everything, and
+//! write the report folder.
+
+use std::io::{IsTerminal, Write};
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use anyhow::{bail, Context, Result};
+use fuzzyloc_shm::{now_ns, Root};
+use serde::Serialize;
+
+use super::figures;
+use super::live::{Live, SnapshotPlan};
+use super::report::{self, Report, TargetCheck};
+use super::scenarios::BenchScenario;
+use super::scorer::{FaultWindow, ScoreConfig};
+use super::stats::{median_p99, MedianP99};
+use super::supervisor::{self, Supervisor};
+
+/// What the user asked for.
+#[derive(Debug, Clone)]
+pub struct RunOptions {
+    pub scenario: String,
+    pub out: Option<PathBuf>,
+    pub duration_s: Option<f64>,
+    pub speed: f64,
+    /// Show the progress line (stderr).
+    pub progress: bool,
+    /// Give up when no pose has arrived this long after the start.
+    pub first_pose_timeout_s: f64,
+}
+
+/// Everything a run produced.
+#[derive(Debug, Clone, Serialize)]
+pub struct RunOutcome {
+    pub scenario: String,
+    pub kind: String,
+    pub report_dir: PathBuf,
+    pub duration_s: f64,
+    pub speed: f64,
+    pub root: String,
+    pub scans_emitted: u64,
+    pub path_length_m: f64,
+    pub estimates_without_truth: usize,
+    pub poses_missed_by_scorer: u64,
+    pub targets: Vec<TargetCheck>,
+    pub figures: Vec<PathBuf>,
+    /// Where the end-to-end latency goes: scan acquisition → the daemon's publish (serial
+    /// transmission, hw decode and publish, daemon wake-up and processing), the daemon's own
+    /// processing, and publish → the scorer holding the pose (ms).
+    pub latency_ms: LatencyBreakdown,
+    /// The daemon's last status counters.
+    pub daemon_status: Option<DaemonStatusSummary>,
+    #[serde(skip)]
+    pub report: Report,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct LatencyBreakdown {
+    pub acquisition_to_publish: Option<MedianP99>,
+    pub daemon_processing: Option<MedianP99>,
+    pub publish_to_client: Option<MedianP99>,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct DaemonStatusSummary {
+    pub scans_seen: u64,
+    pub scans_processed: u64,
+    pub scans_skipped: u64,
+    pub scans_rejected: u64,
+    pub odometry_seen: u64,
+    pub odometry_rejected: u64,
+    pub overruns: u64,
+    pub beliefs_published: u64,
+    pub cycle_p50_ms: f64,
+    pub cycle_p99_ms: f64,
+    pub cycle_max_ms: f64,
+    pub overhead_p99_ms: f64,
+}
+
+/// `YYYYMMDD-HHMMSS` (UTC) for report folder names.
+pub fn utc_timestamp() -> String {
+    let secs = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_secs())
+        .unwrap_or(0);
+    let (days, rem) = (secs / 86_400, secs % 86_400);
+    // Civil date from days since 1970-01-01 (H. Hinnant's algorithm).
+    let z = days as i64 + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z - era * 146_097;
+    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let d = doy - (153 * mp + 2) / 5 + 1;
+    let m = if mp < 10 { mp + 3 } else { mp - 9 };
+    let y = yoe + era * 400 + i64::from(m <= 2);
+    format!(
+        "{y:04}{m:02}{d:02}-{:02}{:02}{:02}",
+        rem / 3600,
+        rem % 3600 / 60,
+        rem % 60
+    )
+}
+
+/// The daemon's configuration for the run (keys: daemon/src/config.rs).
+pub fn daemon_config(root: &str, s: &BenchScenario) -> String {
+    format!(
+        "# written by fuzzyloc-bench for scenario {name}\n\
+         root = {root:?}\n\
+         map = {map:?}\n\
+         budget_ms = 18.0\n\
+         belief_rate_hz = 5.0\n\
+         scan_timeout_ms = 500\n\
+         \n\
+         [laser_mount]\n\
+         x_m = {x}\n\
+         y_m = {y}\n\
+         heading_rad = {h}\n",
+        name = s.name,
+        map = s.map_for_daemon,
+        x = s.laser_mount.x_m,
+        y = s.laser_mount.y_m,
+        h = s.laser_mount.heading_rad,
+    )
+}
+
+/// `ANGLE/RESOLUTION` in degrees as `fuzzyloc-hw --variant` takes it (50 cdeg → "180/0.5").
+pub fn variant_arg(angle_deg: u32, resolution_cdeg: u32) -> String {
+    let r = f64::from(resolution_cdeg) / 100.0;
+    format!("{angle_deg}/{r}")
+}
+
+/// Command-line arguments of `fuzzyloc-hw run` for the run (flags: hw/src/bin/fuzzyloc-hw).
+pub fn hw_args(root: &str, s: &BenchScenario, lms: &Path, enc: &Path) -> Vec<String> {
+    let m = s.laser_mount;
+    let mut a: Vec<String> = [
+        "run",
+        "--root",
+        root,
+        "--laser-port",
+        &lms.display().to_string(),
+        "--laser-baud",
+        "500000",
+        "--variant",
+        &variant_arg(s.angle_deg, s.resolution_cdeg),
+        "--units",
+        &s.units,
+        "--mount",
+        &m.x_m.to_string(),
+        &m.y_m.to_string(),
+        &m.heading_rad.to_string(),
+        "--odometry",
+        &s.bridge_kind,
+    ]
+    .iter()
+    .map(|x| x.to_string())
+    .collect();
+    match s.bridge_kind.as_str() {
+        "arduino" => a.extend([
+            "--odometry-port".into(),
+            enc.display().to_string(),
+            "--ticks-per-m".into(),
+            s.ticks_per_m.to_string(),
+            "--track-width".into(),
+            s.track_width_m.to_string(),
+        ]),
+        "rflex" => a.extend([
+            "--odometry-port".into(),
+            enc.display().to_string(),
+            "--ticks-per-m".into(),
+            s.rflex_ticks_per_m.to_string(),
+            "--ticks-per-rad".into(),
+            s.rflex_ticks_per_rad.to_string(),
+        ]),
+        _ => {}
+    }
+    a
+}
+
+/// Command-line arguments of `fuzzyloc-emu` (flags: hw/src/bin/fuzzyloc-emu.rs).
+pub fn emu_args(
+    root: &str,
+    scenario_file: &Path,
+    s: &BenchScenario,
+    lms: &Path,
+    enc: &Path,
+) -> Vec<String> {
+    let mut a = vec![
+        "--scenario".to_string(),
+        scenario_file.display().to_string(),
+        "--root".to_string(),
+        root.to_string(),
+        "--lms".to_string(),
+        lms.display().to_string(),
+    ];
+    if s.bridge_kind != "none" {
+        a.extend(["--encoders".to_string(), enc.display().to_string()]);
+    }
+    a
+}
+
+fn wait_for_paths(paths: &[&Path], sup: &mut Supervisor, timeout: Duration) -> Result<()> {
+    let t0 = Instant::now();
+    while !paths.iter().all(|p| p.exists()) {
+        if let Some((name, status, log)) = sup.exited() {
+            bail!(
+                "{name} exited ({status}) before creating its devices:\n{}",
+                supervisor::log_tail(&log, 20)
+            );
+        }
+        if t0.elapsed() > timeout {
+            let missing: Vec<String> = paths
+                .iter()
+                .filter(|p| !p.exists())
+                .map(|p| p.display().to_string())
+                .collect();
+            bail!(
+                "the emulator did not create {} within {timeout:?}",
+                missing.join(", ")
+            );
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    Ok(())
+}
+
+struct Progress {
+    tty: bool,
+    enabled: bool,
+    last: Instant,
+}
+
+impl Progress {
+    fn show(&mut self, line: &str) {
+        if !self.enabled {
+            return;
+        }
+        let every = if self.tty {
+            Duration::from_millis(250)
+        } else {
+            Duration::from_secs(5)
+        };
+        if self.last.elapsed() < every {
+            return;
+        }
+        self.last = Instant::now();
+        let mut e = std::io::stderr().lock();
+        if self.tty {
+            let _ = write!(e, "\r\x1b[K{line}");
+        } else {
+            let _ = writeln!(e, "{line}");
+        }
+        let _ = e.flush();
+    }
+    fn finish(&mut self) {
+        if self.enabled && self.tty {
+            let _ = writeln!(std::io::stderr());
+        }
+    }
+}
+
+/// Runs one scenario; `stop` is raised by Ctrl-C (the run then ends early but still reports).
+pub fn run(opts: &RunOptions, stop: Arc<AtomicBool>) -> Result<RunOutcome> {
+    let scenario = BenchScenario::resolve(&opts.scenario)?;
+    if !(opts.speed.is_finite() && opts.speed > 0.0 && opts.speed <= 5.0) {
+        bail!("--speed must be in (0, 5], got {}", opts.speed);
+    }
+    let duration_s = opts.duration_s.unwrap_or(if scenario.duration_s > 0.0 {
+        scenario.duration_s
+    } else {
+        60.0
+    });
+    if !(duration_s.is_finite() && duration_s >= 3.0) {
+        bail!("--duration must be at least 3 s, got {duration_s}");
+    }
+    let (_bin_dir, [emu_bin, hw_bin, daemon_bin]) = supervisor::locate_binaries()?;
+
+    let report_dir = match &opts.out {
+        Some(d) => d.clone(),
+        None => PathBuf::from("reports").join(format!("{}-{}", scenario.name, utc_timestamp())),
+    };
+    std::fs::create_dir_all(&report_dir)
+        .with_context(|| format!("creating the report folder {}", report_dir.display()))?;
+    let report_dir = report_dir.canonicalize().unwrap_or(report_dir);
+    let logs = report_dir.join("logs");
+    std::fs::create_dir_all(&logs)?;
+
+    // A unique service root and device directory per run: runs never see each other's samples,
+    // and a crashed run's leftovers cannot confuse the next one.
+    let root = format!("bench-{}-{}", std::process::id(), now_ns() % 1_000_000_000);
+    let root_v = Root::new(&root)?;
+    let dev_dir = std::env::temp_dir().join(format!("fuzzyloc-{root}"));
+    std::fs::create_dir_all(&dev_dir)?;
+    let _dev_guard = RemoveDirOnDrop(dev_dir.clone());
+    let (lms, enc) = (dev_dir.join("lms0"), dev_dir.join("enc0"));
+
+    let scenario_path = report_dir.join("scenario.toml");
+    std::fs::write(
+        &scenario_path,
+        scenario.for_run(&root, &lms, &enc, duration_s, opts.speed)?,
+    )?;
+    let daemon_path = report_dir.join("fuzzylocd.toml");
+    std::fs::write(&daemon_path, daemon_config(&root, &scenario))?;
+
+    let plan = SnapshotPlan {
+        n_first: 3,
+        every_s: (duration_s / 3.0).max(1.0),
+        max: 6,
+    };
+    let mut live = Live::connect(&root_v, plan)?;
+    let mut sup = Supervisor::new();
+
+    sup.spawn(
+        "fuzzylocd",
+        &daemon_bin,
+        [OsArg::from("--config"), daemon_path.clone().into()],
+        &logs.join("fuzzylocd.log"),
+    )?;
+    let emu_start_ns = now_ns();
+    sup.spawn(
+        "fuzzyloc-emu",
+        &emu_bin,
+        emu_args(&root, &scenario_path, &scenario, &lms, &enc),
+        &logs.join("fuzzyloc-emu.log"),
+    )?;
+    let mut dev_paths = vec![lms.as_path()];
+    if scenario.bridge_kind != "none" {
+        dev_paths.push(enc.as_path());
+    }
+    wait_for_paths(&dev_paths, &mut sup, Duration::from_secs(10))?;
+    sup.spawn(
+        "fuzzyloc-hw",
+        &hw_bin,
+        hw_args(&root, &scenario, &lms, &enc),
+        &logs.join("fuzzyloc-hw.log"),
+    )?;
+
+    let mut progress = Progress {
+        tty: std::io::stderr().is_terminal(),
+        enabled: opts.progress,
+        last: Instant::now() - Duration::from_secs(10),
+    };
+    let t0 = Instant::now();
+    let cfg = ScoreConfig::default();
+    let mut failure: Option<String> = None;
+    loop {
+        live.wait_and_drain(Duration::from_millis(100))?;
+        let el = t0.elapsed().as_secs_f64();
+        if let Some((name, status, log)) = sup.exited() {
+            failure = Some(format!(
+                "{name} exited ({status}) after {el:.1} s; last lines of {}:\n{}",
+                log.display(),
+                supervisor::log_tail(&log, 20)
+            ));
+            break;
+        }
+        if live.scorer.n_estimates() == 0 && el > opts.first_pose_timeout_s {
+            failure = Some(format!(
+                "no pose after {el:.0} s (truth samples: {}); see the logs in {}:\nhw: {}\ndaemon: {}",
+                live.scorer.n_truth(),
+                logs.display(),
+                supervisor::log_tail(&logs.join("fuzzyloc-hw.log"), 8),
+                supervisor::log_tail(&logs.join("fuzzylocd.log"), 8)
+            ));
+            break;
+        }
+        if el >= duration_s || stop.load(Ordering::Relaxed) {
+            break;
+        }
+        let last = live.scorer.last_estimate();
+        let err = live.scorer.latest_error_m(&cfg);
+        progress.show(&format!(
+            "{} {:5.1}/{:.0} s  scans {:5}  {}  error {}  cycle {}",
+            scenario.name,
+            el,
+            duration_s,
+            live.scorer.n_estimates(),
+            match last {
+                Some(e) if e.localized => "localized",
+                Some(_) => "searching",
+                None => "waiting  ",
+            },
+            err.map(|e| format!("{e:6.3} m"))
+                .unwrap_or_else(|| "   -    ".into()),
+            last.map(|e| format!("{:.2} ms", e.cycle_ms))
+                .unwrap_or_else(|| "-".into()),
+        ));
+    }
+    progress.finish();
+
+    // Stop the source first, let the pipeline drain, and wait for status samples taken after
+    // the last scan, so that the counters add up (scans in flight are not "lost").
+    let stop_ns = now_ns();
+    sup.stop("fuzzyloc-emu", Duration::from_secs(3));
+    let drain_until = Instant::now() + Duration::from_millis(2500);
+    while Instant::now() < drain_until {
+        live.wait_and_drain(Duration::from_millis(100))?;
+        let fresh = |s: Option<u64>| s.is_some_and(|t| t > stop_ns + 300_000_000);
+        if fresh(live.last_daemon.map(|d| d.stamp_ns)) && fresh(live.last_hw.map(|h| h.stamp_ns)) {
+            break;
+        }
+    }
+    sup.stop_all(Duration::from_secs(3));
+    live.drain()?;
+    drop(sup);
+
+    let windows_s = scenario.fault_windows_s();
+    let faults: Vec<FaultWindow> = windows_s
+        .iter()
+        .map(|&(label, a, b, laser_offline)| FaultWindow {
+            label,
+            start_ns: emu_start_ns + (a * 1e9) as u64,
+            end_ns: emu_start_ns + (b * 1e9) as u64,
+            laser_offline,
+        })
+        .collect();
+    // Scans acquired in the last 50 ms before the stop may still have been on the wire.
+    let cfg = ScoreConfig {
+        emitted_cutoff_ns: Some(stop_ns.saturating_sub(50_000_000)),
+        ..cfg
+    };
+    let ev = live.scorer.evaluate(&cfg, &faults);
+    let (daemon, hw) = live.counters();
+    let rep = report::build(
+        &ev,
+        &daemon,
+        &hw,
+        scenario.has_kidnap(),
+        scenario.has_faults(),
+    );
+    std::fs::write(
+        report_dir.join("report.json"),
+        serde_json::to_string_pretty(&rep)? + "\n",
+    )?;
+    let snapshots = live.snapshots();
+    let figs = figures::write_all(&report_dir, &scenario.world_map, &ev, &faults, &snapshots)?;
+    let targets = report::targets(scenario.kind().as_str(), &rep);
+    let outcome = RunOutcome {
+        scenario: scenario.name.clone(),
+        kind: scenario.kind().as_str().into(),
+        report_dir: report_dir.clone(),
+        duration_s,
+        speed: opts.speed,
+        root,
+        scans_emitted: ev.scans_emitted,
+        path_length_m: ev.path_length_m,
+        estimates_without_truth: ev.estimates_without_truth,
+        poses_missed_by_scorer: ev.poses_missed_by_scorer,
+        targets,
+        figures: figs,
+        latency_ms: LatencyBreakdown {
+            // A publish stamp of 0 (not filled in) gives NaN, which the statistics drop.
+            acquisition_to_publish: median_p99(&series_ms(&ev, |e| {
+                stamped(e.publish_ns) - e.scan_stamp_ns as f64
+            })),
+            daemon_processing: median_p99(&series_ms(&ev, |e| e.processing_ms * 1e6)),
+            publish_to_client: median_p99(&series_ms(&ev, |e| {
+                e.recv_ns as f64 - stamped(e.publish_ns)
+            })),
+        },
+        daemon_status: live.last_daemon.map(|d| DaemonStatusSummary {
+            scans_seen: d.scans_seen,
+            scans_processed: d.scans_processed,
+            scans_skipped: d.scans_skipped,
+            scans_rejected: d.scans_rejected,
+            odometry_seen: d.odometry_seen,
+            odometry_rejected: d.odometry_rejected,
+            overruns: d.overruns,
+            beliefs_published: d.beliefs_published,
+            cycle_p50_ms: d.cycle_p50_ns as f64 * 1e-6,
+            cycle_p99_ms: d.cycle_p99_ns as f64 * 1e-6,
+            cycle_max_ms: d.cycle_max_ns as f64 * 1e-6,
+            overhead_p99_ms: d.overhead_p99_ns as f64 * 1e-6,
+        }),
+        report: rep,
+    };
+    std::fs::write(
+        report_dir.join("run.json"),
+        serde_json::to_string_pretty(&outcome)? + "\n",
+    )?;
+    write_series_csv(&report_dir.join("errors.csv"), &ev)?;
+    let mut odo = String::from("stamp_ns,x_m,y_m,heading_rad\n");
+    for (t, x, y, h) in &live.odometry_log {
+        odo.push_str(&format!("{t},{x:.5},{y:.5},{h:.6}\n"));
+    }
+    std::fs::write(report_dir.join("odometry.csv"), odo)?;
+    let mut truth = String::from("stamp_ns,scan_seq,x_m,y_m,heading_rad\n");
+    for t in &ev.truth {
+        truth.push_str(&format!(
+            "{},{},{:.5},{:.5},{:.6}\n",
+            t.stamp_ns, t.scan_seq, t.pose.x_m, t.pose.y_m, t.pose.heading_rad
+        ));
+    }
+    std::fs::write(report_dir.join("truth.csv"), truth)?;
+    drop(live);
+    cleanup_dead_nodes();
+    if let Some(f) = failure {
+        bail!("{f}\n(partial report in {})", report_dir.display());
+    }
+    Ok(outcome)
+}
+
+/// A stamp as f64, NaN when it was never set.
+fn stamped(ns: u64) -> f64 {
+    if ns == 0 {
+        f64::NAN
+    } else {
+        ns as f64
+    }
+}
+
+/// One value per estimate, ns → ms.
+fn series_ms(
+    ev: &super::scorer::Evaluation,
+    f: impl Fn(&super::scorer::EstimateRecord) -> f64,
+) -> Vec<f64> {
+    ev.series.iter().map(|s| f(&s.estimate) * 1e-6).collect()
+}
+
+/// Per-scan errors for plotting elsewhere.
+fn write_series_csv(path: &Path, ev: &super::scorer::Evaluation) -> Result<()> {
+    let mut s = String::from(
+        "t_s,scan_stamp_ns,x_m,y_m,heading_rad,truth_x_m,truth_y_m,truth_heading_rad,\
+         position_error_m,heading_error_deg,localized,truth_in_box,cycle_ms,phase,\
+         reliability,segments_extracted,segments_lps,segments_observed,flags\n",
+    );
+    for e in &ev.series {
+        let t = e.truth.unwrap_or_default();
+        let m = &e.estimate;
+        s.push_str(&format!(
+            "{:.4},{},{:.4},{:.4},{:.5},{:.4},{:.4},{:.5},{:.4},{:.3},{},{},{:.4},{:?},{:.4},{},{},{},{}\n",
+            e.t_s,
+            m.scan_stamp_ns,
+            m.pose.x_m,
+            m.pose.y_m,
+            m.pose.heading_rad,
+            t.x_m,
+            t.y_m,
+            t.heading_rad,
+            e.position_error_m,
+            e.heading_error_deg,
+            u8::from(m.localized),
+            u8::from(e.truth_in_box),
+            m.cycle_ms,
+            e.phase,
+            m.reliability,
+            m.n_segments[0],
+            m.n_segments[1],
+            m.n_segments[2],
+            m.flags,
+        ));
+    }
+    std::fs::write(path, s).with_context(|| format!("writing {}", path.display()))
+}
+
+/// Reclaims the shared memory of nodes that died (a child killed with SIGKILL): creating a node
+/// runs iceoryx2's dead-node cleanup.
+pub fn cleanup_dead_nodes() {
+    match fuzzyloc_shm::services::create_node_with(
+        "fuzzyloc-bench-cleanup",
+        fuzzyloc_shm::iceoryx2::prelude::SignalHandlingMode::Disabled,
+    ) {
+        Ok(n) => {
+            let c = n.try_cleanup_dead_nodes();
+            tracing::debug!(
+                cleanups = c.cleanups,
+                failed = c.failed_cleanups,
+                "dead-node cleanup"
+            );
+        }
+        Err(e) => tracing::warn!("dead-node cleanup skipped: {e}"),
+    }
+}
+
+type OsArg = std::ffi::OsString;
+
+struct RemoveDirOnDrop(PathBuf);
+impl Drop for RemoveDirOnDrop {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn hw_and_emu_arguments_follow_the_scenario() {
+        let s = BenchScenario::resolve("basement").unwrap();
+        let a = hw_args("r1", &s, Path::new("/d/lms0"), Path::new("/d/enc0"));
+        let after = |flag: &str| a[a.iter().position(|x| x == flag).unwrap() + 1].clone();
+        assert_eq!(a[0], "run");
+        assert_eq!(after("--root"), "r1");
+        assert_eq!(after("--laser-port"), "/d/lms0");
+        assert_eq!(after("--variant"), "180/0.5");
+        assert_eq!(after("--odometry"), "rflex");
+        assert_eq!(after("--ticks-per-rad"), "37000");
+        assert_eq!(after("--mount"), "0.2");
+        assert_eq!(variant_arg(100, 25), "100/0.25");
+        assert_eq!(variant_arg(180, 100), "180/1");
+        let e = emu_args(
+            "r1",
+            Path::new("/o/scenario.toml"),
+            &s,
+            Path::new("/d/lms0"),
+            Path::new("/d/enc0"),
+        );
+        assert_eq!(
+            e,
+            [
+                "--scenario",
+                "/o/scenario.toml",
+                "--root",
+                "r1",
+                "--lms",
+                "/d/lms0",
+                "--encoders",
+                "/d/enc0"
+            ]
+        );
+        let d = daemon_config("r1", &s);
+        assert!(
+            d.contains("root = \"r1\"")
+                && d.contains("map = \"basement\"")
+                && d.contains("x_m = 0.2")
+        );
+    }
+
+    #[test]
+    fn utc_timestamps_have_the_folder_format() {
+        let t = utc_timestamp();
+        assert_eq!(t.len(), 15);
+        assert_eq!(&t[8..9], "-");
+        assert!(t[..8]
+            .chars()
+            .chain(t[9..].chars())
+            .all(|c| c.is_ascii_digit()));
+        assert!(t.starts_with("20"));
+    }
+}

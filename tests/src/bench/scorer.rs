@@ -1,0 +1,714 @@
+//! The scorer: compares every published pose with the simulator's ground truth at the scan's
+//! acquisition time and turns the run into the report's metrics.
+//!
+//! It is pure (no IPC, no clock): the live subscriber ([`super::live`]) feeds it records with
+//! the stamps the processes published, so it is tested with synthetic runs.
+//!
+//! Definitions (issue #7):
+//! - the error of an estimate is measured against the truth *interpolated at the scan's stamp*
+//!   (truth samples arrive once per emitted scan; across a teleport the nearer side is used,
+//!   never a blend of the two places);
+//! - convergence = the first estimate that is `localized` with a position error below
+//!   [`ScoreConfig::converged_error_m`]; `converged_after_scans` counts estimates from the first
+//!   one (1 = the first scan already converged), `converged_after_m` is the true path length
+//!   travelled until that scan;
+//! - errors, heading errors and the truth-in-box ratio are taken over the estimates from the
+//!   convergence on, except the recovery windows after a kidnap (teleport → recovery, or the rest
+//!   of the run when it never recovers) which are reported separately;
+//! - cycle times and end-to-end latencies are taken over all estimates.
+
+use fuzzyloc_core::geometry::{angle_diff, Pose2};
+
+use super::stats::{self, MedianP95Max, MedianP99, MedianP99Max};
+
+/// One ground-truth sample (the `Truth` message).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TruthRecord {
+    /// True acquisition time of the scan this sample belongs to, ns (the processes' shared clock).
+    pub stamp_ns: u64,
+    pub pose: Pose2,
+    /// The emulator's count of emitted scans.
+    pub scan_seq: u64,
+}
+
+/// One published estimate (the `PoseEstimate` message), with the time the scorer received it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EstimateRecord {
+    /// Sequence number of the pose message (to count the scorer's own losses).
+    pub seq: u64,
+    /// Stamp of the scan this estimate is for, ns.
+    pub scan_stamp_ns: u64,
+    /// When the scorer took it from shared memory, ns (same clock).
+    pub recv_ns: u64,
+    pub pose: Pose2,
+    pub box_min_x_m: f64,
+    pub box_min_y_m: f64,
+    pub box_max_x_m: f64,
+    pub box_max_y_m: f64,
+    pub localized: bool,
+    pub reliability: f64,
+    /// The daemon's own measure of the localization cycle, ms.
+    pub cycle_ms: f64,
+    /// When the daemon published the pose (monotonic ns), and its whole per-scan processing
+    /// (take the scan out of shared memory → publish), ms.
+    pub publish_ns: u64,
+    pub processing_ms: f64,
+    /// Diagnostics of the cycle: segments extracted / in the LPS / observed, `POSE_FLAG_*`.
+    pub n_segments: [u32; 3],
+    pub flags: u32,
+}
+
+impl EstimateRecord {
+    pub fn box_contains(&self, x_m: f64, y_m: f64) -> bool {
+        self.box_min_x_m <= x_m
+            && x_m <= self.box_max_x_m
+            && self.box_min_y_m <= y_m
+            && y_m <= self.box_max_y_m
+    }
+}
+
+/// A time window (truth clock, ns) during which a fault was injected.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FaultWindow {
+    pub label: &'static str,
+    pub start_ns: u64,
+    pub end_ns: u64,
+    /// The laser is disconnected: scans acquired meanwhile never reach a wire and are not
+    /// counted as emitted.
+    pub laser_offline: bool,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ScoreConfig {
+    /// Position error under which a `localized` estimate counts as converged (issue #7: 0.3 m).
+    pub converged_error_m: f64,
+    /// A truth step larger than this between consecutive samples is a teleport (kidnap).
+    pub teleport_jump_m: f64,
+    /// ... or a heading step larger than this.
+    pub teleport_jump_rad: f64,
+    /// Truth is interpolated across gaps up to this long; beyond, only a sample within
+    /// `max_truth_gap_ns / 4` of the stamp is used.
+    pub max_truth_gap_ns: u64,
+    /// Estimates this long after the end of a fault still count as "during" the fault.
+    pub fault_settle_ns: u64,
+    /// Scans acquired after this time are not counted as emitted (they may still have been on
+    /// the wire when the emulator stopped); their poses are reported in
+    /// [`Evaluation::estimates_after_cutoff`].
+    pub emitted_cutoff_ns: Option<u64>,
+}
+
+impl Default for ScoreConfig {
+    fn default() -> Self {
+        Self {
+            converged_error_m: 0.3,
+            teleport_jump_m: 0.5,
+            teleport_jump_rad: 0.6,
+            max_truth_gap_ns: 3_000_000_000,
+            fault_settle_ns: 2_000_000_000,
+            emitted_cutoff_ns: None,
+        }
+    }
+}
+
+/// Where an estimate falls in the run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Phase {
+    /// Before the first convergence.
+    Converging,
+    /// Scored: after convergence, outside kidnap recovery windows.
+    Tracking,
+    /// Between a teleport and the recovery.
+    Kidnapped,
+}
+
+/// One estimate with its error (a point of the error-over-time figure).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ScoredEstimate {
+    pub estimate: EstimateRecord,
+    /// Truth at the scan's stamp; `None` when no truth covers that time.
+    pub truth: Option<Pose2>,
+    /// Seconds since the first truth sample.
+    pub t_s: f64,
+    pub position_error_m: f64,
+    pub heading_error_deg: f64,
+    pub truth_in_box: bool,
+    pub phase: Phase,
+    /// Inside (or within the settle time after) a fault window.
+    pub in_fault: bool,
+}
+
+/// What happened after one teleport.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct KidnapOutcome {
+    pub stamp_ns: u64,
+    /// Estimates from the teleport until the first one not `localized` (1 = the first).
+    pub localized_dropped_after_scans: Option<usize>,
+    /// Estimates from the teleport until the first converged one (localized, error < 0.3 m).
+    pub recovered_after_scans: Option<usize>,
+}
+
+/// Errors during and after the fault windows (the faults scenario).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FaultPhases {
+    pub during_position_error_m: Option<MedianP95Max>,
+    pub during_heading_error_deg: Option<MedianP95Max>,
+    pub during_scans: usize,
+    pub during_not_localized_scans: usize,
+    pub after_position_error_m: Option<MedianP95Max>,
+    pub after_heading_error_deg: Option<MedianP95Max>,
+    pub after_scans: usize,
+}
+
+/// The scorer's result.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Evaluation {
+    pub series: Vec<ScoredEstimate>,
+    /// Truth trajectory (for the figures), in time order.
+    pub truth: Vec<TruthRecord>,
+    pub scans: usize,
+    pub converged_after_scans: Option<usize>,
+    pub converged_after_m: Option<f64>,
+    pub position_error_m: Option<MedianP95Max>,
+    pub heading_error_deg: Option<MedianP95Max>,
+    pub truth_in_box_ratio: Option<f64>,
+    pub cycle_ms: Option<MedianP99Max>,
+    pub end_to_end_ms: Option<MedianP99>,
+    pub kidnaps: Vec<KidnapOutcome>,
+    pub faults: Option<FaultPhases>,
+    /// Estimates with no truth to compare with (not scored).
+    pub estimates_without_truth: usize,
+    /// Pose messages the scorer itself missed (gaps in their sequence numbers).
+    pub poses_missed_by_scorer: u64,
+    /// Scans the emulator emitted (truth samples, one per scan telegram, up to the cut-off).
+    pub scans_emitted: u64,
+    /// Estimates of scans acquired after the cut-off.
+    pub estimates_after_cutoff: u64,
+    pub path_length_m: f64,
+}
+
+/// Accumulates truth and estimates during a run.
+#[derive(Debug, Default, Clone)]
+pub struct Scorer {
+    truth: Vec<TruthRecord>,
+    estimates: Vec<EstimateRecord>,
+}
+
+impl Scorer {
+    pub fn new() -> Self {
+        Self::default()
+    }
+    pub fn push_truth(&mut self, t: TruthRecord) {
+        self.truth.push(t);
+    }
+    pub fn push_estimate(&mut self, e: EstimateRecord) {
+        self.estimates.push(e);
+    }
+    pub fn n_truth(&self) -> usize {
+        self.truth.len()
+    }
+    pub fn n_estimates(&self) -> usize {
+        self.estimates.len()
+    }
+    pub fn last_estimate(&self) -> Option<&EstimateRecord> {
+        self.estimates.last()
+    }
+    pub fn first_truth_stamp_ns(&self) -> Option<u64> {
+        self.truth.iter().map(|t| t.stamp_ns).min()
+    }
+
+    /// The estimate with pose sequence number `seq`.
+    pub fn estimate_by_seq(&self, seq: u64) -> Option<EstimateRecord> {
+        self.estimates.iter().rev().find(|e| e.seq == seq).copied()
+    }
+    /// The estimate for the scan stamped `stamp_ns`.
+    pub fn estimate_by_stamp(&self, stamp_ns: u64) -> Option<EstimateRecord> {
+        self.estimates
+            .iter()
+            .rev()
+            .find(|e| e.scan_stamp_ns == stamp_ns)
+            .copied()
+    }
+    /// Truth at a stamp (see [`truth_at`]).
+    pub fn truth_at(&self, stamp_ns: u64, cfg: &ScoreConfig) -> Option<Pose2> {
+        let mut truth = self.truth.clone();
+        truth.sort_by_key(|t| t.stamp_ns);
+        truth_at(&truth, stamp_ns, cfg)
+    }
+
+    /// Position error of the latest estimate (for the progress line).
+    pub fn latest_error_m(&self, cfg: &ScoreConfig) -> Option<f64> {
+        let e = self.estimates.last()?;
+        let mut truth = self.truth.clone();
+        truth.sort_by_key(|t| t.stamp_ns);
+        let t = truth_at(&truth, e.scan_stamp_ns, cfg)?;
+        Some(position_error(&e.pose, &t))
+    }
+
+    pub fn evaluate(&self, cfg: &ScoreConfig, faults: &[FaultWindow]) -> Evaluation {
+        let mut truth = self.truth.clone();
+        truth.sort_by_key(|t| t.stamp_ns);
+        truth.dedup_by_key(|t| (t.stamp_ns, t.scan_seq));
+        let mut estimates = self.estimates.clone();
+        estimates.sort_by_key(|e| e.scan_stamp_ns);
+
+        let t0 = truth.first().map(|t| t.stamp_ns).unwrap_or(0);
+        let teleports = teleport_stamps(&truth, cfg);
+        let path_cum = cumulative_path(&truth, cfg);
+
+        let mut series: Vec<ScoredEstimate> = estimates
+            .iter()
+            .map(|e| {
+                let truth_pose = truth_at(&truth, e.scan_stamp_ns, cfg);
+                let (pos, head, in_box) = match truth_pose {
+                    Some(t) => (
+                        position_error(&e.pose, &t),
+                        angle_diff(e.pose.heading_rad, t.heading_rad)
+                            .abs()
+                            .to_degrees(),
+                        e.box_contains(t.x_m, t.y_m),
+                    ),
+                    None => (f64::NAN, f64::NAN, false),
+                };
+                let in_fault = faults.iter().any(|w| {
+                    e.scan_stamp_ns >= w.start_ns
+                        && e.scan_stamp_ns <= w.end_ns.saturating_add(cfg.fault_settle_ns)
+                });
+                ScoredEstimate {
+                    estimate: *e,
+                    truth: truth_pose,
+                    t_s: (e.scan_stamp_ns as f64 - t0 as f64) * 1e-9,
+                    position_error_m: pos,
+                    heading_error_deg: head,
+                    truth_in_box: in_box,
+                    phase: Phase::Converging,
+                    in_fault,
+                }
+            })
+            .collect();
+
+        let is_converged =
+            |s: &ScoredEstimate| s.estimate.localized && s.position_error_m < cfg.converged_error_m;
+
+        // Convergence from ignorance (before any teleport).
+        let first_teleport = teleports.first().copied().unwrap_or(u64::MAX);
+        let converged_idx = series
+            .iter()
+            .position(|s| s.estimate.scan_stamp_ns < first_teleport && is_converged(s));
+
+        // Kidnap outcomes and their recovery windows.
+        let mut kidnaps = Vec::new();
+        let mut windows: Vec<(u64, u64)> = Vec::new();
+        for &k in &teleports {
+            let after: Vec<&ScoredEstimate> = series
+                .iter()
+                .filter(|s| s.estimate.scan_stamp_ns >= k)
+                .collect();
+            let dropped = after
+                .iter()
+                .position(|s| !s.estimate.localized)
+                .map(|i| i + 1);
+            let recovered_i = after.iter().position(|s| is_converged(s));
+            let end = recovered_i
+                .map(|i| after[i].estimate.scan_stamp_ns)
+                .unwrap_or(u64::MAX);
+            windows.push((k, end));
+            kidnaps.push(KidnapOutcome {
+                stamp_ns: k,
+                localized_dropped_after_scans: dropped,
+                recovered_after_scans: recovered_i.map(|i| i + 1),
+            });
+        }
+        if let Some(ci) = converged_idx {
+            for s in series.iter_mut().skip(ci) {
+                let st = s.estimate.scan_stamp_ns;
+                s.phase = if windows.iter().any(|&(a, b)| st >= a && st < b) {
+                    Phase::Kidnapped
+                } else {
+                    Phase::Tracking
+                };
+            }
+        }
+
+        let tracked: Vec<&ScoredEstimate> = series
+            .iter()
+            .filter(|s| s.phase == Phase::Tracking && s.truth.is_some())
+            .collect();
+        let pos: Vec<f64> = tracked.iter().map(|s| s.position_error_m).collect();
+        let head: Vec<f64> = tracked.iter().map(|s| s.heading_error_deg).collect();
+        let in_box = tracked.iter().filter(|s| s.truth_in_box).count();
+        let cycle: Vec<f64> = series.iter().map(|s| s.estimate.cycle_ms).collect();
+        let e2e: Vec<f64> = series
+            .iter()
+            .map(|s| (s.estimate.recv_ns as f64 - s.estimate.scan_stamp_ns as f64) * 1e-6)
+            .collect();
+
+        let faults_phase = (!faults.is_empty()).then(|| {
+            let last_end = faults.iter().map(|w| w.end_ns).max().unwrap_or(0);
+            let tracked_or_lost = |s: &&ScoredEstimate| s.phase != Phase::Converging;
+            let during: Vec<&ScoredEstimate> = series
+                .iter()
+                .filter(|s| s.in_fault)
+                .filter(tracked_or_lost)
+                .collect();
+            let after: Vec<&ScoredEstimate> = series
+                .iter()
+                .filter(|s| {
+                    !s.in_fault
+                        && s.estimate.scan_stamp_ns > last_end.saturating_add(cfg.fault_settle_ns)
+                })
+                .filter(tracked_or_lost)
+                .collect();
+            let errs = |v: &[&ScoredEstimate]| {
+                (
+                    stats::median_p95_max(
+                        &v.iter().map(|s| s.position_error_m).collect::<Vec<_>>(),
+                    ),
+                    stats::median_p95_max(
+                        &v.iter().map(|s| s.heading_error_deg).collect::<Vec<_>>(),
+                    ),
+                )
+            };
+            let (dp, dh) = errs(&during);
+            let (ap, ah) = errs(&after);
+            FaultPhases {
+                during_position_error_m: dp,
+                during_heading_error_deg: dh,
+                during_scans: during.len(),
+                during_not_localized_scans: during.iter().filter(|s| !s.estimate.localized).count(),
+                after_position_error_m: ap,
+                after_heading_error_deg: ah,
+                after_scans: after.len(),
+            }
+        });
+
+        let mut seqs: Vec<u64> = estimates.iter().map(|e| e.seq).collect();
+        seqs.sort_unstable();
+        seqs.dedup();
+        let poses_missed = match (seqs.first(), seqs.last()) {
+            (Some(a), Some(b)) => (b - a + 1) - seqs.len() as u64,
+            _ => 0,
+        };
+        let cutoff = cfg.emitted_cutoff_ns.unwrap_or(u64::MAX);
+        let offline = |t: u64| {
+            faults
+                .iter()
+                .any(|w| w.laser_offline && t >= w.start_ns && t <= w.end_ns)
+        };
+        let scans_emitted = truth
+            .iter()
+            .filter(|t| t.stamp_ns <= cutoff && !offline(t.stamp_ns))
+            .count() as u64;
+        let estimates_after_cutoff = estimates
+            .iter()
+            .filter(|e| e.scan_stamp_ns > cutoff)
+            .count() as u64;
+
+        let converged_after_m = converged_idx
+            .map(|i| path_length_until(&truth, &path_cum, series[i].estimate.scan_stamp_ns));
+
+        Evaluation {
+            scans: series.len(),
+            converged_after_scans: converged_idx.map(|i| i + 1),
+            converged_after_m,
+            position_error_m: stats::median_p95_max(&pos),
+            heading_error_deg: stats::median_p95_max(&head),
+            truth_in_box_ratio: (!tracked.is_empty()).then(|| in_box as f64 / tracked.len() as f64),
+            cycle_ms: stats::median_p99_max(&cycle),
+            end_to_end_ms: stats::median_p99(&e2e),
+            kidnaps,
+            faults: faults_phase,
+            estimates_without_truth: series.iter().filter(|s| s.truth.is_none()).count(),
+            poses_missed_by_scorer: poses_missed,
+            scans_emitted,
+            estimates_after_cutoff,
+            path_length_m: path_cum.last().copied().unwrap_or(0.0),
+            series,
+            truth,
+        }
+    }
+}
+
+pub fn position_error(e: &Pose2, t: &Pose2) -> f64 {
+    (e.x_m - t.x_m).hypot(e.y_m - t.y_m)
+}
+
+fn is_jump(a: &TruthRecord, b: &TruthRecord, cfg: &ScoreConfig) -> bool {
+    position_error(&a.pose, &b.pose) > cfg.teleport_jump_m
+        || angle_diff(a.pose.heading_rad, b.pose.heading_rad).abs() > cfg.teleport_jump_rad
+}
+
+/// Stamps of the first truth sample after each teleport.
+pub fn teleport_stamps(truth: &[TruthRecord], cfg: &ScoreConfig) -> Vec<u64> {
+    truth
+        .windows(2)
+        .filter(|w| is_jump(&w[0], &w[1], cfg))
+        .map(|w| w[1].stamp_ns)
+        .collect()
+}
+
+/// Cumulative true path length at each truth sample, not counting teleports.
+fn cumulative_path(truth: &[TruthRecord], cfg: &ScoreConfig) -> Vec<f64> {
+    let mut acc = 0.0;
+    let mut out = Vec::with_capacity(truth.len());
+    for (i, t) in truth.iter().enumerate() {
+        if i > 0 && !is_jump(&truth[i - 1], t, cfg) {
+            acc += position_error(&truth[i - 1].pose, &t.pose);
+        }
+        out.push(acc);
+    }
+    out
+}
+
+fn path_length_until(truth: &[TruthRecord], cum: &[f64], stamp_ns: u64) -> f64 {
+    let i = truth.partition_point(|t| t.stamp_ns <= stamp_ns);
+    if i == 0 {
+        0.0
+    } else {
+        cum[i - 1]
+    }
+}
+
+/// Truth at `stamp_ns` from time-sorted samples: linear interpolation between the neighbours
+/// (never across a teleport: then the nearer side), `None` outside the covered time.
+pub fn truth_at(truth: &[TruthRecord], stamp_ns: u64, cfg: &ScoreConfig) -> Option<Pose2> {
+    let near = cfg.max_truth_gap_ns / 4;
+    let i = truth.partition_point(|t| t.stamp_ns < stamp_ns);
+    let after = truth.get(i);
+    let before = i.checked_sub(1).and_then(|j| truth.get(j));
+    match (before, after) {
+        (_, Some(a)) if a.stamp_ns == stamp_ns => Some(a.pose),
+        (Some(b), Some(a)) => {
+            let gap = a.stamp_ns - b.stamp_ns;
+            if gap <= cfg.max_truth_gap_ns && !is_jump(b, a, cfg) {
+                let f = (stamp_ns - b.stamp_ns) as f64 / gap as f64;
+                let dh = angle_diff(a.pose.heading_rad, b.pose.heading_rad);
+                Some(Pose2::new(
+                    b.pose.x_m + (a.pose.x_m - b.pose.x_m) * f,
+                    b.pose.y_m + (a.pose.y_m - b.pose.y_m) * f,
+                    fuzzyloc_core::geometry::wrap_angle(b.pose.heading_rad + dh * f),
+                ))
+            } else {
+                let (db, da) = (stamp_ns - b.stamp_ns, a.stamp_ns - stamp_ns);
+                let (d, p) = if db <= da { (db, b.pose) } else { (da, a.pose) };
+                (d <= near).then_some(p)
+            }
+        }
+        (Some(b), None) => (stamp_ns - b.stamp_ns <= near).then_some(b.pose),
+        (None, Some(a)) => (a.stamp_ns - stamp_ns <= near).then_some(a.pose),
+        (None, None) => None,
+    }
+}
+
+#[cfg(test)]
+pub(crate) mod synthetic {
+    //! Synthetic runs: a robot on a straight line at 0.4 m/s, scans at 20 Hz, an estimator with a
+    //! known error profile.
+    use super::*;
+
+    pub const DT_NS: u64 = 50_000_000;
+
+    pub fn truth_line(n: usize, t0_ns: u64) -> Vec<TruthRecord> {
+        (0..n)
+            .map(|i| TruthRecord {
+                stamp_ns: t0_ns + i as u64 * DT_NS,
+                pose: Pose2::new(1.0 + 0.02 * i as f64, 2.0, 0.0),
+                scan_seq: i as u64,
+            })
+            .collect()
+    }
+
+    pub fn estimate(
+        i: u64,
+        stamp_ns: u64,
+        pose: Pose2,
+        localized: bool,
+        half_box: f64,
+    ) -> EstimateRecord {
+        EstimateRecord {
+            seq: i,
+            scan_stamp_ns: stamp_ns,
+            recv_ns: stamp_ns + 2_000_000,
+            pose,
+            box_min_x_m: pose.x_m - half_box,
+            box_min_y_m: pose.y_m - half_box,
+            box_max_x_m: pose.x_m + half_box,
+            box_max_y_m: pose.y_m + half_box,
+            localized,
+            reliability: if localized { 0.9 } else { 0.1 },
+            cycle_ms: 0.5 + 0.001 * i as f64,
+            publish_ns: stamp_ns + 1_900_000,
+            processing_ms: 0.6,
+            n_segments: [5, 7, 4],
+            flags: 0,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::synthetic::*;
+    use super::*;
+
+    fn run_line(error_of: impl Fn(usize) -> (f64, bool)) -> Evaluation {
+        let truth = truth_line(100, 1_000_000_000);
+        let mut s = Scorer::new();
+        for t in &truth {
+            s.push_truth(*t);
+        }
+        for (i, t) in truth.iter().enumerate() {
+            let (err, loc) = error_of(i);
+            // Stamp between two truth samples: the scorer must interpolate.
+            let stamp = t.stamp_ns + DT_NS / 2;
+            let tp = truth_at(&truth, stamp, &ScoreConfig::default()).unwrap();
+            let p = Pose2::new(tp.x_m, tp.y_m + err, tp.heading_rad + err);
+            s.push_estimate(estimate(i as u64, stamp, p, loc, 0.15));
+        }
+        s.evaluate(&ScoreConfig::default(), &[])
+    }
+
+    #[test]
+    fn interpolates_truth_between_samples() {
+        let truth = truth_line(3, 0);
+        let p = truth_at(&truth, DT_NS / 4, &ScoreConfig::default()).unwrap();
+        assert!((p.x_m - 1.005).abs() < 1e-12);
+        assert!(truth_at(&truth, 10 * DT_NS + 2_000_000_000, &ScoreConfig::default()).is_none());
+    }
+
+    #[test]
+    fn convergence_after_the_first_localized_close_estimate() {
+        // Lost (2 m off) for 4 scans, localized but 0.5 m off at scan 5, then 0.05 m off.
+        let ev = run_line(|i| match i {
+            0..=3 => (2.0, false),
+            4 => (0.5, true),
+            _ => (0.05, true),
+        });
+        assert_eq!(ev.scans, 100);
+        assert_eq!(ev.converged_after_scans, Some(6));
+        // The 6th estimate is at 5.5 sample periods: 5.5 × 0.02 m, but path length counts
+        // whole truth samples up to the stamp (5 × 0.02 m).
+        assert!((ev.converged_after_m.unwrap() - 0.10).abs() < 1e-9);
+        let pe = ev.position_error_m.unwrap();
+        assert!((pe.median - 0.05).abs() < 1e-9 && (pe.max - 0.05).abs() < 1e-9);
+        let he = ev.heading_error_deg.unwrap();
+        assert!((he.p95 - 0.05f64.to_degrees()).abs() < 1e-6);
+        assert_eq!(ev.truth_in_box_ratio, Some(1.0));
+        let c = ev.cycle_ms.unwrap();
+        assert!((c.max - 0.599).abs() < 1e-9);
+        let l = ev.end_to_end_ms.unwrap();
+        assert!((l.median - 2.0).abs() < 1e-9);
+        assert_eq!(ev.poses_missed_by_scorer, 0);
+        assert_eq!(ev.scans_emitted, 100);
+        assert_eq!(ev.estimates_after_cutoff, 0);
+        // With a cut-off at the 90th sample, later scans are neither emitted nor localized.
+        let mut s = Scorer::new();
+        for t in truth_line(100, 0) {
+            s.push_truth(t);
+            let p = t.pose;
+            s.push_estimate(estimate(t.scan_seq, t.stamp_ns, p, true, 0.1));
+        }
+        let cfg = ScoreConfig {
+            emitted_cutoff_ns: Some(89 * DT_NS),
+            ..ScoreConfig::default()
+        };
+        let ev = s.evaluate(&cfg, &[]);
+        assert_eq!((ev.scans_emitted, ev.estimates_after_cutoff), (90, 10));
+        assert!((ev.path_length_m - 1.98).abs() < 1e-9);
+    }
+
+    #[test]
+    fn truth_outside_the_box_counts() {
+        // Error 0.2 m with a ±0.15 m box: truth outside on every 4th scan.
+        let ev = run_line(|i| (if i % 4 == 0 { 0.2 } else { 0.05 }, true));
+        assert_eq!(ev.converged_after_scans, Some(1));
+        assert_eq!(ev.truth_in_box_ratio, Some(0.75));
+    }
+
+    #[test]
+    fn never_converged_has_no_error_statistics() {
+        let ev = run_line(|_| (1.0, true));
+        assert_eq!(ev.converged_after_scans, None);
+        assert_eq!(ev.position_error_m, None);
+        assert_eq!(ev.truth_in_box_ratio, None);
+        assert!(ev.cycle_ms.is_some());
+    }
+
+    #[test]
+    fn kidnap_drop_and_recovery_are_counted_and_excluded() {
+        let mut truth = truth_line(100, 0);
+        // Teleport at sample 50: 3 m away.
+        for t in truth.iter_mut().skip(50) {
+            t.pose.y_m += 3.0;
+        }
+        let mut s = Scorer::new();
+        for t in &truth {
+            s.push_truth(*t);
+        }
+        let old_y = 2.0;
+        for (i, t) in truth.iter().enumerate() {
+            let (y, loc) = match i {
+                0..=49 => (t.pose.y_m + 0.02, true),
+                50..=51 => (old_y, true),  // still believes the old place
+                52..=59 => (old_y, false), // lost
+                _ => (t.pose.y_m - 0.03, true),
+            };
+            let p = Pose2::new(t.pose.x_m, y, 0.0);
+            s.push_estimate(estimate(i as u64, t.stamp_ns, p, loc, 0.1));
+        }
+        let ev = s.evaluate(&ScoreConfig::default(), &[]);
+        assert_eq!(ev.kidnaps.len(), 1);
+        let k = ev.kidnaps[0];
+        assert_eq!(k.stamp_ns, 50 * DT_NS);
+        assert_eq!(k.localized_dropped_after_scans, Some(3));
+        assert_eq!(k.recovered_after_scans, Some(11));
+        // The recovery window is excluded from the error statistics.
+        let pe = ev.position_error_m.unwrap();
+        assert!((pe.max - 0.03).abs() < 1e-9);
+        assert_eq!(
+            ev.series
+                .iter()
+                .filter(|s| s.phase == Phase::Kidnapped)
+                .count(),
+            10
+        );
+        // The teleport step does not count as travelled distance (98 steps of 0.02 m).
+        assert!((ev.path_length_m - 1.96).abs() < 1e-9);
+    }
+
+    #[test]
+    fn missed_poses_and_fault_phases() {
+        let truth = truth_line(100, 0);
+        let mut s = Scorer::new();
+        for t in &truth {
+            s.push_truth(*t);
+        }
+        for (i, t) in truth.iter().enumerate() {
+            if i == 10 || i == 11 {
+                continue; // the scorer missed two pose messages
+            }
+            let in_outage = (40..50).contains(&i);
+            let err = if in_outage { 0.12 } else { 0.03 };
+            let p = Pose2::new(t.pose.x_m + err, t.pose.y_m, 0.0);
+            s.push_estimate(estimate(i as u64, t.stamp_ns, p, !in_outage, 0.2));
+        }
+        let w = FaultWindow {
+            label: "laser unplug",
+            start_ns: 40 * DT_NS,
+            end_ns: 49 * DT_NS,
+            laser_offline: true,
+        };
+        let cfg = ScoreConfig {
+            fault_settle_ns: 0,
+            ..ScoreConfig::default()
+        };
+        let ev = s.evaluate(&cfg, &[w]);
+        assert_eq!(ev.poses_missed_by_scorer, 2);
+        // The 10 scans of the unplugged laser were never emitted.
+        assert_eq!(ev.scans_emitted, 90);
+        let f = ev.faults.unwrap();
+        assert_eq!(f.during_scans, 10);
+        assert_eq!(f.during_not_localized_scans, 10);
+        assert!((f.during_position_error_m.unwrap().max - 0.12).abs() < 1e-9);
+        assert_eq!(f.after_scans, 50);
+        assert!((f.after_position_error_m.unwrap().max - 0.03).abs() < 1e-9);
+    }
+}

@@ -1,0 +1,381 @@
+//! fuzzyloc-e2e: cross-process tests and the bench.
+//!
+//! Shared helpers of the daemon tests (`tests/tests/daemon_*.rs`), usable by any e2e test:
+//! build and locate the workspace binaries, unique service roots, process guards that kill
+//! their child on drop, watchdog waits (never timing assertions), and in [`synth`] a synthetic
+//! robot that publishes ray-cast scans and odometry on a root.
+
+pub mod bench;
+pub mod client_support;
+pub mod synth;
+
+use std::collections::HashSet;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitStatus, Stdio};
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::Mutex;
+use std::time::{Duration, Instant};
+
+/// The generous deadline a test waits for anything (start-up, convergence) before failing.
+pub const WATCHDOG: Duration = Duration::from_secs(90);
+
+/// `target/<profile>` of the running test executable (`target/<profile>/deps/<test>`).
+fn profile_dir() -> PathBuf {
+    let exe = std::env::current_exe().expect("current_exe");
+    let deps = exe.parent().expect("deps dir");
+    deps.parent().expect("profile dir").to_path_buf()
+}
+
+/// Builds (once per process) and returns the path of binary `bin` of workspace package
+/// `package`, in the same target dir and profile as the running test. A nested
+/// `cargo build` from inside a test works (cargo's build lock is released while tests run).
+pub fn workspace_bin(package: &str, bin: &str) -> PathBuf {
+    static BUILT: Mutex<Option<HashSet<String>>> = Mutex::new(None);
+    let dir = profile_dir();
+    let path = dir.join(bin);
+    let mut built = BUILT.lock().unwrap_or_else(|e| e.into_inner());
+    let set = built.get_or_insert_with(HashSet::new);
+    if set.insert(format!("{package}/{bin}")) {
+        let target_dir = dir.parent().expect("target dir");
+        let mut cmd = Command::new(env!("CARGO"));
+        cmd.args(["build", "-p", package, "--bin", bin, "--target-dir"])
+            .arg(target_dir);
+        if dir.file_name().is_some_and(|n| n == "release") {
+            cmd.arg("--release");
+        }
+        let status = cmd.status().expect("run cargo build");
+        assert!(
+            status.success(),
+            "cargo build -p {package} --bin {bin} failed"
+        );
+    }
+    assert!(path.exists(), "{} missing after the build", path.display());
+    path
+}
+
+/// `fuzzylocd`, built if needed.
+pub fn fuzzylocd() -> PathBuf {
+    workspace_bin("fuzzyloc-daemon", "fuzzylocd")
+}
+
+/// A service root that no other test (or test process) uses.
+pub fn unique_root(tag: &str) -> String {
+    static N: AtomicU64 = AtomicU64::new(0);
+    format!(
+        "e2e-{tag}-{}-{}-{}",
+        std::process::id(),
+        N.fetch_add(1, Ordering::Relaxed),
+        fuzzyloc_shm::now_ns() % 1_000_000
+    )
+}
+
+/// A scratch directory under the system temp dir, removed on drop.
+pub struct Scratch(PathBuf);
+
+impl Scratch {
+    pub fn new() -> Scratch {
+        let p = std::env::temp_dir().join(unique_root("scratch"));
+        std::fs::create_dir_all(&p).expect("create scratch dir");
+        Scratch(p)
+    }
+    pub fn path(&self) -> &Path {
+        &self.0
+    }
+    /// Writes `text` to `name` in the directory and returns the path.
+    pub fn write(&self, name: &str, text: &str) -> PathBuf {
+        let p = self.0.join(name);
+        std::fs::write(&p, text).expect("write scratch file");
+        p
+    }
+}
+
+impl Drop for Scratch {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
+
+impl Default for Scratch {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+/// A minimal daemon configuration on the office map for `root`, plus `extra` top-level lines.
+pub fn daemon_config(root: &str, extra: &str) -> String {
+    format!(
+        "root = \"{root}\"\nmap = \"office\"\nbelief_rate_hz = 2.0\n{extra}\n\
+         [laser_mount]\nx_m = {}\ny_m = 0.0\nheading_rad = 0.0\n",
+        synth::LASER_X_M
+    )
+}
+
+/// A child process that is killed (SIGKILL) and reaped when dropped, so a failing test never
+/// leaves a daemon behind. Its stderr goes to a file, readable with [`Proc::stderr_text`].
+pub struct Proc {
+    pub name: String,
+    child: Option<Child>,
+    stderr_path: PathBuf,
+    _dir: Scratch,
+    status: Option<ExitStatus>,
+}
+
+impl Proc {
+    pub fn spawn(name: &str, mut cmd: Command) -> Proc {
+        let dir = Scratch::new();
+        let stderr_path = dir.path().join("stderr.log");
+        let err = std::fs::File::create(&stderr_path).expect("stderr file");
+        cmd.stdin(Stdio::null()).stdout(Stdio::null()).stderr(err);
+        let child = cmd.spawn().unwrap_or_else(|e| panic!("spawn {name}: {e}"));
+        Proc {
+            name: name.to_string(),
+            child: Some(child),
+            stderr_path,
+            _dir: dir,
+            status: None,
+        }
+    }
+
+    /// Starts `fuzzylocd --config <config>`.
+    pub fn daemon(config: &Path) -> Proc {
+        let mut cmd = Command::new(fuzzylocd());
+        cmd.arg("--config").arg(config).env("FUZZYLOC_LOG", "info");
+        Proc::spawn("fuzzylocd", cmd)
+    }
+
+    pub fn pid(&self) -> u32 {
+        self.child.as_ref().map_or(0, |c| c.id())
+    }
+
+    pub fn stderr_text(&self) -> String {
+        std::fs::read_to_string(&self.stderr_path).unwrap_or_default()
+    }
+
+    /// The exit status if the process has ended (non-blocking).
+    pub fn try_status(&mut self) -> Option<ExitStatus> {
+        if self.status.is_none() {
+            if let Some(c) = self.child.as_mut() {
+                self.status = c.try_wait().expect("try_wait");
+            }
+        }
+        self.status
+    }
+
+    /// Waits up to `timeout` for the process to end.
+    pub fn wait_timeout(&mut self, timeout: Duration) -> Option<ExitStatus> {
+        let until = Instant::now() + timeout;
+        loop {
+            if let Some(s) = self.try_status() {
+                return Some(s);
+            }
+            if Instant::now() > until {
+                return None;
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+
+    /// Sends a signal (e.g. `libc::SIGTERM`).
+    pub fn signal(&self, sig: i32) {
+        if self.status.is_none() {
+            // SAFETY: kill(2) on our own child's pid; it is not reaped yet, so not reused.
+            unsafe { libc::kill(self.pid() as i32, sig) };
+        }
+    }
+
+    /// `kill -9` and reap.
+    pub fn kill9(&mut self) -> ExitStatus {
+        self.signal(libc::SIGKILL);
+        self.wait_timeout(WATCHDOG)
+            .expect("SIGKILL must end the process")
+    }
+}
+
+impl Drop for Proc {
+    fn drop(&mut self) {
+        if let Some(mut c) = self.child.take() {
+            if self.status.is_none() {
+                let _ = c.kill();
+                let _ = c.wait();
+            }
+        }
+    }
+}
+
+/// Polls `f` every 20 ms until it yields a value; panics with `what` after [`WATCHDOG`].
+pub fn wait_for<T>(what: &str, mut f: impl FnMut() -> Option<T>) -> T {
+    let until = Instant::now() + WATCHDOG;
+    loop {
+        if let Some(v) = f() {
+            return v;
+        }
+        assert!(
+            Instant::now() < until,
+            "watchdog: gave up waiting for {what}"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+/// CPU time (user + system) of a process from `/proc/<pid>/stat`, in clock ticks.
+pub fn cpu_ticks(pid: u32) -> Option<u64> {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).ok()?;
+    // Fields after the parenthesised command name; utime and stime are fields 14 and 15.
+    let rest = &stat[stat.rfind(')')? + 2..];
+    let f: Vec<&str> = rest.split_whitespace().collect();
+    Some(f.get(11)?.parse::<u64>().ok()? + f.get(12)?.parse::<u64>().ok()?)
+}
+
+/// Clock ticks per second (`sysconf(_SC_CLK_TCK)`).
+pub fn ticks_per_s() -> f64 {
+    // SAFETY: sysconf has no preconditions.
+    unsafe { libc::sysconf(libc::_SC_CLK_TCK) as f64 }
+}
+
+/// A test-side iceoryx2 participant on a root: pose and status subscriptions and a control
+/// client, all woken by their event services (no busy polling).
+pub struct Observer {
+    pub root: fuzzyloc_shm::Root,
+    pub poses: fuzzyloc_shm::TopicSubscriber<fuzzyloc_shm::PoseEstimate>,
+    pub status: fuzzyloc_shm::TopicSubscriber<fuzzyloc_shm::DaemonStatus>,
+    control: fuzzyloc_shm::services::Control,
+    client: iceoryx2::port::client::Client<
+        fuzzyloc_shm::Ipc,
+        fuzzyloc_shm::ControlRequest,
+        (),
+        fuzzyloc_shm::ControlResponse,
+        (),
+    >,
+    requests: iceoryx2::port::notifier::Notifier<fuzzyloc_shm::Ipc>,
+    replies: iceoryx2::port::listener::Listener<fuzzyloc_shm::Ipc>,
+    next_id: u64,
+    // Declared last: dropped after the ports.
+    _node: iceoryx2::prelude::Node<fuzzyloc_shm::Ipc>,
+}
+
+impl Observer {
+    pub fn new(root: &str) -> Observer {
+        use fuzzyloc_shm::services;
+        let root = fuzzyloc_shm::Root::new(root).expect("root");
+        let node = services::create_node("e2e-observer").expect("node");
+        let poses = services::pose(&node, &root)
+            .unwrap()
+            .subscriber(Some(16))
+            .unwrap();
+        let status = services::daemon_status(&node, &root)
+            .unwrap()
+            .subscriber(None)
+            .unwrap();
+        let control = services::control(&node, &root).unwrap();
+        let client = control
+            .rpc
+            .client_builder()
+            .create()
+            .expect("control client");
+        let requests = control
+            .requests
+            .notifier_builder()
+            .create()
+            .expect("notifier");
+        let replies = control
+            .replies
+            .listener_builder()
+            .create()
+            .expect("listener");
+        Observer {
+            root,
+            poses,
+            status,
+            control,
+            client,
+            requests,
+            replies,
+            next_id: 1,
+            _node: node,
+        }
+    }
+
+    /// Waits (on the event) for the next pose satisfying `accept`, up to `timeout`.
+    pub fn next_pose_where(
+        &self,
+        timeout: Duration,
+        mut accept: impl FnMut(&fuzzyloc_shm::PoseEstimate) -> bool,
+    ) -> Option<fuzzyloc_shm::PoseEstimate> {
+        let until = Instant::now() + timeout;
+        loop {
+            while let Ok(Some(p)) = self.poses.subscriber.receive() {
+                if accept(&p) {
+                    return Some(*p);
+                }
+            }
+            let now = Instant::now();
+            if now >= until {
+                return None;
+            }
+            let wait = (until - now).min(Duration::from_millis(200));
+            let _ = self.poses.listener.timed_wait(|_| {}, wait);
+        }
+    }
+
+    /// Waits for a daemon status sample (the daemon publishes one per second).
+    pub fn next_status(&self, timeout: Duration) -> Option<fuzzyloc_shm::DaemonStatus> {
+        let until = Instant::now() + timeout;
+        loop {
+            if let Ok(Some(s)) = self.status.subscriber.receive() {
+                return Some(*s);
+            }
+            let now = Instant::now();
+            if now >= until {
+                return None;
+            }
+            let _ = self
+                .status
+                .listener
+                .timed_wait(|_| {}, (until - now).min(Duration::from_millis(200)));
+        }
+    }
+
+    /// Sends a control request and waits for its response.
+    pub fn request(
+        &mut self,
+        mut req: fuzzyloc_shm::ControlRequest,
+        timeout: Duration,
+    ) -> Option<fuzzyloc_shm::ControlResponse> {
+        req.request_id = self.next_id;
+        self.next_id += 1;
+        let pending = self.client.send_copy(req).expect("send request");
+        self.requests.notify().expect("notify request");
+        let until = Instant::now() + timeout;
+        loop {
+            if let Ok(Some(r)) = pending.receive() {
+                return Some(*r);
+            }
+            let now = Instant::now();
+            if now >= until {
+                return None;
+            }
+            let _ = self
+                .replies
+                .timed_wait(|_| {}, (until - now).min(Duration::from_millis(100)));
+        }
+    }
+
+    /// Like [`Observer::request`], re-sent every second until answered (a request sent before
+    /// the daemon's server exists is never delivered), up to [`WATCHDOG`].
+    pub fn request_until_served(
+        &mut self,
+        req: fuzzyloc_shm::ControlRequest,
+    ) -> Option<fuzzyloc_shm::ControlResponse> {
+        let until = Instant::now() + WATCHDOG;
+        while Instant::now() < until {
+            if let Some(r) = self.request(req, Duration::from_secs(1)) {
+                return Some(r);
+            }
+        }
+        None
+    }
+
+    pub fn control_name(&self) -> &str {
+        &self.control.name
+    }
+}

@@ -1,0 +1,354 @@
+//! The `fuzzyloc` CLI as a real process against a stand-in daemon (same services, same
+//! messages, run by the test) and without any daemon: exit codes, JSON output, the PNG, and
+//! that control commands reach the daemon with the right values.
+
+use fuzzyloc_e2e::client_support::{
+    expected_belief_png_size, fuzzyloc_bin, png_size, run_cli, run_with_watchdog, FakeDaemon,
+    FAKE_GRID,
+};
+use fuzzyloc_e2e::{unique_root, Scratch};
+use fuzzyloc_shm::{BeliefHeader, ControlKind};
+
+fn stderr(o: &std::process::Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+fn stdout(o: &std::process::Output) -> String {
+    String::from_utf8_lossy(&o.stdout).into_owned()
+}
+
+#[test]
+fn no_daemon_exits_1_and_says_so() {
+    let root = unique_root("nodaemon");
+    for args in [
+        &["pose"][..],
+        &["status", "--json"],
+        &["relocalize"],
+        &["set-pose", "1", "2", "90"],
+        &["belief", "--png", "/tmp/never-written.png"],
+    ] {
+        let o = run_cli(Some(&root), args);
+        assert_eq!(o.status.code(), Some(1), "{args:?}: {}", stderr(&o));
+        let e = stderr(&o);
+        assert!(
+            e.contains("no fuzzylocd daemon") && e.contains(&root),
+            "{args:?}: {e}"
+        );
+        assert!(stdout(&o).is_empty(), "{args:?} printed {:?}", stdout(&o));
+    }
+    assert!(!std::path::Path::new("/tmp/never-written.png").exists());
+}
+
+#[test]
+fn bad_usage_exits_2() {
+    let root = unique_root("usage");
+    for args in [
+        &["pose", "--bogus"][..],
+        &["set-pose", "1", "2"],
+        &["set-pose", "1", "two", "3"],
+        &["set-pose", "1", "2", "3", "--sigma-xy", "-1"],
+        &["set-pose", "1", "2", "3", "--sigma-heading-deg", "0"],
+        &["belief"],
+        &["belief", "--png", "x.png", "--px-per-m", "0"],
+        &["frobnicate"],
+        &[],
+    ] {
+        let o = run_cli(Some(&root), args);
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {}", stderr(&o));
+        assert!(
+            !stderr(&o).is_empty(),
+            "{args:?}: a usage error must explain itself"
+        );
+    }
+    // An invalid root is a usage error too, and the message names it.
+    let o = run_cli(Some("a/b"), &["status"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("a/b"), "{}", stderr(&o));
+}
+
+#[test]
+fn help_teaches_with_examples() {
+    let o = run_cli(None, &["--help"]);
+    assert_eq!(o.status.code(), Some(0));
+    let h = stdout(&o);
+    for needle in [
+        "Examples:",
+        "fuzzyloc set-pose",
+        "--root",
+        "FUZZYLOC_ROOT",
+        "Exit codes",
+    ] {
+        assert!(h.contains(needle), "--help lacks {needle:?}:\n{h}");
+    }
+    let o = run_cli(None, &["set-pose", "--help"]);
+    assert_eq!(o.status.code(), Some(0));
+    assert!(stdout(&o).contains("--sigma-xy"));
+}
+
+#[test]
+fn root_comes_from_the_environment() {
+    let root = unique_root("env");
+    let _d = FakeDaemon::start(&root);
+    let mut cmd = std::process::Command::new(fuzzyloc_bin());
+    cmd.env("FUZZYLOC_ROOT", &root).args(["pose", "--json"]);
+    let o = run_with_watchdog(cmd);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    // And --root wins over the environment.
+    let mut cmd = std::process::Command::new(fuzzyloc_bin());
+    cmd.env("FUZZYLOC_ROOT", &root)
+        .args(["--root", &unique_root("other"), "pose"]);
+    let o = run_with_watchdog(cmd);
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+}
+
+#[test]
+fn pose_json_parses_and_carries_the_estimate() {
+    let root = unique_root("posejson");
+    let _d = FakeDaemon::start(&root);
+    let o = run_cli(Some(&root), &["pose", "--json"]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let text = stdout(&o);
+    assert_eq!(text.lines().count(), 1, "{text}");
+    let v: serde_json::Value = serde_json::from_str(text.trim()).expect("valid JSON");
+    // The fake daemon starts at (2, 3, 0.5 rad) with a ±6 m box.
+    assert_eq!(v["x_m"].as_f64(), Some(2.0));
+    assert_eq!(v["y_m"].as_f64(), Some(3.0));
+    assert!((v["heading_deg"].as_f64().unwrap() - 0.5f64.to_degrees()).abs() < 1e-9);
+    assert_eq!(v["box_max_x_m"].as_f64(), Some(8.0));
+    assert_eq!(v["localized"].as_bool(), Some(false));
+    assert!(v["seq"].as_u64().unwrap() >= 1);
+    assert!(v["hypotheses"].is_array());
+    // Text form: one line with the numbers.
+    let o = run_cli(Some(&root), &["pose"]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    assert!(stdout(&o).contains("x 2.000 m"), "{}", stdout(&o));
+}
+
+#[test]
+fn set_pose_and_relocalize_reach_the_daemon() {
+    let root = unique_root("ctl");
+    let d = FakeDaemon::start(&root);
+    let o = run_cli(
+        Some(&root),
+        &[
+            "set-pose",
+            "4.5",
+            "-0.0",
+            "-90",
+            "--sigma-xy",
+            "0.25",
+            "--sigma-heading-deg",
+            "5",
+        ],
+    );
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let o = run_cli(Some(&root), &["pose", "--json"]);
+    let v: serde_json::Value = serde_json::from_str(stdout(&o).trim()).unwrap();
+    assert_eq!(v["x_m"].as_f64(), Some(4.5));
+    assert!((v["heading_deg"].as_f64().unwrap() + 90.0).abs() < 1e-9);
+    assert_eq!(v["box_max_x_m"].as_f64(), Some(4.75));
+    assert_eq!(v["localized"].as_bool(), Some(true));
+    {
+        let log = d.log.lock().unwrap();
+        let r = log.requests.last().unwrap();
+        assert_eq!(r.kind(), Some(ControlKind::SetPose));
+        assert!((r.sigma_heading_rad - 5f64.to_radians()).abs() < 1e-12);
+        assert_eq!(r.sigma_xy_m, 0.25);
+    }
+    // Refused outside the map: exit 1 with the daemon's reason.
+    let o = run_cli(Some(&root), &["set-pose", "40", "2", "0"]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(stderr(&o).contains("outside the map"), "{}", stderr(&o));
+    let o = run_cli(Some(&root), &["relocalize"]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let o = run_cli(Some(&root), &["pose", "--json"]);
+    let v: serde_json::Value = serde_json::from_str(stdout(&o).trim()).unwrap();
+    assert_eq!(
+        v["localized"].as_bool(),
+        Some(false),
+        "relocalize resets the box"
+    );
+    let kinds: Vec<_> = d
+        .log
+        .lock()
+        .unwrap()
+        .requests
+        .iter()
+        .map(|r| r.kind())
+        .collect();
+    assert!(kinds.contains(&Some(ControlKind::Relocalize)));
+}
+
+#[test]
+fn status_json_parses() {
+    let root = unique_root("status");
+    let _d = FakeDaemon::start(&root);
+    let o = run_cli(Some(&root), &["status", "--json"]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let v: serde_json::Value = serde_json::from_str(stdout(&o).trim()).expect("JSON");
+    assert_eq!(v["state"].as_str(), Some("running"));
+    assert_eq!(v["x_m"].as_f64(), Some(2.0));
+    assert!(v["scans_seen"].as_u64().unwrap() >= 1);
+    let o = run_cli(Some(&root), &["status"]);
+    assert_eq!(o.status.code(), Some(0));
+    assert!(stdout(&o).contains("state       running"), "{}", stdout(&o));
+}
+
+#[test]
+fn belief_png_has_the_documented_size() {
+    let root = unique_root("belief");
+    let _d = FakeDaemon::start(&root);
+    let dir = Scratch::new();
+    let png = dir.path().join("b.png");
+    let png_s = png.to_str().unwrap();
+    let o = run_cli(
+        Some(&root),
+        &[
+            "belief",
+            "--png",
+            png_s,
+            "--px-per-m",
+            "20",
+            "--margin",
+            "7",
+            "--json",
+        ],
+    );
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let v: serde_json::Value = serde_json::from_str(stdout(&o).trim()).expect("JSON");
+    let (w, h, cell, ox, oy) = FAKE_GRID;
+    let header = BeliefHeader {
+        width: w,
+        height: h,
+        cell_size_m: cell,
+        origin_x_m: ox,
+        origin_y_m: oy,
+        ..Default::default()
+    };
+    let expected = expected_belief_png_size(&header, 20.0, 7);
+    // 25 × 0.5 m × 20 px/m + 14 = 264; 18 × 0.5 × 20 + 14 = 194.
+    assert_eq!(expected, (264, 194));
+    assert_eq!(png_size(&png), expected);
+    assert_eq!(v["width_px"].as_u64(), Some(264));
+    assert_eq!(v["grid_width"].as_u64(), Some(w as u64));
+    // The heat map is drawn: the pixel at the belief's peak (the pose, 2, 3) is dark in grey,
+    // a far corner of the grid is light.
+    let img = image::open(&png).unwrap().to_rgba8();
+    let px = |x_m: f64, y_m: f64| {
+        let c = 7.0 + (x_m - (ox - cell / 2.0)) * 20.0;
+        let r = 7.0 + ((oy - cell / 2.0 + h as f64 * cell) - y_m) * 20.0;
+        img.get_pixel(c as u32, r as u32).0
+    };
+    assert!(px(2.3, 3.3)[0] < 60, "peak {:?}", px(2.3, 3.3));
+    assert!(px(12.0, 8.5)[0] > 200, "corner {:?}", px(12.0, 8.5));
+    // With a map the picture covers the map too (the office is 12.5 × 9.1 m, larger than
+    // the fake grid): still a valid PNG, at least as large.
+    let png2 = dir.path().join("m.png");
+    let o = run_cli(
+        Some(&root),
+        &[
+            "belief",
+            "--png",
+            png2.to_str().unwrap(),
+            "--map",
+            "office",
+            "--px-per-m",
+            "20",
+        ],
+    );
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let (w2, h2) = png_size(&png2);
+    assert!(w2 >= 250 && h2 >= 182, "{w2}×{h2}");
+    // An unknown map is reported before anything is drawn.
+    let o = run_cli(
+        Some(&root),
+        &[
+            "belief",
+            "--png",
+            png2.to_str().unwrap(),
+            "--map",
+            "no-such-map",
+        ],
+    );
+    assert_eq!(o.status.code(), Some(1));
+    assert!(stderr(&o).contains("no-such-map") && stderr(&o).contains("office"));
+}
+
+#[test]
+fn watch_redraws_then_stops_with_count() {
+    let root = unique_root("watch");
+    let _d = FakeDaemon::start(&root);
+    let o = run_cli(Some(&root), &["watch", "--count", "3"]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let out = stdout(&o);
+    assert_eq!(out.matches("\x1b[H\x1b[2J").count(), 3, "three redraws");
+    assert!(out.contains("fuzzyloc watch: root"), "{out}");
+    assert!(out.contains("x 2.000 m"), "{out}");
+}
+
+#[test]
+fn pose_follow_streams_json_lines_until_sigint() {
+    use std::io::BufRead;
+    let root = unique_root("follow");
+    let _d = FakeDaemon::start(&root);
+    let mut child = std::process::Command::new(fuzzyloc_bin())
+        .env_remove("FUZZYLOC_ROOT")
+        .args(["--root", &root, "pose", "--follow", "--json"])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .expect("spawn");
+    let out = child.stdout.take().unwrap();
+    let (tx, rx) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        for line in std::io::BufReader::new(out).lines() {
+            if tx.send(line.expect("utf-8 line")).is_err() {
+                break;
+            }
+        }
+    });
+    let mut seqs = Vec::new();
+    while seqs.len() < 3 {
+        let line = rx
+            .recv_timeout(fuzzyloc_e2e::WATCHDOG)
+            .expect("watchdog: no pose line");
+        let v: serde_json::Value = serde_json::from_str(&line).expect("each line is JSON");
+        assert!(
+            v["latency_us"].is_number() || v["latency_us"].is_null(),
+            "{v}"
+        );
+        seqs.push(v["seq"].as_u64().unwrap());
+    }
+    assert!(
+        seqs.windows(2).all(|w| w[1] > w[0]),
+        "one line per new pose: {seqs:?}"
+    );
+    // SAFETY: signalling our own child.
+    unsafe { libc::kill(child.id() as libc::pid_t, libc::SIGINT) };
+    let start = std::time::Instant::now();
+    let status = loop {
+        if let Some(st) = child.try_wait().unwrap() {
+            break st;
+        }
+        if start.elapsed() > fuzzyloc_e2e::WATCHDOG {
+            let _ = child.kill();
+            panic!("watchdog: pose --follow ignored SIGINT");
+        }
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    };
+    assert_eq!(status.code(), Some(0), "Ctrl-C ends --follow cleanly");
+}
+
+#[test]
+fn latency_reports_ordered_percentiles() {
+    let root = unique_root("latency");
+    let _d = FakeDaemon::start(&root);
+    let o = run_cli(Some(&root), &["latency", "--count", "5", "--json"]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let v: serde_json::Value = serde_json::from_str(stdout(&o).trim()).expect("JSON");
+    assert_eq!(v["n"].as_u64(), Some(5));
+    let q = |k: &str| v[k].as_f64().unwrap_or_else(|| panic!("{k} in {v}"));
+    assert!(0.0 <= q("median_us") && q("median_us") <= q("p90_us"));
+    assert!(q("p90_us") <= q("p99_us") && q("p99_us") <= q("max_us"));
+    let o = run_cli(Some(&root), &["latency", "--count", "0"]);
+    assert_eq!(o.status.code(), Some(2), "a count of 0 is a usage error");
+}

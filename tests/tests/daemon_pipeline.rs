@@ -1,0 +1,225 @@
+//! Synthetic robot (ray-cast scans + odometry) → fuzzylocd → subscribers, all real processes and
+//! real iceoryx2. Watchdogs only, no timing assertions.
+
+use fuzzyloc_core::geometry::angle_diff;
+use fuzzyloc_core::map::builtin;
+use fuzzyloc_core::Pose2;
+use fuzzyloc_e2e::synth::{Rates, Script, SynthPublisher};
+use fuzzyloc_e2e::{daemon_config, unique_root, Observer, Proc, Scratch, WATCHDOG};
+use fuzzyloc_shm::{ControlKind, ControlRequest, ReasonCode, POSE_FLAG_NO_ODOMETRY};
+
+#[test]
+fn the_pose_converges_on_the_synthetic_robot_and_is_saved() {
+    let dir = Scratch::new();
+    let root = unique_root("converge");
+    let state = dir.path().join("pose.toml");
+    let extra = format!(
+        "state_file = {:?}\nsave_pose_period_s = 0.5",
+        state.display().to_string()
+    );
+    let cfg = dir.write("d.toml", &daemon_config(&root, &extra));
+    let mut daemon = Proc::daemon(&cfg);
+    let obs = Observer::new(&root);
+    let feeder = SynthPublisher::spawn(
+        &root,
+        builtin("office").unwrap(),
+        Script::office_corridor(),
+        Rates::default(),
+    );
+    // Global localization from ignorance: wait for a localized estimate near the truth.
+    let mut last = None;
+    let hit = obs.next_pose_where(WATCHDOG, |p| {
+        last = Some(*p);
+        let Some(t) = feeder.truth_for_scan(p.scan_seq) else {
+            return false;
+        };
+        let err_m = (p.x_m - t.x_m).hypot(p.y_m - t.y_m);
+        let err_rad = angle_diff(p.heading_rad, t.heading_rad).abs();
+        p.is_localized() && err_m < 0.5 && err_rad < 0.2
+    });
+    assert!(
+        daemon.try_status().is_none(),
+        "daemon died: {}",
+        daemon.stderr_text()
+    );
+    let p = hit.unwrap_or_else(|| panic!("never converged; last pose {last:?}"));
+    assert_eq!(
+        p.flags & POSE_FLAG_NO_ODOMETRY,
+        0,
+        "odometry reached the daemon"
+    );
+    assert!(p.odometry_seq > 0);
+    // The daemon stamps each pose as it publishes it, after the scan it refers to.
+    assert!(
+        p.publish_stamp_ns >= p.scan_stamp_ns && p.scan_stamp_ns > 0,
+        "publish stamp {} vs scan stamp {}",
+        p.publish_stamp_ns,
+        p.scan_stamp_ns
+    );
+    feeder.stop().expect("publisher");
+
+    // SIGTERM saves the last reliable pose; it is where the robot was.
+    daemon.signal(libc::SIGTERM);
+    assert_eq!(
+        daemon.wait_timeout(WATCHDOG).and_then(|s| s.code()),
+        Some(0)
+    );
+    let text = std::fs::read_to_string(&state).expect("state file written");
+    let saved: toml::Table = text.parse().expect("state file is TOML");
+    let (x, y) = (
+        saved["x_m"].as_float().unwrap(),
+        saved["y_m"].as_float().unwrap(),
+    );
+    assert!(
+        builtin("office").unwrap().bounds().contains(x, y),
+        "saved pose inside the map: {text}"
+    );
+    assert_eq!(saved["map"].as_str(), Some("office"));
+
+    // A daemon told to start from it does so.
+    let extra = format!("{extra}\nstart_from_state = true");
+    let cfg = dir.write("d2.toml", &daemon_config(&root, &extra));
+    let mut second = Proc::daemon(&cfg);
+    let mut obs2 = Observer::new(&root);
+    obs2.request_until_served(ControlRequest::new(ControlKind::GetStatus, 0))
+        .expect("serving");
+    assert!(
+        second
+            .stderr_text()
+            .contains("starting from the saved pose"),
+        "{}",
+        second.stderr_text()
+    );
+    second.signal(libc::SIGTERM);
+    assert_eq!(
+        second.wait_timeout(WATCHDOG).and_then(|s| s.code()),
+        Some(0)
+    );
+}
+
+#[test]
+fn control_requests_are_validated_and_take_effect() {
+    let dir = Scratch::new();
+    let root = unique_root("control");
+    let mut daemon = Proc::daemon(&dir.write("d.toml", &daemon_config(&root, "")));
+    let mut obs = Observer::new(&root);
+    let status = obs.request_until_served(ControlRequest::new(ControlKind::GetStatus, 0));
+    let status = status.unwrap_or_else(|| panic!("no reply: {}", daemon.stderr_text()));
+    assert!(status.is_accepted());
+
+    let outside = ControlRequest::set_pose(0, 100.0, 4.0, 0.0, 0.3, 0.2);
+    let r = obs.request(outside, WATCHDOG).expect("reply");
+    assert!(!r.is_accepted());
+    assert_eq!(r.reason_code(), Some(ReasonCode::OutsideMap));
+    assert!(
+        r.reason_str().contains("outside the map"),
+        "{}",
+        r.reason_str()
+    );
+
+    let bad_sigma = ControlRequest::set_pose(0, 2.0, 4.85, 0.0, -1.0, 0.2);
+    let r = obs.request(bad_sigma, WATCHDOG).expect("reply");
+    assert_eq!(
+        r.reason_code(),
+        Some(ReasonCode::InvalidValue),
+        "{}",
+        r.reason_str()
+    );
+
+    let unknown = ControlRequest {
+        kind: 42,
+        ..Default::default()
+    };
+    let r = obs.request(unknown, WATCHDOG).expect("reply");
+    assert_eq!(r.reason_code(), Some(ReasonCode::UnknownKind));
+
+    let inside = ControlRequest::set_pose(0, 2.0, 4.85, 0.0, 0.3, 0.2);
+    let r = obs.request(inside, WATCHDOG).expect("reply");
+    assert!(r.is_accepted(), "{}", r.reason_str());
+
+    // Set pose takes effect: with the robot standing at that pose, poses come out near it.
+    let start = Pose2::new(2.0, 4.85, 0.0);
+    let feeder = SynthPublisher::spawn(
+        &root,
+        builtin("office").unwrap(),
+        Script::still(start),
+        Rates::default(),
+    );
+    let seen = obs
+        .next_pose_where(WATCHDOG, |p| p.scan_seq > 0)
+        .expect("a pose");
+    assert!(seen.seq > 0);
+    let r = obs
+        .request(ControlRequest::new(ControlKind::Relocalize, 0), WATCHDOG)
+        .expect("reply");
+    assert!(r.is_accepted());
+    let r = obs
+        .request(ControlRequest::new(ControlKind::GetStatus, 0), WATCHDOG)
+        .expect("reply");
+    assert!(r.status.scans_processed > 0, "{:?}", r.status);
+    assert!(r.status.requests >= 7);
+    feeder.stop().expect("publisher");
+    daemon.signal(libc::SIGTERM);
+    assert_eq!(
+        daemon.wait_timeout(WATCHDOG).and_then(|s| s.code()),
+        Some(0)
+    );
+}
+
+#[test]
+fn a_burst_of_scans_is_coalesced_to_the_newest_and_counted() {
+    use fuzzyloc_e2e::synth::Robot;
+    use fuzzyloc_shm::{now_ns, services, Root};
+    let dir = Scratch::new();
+    let root = unique_root("burst");
+    let mut daemon = Proc::daemon(&dir.write("d.toml", &daemon_config(&root, "")));
+    let mut obs = Observer::new(&root);
+    obs.request_until_served(ControlRequest::new(ControlKind::GetStatus, 0))
+        .unwrap_or_else(|| panic!("no daemon: {}", daemon.stderr_text()));
+    let node = services::create_node("e2e-burst").unwrap();
+    let scans = services::scan(&node, &Root::new(&root).unwrap())
+        .unwrap()
+        .publisher()
+        .unwrap();
+    let robot = Robot::new(
+        builtin("office").unwrap(),
+        Script::still(Pose2::new(2.0, 4.85, 0.0)),
+    );
+
+    // One scan, answered: the daemon's sequence baseline.
+    scans.send_copy(robot.scan(1, now_ns())).unwrap();
+    let first = obs
+        .next_pose_where(WATCHDOG, |p| p.scan_seq == 1)
+        .expect("pose for scan 1");
+    assert_eq!(first.skipped_scans, 0);
+
+    // Six scans without a wake-up, then one notification: the subscriber buffer (4) keeps
+    // 4..7, the daemon drains them, processes only 7 and counts 2..6 as skipped.
+    for seq in 2..=7 {
+        scans
+            .publisher
+            .send_copy(robot.scan(seq, now_ns()))
+            .unwrap();
+    }
+    scans.notify().unwrap();
+    let p = obs
+        .next_pose_where(WATCHDOG, |p| p.scan_seq > 1)
+        .expect("pose after the burst");
+    assert_eq!(p.scan_seq, 7, "the newest scan is processed");
+    assert_eq!(
+        p.skipped_scans, 5,
+        "2, 3 lost to the buffer overflow + 4, 5, 6 drained unprocessed"
+    );
+    let r = obs
+        .request(ControlRequest::new(ControlKind::GetStatus, 0), WATCHDOG)
+        .expect("reply");
+    assert_eq!(r.status.scans_processed, 2);
+    assert_eq!(r.status.scans_skipped, 5);
+    assert_eq!(r.status.scans_seen, 5, "1 + the 4 still buffered");
+    assert_eq!(r.status.last_scan_seq, 7);
+    daemon.signal(libc::SIGTERM);
+    assert_eq!(
+        daemon.wait_timeout(WATCHDOG).and_then(|s| s.code()),
+        Some(0)
+    );
+}
