@@ -92,6 +92,9 @@ fn run_loop(seed: u64, verbose: bool) -> Outcome {
     let cfg = LocalizerConfig::new(mount());
     let mut loc = Localizer::new(map.clone(), cfg).unwrap();
     let truth = office_loop(1);
+    // Tracking: the start is known to ±0.3 m, ±5° (global localization from ignorance is
+    // measured by localization_office.rs and the bench).
+    loc.set_pose(truth[0], 0.3, 5f64.to_radians()).unwrap();
     let mut odo = SkidSteer::new(seed);
     let mut laser = Laser::new(seed + 1);
     let mut out = Outcome {
@@ -113,7 +116,7 @@ fn run_loop(seed: u64, verbose: bool) -> Outcome {
             let e = loc.estimate();
             let t = truth[k];
             let (ep, eh) = errors(&e.pose, &t);
-            if n_scan > 3 {
+            if n_scan > 1 {
                 out.errs.push(ep);
                 out.heads.push(eh);
                 out.n += 1;
@@ -172,10 +175,12 @@ fn office_loop_with_skid_steer_odometry_keeps_track() {
             hmax.to_degrees()
         );
         // Before the fixes (hull of disjoint candidates, min_consistency 0.5) every seed lost
-        // track: p95 5–7 m, heading errors up to 180°, truth in box 0.49–0.62.
-        assert!(max <= 0.30, "seed {seed}: max error {max:.3} m");
+        // track: p95 5–7 m, heading errors up to 180°, truth in box 0.49–0.62. Measured with
+        // the 0.3 along-wall fraction (core defaults): max 0.171–0.206 m, heading max
+        // 2.9–4.0°, truth in box 0.86–0.96.
+        assert!(max <= 0.25, "seed {seed}: max error {max:.3} m");
         assert!(
-            hmax <= 8f64.to_radians(),
+            hmax <= 6f64.to_radians(),
             "seed {seed}: max heading {:.1}°",
             hmax.to_degrees()
         );

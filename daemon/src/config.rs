@@ -20,6 +20,7 @@
 //!
 //! max_odometry_jump_m = 2.0    # one odometry step above this is rejected        (core default)
 //! max_odometry_jump_rad = 1.047
+//! max_scans_since_seen = 0      # LPS segments older than this many scans are not observed
 //!
 //! [extractor]                  # fuzzyloc_core::segment::ExtractorConfig, field names as keys
 //! [lps]                        # fuzzyloc_core::lps::LpsConfig, field names as keys
@@ -187,6 +188,9 @@ impl DaemonConfig {
         if let Some(v) = top.f64("max_odometry_jump_rad")? {
             top.check(v > 0.0, "max_odometry_jump_rad", "must be > 0")?;
             localizer.max_odometry_jump_rad = v;
+        }
+        if let Some(v) = top.u32("max_scans_since_seen")? {
+            localizer.max_scans_since_seen = v;
         }
         if let Some(t) = top.table("extractor")? {
             let mut s = Section::new(path, "extractor", t);
@@ -500,8 +504,15 @@ section_fields!(apply_grid_scalars, dump_grid_scalars, GridConfig {
     f64 heading_growth_per_m,
     f64 push_max_core_rad,
     f64 along_tolerance_m,
+    f64 rho_width_scale,
     f32 min_consistency,
+    u32 reset_after_rejected_scans,
+    bool snap_offsets,
+    bool disjoint_candidates_pick_best,
+    bool rho_phi_coupling,
+    f32 along_min_fraction,
     f32 top_threshold,
+    f32 box_margin_cells,
     f64 localized_quality,
 });
 
@@ -527,6 +538,23 @@ const MOTIONS: [(&str, MotionModel); 2] = [
 
 fn apply_grid(s: &mut Section<'_>, g: &mut GridConfig) -> Result<(), ConfigError> {
     apply_grid_scalars(s, g)?;
+    s.check(g.cell_size_m > 0.0, "cell_size_m", "must be > 0")?;
+    s.check(g.rho_width_scale > 0.0, "rho_width_scale", "must be > 0")?;
+    s.check(
+        (0.0..=1.0).contains(&g.along_min_fraction),
+        "along_min_fraction",
+        "must be in [0, 1]",
+    )?;
+    s.check(
+        g.box_margin_cells >= 0.0,
+        "box_margin_cells",
+        "must be >= 0",
+    )?;
+    s.check(
+        (0.0..=1.0).contains(&g.min_consistency),
+        "min_consistency",
+        "must be in [0, 1]",
+    )?;
     if let Some(v) = s.choice("envelope", &ENVELOPES)? {
         g.envelope = v;
     }
@@ -616,8 +644,8 @@ pub fn default_config_text() -> String {
     );
     // Top-level keys must precede the tables: splice the odometry gate in before them.
     let gate = format!(
-        "max_odometry_jump_m = {:?}\nmax_odometry_jump_rad = {:?}\n\n",
-        defaults.max_odometry_jump_m, defaults.max_odometry_jump_rad
+        "max_odometry_jump_m = {:?}\nmax_odometry_jump_rad = {:?}\nmax_scans_since_seen = {:?}\n\n",
+        defaults.max_odometry_jump_m, defaults.max_odometry_jump_rad, defaults.max_scans_since_seen
     );
     let at = out.find("[laser_mount]").expect("template has the section");
     out.insert_str(at, &gate);

@@ -173,6 +173,28 @@ pub struct GridConfig {
     /// (a segment at the same distance from two perpendicular walls) are alternatives: keep
     /// the one the cell's belief supports best instead of their hull. `false` = [TCS] hull.
     pub disjoint_candidates_pick_best: bool,
+    /// [ENG] ρ–φ coupling. A segment's ρ is the distance from the robot to its *infinite* line,
+    /// so an orientation error δ of a segment whose midpoint lies `s` metres along the line
+    /// from the foot of the normal moves ρ by ≈ `s·δ` (0.1 m for a 1.4° error 4.3 m away: a
+    /// short wall seen at grazing incidence through a door). The band is placed where the
+    /// segment's *midpoint* says the wall is, under the heading in the cell's own core nearest
+    /// to the candidate's (`ρ cos Δ + s sin Δ`, Δ = that heading difference); where the prior
+    /// core holds the candidate heading, Δ = 0 and the band is the paper's; Δ is clamped to
+    /// half the observation's heading core. Off by default ([PAPER/TCS]: the band at ρ
+    /// whatever the cell's heading): on the simulated office (6 seeds of the bench scenario)
+    /// it cut the p95 error of the tracked runs to 0.05–0.07 m but lost one run of six, and
+    /// it makes the belief overconfident (core/tests/localization_office.rs: the truth left
+    /// the box at 47 of 160 scans, none without it).
+    pub rho_phi_coupling: bool,
+    /// [ENG] The along-wall test ([PAPER] "rectangle": the observed segment fits inside the
+    /// wall's visible extent from the cell, ± `along_tolerance_m`) relaxed to: at least this
+    /// fraction of the segment's length lies on that extent (± the tolerance). LPS segments are
+    /// unions over many scans and positions: a wall seen from the corridor and then from inside
+    /// a room keeps the part no longer visible, one spanning a door bridges two collinear map
+    /// walls, and heading slip while turning stretches the union; the strict test then rejects
+    /// the true wall (the office loop lost track in room B on 3 of 6 seeds). A long segment
+    /// still cannot match a much shorter wall. 1.0 = the strict [PAPER] test.
+    pub along_min_fraction: f32,
     /// Top region threshold. [TCS] CoGThreshold 0.8.
     pub top_threshold: f32,
     /// Boxes extend this many cells beyond the top region's sub-cell positions: ½ for the
@@ -213,6 +235,8 @@ impl Default for GridConfig {
             reset_after_rejected_scans: 5,
             snap_offsets: true,
             disjoint_candidates_pick_best: true,
+            rho_phi_coupling: false,
+            along_min_fraction: 0.3,
             top_threshold: 0.8,
             box_margin_cells: 1.0,
             localized_quality: 0.5,
@@ -1054,6 +1078,18 @@ impl PossibilityGrid {
         let s2 = -sp * seg.end.x + cp * seg.end.y;
         let (lo_p, hi_p) = (s1.min(s2) as f32, s1.max(s2) as f32);
         let seg_len = hi_p - lo_p;
+        // ρ–φ coupling: the midpoint's offset along the line, and how far the band can move
+        // (heading differences beyond half the observation's support are clamped there; the
+        // heading product all but removes such cells anyway).
+        let coupling = cfg.rho_phi_coupling;
+        let min_on_wall = cfg.along_min_fraction.clamp(0.0, 1.0) * seg_len;
+        let s_mid = 0.5 * (lo_p + hi_p);
+        let d_max = 0.5 * core_o;
+        let reach = if coupling {
+            (seg.rho_m as f32) * (1.0 - d_max.cos()) + s_mid.abs() * d_max.sin()
+        } else {
+            0.0
+        };
         let tol = cfg.along_tolerance_m as f32;
         let rho = seg.rho_m as f32;
         let phi = seg.phi_rad;
@@ -1085,12 +1121,12 @@ impl PossibilityGrid {
                     && (ty + 1) * TILE <= win.r1;
                 for grp in &t.groups[t.tile_start[tile] as usize..t.tile_start[tile + 1] as usize] {
                     let ow = &t.walls[grp.wall as usize];
-                    if seg_len > ow.length_m + tol {
+                    if min_on_wall > ow.length_m + 2.0 * tol {
                         continue;
                     }
                     let ds = &t.dist_m[grp.start as usize..grp.end as usize];
-                    let lo = ds.partition_point(|&d| d < rho - hs);
-                    let hi = ds.partition_point(|&d| d <= rho + hs);
+                    let lo = ds.partition_point(|&d| d < rho - hs - reach);
+                    let hi = ds.partition_point(|&d| d <= rho + hs + reach);
                     if lo >= hi {
                         continue;
                     }
@@ -1109,7 +1145,21 @@ impl PossibilityGrid {
                         if !inside && !win.contains(col, row) {
                             continue;
                         }
-                        let delta = (t.dist_m[k] - rho).abs();
+                        let pos = rs & SIDE_BIT != 0;
+                        let cand_c = if pos { c_pos } else { c_neg };
+                        let idx = row * self.width + col;
+                        let rho_exp = if coupling {
+                            // Δ = candidate heading − the nearest heading of the prior's core.
+                            let mut d = cand_c - self.front.c[idx];
+                            d -= TAU * (d / TAU).round();
+                            let dd = ((d.abs() - 0.5 * self.front.core[idx]).max(0.0))
+                                .min(d_max)
+                                .copysign(d);
+                            rho * dd.cos() + s_mid * dd.sin()
+                        } else {
+                            rho
+                        };
+                        let delta = (t.dist_m[k] - rho_exp).abs();
                         let mu = if delta <= hc {
                             1.0
                         } else {
@@ -1118,7 +1168,6 @@ impl PossibilityGrid {
                         if mu <= bias {
                             continue;
                         }
-                        let pos = rs & SIDE_BIT != 0;
                         let sig = if pos { -sig_neg } else { sig_neg };
                         let (a, b) = if sig > 0.0 {
                             (lo_p, hi_p)
@@ -1126,17 +1175,18 @@ impl PossibilityGrid {
                             (-hi_p, -lo_p)
                         };
                         let foot = t.foot_m[k];
-                        if foot + a < t.vis_min_m[k] - tol || foot + b > t.vis_max_m[k] + tol {
+                        let (v0, v1) = (t.vis_min_m[k], t.vis_max_m[k]);
+                        let on_wall = (foot + b).min(v1 + tol) - (foot + a).max(v0 - tol);
+                        if on_wall < min_on_wall - 1e-4 {
                             continue;
                         }
                         let cand = HeadingTrap {
                             h: mu,
-                            c: if pos { c_pos } else { c_neg },
+                            c: cand_c,
                             core: core_o,
                             support: sup_o,
                             b: bias,
                         };
-                        let idx = row * self.width + col;
                         // A floor cell stays at the floor whatever the candidate (bias · μ ≤
                         // bias, then clamped): skip it while the floor is the bias itself.
                         if floor_is_bias && self.front.h[idx] <= bias_floor {
@@ -1144,7 +1194,7 @@ impl PossibilityGrid {
                             continue;
                         }
                         let beta = if pos { beta_pos } else { beta_neg };
-                        let snap = (t.dist_m[k] - rho) * inv_g;
+                        let snap = (t.dist_m[k] - rho_exp) * inv_g;
                         if self.stamp[idx] != epoch {
                             self.stamp[idx] = epoch;
                             self.touched.push(idx as u32);

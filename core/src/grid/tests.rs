@@ -364,20 +364,43 @@ fn observation_makes_a_band_at_the_segment_distance_on_both_sides_of_walls() {
 }
 
 #[test]
-fn a_segment_longer_than_the_visible_wall_matches_nothing_there() {
+fn the_along_wall_test_needs_the_configured_fraction_of_the_segment_on_the_wall() {
     let mut m = room(8.0, 4.0);
     m.walls.push(Wall::new(4.0, 0.0, 4.0, 4.0));
-    let mut g = grid(&m);
-    g.begin_scan();
-    // 6 m long, 1.5 m ahead: only the 8 m walls (y = 0, y = 4) can hold it.
-    g.observe(&seg(1.5, 0.0, 3.0));
-    let (c, r) = g.cell_at(2.5, 2.0).unwrap();
-    assert!(
-        g.cell(c, r).h < 0.02,
-        "the 4 m shared wall cannot explain a 6 m segment"
-    );
-    let (c, r) = g.cell_at(4.0, 2.5).unwrap();
-    assert_eq!(g.cell(c, r).h, 1.0, "1.5 m below y = 4, facing it");
+    // Segments 1.5 m ahead of a cell at (2.5, 2.0) facing the 4 m divider x = 4: at most
+    // 4 m + 2 × 0.5 m tolerance of a segment can lie on that wall. (fraction, half length,
+    // matched): the strict [PAPER] test (1.0) refuses a 6 m segment; the default 0.3 takes it
+    // (an LPS union that spans a door); a 12 m segment needs 0.3 × 12 = 3.6 m on the wall.
+    let cases = [
+        (1.0, 3.0, false),
+        (0.3, 3.0, true),
+        (1.0, 1.5, true),
+        (0.5, 6.0, false),
+        (0.3, 6.0, true),
+    ];
+    for (fraction, half_len, matched) in cases {
+        let cfg = GridConfig {
+            along_min_fraction: fraction,
+            ..Default::default()
+        };
+        let mut g = PossibilityGrid::new(&m, &cfg).unwrap();
+        g.begin_scan();
+        g.observe(&seg(1.5, 0.0, half_len));
+        let (c, r) = g.cell_at(2.5, 2.0).unwrap();
+        let h = g.cell(c, r).h;
+        assert_eq!(
+            h == 1.0,
+            matched,
+            "fraction {fraction}, {} m segment: h = {h}",
+            2.0 * half_len
+        );
+        if !matched {
+            assert!(h < 0.02, "fraction {fraction}: h = {h}");
+        }
+        // The cell 1.5 m below y = 4, facing it, holds every one of these segments.
+        let (c, r) = g.cell_at(4.0, 2.5).unwrap();
+        assert_eq!(g.cell(c, r).h, 1.0, "fraction {fraction}, below y = 4");
+    }
 }
 
 #[test]
@@ -566,5 +589,75 @@ fn disjoint_candidates_keep_the_one_the_belief_supports() {
     assert!(
         c_hull > 10.0 && core_hull > 25.0,
         "{c_hull:.1}° / {core_hull:.1}°"
+    );
+}
+
+#[test]
+fn rho_phi_coupling_places_the_band_where_the_segment_midpoint_says_under_the_prior_heading() {
+    // A 16 × 4 m room; a column of cells at x = 5 whose heading is known to be 0 (narrow
+    // core). The segment is the north wall (y = 4) seen 1 m long, 6 m ahead and to the left
+    // (midpoint along-coordinate s = −6 for φ ≈ 90°), with φ off by 1°: at heading 0 it
+    // implies the wall's normal at 91°, i.e. the robot heading −1°. Without coupling the band
+    // is at ρ from the wall whatever the cell's heading; with it, at ρ cos Δ + s sin Δ for the
+    // prior heading.
+    let m = room(16.0, 4.0);
+    let rho = 2.0;
+    let phi = 91f64.to_radians();
+    let n = Point2::new(rho * phi.cos(), rho * phi.sin());
+    let t = crate::geometry::Vector2::new(-phi.sin(), phi.cos());
+    let mut s = seg(rho, phi, 0.5);
+    s.start = n + t * (-6.0 - 0.5);
+    s.end = n + t * (-6.0 + 0.5);
+    let prior = HeadingTrap {
+        h: 1.0,
+        c: 0.0,
+        core: 0.2f32.to_radians(),
+        support: 20f32.to_radians(),
+        b: 0.01,
+    };
+    let column: Vec<_> = (0..30)
+        // Cell centres (the grid's origin is at −0.3 m).
+        .map(|k| ((5.0, 0.5 + 0.1 * k as f64), prior))
+        .collect();
+    let mut peaks = Vec::new();
+    for coupling in [false, true] {
+        let cfg = GridConfig {
+            rho_phi_coupling: coupling,
+            snap_offsets: false,
+            ..Default::default()
+        };
+        let mut g = PossibilityGrid::new(&m, &cfg).unwrap();
+        paint(&mut g, &column);
+        g.begin_scan();
+        let outcome = g.observe(&s);
+        assert!(
+            matches!(outcome, ObserveOutcome::Applied { .. }),
+            "coupling {coupling}: {outcome:?}"
+        );
+        // The band's centre: the h-weighted mean y of the column's cells at full height.
+        let (mut sum, mut w) = (0.0, 0.0);
+        for &((x, y), _) in &column {
+            let (c, r) = g.cell_at(x, y).unwrap();
+            let h = g.cell(c, r).h as f64;
+            if h > 0.99 {
+                sum += y;
+                w += 1.0;
+            }
+        }
+        assert!(w > 0.0, "coupling {coupling}: no cell at full height");
+        peaks.push(sum / w);
+    }
+    // Without coupling: the band at 4 − ρ·cos(1°)… the cell distances are compared with ρ.
+    assert!(
+        (peaks[0] - (4.0 - rho)).abs() <= 0.06,
+        "uncoupled band at y = {}",
+        peaks[0]
+    );
+    // Δ = −(1° − half the prior core, 0.1°): ρ_exp − ρ = s sin Δ = +0.094 m, so the band
+    // moves 0.094 m away from the wall (one cell, to y ≈ 1.9).
+    let shift = peaks[1] - peaks[0];
+    assert!(
+        (shift + 6.0 * 0.9f64.to_radians().sin()).abs() <= 0.06,
+        "coupled band moved by {shift:.3} m"
     );
 }

@@ -245,6 +245,36 @@ impl Driver<'_> {
                 path_m,
                 summary.n_segments_extracted,
             );
+            // `-vv`: one line per scan, to see where and why a run loses track.
+            if tracing::enabled!(tracing::Level::DEBUG) {
+                let e = loc.estimate();
+                let g = loc.stats().grid;
+                tracing::debug!(
+                    "scan {k}: truth ({:.2}, {:.2}, {:.1}°) est ({:.2}, {:.2}, {:.1}°) err {:.3} m \
+                     {:.1}° box {} rel {:.2} hyp {} loc {} | segs {} lps {} obs {} rej {} | \
+                     total applied {} rejected {} resets {}/{}",
+                    s.truth.x_m,
+                    s.truth.y_m,
+                    s.truth.heading_rad.to_degrees(),
+                    e.pose.x_m,
+                    e.pose.y_m,
+                    e.pose.heading_rad.to_degrees(),
+                    s.position_error_m,
+                    s.heading_error_deg,
+                    s.truth_in_box,
+                    e.reliability,
+                    e.hypotheses.len(),
+                    e.localized,
+                    summary.n_segments_extracted,
+                    summary.n_segments_lps,
+                    summary.n_segments_observed,
+                    summary.n_segments_rejected,
+                    g.observations_applied,
+                    g.observations_rejected,
+                    g.resets_on_rejection,
+                    g.resets_on_collapse,
+                );
+            }
             run.series.push(s);
             progress();
         }

@@ -6,9 +6,7 @@
 //! is parsed by the daemon's own reader ([`DaemonConfig::from_toml_str`]), so a profile tried
 //! here runs unchanged in the daemon. The map and the laser mount come from the eval's
 //! arguments and the log, so the file must not set `map`, `laser_mount` or the daemon's
-//! service keys. A few core fields the daemon format does not (yet) read are taken here:
-//! `max_scans_since_seen` and, in `[grid]`, `reset_after_rejected_scans`, `rho_width_scale`,
-//! `snap_offsets`, `box_margin_cells`.
+//! service keys.
 
 use fuzzyloc_core::localizer::LocalizerConfig;
 use fuzzyloc_core::scan::LaserMount;
@@ -21,12 +19,6 @@ pub enum ProfileError {
     Syntax { path: String, reason: String },
     #[error("{path}: key `{key}` is not an algorithm parameter (the eval sets it itself)")]
     NotAlgorithm { path: String, key: String },
-    #[error("{path}: key `{key}` must be {expected}")]
-    WrongType {
-        path: String,
-        key: String,
-        expected: &'static str,
-    },
     #[error(transparent)]
     Daemon(#[from] fuzzyloc_daemon::ConfigError),
 }
@@ -66,47 +58,6 @@ pub fn localizer_config(
             });
         }
     }
-    // Keys the daemon reader does not know: taken out here, applied after it.
-    let wrong = |key: &str, expected| ProfileError::WrongType {
-        path: path.to_string(),
-        key: key.to_string(),
-        expected,
-    };
-    let max_scans_since_seen = match table.remove("max_scans_since_seen") {
-        None => None,
-        Some(toml::Value::Integer(i)) if (0..=u32::MAX as i64).contains(&i) => Some(i as u32),
-        Some(_) => return Err(wrong("max_scans_since_seen", "a non-negative integer")),
-    };
-    let mut extra = GridExtras::default();
-    if let Some(toml::Value::Table(g)) = table.get_mut("grid") {
-        extra.reset_after_rejected_scans = match g.remove("reset_after_rejected_scans") {
-            None => None,
-            Some(toml::Value::Integer(i)) if (0..=u32::MAX as i64).contains(&i) => Some(i as u32),
-            Some(_) => {
-                return Err(wrong(
-                    "grid.reset_after_rejected_scans",
-                    "a non-negative integer",
-                ))
-            }
-        };
-        extra.rho_width_scale = match g.remove("rho_width_scale") {
-            None => None,
-            Some(toml::Value::Float(f)) if f.is_finite() && f > 0.0 => Some(f),
-            Some(toml::Value::Integer(i)) if i > 0 => Some(i as f64),
-            Some(_) => return Err(wrong("grid.rho_width_scale", "a number > 0")),
-        };
-        extra.box_margin_cells = match g.remove("box_margin_cells") {
-            None => None,
-            Some(toml::Value::Float(f)) if f.is_finite() && f >= 0.0 => Some(f as f32),
-            Some(toml::Value::Integer(i)) if i >= 0 => Some(i as f32),
-            Some(_) => return Err(wrong("grid.box_margin_cells", "a number >= 0")),
-        };
-        extra.snap_offsets = match g.remove("snap_offsets") {
-            None => None,
-            Some(toml::Value::Boolean(b)) => Some(b),
-            Some(_) => return Err(wrong("grid.snap_offsets", "true or false")),
-        };
-    }
     // The daemon reader needs a map and a mount: a built-in map (never used) and the log's.
     table.insert("map".into(), "office".into());
     let mut m = toml::Table::new();
@@ -115,31 +66,7 @@ pub fn localizer_config(
     m.insert("heading_rad".into(), mount.heading_rad.into());
     table.insert("laser_mount".into(), m.into());
     let full = toml::to_string(&table).expect("a TOML table serialises");
-    let mut cfg = DaemonConfig::from_toml_str(&full, path, None)?.localizer;
-    if let Some(v) = max_scans_since_seen {
-        cfg.max_scans_since_seen = v;
-    }
-    if let Some(v) = extra.reset_after_rejected_scans {
-        cfg.grid.reset_after_rejected_scans = v;
-    }
-    if let Some(v) = extra.rho_width_scale {
-        cfg.grid.rho_width_scale = v;
-    }
-    if let Some(v) = extra.box_margin_cells {
-        cfg.grid.box_margin_cells = v;
-    }
-    if let Some(v) = extra.snap_offsets {
-        cfg.grid.snap_offsets = v;
-    }
-    Ok(cfg)
-}
-
-#[derive(Default)]
-struct GridExtras {
-    reset_after_rejected_scans: Option<u32>,
-    rho_width_scale: Option<f64>,
-    box_margin_cells: Option<f32>,
-    snap_offsets: Option<bool>,
+    Ok(DaemonConfig::from_toml_str(&full, path, None)?.localizer)
 }
 
 #[cfg(test)]
@@ -161,7 +88,7 @@ mod tests {
     }
 
     #[test]
-    fn overrides_reach_every_section_and_the_extras() {
+    fn overrides_reach_every_section_including_the_grid_options() {
         let text = r#"
 max_odometry_jump_m = 3.5
 max_scans_since_seen = 2
@@ -173,6 +100,8 @@ min_consistency = 0.0
 reset_after_rejected_scans = 0
 rho_width_scale = 2
 snap_offsets = false
+rho_phi_coupling = false
+along_min_fraction = 1.0
 [grid.obs_heading]
 mode = "fixed"
 core_rad = 0.349
@@ -188,6 +117,8 @@ support_rad = 1.92
         assert_eq!(cfg.grid.reset_after_rejected_scans, 0);
         assert_eq!(cfg.grid.rho_width_scale, 2.0);
         assert!(!cfg.grid.snap_offsets);
+        assert!(!cfg.grid.rho_phi_coupling);
+        assert_eq!(cfg.grid.along_min_fraction, 1.0);
         assert_eq!(
             cfg.grid.obs_heading,
             ObsHeading::Fixed {
@@ -219,7 +150,8 @@ support_rad = 1.92
             .unwrap_err();
         assert_eq!(
             e.to_string(),
-            "p.toml: key `grid.reset_after_rejected_scans` must be a non-negative integer"
+            "p.toml: key `grid.reset_after_rejected_scans` must be a non-negative integer, \
+             found integer `-1`"
         );
         let e = localizer_config("[grid", "p.toml", MOUNT).unwrap_err();
         assert!(e.to_string().starts_with("p.toml: not valid TOML"), "{e}");
