@@ -147,7 +147,7 @@ fn office_tracking_along_a_30_s_path() {
         max_head.to_degrees()
     );
     // FIXME(#7): the truth must stay inside the box (target ≥ 0.99), and the error within
-    // 0.20 m. Since the relaxed along-wall test (GridConfig::along_min_fraction 0.3) the
+    // 0.20 m. Since the relaxed along-wall test (GridConfig::along_min_fraction 0.5) the
     // belief is overconfident along the corridor, where only walls seen through doors fix x:
     // the estimate runs 0.18–0.22 m ahead in a 0.2 m box (measured: max 0.216 m, truth
     // outside the box at 48 of 160 scans). The strict test (1.0) kept both here but lost

@@ -192,8 +192,9 @@ pub struct GridConfig {
     /// unions over many scans and positions: a wall seen from the corridor and then from inside
     /// a room keeps the part no longer visible, one spanning a door bridges two collinear map
     /// walls, and heading slip while turning stretches the union; the strict test then rejects
-    /// the true wall (the office loop lost track in room B on 3 of 6 seeds). A long segment
-    /// still cannot match a much shorter wall. 1.0 = the strict [PAPER] test.
+    /// the true wall (the office loop lost track on every seed). A long segment still cannot
+    /// match a much shorter wall. 1.0 = the strict [PAPER] test; 0.5 (default) tracks as
+    /// well as 0.3 and still notices a kidnap (0.3 held a wrong pose for 858 scans).
     pub along_min_fraction: f32,
     /// Top region threshold. [TCS] CoGThreshold 0.8.
     pub top_threshold: f32,
@@ -236,7 +237,7 @@ impl Default for GridConfig {
             snap_offsets: true,
             disjoint_candidates_pick_best: true,
             rho_phi_coupling: false,
-            along_min_fraction: 0.3,
+            along_min_fraction: 0.5,
             top_threshold: 0.8,
             box_margin_cells: 1.0,
             localized_quality: 0.5,
