@@ -159,13 +159,14 @@ fn shortened_office_run_reports_every_scan_and_the_figures() {
 /// The accuracy the localizer reaches today on the shortened office run, as a regression guard.
 ///
 /// FIXME(issue #7): the issue's office targets are converged within 3 scans, position p95
-/// 0.10 m / max 0.20 m, heading p95 3° / max 6°, truth in box 0.99. Measured on this run (debug
-/// and release, several runs): converged in 2 scans, position median 0.012 m, p95 0.18–0.19 m,
-/// max 0.22–1.47 m, heading p95 1.6–1.8°, max 2.4–3.6°, truth in box 0.64–0.89. The heading and
-/// convergence targets hold and are asserted at their margins; the position p95, max and the box
-/// ratio are missed (a radiator accepted as the hall wall shifts the estimate ~0.17 m along the
-/// corridor; see core/README.md), so they are asserted at the measured level with a margin. The
-/// bounds still catch the tracking loss fixed in 2a76bfe (p95 4.1 m, heading p95 92°, box 0.57).
+/// 0.10 m / max 0.20 m, heading p95 3° / max 6°, truth in box 0.99. Full 70 s run (release,
+/// core with `along_min_fraction` 0.5): converged in 2 scans, position median 0.008 m, p95
+/// 0.069 m, max 0.219 m, heading p95 1.6°, max 3.4°, truth in box 0.961 (before the relaxed
+/// along-wall test: p95 0.18–0.19 m, max 0.22–1.47 m, box 0.64–0.89). Max and box are still
+/// missed (the corridor's x is fixed only by walls seen through doors, and a short far wall
+/// seen at grazing incidence moves the estimate one cell; see core/README.md), so this
+/// shortened run asserts the earlier measured level with a margin; the bounds still catch the
+/// tracking loss fixed in 2a76bfe (p95 4.1 m, heading p95 92°, box 0.57).
 #[test]
 fn shortened_office_run_tracks_within_the_measured_bounds() {
     let report = &office_run().report;
