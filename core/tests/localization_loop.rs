@@ -177,7 +177,7 @@ fn office_loop_with_skid_steer_odometry_keeps_track() {
         // Before the fixes (hull of disjoint candidates, min_consistency 0.5) every seed lost
         // track: p95 5–7 m, heading errors up to 180°, truth in box 0.49–0.62. Measured with
         // the 0.5 along-wall fraction (core defaults): max 0.171–0.206 m, heading max
-        // 2.9–4.0°, truth in box 0.86–0.96.
+        // 2.9–4.0°, truth in box 1.0 (0.86–0.96 with a 1-cell box margin).
         assert!(max <= 0.25, "seed {seed}: max error {max:.3} m");
         assert!(
             hmax <= 6f64.to_radians(),
@@ -185,7 +185,7 @@ fn office_loop_with_skid_steer_odometry_keeps_track() {
             hmax.to_degrees()
         );
         assert!(
-            box_ratio >= 0.80,
+            box_ratio >= 0.97,
             "seed {seed}: truth in box {box_ratio:.3}"
         );
     }

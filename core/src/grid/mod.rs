@@ -199,7 +199,10 @@ pub struct GridConfig {
     /// Top region threshold. [TCS] CoGThreshold 0.8.
     pub top_threshold: f32,
     /// Boxes extend this many cells beyond the top region's sub-cell positions: ½ for the
-    /// cell itself, ½ for the sensor model's cell-size allowance. Default 1.
+    /// cell itself, ½ for the sensor model's cell-size allowance, and one more cell measured
+    /// on the simulated office, where the top region runs up to 0.2 m off the truth along the
+    /// corridor: default 2 (truth in box 0.89–0.97 → 0.99–1.0 on six seeds of the bench
+    /// scenario, errors unchanged; boxes 0.2 m larger on each axis). 1 = the earlier rule.
     pub box_margin_cells: f32,
     /// `localized` needs one hypothesis and `reliability · focus ≥ localized_quality`.
     pub localized_quality: f64,
@@ -239,7 +242,7 @@ impl Default for GridConfig {
             rho_phi_coupling: false,
             along_min_fraction: 0.5,
             top_threshold: 0.8,
-            box_margin_cells: 1.0,
+            box_margin_cells: 2.0,
             localized_quality: 0.5,
             window: WindowConfig::default(),
         }
