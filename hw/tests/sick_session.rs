@@ -339,3 +339,55 @@ fn a_sender_stalling_mid_scan_keeps_its_scan_while_streaming() {
     assert_eq!(w.scans.last().unwrap().raw, want);
     assert_eq!(s.counters().resyncs, 0);
 }
+
+#[test]
+fn scans_missing_from_the_stream_are_counted() {
+    let mut lms = FakeLms::new(Units::Millimetres);
+    lms.baud = Baud::B500000;
+    let mut w = Wire::new(lms);
+    let mut s = Session::new(cfg(Baud::B500000));
+    s.start(w.now_ns);
+    w.run_actions(&mut s);
+    for _ in 0..400 {
+        w.step(&mut s, 5_000_000);
+    }
+    assert_eq!(s.state(), SessionState::Streaming);
+    assert!(w.scans.len() >= 10, "{}", w.scans.len());
+    assert_eq!(
+        s.counters().scans_missed,
+        0,
+        "a regular stream misses nothing"
+    );
+    // The cable is cut for 10 scan periods (40 ms each): the LMS scans, nothing arrives.
+    let mut sink = Vec::new();
+    for _ in 0..10 {
+        w.now_ns += 40_000_000;
+        w.lms.scan(&mut sink);
+    }
+    let n0 = w.scans.len();
+    for _ in 0..40 {
+        w.step(&mut s, 5_000_000);
+    }
+    assert!(w.scans.len() > n0, "streaming resumed");
+    // One slot may be shared with the scan in flight when the cut started.
+    let missed = s.counters().scans_missed;
+    assert!((9..=11).contains(&missed), "missed {missed}");
+    // A corrupted telegram is a CRC error and its slot one more missed scan.
+    let mut bad = Vec::new();
+    w.lms.scan(&mut bad);
+    let k = bad.len() / 2;
+    bad[k] ^= 0x55;
+    w.now_ns += 40_000_000;
+    s.handle_bytes(w.now_ns, &bad);
+    w.run_actions(&mut s);
+    let crc_before = s.counters().crc_errors;
+    assert!(crc_before >= 1);
+    for _ in 0..40 {
+        w.step(&mut s, 5_000_000);
+    }
+    assert_eq!(
+        s.counters().scans_missed,
+        missed + 1,
+        "the corrupted scan's slot"
+    );
+}

@@ -427,7 +427,9 @@ pub struct HwStatus {
     pub resyncs: u64,
     pub naks: u64,
     pub reconnects: u64,
-    /// Samples dropped (invalid content, publish failure).
+    /// Samples lost in the hw process: invalid content, queue full, publish failure, and scans
+    /// missing from the LMS stream (CRC errors, garbage, an unplugged cable: gaps in the scan
+    /// timing, `SessionCounters::scans_missed`).
     pub dropped: u64,
     pub scans_published: u64,
     pub odometry_published: u64,

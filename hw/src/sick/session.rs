@@ -202,6 +202,14 @@ pub struct SessionCounters {
     pub reinits: u64,
     pub timeouts: u64,
     pub bad_telegrams: u64,
+    /// Scans missing from the stream, whatever the cause: a gap between two scan stamps of
+    /// more than 1.5 scan periods is `round(gap / period) − 1` missing scans. Covers telegrams
+    /// lost to CRC errors and garbage (which the deframer also counts, as causes: one bad
+    /// frame can cost several resyncs, so those counters are not a count of lost scans) and
+    /// while the port was closed (an unplugged cable, a reconnect). The period is a running
+    /// estimate of the scan interval. No loss is counted while the LMS did not scan: after a
+    /// power-on telegram, and across our own re-initialisation (which stops the stream).
+    pub scans_missed: u64,
 }
 
 /// Coarse state, for status displays.
@@ -287,6 +295,10 @@ pub struct Session {
     last_scan_ns: u64,
     prev_last_byte_ns: u64,
     prev_stamp_ns: Option<u64>,
+    /// Gap detection ([`SessionCounters::scans_missed`]): the previous scan's stamp and the
+    /// running scan-period estimate.
+    gap_prev_stamp_ns: Option<u64>,
+    gap_period_ns: Option<f64>,
     seq: u64,
     counters: SessionCounters,
     last_error: Option<String>,
@@ -318,6 +330,8 @@ impl Session {
             last_scan_ns: 0,
             prev_last_byte_ns: 0,
             prev_stamp_ns: None,
+            gap_prev_stamp_ns: None,
+            gap_period_ns: None,
             seq: 0,
             counters: SessionCounters::default(),
             last_error: None,
@@ -460,6 +474,16 @@ impl Session {
         self.event(SessionEvent::BaudDetected {
             baud: self.baud.bits_per_s(),
         });
+        // The probe has just switched continuous output off, and the set-up that follows sends
+        // no scans: close the gap count here (scans_missed). If the LMS still answers at the
+        // target rate it kept streaming while we could not read it (an unplugged cable): the
+        // slots up to now are lost scans. At another rate it was reset (a power cycle whose
+        // power-on telegram we could not read at our rate): it did not scan, no loss.
+        if self.baud == self.cfg.target_baud {
+            self.count_gap(now_ns);
+        }
+        self.gap_prev_stamp_ns = None;
+        self.gap_period_ns = None;
         if self.cfg.query_type {
             self.phase = Phase::Identify;
             self.request(
@@ -664,6 +688,12 @@ impl Session {
         };
         if t.status.severity() >= 3 {
             self.event(SessionEvent::LmsError { status: t.status.0 });
+        }
+        if matches!(t.reply, Reply::PowerOn { .. }) {
+            // The LMS (re)booted: it did not scan while it was off, so the gap to its next
+            // scan is no loss (scans_missed).
+            self.gap_prev_stamp_ns = None;
+            self.gap_period_ns = None;
         }
         match (&self.phase, &t.reply) {
             (Phase::WaitPowerOn { .. }, Reply::PowerOn { text }) => {
@@ -870,6 +900,23 @@ impl Session {
         }
     }
 
+    /// Updates [`SessionCounters::scans_missed`] with a scan stamped `stamp_ns` (or, from
+    /// `after_probe`, with the instant the stream was switched off).
+    fn count_gap(&mut self, stamp_ns: u64) {
+        if let Some(prev) = self.gap_prev_stamp_ns {
+            let dt = stamp_ns.saturating_sub(prev) as f64;
+            match self.gap_period_ns {
+                Some(p) if dt > 1.5 * p => {
+                    self.counters.scans_missed += ((dt / p).round() as u64).saturating_sub(1);
+                }
+                Some(p) => self.gap_period_ns = Some(0.9 * p + 0.1 * dt),
+                None if dt > 0.0 => self.gap_period_ns = Some(dt),
+                None => {}
+            }
+        }
+        self.gap_prev_stamp_ns = Some(stamp_ns);
+    }
+
     fn on_scan(&mut self, frame: &[u8], trailing: usize) {
         let (data, status) = match reply_parts(frame) {
             Ok((_, data, status, _)) => (data, status),
@@ -923,6 +970,7 @@ impl Session {
         };
         scan.stamp_ns = stamp.max(0) as u64;
         self.prev_stamp_ns = Some(scan.stamp_ns);
+        self.count_gap(scan.stamp_ns);
         scan.seq = self.seq;
         scan.start_angle_rad = v.start_angle_rad()
             + if info.partial {

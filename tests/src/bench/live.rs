@@ -76,7 +76,10 @@ pub fn hw_counters(s: &HwStatus) -> HwCounters {
     // counters, so this is an upper bound of the scans the hw process dropped knowingly.
     HwCounters {
         all,
-        scans_dropped_counted: s.crc_errors + s.dropped + s.resyncs,
+        // `dropped` is every scan lost in hw (queue full, publish failed, missing from the
+        // stream: CRC errors, garbage, unplugged). CRC errors and resyncs are its causes, not
+        // extra losses (one bad frame can cost several resyncs).
+        scans_dropped_counted: s.dropped,
     }
 }
 

@@ -21,7 +21,8 @@ pub struct DaemonCounters {
 pub struct HwCounters {
     /// Every counter of the last `HwStatus` sample, by field name.
     pub all: BTreeMap<String, u64>,
-    /// Scan telegrams the hw process dropped and counted (CRC errors, bad frames, ...).
+    /// Scans the hw process lost and counted (its `dropped`: queue full, CRC errors, garbage,
+    /// unplugged cable; see fuzzyloc_hw::sick::session::SessionCounters::scans_missed).
     pub scans_dropped_counted: u64,
 }
 

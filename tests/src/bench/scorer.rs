@@ -73,8 +73,8 @@ pub struct FaultWindow {
     pub label: &'static str,
     pub start_ns: u64,
     pub end_ns: u64,
-    /// The laser is disconnected: scans acquired meanwhile never reach a wire and are not
-    /// counted as emitted.
+    /// The laser is disconnected: scans acquired meanwhile never reach the host (they still
+    /// count as emitted: the hw process has to count them as lost).
     pub laser_offline: bool,
 }
 
@@ -389,15 +389,10 @@ impl Scorer {
             _ => 0,
         };
         let cutoff = cfg.emitted_cutoff_ns.unwrap_or(u64::MAX);
-        let offline = |t: u64| {
-            faults
-                .iter()
-                .any(|w| w.laser_offline && t >= w.start_ns && t <= w.end_ns)
-        };
-        let scans_emitted = truth
-            .iter()
-            .filter(|t| t.stamp_ns <= cutoff && !offline(t.stamp_ns))
-            .count() as u64;
+        // Scans of an unplugged laser count as emitted: the LMS scanned them and the robot
+        // lost them, so the hw process must count them (fuzzyloc-hw counts gaps in the scan
+        // timing as missed scans).
+        let scans_emitted = truth.iter().filter(|t| t.stamp_ns <= cutoff).count() as u64;
         let estimates_after_cutoff = estimates
             .iter()
             .filter(|e| e.scan_stamp_ns > cutoff)
@@ -702,8 +697,8 @@ mod tests {
         };
         let ev = s.evaluate(&cfg, &[w]);
         assert_eq!(ev.poses_missed_by_scorer, 2);
-        // The 10 scans of the unplugged laser were never emitted.
-        assert_eq!(ev.scans_emitted, 90);
+        // The 10 scans of the unplugged laser were emitted (and lost on the way).
+        assert_eq!(ev.scans_emitted, 100);
         let f = ev.faults.unwrap();
         assert_eq!(f.during_scans, 10);
         assert_eq!(f.during_not_localized_scans, 10);

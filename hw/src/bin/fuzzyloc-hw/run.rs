@@ -332,6 +332,8 @@ struct DeviceStats {
     naks: AtomicU64,
     reconnects: AtomicU64,
     dropped: AtomicU64,
+    /// Scans missing from the stream (gaps in the scan timing; SessionCounters::scans_missed).
+    missed: AtomicU64,
     connected: AtomicBool,
     last_error: AtomicU32,
 }
@@ -406,6 +408,7 @@ fn laser_thread(
             stats.crc_errors.store(c.crc_errors, Ordering::Relaxed);
             stats.resyncs.store(c.resyncs, Ordering::Relaxed);
             stats.naks.store(c.naks, Ordering::Relaxed);
+            stats.missed.store(c.scans_missed, Ordering::Relaxed);
             if let Err(e) = r {
                 break Err(e);
             }
@@ -743,7 +746,8 @@ pub fn run(a: &RunArgs) -> anyhow::Result<()> {
                 resyncs: sum(|s| &s.resyncs),
                 naks: sum(|s| &s.naks),
                 reconnects: sum(|s| &s.reconnects),
-                dropped: sum(|s| &s.dropped) + publish_errors,
+                // Lost in hw: queue full, publish failed, or missing from the stream.
+                dropped: sum(|s| &s.dropped) + sum(|s| &s.missed) + publish_errors,
                 scans_published: scans,
                 odometry_published: odos,
                 last_error_code,
