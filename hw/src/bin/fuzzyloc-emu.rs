@@ -221,7 +221,7 @@ fn build(args: &Args) -> Result<Scenario> {
 
 /// `--export-carmen`: the scenario in virtual time, written as a CARMEN log.
 fn export(args: &Args, s: &Scenario, path: &std::path::Path) -> Result<()> {
-    use fuzzyloc_hw::sim::export::{simulate_run, to_carmen, RunSampling};
+    use fuzzyloc_hw::sim::export::{simulate_run_from, to_carmen, RunRecord, RunSampling};
     let duration_s = args
         .duration
         .filter(|&d| d > 0.0)
@@ -244,13 +244,20 @@ fn export(args: &Args, s: &Scenario, path: &std::path::Path) -> Result<()> {
     for e in s.events.iter().filter(|e| {
         matches!(e.kind, EventKind::Kidnap | EventKind::EncoderStall) && e.at_s < duration_s
     }) {
-        records.append(&mut simulate_run(&mut sim, sampling(e.at_s)));
+        // The odometry goes on from the last record's: encoders do not see a kidnap.
+        let odom = records
+            .last()
+            .map_or(sim.true_pose(), |r: &RunRecord| r.odom_pose);
+        records.append(&mut simulate_run_from(&mut sim, sampling(e.at_s), odom));
         match e.kind {
             EventKind::Kidnap => sim.kidnap(e.target_pose().context("kidnap pose")?),
             _ => sim.stall_encoders(e.duration_ns()),
         }
     }
-    records.append(&mut simulate_run(&mut sim, sampling(duration_s)));
+    let odom = records
+        .last()
+        .map_or(sim.true_pose(), |r: &RunRecord| r.odom_pose);
+    records.append(&mut simulate_run_from(&mut sim, sampling(duration_s), odom));
     let text = to_carmen(&records, &s.laser.mount_pose());
     let bytes = if path.extension().is_some_and(|x| x == "gz") {
         use std::io::Write as _;

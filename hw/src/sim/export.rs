@@ -52,12 +52,24 @@ pub fn tx_time_ns(bytes: usize, baud: u32) -> u64 {
 /// continuous mode (same scheduler as the emulator: the latest complete scan whenever the line
 /// is idle).
 pub fn simulate_run(sim: &mut Simulation, sampling: RunSampling) -> Vec<RunRecord> {
+    let start = sim.true_pose();
+    simulate_run_from(sim, sampling, start)
+}
+
+/// [`simulate_run`] continuing a dead-reckoned pose: the odometry of a run cut into pieces
+/// (to apply a kidnap or a stall between them) stays continuous, as a robot's encoders would
+/// — a kidnapped robot's odometry does not know it was carried.
+pub fn simulate_run_from(
+    sim: &mut Simulation,
+    sampling: RunSampling,
+    odom_start: Pose2,
+) -> Vec<RunRecord> {
     let end_ns = (sampling.duration_s * 1e9) as u64;
     let mut sched = ScanScheduler::new(sim.time_ns(), sampling.variant.scan_period_ns());
     let tx = tx_time_ns(b0_frame_bytes(sampling.variant.n_values()), sampling.baud);
     let track = sim.encoders().config().track_width_m;
     let tpm = sim.encoders().config().ticks_per_m;
-    let mut odom = sim.true_pose();
+    let mut odom = odom_start;
     let mut last_ticks = sim.encoders().ticks();
     let mut now = sim.time_ns();
     let mut out = Vec::new();
@@ -230,6 +242,34 @@ mod tests {
         assert!(err > 0.1, "default odometry is unreliable: {err}");
         assert_eq!(noisy.len(), ideal.len());
         assert_eq!(noisy[10].scan.values.len(), 181);
+    }
+
+    #[test]
+    fn a_run_continued_after_a_kidnap_keeps_its_odometry_continuous() {
+        let sampling = |d| RunSampling {
+            variant: LmsVariant::A180_R100,
+            unit: RangeUnit::Mm,
+            measuring_mode: 0,
+            baud: 500_000,
+            duration_s: d,
+        };
+        let mut s = sim(EncoderConfig::ideal());
+        let mut records = simulate_run(&mut s, sampling(3.0));
+        let before = records.last().unwrap().clone();
+        s.kidnap(Pose2::new(
+            before.true_pose.x_m - 2.0,
+            before.true_pose.y_m,
+            0.5,
+        ));
+        records.extend(simulate_run_from(&mut s, sampling(6.0), before.odom_pose));
+        let after = &records[records
+            .iter()
+            .position(|r| r.stamp_s > before.stamp_s)
+            .unwrap()];
+        // The truth jumps by 2 m; the odometry moves by one scan interval of driving at most.
+        let jump = |a: &Pose2, b: &Pose2| (a.x_m - b.x_m).hypot(a.y_m - b.y_m);
+        assert!(jump(&after.true_pose, &before.true_pose) > 1.5);
+        assert!(jump(&after.odom_pose, &before.odom_pose) < 0.05);
     }
 
     #[test]
