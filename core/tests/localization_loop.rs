@@ -176,7 +176,7 @@ fn office_loop_with_skid_steer_odometry_keeps_track() {
         );
         // Before the fixes (hull of disjoint candidates, min_consistency 0.5) every seed lost
         // track: p95 5–7 m, heading errors up to 180°, truth in box 0.49–0.62. Measured with
-        // the 0.5 along-wall fraction (core defaults): max 0.171–0.206 m, heading max
+        // the 0.5 and 0.7 along-wall fractions (identical): max 0.171–0.206 m, heading max
         // 2.9–4.0°, truth in box 1.0 (0.86–0.96 with a 1-cell box margin).
         assert!(max <= 0.25, "seed {seed}: max error {max:.3} m");
         assert!(

@@ -160,7 +160,7 @@ fn shortened_office_run_reports_every_scan_and_the_figures() {
 ///
 /// FIXME(issue #7): the issue's office targets are converged within 3 scans, position p95
 /// 0.10 m / max 0.20 m, heading p95 3° / max 6°, truth in box 0.99. Full 70 s run (release,
-/// core with `along_min_fraction` 0.5): converged in 2 scans, position median 0.008 m, p95
+/// core with `along_min_fraction` 0.5, 1-cell box margin): converged in 2 scans, position median 0.008 m, p95
 /// 0.069 m, max 0.219 m, heading p95 1.6°, max 3.4°, truth in box 0.961 (before the relaxed
 /// along-wall test: p95 0.18–0.19 m, max 0.22–1.47 m, box 0.64–0.89). Max and box are still
 /// missed (the corridor's x is fixed only by walls seen through doors, and a short far wall

@@ -193,8 +193,9 @@ pub struct GridConfig {
     /// a room keeps the part no longer visible, one spanning a door bridges two collinear map
     /// walls, and heading slip while turning stretches the union; the strict test then rejects
     /// the true wall (the office loop lost track on every seed). A long segment still cannot
-    /// match a much shorter wall. 1.0 = the strict [PAPER] test; 0.5 (default) tracks as
-    /// well as 0.3 and still notices a kidnap (0.3 held a wrong pose for 858 scans).
+    /// match a much shorter wall. 1.0 = the strict [PAPER] test; 0.7 (default) tracks as
+    /// well as 0.3–0.5 and notices a kidnap sooner (offline: after 54 scans; 0.5: 89, 0.3
+    /// held the wrong pose for 839 scans in the bench; strict: 6).
     pub along_min_fraction: f32,
     /// Top region threshold. [TCS] CoGThreshold 0.8.
     pub top_threshold: f32,
@@ -240,7 +241,7 @@ impl Default for GridConfig {
             snap_offsets: true,
             disjoint_candidates_pick_best: true,
             rho_phi_coupling: false,
-            along_min_fraction: 0.5,
+            along_min_fraction: 0.7,
             top_threshold: 0.8,
             box_margin_cells: 2.0,
             localized_quality: 0.5,

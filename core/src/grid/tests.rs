@@ -369,11 +369,11 @@ fn the_along_wall_test_needs_the_configured_fraction_of_the_segment_on_the_wall(
     m.walls.push(Wall::new(4.0, 0.0, 4.0, 4.0));
     // Segments 1.5 m ahead of a cell at (2.5, 2.0) facing the 4 m divider x = 4: at most
     // 4 m + 2 × 0.5 m tolerance of a segment can lie on that wall. (fraction, half length,
-    // matched): the strict [PAPER] test (1.0) refuses a 6 m segment; the default 0.5 takes it
+    // matched): the strict [PAPER] test (1.0) refuses a 6 m segment; the default 0.7 takes it
     // (an LPS union that spans a door); a 12 m segment needs 0.3 × 12 = 3.6 m on the wall.
     let cases = [
         (1.0, 3.0, false),
-        (0.5, 3.0, true),
+        (0.7, 3.0, true),
         (1.0, 1.5, true),
         (0.5, 6.0, false),
         (0.3, 6.0, true),
