@@ -160,27 +160,35 @@ fn shortened_office_run_reports_every_scan_and_the_figures() {
 ///
 /// FIXME(issue #7): the issue's office targets are converged within 3 scans, position p95
 /// 0.10 m / max 0.20 m, heading p95 3° / max 6°, truth in box 0.99. Full 70 s run (release,
-/// core with `along_min_fraction` 0.5, 1-cell box margin): converged in 2 scans, position median 0.008 m, p95
-/// 0.069 m, max 0.219 m, heading p95 1.6°, max 3.4°, truth in box 0.961 (before the relaxed
-/// along-wall test: p95 0.18–0.19 m, max 0.22–1.47 m, box 0.64–0.89). Max and box are still
-/// missed (the corridor's x is fixed only by walls seen through doors, and a short far wall
-/// seen at grazing incidence moves the estimate one cell; see core/README.md), so this
-/// shortened run asserts the earlier measured level with a margin; the bounds still catch the
-/// tracking loss fixed in 2a76bfe (p95 4.1 m, heading p95 92°, box 0.57).
+/// `along_min_fraction` 0.7, 2-cell box margin): converged in 2 scans, position median
+/// 0.008 m, p95 0.069 m, max 0.219 m, heading p95 1.6°, max 3.5°, truth in box 0.999; only the
+/// max is missed (by 0.019 m: the corridor's x is fixed only by walls seen through doors). This
+/// shortened run (release): p95 0.166 m, max 0.220 m, box 0.996; before the relaxed along-wall
+/// test p95 0.18–0.19 m, max 0.22–1.47 m, box 0.64–0.89. Asserted with a margin for slower
+/// (debug, loaded) runs; the bounds catch the tracking loss fixed in 2a76bfe (p95 4.1 m,
+/// heading p95 92°, box 0.57) and the strict along-wall test's losses (max 1.47 m).
 #[test]
 fn shortened_office_run_tracks_within_the_measured_bounds() {
     let report = &office_run().report;
+    // In the test log, to follow the numbers from run to run.
+    println!(
+        "shortened office run: position {} heading {} truth in box {} converged after {}",
+        report["position_error_m"],
+        report["heading_error_deg"],
+        report["truth_in_box_ratio"],
+        report["converged_after_scans"]
+    );
     assert!(num(report, &["converged_after_scans"]) <= 5.0, "{report:#}");
     assert!(
         num(report, &["position_error_m", "median"]) <= 0.05,
         "{report:#}"
     );
     assert!(
-        num(report, &["position_error_m", "p95"]) <= 0.35,
+        num(report, &["position_error_m", "p95"]) <= 0.30,
         "{report:#}"
     );
     assert!(
-        num(report, &["position_error_m", "max"]) <= 2.5,
+        num(report, &["position_error_m", "max"]) <= 0.60,
         "{report:#}"
     );
     assert!(
@@ -191,5 +199,5 @@ fn shortened_office_run_tracks_within_the_measured_bounds() {
         num(report, &["heading_error_deg", "max"]) <= 9.0,
         "{report:#}"
     );
-    assert!(num(report, &["truth_in_box_ratio"]) >= 0.5, "{report:#}");
+    assert!(num(report, &["truth_in_box_ratio"]) >= 0.90, "{report:#}");
 }
