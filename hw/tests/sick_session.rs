@@ -95,6 +95,21 @@ fn cfg(target: Baud) -> SessionConfig {
     }
 }
 
+/// An LMS already at `baud` and a session brought up to streaming at that rate (5 ms steps).
+fn streaming_at(baud: Baud, steps: usize) -> (Wire, Session) {
+    let mut lms = FakeLms::new(Units::Millimetres);
+    lms.baud = baud;
+    let mut w = Wire::new(lms);
+    let mut s = Session::new(cfg(baud));
+    s.start(w.now_ns);
+    w.run_actions(&mut s);
+    for _ in 0..steps {
+        w.step(&mut s, 5_000_000);
+    }
+    assert_eq!(s.state(), SessionState::Streaming);
+    (w, s)
+}
+
 #[test]
 fn power_up_to_streaming_at_500k_with_config_and_variant() {
     let mut w = Wire::new(FakeLms::new(Units::Centimetres));
@@ -190,16 +205,7 @@ fn config_is_not_rewritten_when_it_matches_and_lms_already_fast() {
 
 #[test]
 fn silence_triggers_reinit_and_recovery() {
-    let mut lms = FakeLms::new(Units::Millimetres);
-    lms.baud = Baud::B38400;
-    let mut w = Wire::new(lms);
-    let mut s = Session::new(cfg(Baud::B38400));
-    s.start(w.now_ns);
-    w.run_actions(&mut s);
-    for _ in 0..600 {
-        w.step(&mut s, 5_000_000);
-    }
-    assert_eq!(s.state(), SessionState::Streaming);
+    let (mut w, mut s) = streaming_at(Baud::B38400, 600);
     // The LMS resets behind our back: back at 9600, not streaming.
     w.lms.streaming = false;
     w.lms.baud = Baud::B9600;
@@ -310,16 +316,7 @@ fn burst_of_scans_in_one_read_gets_increasing_back_dated_stamps() {
 
 #[test]
 fn a_sender_stalling_mid_scan_keeps_its_scan_while_streaming() {
-    let mut lms = FakeLms::new(Units::Millimetres);
-    lms.baud = Baud::B38400;
-    let mut w = Wire::new(lms);
-    let mut s = Session::new(cfg(Baud::B38400));
-    s.start(w.now_ns);
-    w.run_actions(&mut s);
-    for _ in 0..400 {
-        w.step(&mut s, 5_000_000);
-    }
-    assert_eq!(s.state(), SessionState::Streaming);
+    let (mut w, mut s) = streaming_at(Baud::B38400, 400);
     w.lms.streaming = false;
     let n0 = w.scans.len();
     let mut f = Vec::new();
@@ -342,16 +339,7 @@ fn a_sender_stalling_mid_scan_keeps_its_scan_while_streaming() {
 
 #[test]
 fn scans_missing_from_the_stream_are_counted() {
-    let mut lms = FakeLms::new(Units::Millimetres);
-    lms.baud = Baud::B500000;
-    let mut w = Wire::new(lms);
-    let mut s = Session::new(cfg(Baud::B500000));
-    s.start(w.now_ns);
-    w.run_actions(&mut s);
-    for _ in 0..400 {
-        w.step(&mut s, 5_000_000);
-    }
-    assert_eq!(s.state(), SessionState::Streaming);
+    let (mut w, mut s) = streaming_at(Baud::B500000, 400);
     assert!(w.scans.len() >= 10, "{}", w.scans.len());
     assert_eq!(
         s.counters().scans_missed,
