@@ -1083,11 +1083,11 @@ impl PossibilityGrid {
         let s2 = -sp * seg.end.x + cp * seg.end.y;
         let (lo_p, hi_p) = (s1.min(s2) as f32, s1.max(s2) as f32);
         let seg_len = hi_p - lo_p;
-        // ρ–φ coupling: the midpoint's offset along the line, and how far the band can move
-        // (heading differences beyond half the observation's support are clamped there; the
-        // heading product all but removes such cells anyway).
-        let coupling = cfg.rho_phi_coupling;
+        // Along-wall test: this much of the segment must lie on the wall's visible extent.
         let min_on_wall = cfg.along_min_fraction.clamp(0.0, 1.0) * seg_len;
+        // ρ–φ coupling: the midpoint's offset along the line, and how far the band can move
+        // (heading differences are clamped at half the observation's heading core).
+        let coupling = cfg.rho_phi_coupling;
         let s_mid = 0.5 * (lo_p + hi_p);
         let d_max = 0.5 * core_o;
         let reach = if coupling {

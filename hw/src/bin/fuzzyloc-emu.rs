@@ -239,25 +239,22 @@ fn export(args: &Args, s: &Scenario, path: &std::path::Path) -> Result<()> {
         baud: args.export_baud,
         duration_s: until_s,
     };
-    // Run up to each kidnap / encoder stall, apply it, go on.
-    let mut records = Vec::new();
-    for e in s.events.iter().filter(|e| {
+    // Run up to each kidnap / encoder stall, apply it, go on to the next (the last piece runs
+    // to the end). The odometry goes on from the last record's: encoders do not see a kidnap.
+    let cuts = s.events.iter().filter(|e| {
         matches!(e.kind, EventKind::Kidnap | EventKind::EncoderStall) && e.at_s < duration_s
-    }) {
-        // The odometry goes on from the last record's: encoders do not see a kidnap.
-        let odom = records
-            .last()
-            .map_or(sim.true_pose(), |r: &RunRecord| r.odom_pose);
-        records.append(&mut simulate_run_from(&mut sim, sampling(e.at_s), odom));
-        match e.kind {
-            EventKind::Kidnap => sim.kidnap(e.target_pose().context("kidnap pose")?),
-            _ => sim.stall_encoders(e.duration_ns()),
+    });
+    let mut records: Vec<RunRecord> = Vec::new();
+    for e in cuts.map(Some).chain([None]) {
+        let until_s = e.map_or(duration_s, |e| e.at_s);
+        let odom = records.last().map_or(sim.true_pose(), |r| r.odom_pose);
+        records.append(&mut simulate_run_from(&mut sim, sampling(until_s), odom));
+        match e.map(|e| (e, &e.kind)) {
+            Some((e, EventKind::Kidnap)) => sim.kidnap(e.target_pose().context("kidnap pose")?),
+            Some((e, _)) => sim.stall_encoders(e.duration_ns()),
+            None => {}
         }
     }
-    let odom = records
-        .last()
-        .map_or(sim.true_pose(), |r: &RunRecord| r.odom_pose);
-    records.append(&mut simulate_run_from(&mut sim, sampling(duration_s), odom));
     let text = to_carmen(&records, &s.laser.mount_pose());
     let bytes = if path.extension().is_some_and(|x| x == "gz") {
         use std::io::Write as _;

@@ -512,7 +512,6 @@ mod tests {
             label: "unplug",
             start_ns: 3_000_000_000,
             end_ns: 5_000_000_000,
-            laser_offline: true,
         }];
         let paths = write_all(&out, &office(), &ev, &faults, &[snap.clone(), snap]).unwrap();
         assert_eq!(paths.len(), 3);

@@ -71,9 +71,6 @@ pub fn hw_counters(s: &HwStatus) -> HwCounters {
     .into_iter()
     .map(|(k, v)| (k.to_string(), v))
     .collect();
-    // A corrupted scan telegram fails its CRC (or, when the length byte is hit, the framing:
-    // a resync); a telegram with bad content is `dropped`. Odometry telegrams share these
-    // counters, so this is an upper bound of the scans the hw process dropped knowingly.
     HwCounters {
         all,
         // `dropped` is every scan lost in hw (queue full, publish failed, missing from the

@@ -411,11 +411,10 @@ pub fn run(opts: &RunOptions, stop: Arc<AtomicBool>) -> Result<RunOutcome> {
     let windows_s = scenario.fault_windows_s();
     let faults: Vec<FaultWindow> = windows_s
         .iter()
-        .map(|&(label, a, b, laser_offline)| FaultWindow {
+        .map(|&(label, a, b)| FaultWindow {
             label,
             start_ns: emu_start_ns + (a * 1e9) as u64,
             end_ns: emu_start_ns + (b * 1e9) as u64,
-            laser_offline,
         })
         .collect();
     // Scans acquired in the last 50 ms before the stop may still have been on the wire.

@@ -256,10 +256,8 @@ impl BenchScenario {
     }
 
     /// Fault windows in seconds since the start of the scenario: the event's own duration, plus
-    /// for a power cycle the LMS's power-up delay and about 2 s of re-initialisation. The flag
-    /// says the laser is disconnected (an LMS unplug): its scans go nowhere, so they are not
-    /// counted as emitted.
-    pub fn fault_windows_s(&self) -> Vec<(&'static str, f64, f64, bool)> {
+    /// for a power cycle the LMS's power-up delay and about 2 s of re-initialisation.
+    pub fn fault_windows_s(&self) -> Vec<(&'static str, f64, f64)> {
         self.events
             .iter()
             .filter_map(|e| {
@@ -271,8 +269,7 @@ impl BenchScenario {
                     "garbage" => ("garbage", 0.2),
                     _ => return None,
                 };
-                let laser_offline = e.kind == "unplug" && e.device == "lms";
-                Some((label, e.at_s, e.at_s + len, laser_offline))
+                Some((label, e.at_s, e.at_s + len))
             })
             .collect()
     }
@@ -362,8 +359,8 @@ mod tests {
         let s = BenchScenario::resolve("office-faults").unwrap();
         let w = s.fault_windows_s();
         assert_eq!(w.len(), 3);
-        assert_eq!(w[0], ("unplug", 15.0, 17.0, true));
-        assert!(!w[1].3, "an encoder stall leaves the laser connected");
+        assert_eq!(w[0], ("unplug", 15.0, 17.0));
+        assert_eq!(w[1].0, "encoder stall");
         assert_eq!(w[2].0, "power cycle");
         assert!((w[2].2 - 42.5).abs() < 1e-9);
         assert!((s.crc_corruption_rate - 0.01).abs() < 1e-12);

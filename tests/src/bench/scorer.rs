@@ -73,9 +73,6 @@ pub struct FaultWindow {
     pub label: &'static str,
     pub start_ns: u64,
     pub end_ns: u64,
-    /// The laser is disconnected: scans acquired meanwhile never reach the host (they still
-    /// count as emitted: the hw process has to count them as lost).
-    pub laser_offline: bool,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -689,7 +686,6 @@ mod tests {
             label: "laser unplug",
             start_ns: 40 * DT_NS,
             end_ns: 49 * DT_NS,
-            laser_offline: true,
         };
         let cfg = ScoreConfig {
             fault_settle_ns: 0,
