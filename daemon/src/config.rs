@@ -749,6 +749,27 @@ mod tests {
             matches!(&e, ConfigError::Invalid { key, .. } if key == "extractor.fit_core_quantile"),
             "{e}"
         );
+        for (line, key) in [
+            ("along_min_fraction = 1.5", "grid.along_min_fraction"),
+            ("rho_width_scale = 0", "grid.rho_width_scale"),
+            ("box_margin_cells = -1", "grid.box_margin_cells"),
+            ("min_consistency = 1.2", "grid.min_consistency"),
+            ("cell_size_m = 0", "grid.cell_size_m"),
+        ] {
+            let e = parse(&format!("{MINIMAL}[grid]\n{line}\n")).unwrap_err();
+            assert!(
+                matches!(&e, ConfigError::Invalid { key: k, .. } if k == key),
+                "{line}: {e}"
+            );
+        }
+        let ok = parse(&format!(
+            "{MINIMAL}[grid]\nalong_min_fraction = 1.0\nrho_phi_coupling = true\n\
+             box_margin_cells = 1\n"
+        ))
+        .unwrap();
+        assert_eq!(ok.localizer.grid.along_min_fraction, 1.0);
+        assert!(ok.localizer.grid.rho_phi_coupling);
+        assert_eq!(ok.localizer.grid.box_margin_cells, 1.0);
         let e = parse("map = \"office\"\n[laser_mount]\nx_m = 0\ny_m = 0\n").unwrap_err();
         assert!(matches!(&e, ConfigError::Missing { key, .. } if key == "laser_mount.heading_rad"));
         let e = parse("root = \"a/b\"\nmap = \"office\"\n").unwrap_err();

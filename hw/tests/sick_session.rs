@@ -222,6 +222,49 @@ fn silence_triggers_reinit_and_recovery() {
     assert_eq!(s.state(), SessionState::Streaming, "{:#?}", w.events);
     assert_eq!(w.lms.baud, Baud::B38400);
     assert!(s.counters().reinits >= 1);
+    // A reset LMS did not scan while it was down: no scan counts as missed.
+    assert_eq!(s.counters().scans_missed, 0);
+}
+
+#[test]
+fn scans_streamed_while_the_host_could_not_read_count_as_missed_after_a_reinit() {
+    let (mut w, mut s) = streaming_at(Baud::B38400, 600);
+    // The cable is out for 2 s: the LMS keeps streaming at 38400 (a scan every 40 ms), the
+    // host reads nothing, detects the silence and probes in vain.
+    let mut sink = Vec::new();
+    for _ in 0..400 {
+        w.now_ns += 5_000_000;
+        if w.now_ns % 40_000_000 < 5_000_000 {
+            w.lms.scan(&mut sink);
+        }
+        w.to_host.clear();
+        if s.next_deadline_ns().is_some_and(|d| d <= w.now_ns) {
+            s.tick(w.now_ns);
+        }
+        while let Some(a) = s.poll_action() {
+            match a {
+                Action::SetBaud(b) => w.host_baud = b,
+                Action::Event(e) => w.events.push(e),
+                _ => {}
+            }
+        }
+    }
+    assert!(
+        w.events
+            .iter()
+            .any(|e| matches!(e, SessionEvent::Silence { .. })),
+        "the silence was noticed: {:#?}",
+        w.events
+    );
+    // Plugged back in: the session finds the LMS still at 38400 and starts it again.
+    for _ in 0..2000 {
+        w.step(&mut s, 5_000_000);
+    }
+    assert_eq!(s.state(), SessionState::Streaming, "{:#?}", w.events);
+    assert!(s.counters().reinits >= 1);
+    // 50 scans (2 s at 25 Hz) plus the few until the probe stopped the stream (measured 52).
+    let missed = s.counters().scans_missed;
+    assert!((48..=60).contains(&missed), "missed {missed}");
 }
 
 #[test]
