@@ -3,6 +3,7 @@
 //! File format (TOML, metres):
 //! ```toml
 //! name = "office"                      # optional
+//! uncertainty_m = 0.05                 # optional: how far the walls may be off (default 0)
 //! walls = [[x1, y1, x2, y2], ...]      # the localization map
 //! clutter = [                          # optional: in the world, never in the localizer
 //!   { box = [cx, cy, width, height], angle_deg = 0.0 },
@@ -121,6 +122,10 @@ pub struct Map {
     pub name: String,
     pub walls: Vec<Wall>,
     pub clutter: Vec<Clutter>,
+    /// How far a wall's line may lie from the real surface, metres (0 = exact, a hand-drawn
+    /// or simulated map). A map built from scans declares its own scatter here, and the
+    /// sensor model widens its bands by it ([`crate::grid::GridConfig`]).
+    pub uncertainty_m: f64,
 }
 
 /// Why a map could not be loaded. Names the file, the entry and the reason.
@@ -150,7 +155,14 @@ impl Map {
             name: name.into(),
             walls,
             clutter: Vec::new(),
+            uncertainty_m: 0.0,
         }
+    }
+
+    /// The same map, declaring its walls uncertain by `uncertainty_m` (see the field).
+    pub fn with_uncertainty(mut self, uncertainty_m: f64) -> Self {
+        self.uncertainty_m = uncertainty_m;
+        self
     }
 
     /// Parses the TOML map format (see the module docs). `source` names the origin in errors.
@@ -164,13 +176,25 @@ impl Map {
             .parse()
             .map_err(|e: toml::de::Error| err(None, format!("not valid TOML: {}", e.message())))?;
         for key in table.keys() {
-            if !matches!(key.as_str(), "name" | "walls" | "clutter") {
+            if !matches!(key.as_str(), "name" | "walls" | "clutter" | "uncertainty_m") {
                 return Err(err(
                     Some(key.clone()),
-                    "unknown key (expected name, walls, clutter)".into(),
+                    "unknown key (expected name, uncertainty_m, walls, clutter)".into(),
                 ));
             }
         }
+        let uncertainty_m = match table.get("uncertainty_m") {
+            None => 0.0,
+            Some(v) => match v.as_float().or_else(|| v.as_integer().map(|i| i as f64)) {
+                Some(u) if u.is_finite() && (0.0..=1.0).contains(&u) => u,
+                _ => {
+                    return Err(err(
+                        Some("uncertainty_m".into()),
+                        "must be a number of metres in [0, 1]".into(),
+                    ))
+                }
+            },
+        };
         let name = match table.get("name") {
             None => String::new(),
             Some(toml::Value::String(s)) => s.clone(),
@@ -219,6 +243,7 @@ impl Map {
             name,
             walls,
             clutter,
+            uncertainty_m,
         })
     }
 
@@ -227,6 +252,9 @@ impl Map {
         let mut s = String::new();
         if !self.name.is_empty() {
             s.push_str(&format!("name = {:?}\n", self.name));
+        }
+        if self.uncertainty_m > 0.0 {
+            s.push_str(&format!("uncertainty_m = {:.4}\n", self.uncertainty_m));
         }
         s.push_str("walls = [\n");
         for w in &self.walls {
@@ -459,6 +487,22 @@ mod tests {
         assert_eq!(again.walls.len(), 4);
         assert!((again.walls[1].b.y - 3.0).abs() < 1e-9);
         assert_eq!(again.clutter.len(), 2);
+        assert_eq!(again.uncertainty_m, 0.0);
+        assert!(!m.to_toml_string().contains("uncertainty_m"));
+    }
+
+    #[test]
+    fn uncertainty_is_read_written_and_checked() {
+        let m = Map::from_toml_str(&format!("uncertainty_m = 0.04\n{ROOM}"), "u.toml").unwrap();
+        assert_eq!(m.uncertainty_m, 0.04);
+        let again = Map::from_toml_str(&m.to_toml_string(), "again").unwrap();
+        assert!((again.uncertainty_m - 0.04).abs() < 1e-9);
+        for bad in ["-0.1", "2.0", "\"a\"", "nan"] {
+            let e = Map::from_toml_str(&format!("uncertainty_m = {bad}\n{ROOM}"), "u.toml")
+                .unwrap_err();
+            assert_eq!(e.entry.as_deref(), Some("uncertainty_m"), "{bad}: {e}");
+            assert!(e.reason.contains("[0, 1]"), "{e}");
+        }
     }
 
     #[test]

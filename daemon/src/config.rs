@@ -494,6 +494,7 @@ section_fields!(apply_grid_scalars, dump_grid_scalars, GridConfig {
     usize max_cells,
     f64 max_range_m,
     f64 min_wall_length_m,
+    f64 coplanar_occluder_m,
     f32 bias,
     f64 step_translation_m,
     f64 step_rotation_rad,
@@ -549,6 +550,11 @@ fn apply_grid(s: &mut Section<'_>, g: &mut GridConfig) -> Result<(), ConfigError
         g.box_margin_cells >= 0.0,
         "box_margin_cells",
         "must be >= 0",
+    )?;
+    s.check(
+        (0.0..=1.0).contains(&g.coplanar_occluder_m),
+        "coplanar_occluder_m",
+        "must be in [0, 1] metres",
     )?;
     s.check(
         (0.0..=1.0).contains(&g.min_consistency),
@@ -753,6 +759,7 @@ mod tests {
             ("along_min_fraction = 1.5", "grid.along_min_fraction"),
             ("rho_width_scale = 0", "grid.rho_width_scale"),
             ("box_margin_cells = -1", "grid.box_margin_cells"),
+            ("coplanar_occluder_m = -0.1", "grid.coplanar_occluder_m"),
             ("min_consistency = 1.2", "grid.min_consistency"),
             ("cell_size_m = 0", "grid.cell_size_m"),
         ] {
@@ -764,9 +771,10 @@ mod tests {
         }
         let ok = parse(&format!(
             "{MINIMAL}[grid]\nalong_min_fraction = 1.0\nrho_phi_coupling = true\n\
-             box_margin_cells = 1\n"
+             box_margin_cells = 1\ncoplanar_occluder_m = 0\n"
         ))
         .unwrap();
+        assert_eq!(ok.localizer.grid.coplanar_occluder_m, 0.0);
         assert_eq!(ok.localizer.grid.along_min_fraction, 1.0);
         assert!(ok.localizer.grid.rho_phi_coupling);
         assert_eq!(ok.localizer.grid.box_margin_cells, 1.0);

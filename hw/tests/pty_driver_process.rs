@@ -18,6 +18,17 @@ use fuzzyloc_hw::sick::protocol::{Command as LmsCommand, OperatingMode, Units, V
 use fuzzyloc_shm::services::{self, Root};
 use sick_common::FakeLms;
 
+/// The tests of this file run one at a time. Pseudo-terminal numbers are reused as soon as
+/// both ends close, and the replug test closes and reopens its device while the other test's
+/// process holds raw /dev/pts paths: run concurrently, one test once received the other's
+/// scans (and on a loaded 2-core machine the two processes starved each other's peers).
+static SERIAL: Mutex<()> = Mutex::new(());
+
+fn one_at_a_time() -> std::sync::MutexGuard<'static, ()> {
+    // A failed test poisons the lock; the next one still runs alone.
+    SERIAL.lock().unwrap_or_else(|e| e.into_inner())
+}
+
 fn openpty_raw() -> (OwnedFd, OwnedFd, PathBuf) {
     let (mut m, mut s) = (-1, -1);
     // SAFETY: libc calls on fds we own; termios is filled by tcgetattr before use.
@@ -90,6 +101,7 @@ fn read_fd(fd: &OwnedFd, timeout_ms: i32, buf: &mut [u8]) -> usize {
 
 #[test]
 fn hw_process_publishes_peer_scans_and_odometry_and_stops_on_sigterm() {
+    let _alone = one_at_a_time();
     let (lms_master, lms_slave, lms_path) = openpty_raw();
     let (enc_master, enc_slave, enc_path) = openpty_raw();
     let stop = Arc::new(AtomicBool::new(false));
@@ -294,6 +306,7 @@ fn hw_process_publishes_peer_scans_and_odometry_and_stops_on_sigterm() {
 /// USB-serial unplug: the device (pty) disappears and a new one appears at the same path.
 #[test]
 fn hw_process_reconnects_after_the_device_comes_back() {
+    let _alone = one_at_a_time();
     let dir = tempfile::tempdir().unwrap();
     let link = dir.path().join("lms0");
     let (m1, s1, p1) = openpty_raw();

@@ -131,6 +131,14 @@ pub struct GridConfig {
     /// Map walls shorter than this are never matched by observations (they still occlude).
     /// [TCS] 2.0 m.
     pub min_wall_length_m: f64,
+    /// [ENG] Visibility: a map wall lying on another's line (both endpoints within this
+    /// distance, directions within 10°) does not occlude it — one surface drawn twice. Maps
+    /// built from scans hold such doubles a few centimetres apart, and exact occlusion then
+    /// hid the real wall from the cells in front of it: at the true poses of Freiburg 079, a
+    /// quarter of the segments that lie on a map wall were rejected (docs/real-data.md). Hand-
+    /// drawn maps have no such pairs, so the default changes nothing there. 0 = [PAPER]
+    /// exact occlusion by every other wall. Default 0.15 m.
+    pub coplanar_occluder_m: f64,
     /// Cell bias floor. [TCS] 0.01.
     pub bias: f32,
     pub envelope: EnvelopeMode,
@@ -218,6 +226,7 @@ impl Default for GridConfig {
             max_cells: 4_000_000,
             max_range_m: 8.0,
             min_wall_length_m: 2.0,
+            coplanar_occluder_m: 0.15,
             bias: 0.01,
             envelope: EnvelopeMode::Faithful,
             normalisation: Normalisation::Additive,
@@ -445,6 +454,8 @@ pub struct PossibilityGrid {
     /// Cells whose centre lies inside the map's bounding box (the rest is border, at floor).
     inner: Rect,
     map_area_m2: f64,
+    /// The map's declared wall uncertainty ([`Map::uncertainty_m`]), metres.
+    map_uncertainty_m: f64,
     front: Cells,
     back: Cells,
     // Observation scratch (the per-cell union S, then the product result).
@@ -515,6 +526,9 @@ impl PossibilityGrid {
         if !(cfg.max_range_m > 0.0 && cfg.max_range_m.is_finite()) {
             return Err(bad("max_range_m", "must be positive"));
         }
+        if !(cfg.coplanar_occluder_m >= 0.0 && cfg.coplanar_occluder_m.is_finite()) {
+            return Err(bad("coplanar_occluder_m", "must be finite and >= 0"));
+        }
         if !(cfg.bias > 0.0 && cfg.bias < 0.5) {
             return Err(bad("bias", "must be in (0, 0.5)"));
         }
@@ -564,6 +578,7 @@ impl PossibilityGrid {
             cfg.min_wall_length_m,
             cfg.max_range_m,
             0.5 * g,
+            cfg.coplanar_occluder_m,
         );
         let flat = HeadingTrap::flat(cfg.bias);
         let mut grid = PossibilityGrid {
@@ -575,6 +590,11 @@ impl PossibilityGrid {
             origin_y_m,
             inner,
             map_area_m2: (b.width_m() * b.height_m()).max(g * g),
+            map_uncertainty_m: if map.uncertainty_m.is_finite() {
+                map.uncertainty_m.max(0.0)
+            } else {
+                0.0
+            },
             front: Cells::new(n, flat),
             back: Cells::new(n, flat),
             s_h: vec![0.0; n],
@@ -759,6 +779,7 @@ impl PossibilityGrid {
         half_heading_rad: f64,
     ) {
         self.row_floor.fill(f32::NAN);
+        self.scans_all_rejected = 0;
         let bias = self.cfg.bias;
         self.fill_all_outside(bias);
         let core = (2.0 * half_heading_rad).min(std::f64::consts::TAU) as f32;
@@ -1060,9 +1081,13 @@ impl PossibilityGrid {
         let g = self.g;
         let bias = cfg.bias;
         let k = 0.5 * cfg.rho_width_scale;
-        let hc = (k * seg.rho_core_m.max(0.0) + 0.5 * g) as f32;
+        // The map's own uncertainty widens core and support alike: a wall anywhere within
+        // ±u of its line is fully possible (observation ⊕ crisp map interval).
+        let u = self.map_uncertainty_m;
+        let hc = (k * seg.rho_core_m.max(0.0) + 0.5 * g + u) as f32;
         let hs = ((k * seg.rho_support_m.max(seg.rho_core_m).max(0.0)
-            + g * std::f64::consts::FRAC_1_SQRT_2) as f32)
+            + g * std::f64::consts::FRAC_1_SQRT_2
+            + u) as f32)
             .max(hc + 1e-3);
         let (core_o, sup_o) = match cfg.obs_heading {
             ObsHeading::FromSegment {

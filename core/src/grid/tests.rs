@@ -404,6 +404,37 @@ fn the_along_wall_test_needs_the_configured_fraction_of_the_segment_on_the_wall(
 }
 
 #[test]
+fn the_maps_uncertainty_widens_the_band_by_as_much() {
+    // From ignorance, a segment 1.5 m ahead: cells 1.5 m from the divider x = 4 are full.
+    // 0.2 m off the band is at the floor for an exact map and full for a map whose walls
+    // may be 0.2 m off; 0.35 m off is at the floor for both.
+    let mut m = room(8.0, 4.0);
+    m.walls.push(Wall::new(4.0, 0.0, 4.0, 4.0));
+    for (u, at_02, at_035) in [(0.0, false, false), (0.2, true, false)] {
+        let map = m.clone().with_uncertainty(u);
+        let mut g = grid(&map);
+        g.begin_scan();
+        g.observe(&seg(1.5, 0.0, 0.5));
+        let h = |g: &PossibilityGrid, x: f64| {
+            let (c, r) = g.cell_at(x, 2.0).unwrap();
+            g.cell(c, r).h
+        };
+        assert_eq!(h(&g, 2.5), 1.0, "u = {u}: on the band");
+        assert_eq!(
+            h(&g, 2.3) == 1.0,
+            at_02,
+            "u = {u}: 0.2 m off: {}",
+            h(&g, 2.3)
+        );
+        if !at_02 {
+            assert!(h(&g, 2.3) < 0.02);
+        }
+        assert_eq!(h(&g, 2.15) == 1.0, at_035, "u = {u}: 0.35 m off");
+        assert!(h(&g, 2.1) < 0.02, "u = {u}: 0.4 m off: {}", h(&g, 2.1));
+    }
+}
+
+#[test]
 fn malformed_segments_leave_the_belief_untouched() {
     let m = room(6.0, 4.0);
     let mut g = grid(&m);

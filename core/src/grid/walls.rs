@@ -143,6 +143,23 @@ fn occluded(
     (h - l > 1e-9).then_some((l, h))
 }
 
+/// Largest angle between two lines that [`WallTable::build`] may treat as one surface.
+pub const COPLANAR_MAX_ANGLE_RAD: f64 = 10.0 * std::f64::consts::PI / 180.0;
+
+/// Whether wall `k` lies on wall `j`'s line: both endpoints within `tol_m` of it and the two
+/// directions within [`COPLANAR_MAX_ANGLE_RAD`].
+fn coplanar(j: &Wall, k: &Wall, tol_m: f64) -> bool {
+    if tol_m <= 0.0 {
+        return false;
+    }
+    let line = NormalLine::through(j.a, j.b);
+    let (u, v) = (j.b - j.a, k.b - k.a);
+    let sin = (u.x * v.y - u.y * v.x).abs() / (u.norm() * v.norm()).max(1e-12);
+    sin <= COPLANAR_MAX_ANGLE_RAD.sin()
+        && line.signed_distance(k.a).abs() <= tol_m
+        && line.signed_distance(k.b).abs() <= tol_m
+}
+
 /// Hull of `[lo, hi]` minus the union of `occ` (which is sorted in place).
 fn visible_hull(lo: f64, hi: f64, occ: &mut [(f64, f64)]) -> Option<(f64, f64)> {
     occ.sort_by(|x, y| x.0.total_cmp(&y.0));
@@ -174,12 +191,18 @@ fn visible_hull(lo: f64, hi: f64, occ: &mut [(f64, f64)]) -> Option<(f64, f64)> 
 impl WallTable {
     /// Builds the table. `min_wall_m`: shorter walls are never matched (they still occlude).
     /// `max_range_m`: laser range; `min_visible_m`: shortest visible piece that counts.
+    /// `coplanar_m`: a wall never occludes another whose line it lies on, within this distance
+    /// at both its endpoints (and within [`COPLANAR_MAX_ANGLE_RAD`]): two such lines are one
+    /// surface drawn twice, as in maps built from scans, where a wall's fused pieces lie a few
+    /// centimetres apart and the front copy would hide the other from every cell. 0 = exact
+    /// occlusion by every other wall.
     pub fn build(
         map: &Map,
         layout: &Layout,
         min_wall_m: f64,
         max_range_m: f64,
         min_visible_m: f64,
+        coplanar_m: f64,
     ) -> WallTable {
         let g = layout.cell_m;
         let mut t = WallTable {
@@ -217,6 +240,7 @@ impl WallTable {
             .map(|ow| {
                 let (x0, y0, x1, y1) = bbox(&map.walls[ow.map_index as usize]);
                 let r = max_range_m;
+                let j = &map.walls[ow.map_index as usize];
                 (0..map.walls.len())
                     .filter(|&k| {
                         let (a0, b0, a1, b1) = bbox(&map.walls[k]);
@@ -225,6 +249,7 @@ impl WallTable {
                             && a0 <= x1 + r
                             && b1 >= y0 - r
                             && b0 <= y1 + r
+                            && !coplanar(j, &map.walls[k], coplanar_m)
                     })
                     .collect()
             })
@@ -410,6 +435,55 @@ mod tests {
     }
 
     #[test]
+    fn a_wall_drawn_twice_does_not_hide_itself_but_a_wall_in_front_does() {
+        // A: y = 3, x ∈ [0, 8]; B: a second copy 5 cm in front, x ∈ [4, 9]; a floor wall.
+        let walls = vec![
+            Wall::new(0.0, 3.0, 8.0, 3.0),
+            Wall::new(4.0, 2.95, 9.0, 2.95),
+            Wall::new(0.0, 0.0, 9.0, 0.0),
+        ];
+        let map = Map::new("twice", walls.clone());
+        let lay = layout_for(&map, 0.1);
+        let (col, row) = (20, 10); // (2.0, 1.0)
+                                   // Exact occlusion: B hides A beyond x ≈ 4.05 from the cell.
+        let t = WallTable::build(&map, &lay, 2.0, 8.0, 0.05, 0.0);
+        let (_, _, _, vmin, vmax) = t.lookup(col, row, 0).unwrap();
+        assert!(
+            vmin.abs() < 1e-4 && (vmax - 4.05).abs() < 0.01,
+            "{vmin} {vmax}"
+        );
+        // One surface: A is visible over its whole length, and so is B.
+        let t = WallTable::build(&map, &lay, 2.0, 8.0, 0.05, 0.15);
+        let (_, _, _, vmin, vmax) = t.lookup(col, row, 0).unwrap();
+        assert!(
+            vmin.abs() < 1e-4 && (vmax - 8.0).abs() < 1e-4,
+            "{vmin} {vmax}"
+        );
+        assert!(t.lookup(col, row, 1).is_some());
+        // A real wall 1 m in front (y = 2, x ∈ [3, 9]) still hides A beyond x = 4.
+        let mut front = walls;
+        front.push(Wall::new(3.0, 2.0, 9.0, 2.0));
+        let map = Map::new("front", front);
+        let t = WallTable::build(&map, &lay, 2.0, 8.0, 0.05, 0.15);
+        let (_, _, _, vmin, vmax) = t.lookup(col, row, 0).unwrap();
+        assert!(
+            vmin.abs() < 1e-4 && (vmax - 4.0).abs() < 1e-3,
+            "{vmin} {vmax}"
+        );
+        // Nearly parallel but 10° off is not the same surface.
+        assert!(!coplanar(
+            &Wall::new(0.0, 0.0, 4.0, 0.0),
+            &Wall::new(0.0, 0.0, 1.0, 0.2),
+            0.25
+        ));
+        assert!(coplanar(
+            &Wall::new(0.0, 0.0, 4.0, 0.0),
+            &Wall::new(1.0, 0.1, 3.0, 0.05),
+            0.15
+        ));
+    }
+
+    #[test]
     fn two_rooms_see_only_their_walls() {
         // Two 4 × 3 rooms side by side sharing the wall x = 4, with no door.
         let map = Map::new(
@@ -423,7 +497,7 @@ mod tests {
             ],
         );
         let lay = layout_for(&map, 0.1);
-        let t = WallTable::build(&map, &lay, 2.0, 8.0, 0.05);
+        let t = WallTable::build(&map, &lay, 2.0, 8.0, 0.05, 0.0);
         // Cell (2.0, 1.5): wall 1 (x = 8) is hidden by the shared wall; wall 3 (x = 0) is seen.
         let (col, row) = (20, 15);
         assert!(t.lookup(col, row, 1).is_none());
@@ -456,7 +530,7 @@ mod tests {
             ],
         );
         let lay = layout_for(&map, 0.1);
-        let t = WallTable::build(&map, &lay, 2.0, 5.0, 0.05);
+        let t = WallTable::build(&map, &lay, 2.0, 5.0, 0.05, 0.0);
         // From (10, 3) the range circle of 5 m cuts y = 0 at x = 10 ± 4.
         let (d, _, _, vmin, vmax) = t.lookup(100, 30, 0).unwrap();
         assert!((d - 3.0).abs() < 1e-5 && (vmin - 6.0).abs() < 1e-4 && (vmax - 14.0).abs() < 1e-4);

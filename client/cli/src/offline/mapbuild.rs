@@ -45,6 +45,18 @@ pub struct MapBuildConfig {
     pub max_pass_through: f64,
     /// Free-space check: use every n-th beam of each scan. Default 2.
     pub carve_beam_stride: usize,
+    /// Duplicates: a wall is dropped when a longer kept wall runs along it — directions within
+    /// 10°, both its endpoints within this distance of the longer wall's line and at least
+    /// half of it beside the longer wall. Such pairs are one surface fitted twice (scans at
+    /// grazing incidence, a slightly bent wall, SLAM pose error between visits); the copy in
+    /// front hides the other from the localizer's cells and is too short to be matched
+    /// itself. 0 disables. Default 0.2 m.
+    pub max_duplicate_offset_m: f64,
+    /// The map declares as its uncertainty (`Map::uncertainty_m`) this quantile, weighted by
+    /// readings, of the distance of the used segments from the final wall each runs along
+    /// (pose error between visits, fit error, bent walls and the duplicates dropped).
+    /// Default 0.9.
+    pub uncertainty_quantile: f64,
 }
 
 impl Default for MapBuildConfig {
@@ -58,6 +70,8 @@ impl Default for MapBuildConfig {
             max_support_m: 0.15,
             max_pass_through: 0.3,
             carve_beam_stride: 2,
+            max_duplicate_offset_m: 0.2,
+            uncertainty_quantile: 0.9,
         }
     }
 }
@@ -222,6 +236,10 @@ pub struct BuildStats {
     pub clusters: usize,
     /// Walls dropped by the free-space check.
     pub walls_carved: usize,
+    /// Walls dropped as duplicates of a better supported wall.
+    pub walls_duplicate: usize,
+    /// The map's declared uncertainty ([`MapBuildConfig::uncertainty_quantile`]), metres.
+    pub uncertainty_m: f64,
     pub walls_kept: usize,
 }
 
@@ -237,6 +255,8 @@ pub struct MapBuilder {
     /// Laser origins (world) and beam endpoints (world, index of their origin).
     origins: Vec<Point2<f64>>,
     beams: Vec<(u32, Point2<f64>)>,
+    /// Every used segment (world endpoints, readings), for the map's residual.
+    used: Vec<(Point2<f64>, Point2<f64>, f64)>,
 }
 
 impl MapBuilder {
@@ -250,6 +270,7 @@ impl MapBuilder {
             stats: BuildStats::default(),
             origins: Vec::new(),
             beams: Vec::new(),
+            used: Vec::new(),
         }
     }
 
@@ -277,18 +298,15 @@ impl MapBuilder {
                 continue;
             }
             self.stats.segments_used += 1;
-            self.add_segment(
-                pose.transform_point(s.start),
-                pose.transform_point(s.end),
-                s.n_points as f64,
-                scan_id,
-            );
+            let (p, q) = (pose.transform_point(s.start), pose.transform_point(s.end));
+            self.add_segment(p, q, s.n_points as f64, scan_id);
         }
         self.segs = segs;
     }
 
     /// Adds one world-frame segment with `weight` readings, seen in scan number `scan`.
     pub fn add_segment(&mut self, p: Point2<f64>, q: Point2<f64>, weight: f64, scan: usize) {
+        self.used.push((p, q, weight));
         let best = self
             .clusters
             .iter()
@@ -299,6 +317,34 @@ impl MapBuilder {
             Some((i, _)) => self.clusters[i].absorb(p, q, weight, scan),
             None => self.clusters.push(Cluster::new(p, q, weight, scan)),
         }
+    }
+
+    /// The `q` quantile (weighted by readings) of how far the used segments' midpoints lie
+    /// from the final wall they run along (directions within 10°, at least half beside it,
+    /// both endpoints within 0.3 m); segments along no wall (furniture) do not count.
+    fn residual_quantile(&self, walls: &[Wall], q: f64) -> f64 {
+        const NEAR_M: f64 = 0.3;
+        let mut res: Vec<(f64, f64)> = Vec::with_capacity(self.used.len());
+        for &(p, qq, w) in &self.used {
+            let seg = Wall::new(p.x, p.y, qq.x, qq.y);
+            if seg.length_m() <= 0.0 {
+                continue;
+            }
+            let best = walls
+                .iter()
+                .filter(|wl| is_duplicate(&seg, wl, NEAR_M))
+                .map(|wl| {
+                    let u = (wl.b - wl.a) / wl.length_m();
+                    let n = Vector2::new(-u.y, u.x);
+                    let m = Point2::new(0.5 * (p.x + qq.x), 0.5 * (p.y + qq.y));
+                    (m - wl.a).dot(&n).abs()
+                })
+                .min_by(f64::total_cmp);
+            if let Some(d) = best {
+                res.push((d, w));
+            }
+        }
+        weighted_quantile(&mut res, q)
     }
 
     /// Merges walls that became compatible, filters, and returns the walls, longest first.
@@ -333,6 +379,25 @@ impl MapBuilder {
             .iter()
             .filter(|c| c.length_m() >= cfg.min_length_m && c.n_scans >= cfg.min_scans)
             .collect();
+        if cfg.max_duplicate_offset_m > 0.0 {
+            // The best supported first: of two copies of one surface, the one fitted to more
+            // readings stays (not the longer one: a copy from a pass with pose error may be a
+            // few centimetres longer and 8 cm off).
+            kept.sort_by(|a, b| b.w.total_cmp(&a.w));
+            let mut out: Vec<&Cluster> = Vec::with_capacity(kept.len());
+            for c in kept {
+                let w = c.wall();
+                if out
+                    .iter()
+                    .any(|o| is_duplicate(&w, &o.wall(), cfg.max_duplicate_offset_m))
+                {
+                    self.stats.walls_duplicate += 1;
+                } else {
+                    out.push(c);
+                }
+            }
+            kept = out;
+        }
         kept.sort_by(|a, b| b.length_m().total_cmp(&a.length_m()));
         let mut walls: Vec<Wall> = kept.iter().map(|c| c.wall()).collect();
         if cfg.max_pass_through < 1.0 && !self.beams.is_empty() {
@@ -344,8 +409,45 @@ impl MapBuilder {
             self.stats.walls_carved = before - walls.len();
         }
         self.stats.walls_kept = walls.len();
+        self.stats.uncertainty_m = self.residual_quantile(&walls, cfg.uncertainty_quantile);
         (walls, self.stats)
     }
+}
+
+/// The `q` quantile of `(value, weight)` pairs, weighted (0 for none).
+fn weighted_quantile(v: &mut [(f64, f64)], q: f64) -> f64 {
+    v.sort_by(|a, b| a.0.total_cmp(&b.0));
+    let total: f64 = v.iter().map(|p| p.1).sum();
+    let mut acc = 0.0;
+    for &(x, w) in v.iter() {
+        acc += w;
+        if acc >= q * total {
+            return x;
+        }
+    }
+    v.last().map_or(0.0, |p| p.0)
+}
+
+/// Whether `short` runs along `long` (see [`MapBuildConfig::max_duplicate_offset_m`]);
+/// `short` is the less supported one, not necessarily the shorter.
+fn is_duplicate(short: &Wall, long: &Wall, max_offset_m: f64) -> bool {
+    let (ls, ll) = (short.length_m(), long.length_m());
+    if ls <= 0.0 || ll <= 0.0 {
+        return false;
+    }
+    let u = (long.b - long.a) / ll;
+    let v = (short.b - short.a) / ls;
+    if (u.x * v.y - u.y * v.x).abs() > 10f64.to_radians().sin() {
+        return false;
+    }
+    let n = Vector2::new(-u.y, u.x);
+    let off = |p: Point2<f64>| (p - long.a).dot(&n).abs();
+    if off(short.a) > max_offset_m || off(short.b) > max_offset_m {
+        return false;
+    }
+    let (ta, tb) = ((short.a - long.a).dot(&u), (short.b - long.a).dot(&u));
+    let beside = (ta.max(tb).min(ll) - ta.min(tb).max(0.0)).max(0.0);
+    beside >= 0.5 * ls
 }
 
 /// Beams ending on wall `w` (within 0.1 m of its line, inside its extent) and beams passing
@@ -428,6 +530,45 @@ mod tests {
         assert!(
             (w.a.y - 2.0).abs() < 0.01 && (w.b.y - 2.0).abs() < 0.01,
             "{w:?}"
+        );
+    }
+
+    #[test]
+    fn of_a_surface_fitted_twice_the_better_supported_copy_stays_and_sets_the_uncertainty() {
+        let build = |dup_m: f64| {
+            let mut b = MapBuilder::new(
+                MapBuildConfig {
+                    max_duplicate_offset_m: dup_m,
+                    max_pass_through: 1.0,
+                    ..Default::default()
+                },
+                ExtractorConfig::default(),
+                Pose2::IDENTITY,
+            );
+            for scan in 0..3 {
+                // y = 2, well seen; a copy 9 cm off (a pass with pose error), longer but
+                // fitted to fewer readings; a perpendicular wall that is no copy.
+                b.add_segment(Point2::new(0.0, 2.0), Point2::new(5.0, 2.0), 100.0, scan);
+                b.add_segment(Point2::new(0.5, 2.09), Point2::new(5.3, 2.09), 20.0, scan);
+                b.add_segment(Point2::new(0.0, 0.0), Point2::new(0.0, 1.9), 30.0, scan);
+            }
+            b.finish()
+        };
+        let (walls, stats) = build(0.2);
+        assert_eq!((walls.len(), stats.walls_duplicate), (2, 1), "{walls:?}");
+        let kept = walls.iter().find(|w| w.a.y > 1.0 && w.b.y > 1.0).unwrap();
+        assert!((kept.a.y - 2.0).abs() < 1e-6 && (kept.b.y - 2.0).abs() < 1e-6);
+        // 90 % of the readings (by weight: 300 + 90 on their walls, 60 at 9 cm) → 0.09 m.
+        assert!(
+            (stats.uncertainty_m - 0.09).abs() < 1e-6,
+            "{}",
+            stats.uncertainty_m
+        );
+        let (walls, stats) = build(0.0);
+        assert_eq!((walls.len(), stats.walls_duplicate), (3, 0));
+        assert!(
+            stats.uncertainty_m < 1e-6,
+            "each copy explains its own readings"
         );
     }
 

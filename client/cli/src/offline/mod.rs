@@ -131,6 +131,15 @@ pub struct MapBuildArgs {
     /// space check with the same scans); 1 disables it.
     #[arg(long, default_value_t = 0.3, value_name = "RATIO")]
     pub max_pass_through: f64,
+    /// Drop a wall when a longer wall runs along it with both its endpoints within this
+    /// distance (a surface fitted twice); 0 keeps every wall.
+    #[arg(long, default_value_t = 0.2, value_name = "M")]
+    pub max_duplicate_offset_m: f64,
+    /// The wall uncertainty the map declares (`uncertainty_m`, widening the localizer's
+    /// sensor-model bands); default: measured, the 90 % quantile of the used segments' distance
+    /// from the wall they run along.
+    #[arg(long, value_name = "M")]
+    pub uncertainty_m: Option<f64>,
     /// Print the summary as JSON.
     #[arg(long)]
     pub json: bool,
@@ -314,6 +323,7 @@ fn build_map(a: &MapBuildArgs) -> Result<()> {
         min_length_m: a.min_length_m,
         min_scans: a.min_scans,
         max_pass_through: a.max_pass_through,
+        max_duplicate_offset_m: a.max_duplicate_offset_m,
         ..Default::default()
     };
     // The localizer's own perception, with its documented defaults.
@@ -342,11 +352,19 @@ fn build_map(a: &MapBuildArgs) -> Result<()> {
         .trim_end_matches(".gz")
         .trim_end_matches(".log")
         .to_string();
-    let map = Map::new(format!("{stem}-{}", a.subset.name()), walls);
+    let uncertainty_m = match a.uncertainty_m {
+        Some(u) if !(u.is_finite() && (0.0..=1.0).contains(&u)) => {
+            bail!("--uncertainty-m {u}: must be a number of metres in [0, 1]")
+        }
+        Some(u) => u,
+        None => stats.uncertainty_m,
+    };
+    let map =
+        Map::new(format!("{stem}-{}", a.subset.name()), walls).with_uncertainty(uncertainty_m);
     let total_len: f64 = map.walls.iter().map(|w| w.length_m()).sum();
     let header = format!(
         "# Built by: fuzzyloc map build --carmen {} --subset {} --min-length-m {} --min-scans {} \
-         --max-angle-deg {} --max-offset-m {} --max-gap-m {} --max-pass-through {}\n# {} scans, {} segments used, {} walls, {:.1} m of wall\n",
+         --max-angle-deg {} --max-offset-m {} --max-gap-m {} --max-pass-through {} --max-duplicate-offset-m {}\n# {} scans, {} segments used, {} walls, {:.1} m of wall\n",
         a.carmen.display(),
         a.subset.name(),
         a.min_length_m,
@@ -355,6 +373,7 @@ fn build_map(a: &MapBuildArgs) -> Result<()> {
         a.max_offset_m,
         a.max_gap_m,
         a.max_pass_through,
+        a.max_duplicate_offset_m,
         stats.scans_used,
         stats.segments_used,
         map.walls.len(),
@@ -374,6 +393,9 @@ fn build_map(a: &MapBuildArgs) -> Result<()> {
                 "segments_used": stats.segments_used,
                 "clusters": stats.clusters,
                 "walls_carved": stats.walls_carved,
+                "walls_duplicate": stats.walls_duplicate,
+                "uncertainty_m": uncertainty_m,
+                "measured_spread_m": stats.uncertainty_m,
                 "walls": map.walls.len(),
                 "wall_length_m": total_len,
                 "extent_m": [bounds.width_m(), bounds.height_m()],
@@ -382,13 +404,14 @@ fn build_map(a: &MapBuildArgs) -> Result<()> {
         );
     } else {
         println!(
-            "{}: {} walls ({total_len:.1} m) from {} scans ({} segments, {} clusters, {} carved), {:.1} x {:.1} m, {elapsed:.1} s",
+            "{}: {} walls ({total_len:.1} m) from {} scans ({} segments, {} clusters, {} carved, {} duplicates), {:.1} x {:.1} m, uncertainty {uncertainty_m:.3} m, {elapsed:.1} s",
             a.out.display(),
             map.walls.len(),
             stats.scans_used,
             stats.segments_used,
             stats.clusters,
             stats.walls_carved,
+            stats.walls_duplicate,
             bounds.width_m(),
             bounds.height_m()
         );
