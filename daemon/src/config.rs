@@ -515,6 +515,7 @@ section_fields!(apply_grid_scalars, dump_grid_scalars, GridConfig {
     f32 top_threshold,
     f32 box_margin_cells,
     f64 localized_quality,
+    bool pose_from_best_hypothesis,
 });
 
 section_fields!(apply_window, dump_window, WindowConfig {

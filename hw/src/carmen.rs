@@ -55,6 +55,29 @@ use rand::Rng;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
+/// [`OdometryAgreement`]: a true increment this far backwards (metres) counts as reversing.
+pub const BACKWARD_M: f64 = 0.02;
+
+/// Derived odometry against the ground truth, increment by increment
+/// ([`CarmenLog::derived_odometry_agreement`]).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct OdometryAgreement {
+    pub increments: usize,
+    /// True path length over the increments, metres.
+    pub path_m: f64,
+    /// Increments whose true motion goes backwards by more than [`BACKWARD_M`], and how far.
+    pub backward: usize,
+    pub backward_m: f64,
+    /// Of those, the ones the derived odometry reports as going forwards.
+    pub backward_reported_forward: usize,
+    /// |Δθ derived − Δθ true| per increment, degrees (nearest-rank quantiles).
+    pub rotation_error_deg_median: f64,
+    pub rotation_error_deg_p95: f64,
+    /// |Δ(x, y) derived − Δ(x, y) true| per increment (robot frame), metres.
+    pub translation_error_m_median: f64,
+    pub translation_error_m_p95: f64,
+}
+
 /// CARMEN's assumed maximum range for FLASER/RLASER lines (`readlog.c`).
 pub const FLASER_MAX_RANGE_M: f64 = 80.0;
 
@@ -690,6 +713,43 @@ impl CarmenLog {
     }
 
     /// Derived-odometry displacement from scan `a` to scan `b` (robot frame at `a`).
+    /// How the derived odometry agrees with the ground truth over consecutive pairs of
+    /// `scans` (indices into [`CarmenLog::scans`], each with a truth): the numbers that say
+    /// what a log's odometry can support (docs/real-data.md).
+    pub fn derived_odometry_agreement(&self, scans: &[usize]) -> OdometryAgreement {
+        let mut a = OdometryAgreement::default();
+        let (mut rot, mut trans) = (Vec::new(), Vec::new());
+        for w in scans.windows(2) {
+            let Some(t) = self.true_displacement(w[0], w[1]) else {
+                continue;
+            };
+            let d = self.derived_displacement(w[0], w[1]);
+            a.increments += 1;
+            a.path_m += t.translation_m();
+            if t.dx_m < -BACKWARD_M {
+                a.backward += 1;
+                a.backward_m += -t.dx_m;
+                if d.dx_m > 0.0 {
+                    a.backward_reported_forward += 1;
+                }
+            }
+            rot.push(wrap_angle(d.dtheta_rad - t.dtheta_rad).abs().to_degrees());
+            trans.push((d.dx_m - t.dx_m).hypot(d.dy_m - t.dy_m));
+        }
+        let q = |v: &mut Vec<f64>, p: f64| {
+            if v.is_empty() {
+                return 0.0;
+            }
+            v.sort_by(f64::total_cmp);
+            v[((v.len() - 1) as f64 * p).round() as usize]
+        };
+        a.rotation_error_deg_median = q(&mut rot, 0.5);
+        a.rotation_error_deg_p95 = q(&mut rot, 0.95);
+        a.translation_error_m_median = q(&mut trans, 0.5);
+        a.translation_error_m_p95 = q(&mut trans, 0.95);
+        a
+    }
+
     pub fn derived_displacement(&self, a: usize, b: usize) -> Displacement {
         Displacement::between(
             &self.scans[a].derived_odometry,

@@ -306,6 +306,52 @@ fn derived_odometry_recovers_the_raw_increments() {
 }
 
 #[test]
+fn odometry_agreement_measures_the_drift_and_finds_lost_reversing() {
+    // The declared drift: 3 % of 0.2 m per increment, 10 % of the rotation; no reversing.
+    let (text, _, _) = corrected_style_log(30, 4);
+    let log = read(&text);
+    let all: Vec<usize> = (0..30).collect();
+    let a = log.derived_odometry_agreement(&all);
+    assert_eq!(
+        (a.increments, a.backward, a.backward_reported_forward),
+        (29, 0, 0)
+    );
+    assert!((a.path_m - 29.0 * 0.2).abs() < 0.01, "{}", a.path_m);
+    assert!(
+        a.translation_error_m_median > 0.004 && a.translation_error_m_median < 0.01,
+        "{a:?}"
+    );
+    assert!(
+        a.rotation_error_deg_median > 0.0 && a.rotation_error_deg_p95 < 2.0,
+        "{a:?}"
+    );
+    // A robot reversing 0.1 m per scan whose logged odometry lost the sign (as in the shared
+    // corrected logs): every increment is a reversal reported forwards, 0.2 m wrong.
+    let mut w = CarmenWriter::new();
+    let mut truth = Pose2::new(0.0, 0.0, 0.5);
+    for k in 0..10 {
+        let t = k as f64;
+        w.flaser(&wall_ranges(4.0, 180, 81.83), &truth, &truth, t);
+        w.raw_line(&format!(
+            "ODOM {} {} {} 0 0 0 0 pippo 0",
+            truth.x_m, truth.y_m, truth.heading_rad
+        ));
+        let forward = truth.compose(&Pose2::new(0.1, 0.0, 0.0));
+        w.odom(&forward, 0.1, 0.0, t + 0.5);
+        truth = truth.compose(&Pose2::new(-0.1, 0.0, 0.0));
+    }
+    let log = read(w.as_str());
+    let all: Vec<usize> = (0..10).collect();
+    let a = log.derived_odometry_agreement(&all);
+    assert_eq!(
+        (a.increments, a.backward, a.backward_reported_forward),
+        (9, 9, 9)
+    );
+    assert!((a.backward_m - 0.9).abs() < 1e-9);
+    assert!((a.translation_error_m_median - 0.2).abs() < 1e-9, "{a:?}");
+}
+
+#[test]
 fn derived_equals_recorded_on_a_raw_log() {
     let mut w = CarmenWriter::new();
     let mut odo = Pose2::new(5.0, -1.0, 1.0);

@@ -215,6 +215,11 @@ pub struct GridConfig {
     pub box_margin_cells: f32,
     /// `localized` needs one hypothesis and `reliability · focus ≥ localized_quality`.
     pub localized_quality: f64,
+    /// [ENG] With several hypotheses, the estimate's pose is the best one's (highest peak,
+    /// then largest) instead of the centre of gravity of the whole top region ([PAPER]),
+    /// which then lies between the places and is no place at all. The box still covers
+    /// every hypothesis, and `localized` stays false.
+    pub pose_from_best_hypothesis: bool,
     pub window: WindowConfig,
 }
 
@@ -254,6 +259,7 @@ impl Default for GridConfig {
             top_threshold: 0.8,
             box_margin_cells: 2.0,
             localized_quality: 0.5,
+            pose_from_best_hypothesis: false,
             window: WindowConfig::default(),
         }
     }
@@ -1154,6 +1160,14 @@ impl PossibilityGrid {
                     if min_on_wall > ow.length_m + 2.0 * tol {
                         continue;
                     }
+                    // The map's uncertainty turns a wall of length L by up to atan(2u / L)
+                    // either way: the candidate heading is that much less certain.
+                    let turn = if u > 0.0 {
+                        2.0 * (2.0 * u as f32 / ow.length_m).atan()
+                    } else {
+                        0.0
+                    };
+                    let (core_w, sup_w) = ((core_o + turn).min(TAU), (sup_o + turn).min(TAU));
                     let ds = &t.dist_m[grp.start as usize..grp.end as usize];
                     let lo = ds.partition_point(|&d| d < rho - hs - reach);
                     let hi = ds.partition_point(|&d| d <= rho + hs + reach);
@@ -1213,8 +1227,8 @@ impl PossibilityGrid {
                         let cand = HeadingTrap {
                             h: mu,
                             c: cand_c,
-                            core: core_o,
-                            support: sup_o,
+                            core: core_w,
+                            support: sup_w,
                             b: bias,
                         };
                         // A floor cell stays at the floor whatever the candidate (bias · μ ≤
@@ -1530,6 +1544,14 @@ impl PossibilityGrid {
                 .then(b.n.cmp(&a.n))
                 .then(a.first.cmp(&b.first))
         });
+        if self.cfg.pose_from_best_hypothesis && self.comps.len() > 1 {
+            let k = &self.comps[0];
+            out.pose.x_m = k.sx / k.sw;
+            out.pose.y_m = k.sy / k.sw;
+            if k.sc != 0.0 || k.ss != 0.0 {
+                out.pose.heading_rad = wrap_angle(k.ss.atan2(k.sc));
+            }
+        }
         for k in self.comps.iter().take(MAX_HYPOTHESES) {
             let peak = match self.cfg.normalisation {
                 Normalisation::Additive => k.peak - self.last_shift,

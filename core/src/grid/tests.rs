@@ -435,6 +435,84 @@ fn the_maps_uncertainty_widens_the_band_by_as_much() {
 }
 
 #[test]
+fn the_maps_uncertainty_widens_the_candidate_heading_by_the_walls_possible_turn() {
+    // The robot 1.5 m in front of the 4 m divider, its belief sharp at a heading 3.4° off the
+    // wall's: the observation's heading core (±1.3°) leaves it at the slope of the trapezoid
+    // for an exact map. A map whose walls may be 0.1 m off at each end may turn that wall by
+    // 2·atan(0.2 / 4) = 5.7°, which covers the 3.4°: consistency 1.
+    let mut m = room(8.0, 4.0);
+    m.walls.push(Wall::new(4.0, 0.0, 4.0, 4.0));
+    let consistency_at = |u: f64| {
+        let mut g = grid(&m.clone().with_uncertainty(u));
+        let sharp = HeadingTrap {
+            h: 1.0,
+            c: 3.4f32.to_radians(),
+            core: 0.01,
+            support: 0.05,
+            b: 0.01,
+        };
+        paint(&mut g, &[((2.5, 2.0), sharp)]);
+        g.begin_scan();
+        match g.observe(&seg(1.5, 0.0, 0.5)) {
+            ObserveOutcome::Applied { consistency, .. }
+            | ObserveOutcome::Rejected { consistency } => consistency,
+            ObserveOutcome::NoCandidate => panic!("u = {u}: no candidate"),
+        }
+    };
+    let (exact, uncertain) = (consistency_at(0.0), consistency_at(0.1));
+    assert!(exact < 0.8, "exact map: {exact}");
+    assert!(uncertain > 0.99, "uncertain map: {uncertain}");
+}
+
+#[test]
+fn with_several_hypotheses_the_pose_can_be_the_best_ones() {
+    let m = room(10.0, 4.0);
+    let strong = HeadingTrap {
+        h: 1.0,
+        c: 0.5,
+        core: 0.2,
+        support: 1.0,
+        b: 0.01,
+    };
+    let weak = HeadingTrap {
+        h: 0.9,
+        c: 2.0,
+        ..strong
+    };
+    let mut cells = Vec::new();
+    for dx in [-0.1, 0.0, 0.1] {
+        for dy in [-0.1, 0.0, 0.1] {
+            cells.push(((2.0 + dx, 1.0 + dy), strong));
+            cells.push(((8.0 + dx, 3.0 + dy), weak));
+        }
+    }
+    for best in [false, true] {
+        let cfg = GridConfig {
+            pose_from_best_hypothesis: best,
+            ..Default::default()
+        };
+        let mut g = PossibilityGrid::new(&m, &cfg).unwrap();
+        paint(&mut g, &cells);
+        let e = est(&mut g);
+        assert_eq!(e.hypotheses.len(), 2);
+        assert!(!e.localized);
+        // The box covers both places either way.
+        assert!(e.box_min_x_m < 2.0 && e.box_max_x_m > 8.0);
+        if best {
+            assert!((e.pose.x_m - 2.0).abs() < 1e-6 && (e.pose.y_m - 1.0).abs() < 1e-6);
+            assert!(
+                (e.pose.heading_rad - 0.5).abs() < 1e-5,
+                "{}",
+                e.pose.heading_rad
+            );
+        } else {
+            // [PAPER] the centre of gravity, nearer the stronger blob (weights h).
+            assert!(e.pose.x_m > 2.5 && e.pose.x_m < 5.0, "{}", e.pose.x_m);
+        }
+    }
+}
+
+#[test]
 fn malformed_segments_leave_the_belief_untouched() {
     let m = room(6.0, 4.0);
     let mut g = grid(&m);

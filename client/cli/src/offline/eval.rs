@@ -251,7 +251,7 @@ impl Driver<'_> {
                 let g = loc.stats().grid;
                 tracing::debug!(
                     "scan {k}: truth ({:.2}, {:.2}, {:.1}°) est ({:.2}, {:.2}, {:.1}°) err {:.3} m \
-                     {:.1}° box {} rel {:.2} hyp {} loc {} | segs {} lps {} obs {} rej {} | \
+                     {:.1}° box {} rel {:.2} hyp {} loc {} floor {:.2} | segs {} lps {} obs {} rej {} | \
                      total applied {} rejected {} resets {}/{}",
                     s.truth.x_m,
                     s.truth.y_m,
@@ -265,6 +265,7 @@ impl Driver<'_> {
                     e.reliability,
                     e.hypotheses.len(),
                     e.localized,
+                    loc.grid().floor_height(),
                     summary.n_segments_extracted,
                     summary.n_segments_lps,
                     summary.n_segments_observed,

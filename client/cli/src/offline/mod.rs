@@ -495,6 +495,23 @@ pub fn run_eval(a: &EvalArgs) -> Result<()> {
     let agree = |min_wall_m| eval::map_agreement(&log, &idx, &map, 0.10, min_wall_m, 8.0, 4);
     obj.insert("map_agreement_10cm".into(), agree(0.0).into());
     obj.insert("map_agreement_10cm_walls_2m".into(), agree(2.0).into());
+    // What the log's odometry can support: its derived increments against the truth
+    // (reversing the logged odometry lost, rotation and translation errors per increment).
+    let od = log.derived_odometry_agreement(&idx);
+    obj.insert(
+        "derived_odometry".into(),
+        serde_json::json!({
+            "increments": od.increments,
+            "path_m": od.path_m,
+            "backward_increments": od.backward,
+            "backward_m": od.backward_m,
+            "backward_reported_forward": od.backward_reported_forward,
+            "rotation_error_deg_median": od.rotation_error_deg_median,
+            "rotation_error_deg_p95": od.rotation_error_deg_p95,
+            "translation_error_m_median": od.translation_error_m_median,
+            "translation_error_m_p95": od.translation_error_m_p95,
+        }),
+    );
     // The localizer's own counters: where the belief was reset, what was rejected.
     let st = loc.stats();
     obj.insert(
@@ -517,6 +534,20 @@ pub fn run_eval(a: &EvalArgs) -> Result<()> {
         println!(
             "  map agreement        {} of beams within 10 cm of a wall ({} of walls >= 2 m)",
             j["map_agreement_10cm"], j["map_agreement_10cm_walls_2m"]
+        );
+        println!(
+            "  derived odometry     {} increments over {:.0} m: {} reversing ({:.1} m), {} of \
+             them reported forwards; per increment rotation error median {:.2}° p95 {:.2}°, \
+             translation error median {:.3} m p95 {:.3} m",
+            od.increments,
+            od.path_m,
+            od.backward,
+            od.backward_m,
+            od.backward_reported_forward,
+            od.rotation_error_deg_median,
+            od.rotation_error_deg_p95,
+            od.translation_error_m_median,
+            od.translation_error_m_p95
         );
     }
     Ok(())
