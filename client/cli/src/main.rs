@@ -58,7 +58,7 @@ struct Cli {
     /// How long to wait for the daemon's answer, in seconds.
     #[arg(long, global = true, default_value_t = 3.0, value_name = "SECS")]
     timeout: f64,
-    /// More log output (-v info, -vv debug); RUST_LOG overrides.
+    /// More log output (-v info, -vv debug, -vvv trace); RUST_LOG overrides.
     #[arg(short, long, global = true, action = clap::ArgAction::Count)]
     verbose: u8,
     #[command(subcommand)]
@@ -216,7 +216,8 @@ fn init_tracing(verbose: u8) {
     let default = match verbose {
         0 => "warn",
         1 => "info",
-        _ => "debug",
+        2 => "debug",
+        _ => "trace",
     };
     // iceoryx2 warns on every start that it uses its default config: not news for a CLI user.
     use fuzzyloc_shm::iceoryx2::prelude::{set_log_level_from_env_or, LogLevel};

@@ -251,7 +251,7 @@ impl Driver<'_> {
                 let g = loc.stats().grid;
                 tracing::debug!(
                     "scan {k}: truth ({:.2}, {:.2}, {:.1}°) est ({:.2}, {:.2}, {:.1}°) err {:.3} m \
-                     {:.1}° box {} rel {:.2} hyp {} loc {} floor {:.2} | segs {} lps {} obs {} rej {} | \
+                     {:.1}° (width {:.1}°) box {} rel {:.2} hyp {} loc {} floor {:.2} | segs {} lps {} obs {} rej {} | \
                      total applied {} rejected {} resets {}/{}",
                     s.truth.x_m,
                     s.truth.y_m,
@@ -261,6 +261,7 @@ impl Driver<'_> {
                     e.pose.heading_rad.to_degrees(),
                     s.position_error_m,
                     s.heading_error_deg,
+                    e.heading_width_rad.to_degrees(),
                     s.truth_in_box,
                     e.reliability,
                     e.hypotheses.len(),
@@ -275,6 +276,19 @@ impl Driver<'_> {
                     g.resets_on_rejection,
                     g.resets_on_collapse,
                 );
+            }
+            // `-vvv`: the hypotheses behind the estimate.
+            if tracing::enabled!(tracing::Level::TRACE) {
+                for h in &loc.estimate().hypotheses {
+                    tracing::trace!(
+                        "  hypothesis ({:.2}, {:.2}, {:.1}°) peak {:.2} cells {}",
+                        h.x_m,
+                        h.y_m,
+                        h.heading_rad.to_degrees(),
+                        h.peak,
+                        h.n_cells
+                    );
+                }
             }
             run.series.push(s);
             progress();
