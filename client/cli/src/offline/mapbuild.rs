@@ -45,12 +45,13 @@ pub struct MapBuildConfig {
     pub max_pass_through: f64,
     /// Free-space check: use every n-th beam of each scan. Default 2.
     pub carve_beam_stride: usize,
-    /// Duplicates: a wall is dropped when a longer kept wall runs along it — directions within
-    /// 10°, both its endpoints within this distance of the longer wall's line and at least
-    /// half of it beside the longer wall. Such pairs are one surface fitted twice (scans at
-    /// grazing incidence, a slightly bent wall, SLAM pose error between visits); the copy in
-    /// front hides the other from the localizer's cells and is too short to be matched
-    /// itself. 0 disables. Default 0.2 m.
+    /// Duplicates: a wall is dropped when a better supported kept wall runs along it —
+    /// directions within 10°, both its endpoints within this distance of that wall's line and
+    /// 90 % of its length beside that wall (one that only partly overlaps is kept: dropping it
+    /// at half, the first version, cut 2 m off a corridor wall of Freiburg 079). Such pairs are
+    /// one surface fitted twice (scans at grazing incidence, a slightly bent wall, SLAM pose
+    /// error between visits); the copy in front would hide the other from the localizer's
+    /// cells. 0 disables. Default 0.2 m.
     pub max_duplicate_offset_m: f64,
     /// The map declares as its uncertainty (`Map::uncertainty_m`) this quantile, weighted by
     /// readings, of the distance of the used segments from the final wall each runs along
@@ -320,8 +321,8 @@ impl MapBuilder {
     }
 
     /// The `q` quantile (weighted by readings) of how far the used segments' midpoints lie
-    /// from the final wall they run along (directions within 10°, at least half beside it,
-    /// both endpoints within 0.3 m); segments along no wall (furniture) do not count.
+    /// from the final wall they run along (directions within 10°, 90 % beside it, both
+    /// endpoints within 0.3 m); segments along no wall (furniture) do not count.
     fn residual_quantile(&self, walls: &[Wall], q: f64) -> f64 {
         const NEAR_M: f64 = 0.3;
         let mut res: Vec<(f64, f64)> = Vec::with_capacity(self.used.len());
@@ -428,6 +429,9 @@ fn weighted_quantile(v: &mut [(f64, f64)], q: f64) -> f64 {
     v.last().map_or(0.0, |p| p.0)
 }
 
+/// Fraction of a wall's length that must lie beside another for it to be that one's copy.
+const DUPLICATE_BESIDE: f64 = 0.9;
+
 /// Whether `short` runs along `long` (see [`MapBuildConfig::max_duplicate_offset_m`]);
 /// `short` is the less supported one, not necessarily the shorter.
 fn is_duplicate(short: &Wall, long: &Wall, max_offset_m: f64) -> bool {
@@ -447,7 +451,7 @@ fn is_duplicate(short: &Wall, long: &Wall, max_offset_m: f64) -> bool {
     }
     let (ta, tb) = ((short.a - long.a).dot(&u), (short.b - long.a).dot(&u));
     let beside = (ta.max(tb).min(ll) - ta.min(tb).max(0.0)).max(0.0);
-    beside >= 0.5 * ls
+    beside >= DUPLICATE_BESIDE * ls
 }
 
 /// Beams ending on wall `w` (within 0.1 m of its line, inside its extent) and beams passing
@@ -569,6 +573,25 @@ mod tests {
         assert!(
             stats.uncertainty_m < 1e-6,
             "each copy explains its own readings"
+        );
+    }
+
+    #[test]
+    fn a_wall_only_partly_beside_a_better_one_is_kept() {
+        // A well seen 2.4 m piece and a lighter 4.6 m wall along the same line, 10 cm off at
+        // its far end: half of the long wall has no other wall beside it, so it stays.
+        let long = Wall::new(-2.0, 0.0, 2.6, -0.1);
+        let short = Wall::new(-2.0, 0.0, 0.4, -0.05);
+        assert!(!is_duplicate(&long, &short, 0.2));
+        // Contained copies are duplicates whichever is longer.
+        assert!(is_duplicate(
+            &Wall::new(-1.8, 0.05, 0.3, -0.02),
+            &short,
+            0.2
+        ));
+        assert!(
+            !is_duplicate(&Wall::new(-1.8, 0.3, 0.3, 0.3), &short, 0.2),
+            "0.3 m off"
         );
     }
 
