@@ -1517,9 +1517,14 @@ impl PossibilityGrid {
         out.reliability = reliability;
         out.hypotheses.clear();
         if sw <= 0.0 {
-            // No top region (cannot happen after a normalisation; kept for safety).
+            // No top region: every cell below `top_threshold`. Normalisation restores a peak
+            // of 1, but only an applied observation normalises, and predict drops the cells
+            // it moves off the map; with the peak below `min_consistency` every observation is
+            // then rejected. Run full passes, so that those rejections count towards the
+            // reset instead of the window freezing the belief for good (seen on Freiburg 079).
             out.localized = false;
             out.focus = 0.0;
+            self.force_full = true;
             return;
         }
         let heading = if shd > 0.0 { ss.atan2(sc) } else { 0.0 };

@@ -513,6 +513,40 @@ fn with_several_hypotheses_the_pose_can_be_the_best_ones() {
 }
 
 #[test]
+fn a_belief_without_a_top_region_runs_full_passes_and_is_reset_after_the_rejections() {
+    // Every cell below the top threshold (0.8) and below the gate (0.7): no hypothesis, every
+    // observation rejected. The window must not freeze that belief: full passes count the
+    // rejections and the configured streak resets it to ignorance.
+    let m = room(8.0, 4.0);
+    let mut g = grid(&m);
+    let low = HeadingTrap {
+        h: 0.6,
+        c: 0.0,
+        core: 0.1,
+        support: 0.5,
+        b: 0.01,
+    };
+    paint(&mut g, &[((2.0, 2.0), low), ((2.1, 2.0), low)]);
+    let mut e = est(&mut g);
+    assert!(e.hypotheses.is_empty() && !e.localized);
+    let limit = g.config().reset_after_rejected_scans as usize;
+    for k in 0..limit {
+        g.begin_scan();
+        assert!(g.full_this_scan, "scan {k}: a full pass");
+        // A wall 1.5 m ahead: the best cell explains it at h·μ ≤ 0.6 < 0.7.
+        let out = g.observe(&seg(1.5, 0.0, 0.5));
+        assert!(
+            matches!(out, ObserveOutcome::Rejected { .. }),
+            "scan {k}: {out:?}"
+        );
+        g.estimate(&mut e);
+    }
+    assert_eq!(g.stats().resets_on_rejection, 1);
+    let (c, r) = g.cell_at(5.0, 1.0).unwrap();
+    assert_eq!(g.cell(c, r).h, 1.0, "ignorance after the reset");
+}
+
+#[test]
 fn malformed_segments_leave_the_belief_untouched() {
     let m = room(6.0, 4.0);
     let mut g = grid(&m);
