@@ -13,9 +13,8 @@
 #   SEED (synthetic odometry seed, default 1), MAX_SCANS (evaluate only the first N scans of the
 #   subset: a quick run), LOGS (default "intel freiburg-079"), NICE (default "nice -n 10"),
 #   CONFIG (localizer profile passed to `fuzzyloc eval --config`, e.g. docs/real-data.toml, the
-#   experimental profile for maps built from a real building's scans, or
-#   docs/real-data-strict.toml for odometry as good as the synthetic model; default none = the
-#   core's defaults, set on the simulated maps; docs/real-data.md has all three side by side),
+#   experimental profile for maps built from a real building's scans; default none = the core's
+#   defaults, set on the simulated maps; docs/real-data.md has both side by side),
 #   HALVES (logs also evaluated with a map from the first half and the second half's every scan,
 #   default "intel": its scans are subsampled, so every other scan is 1.1 m / 32° apart).
 set -euo pipefail

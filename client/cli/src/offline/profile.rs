@@ -158,7 +158,7 @@ support_rad = 1.92
     }
 
     #[test]
-    fn the_shipped_profiles_parse_with_the_values_the_report_measured() {
+    fn the_shipped_profile_parses_with_the_values_the_report_measured() {
         let text = include_str!("../../../../docs/real-data.toml");
         let cfg = localizer_config(text, "docs/real-data.toml", MOUNT).unwrap();
         let g = &cfg.grid;
@@ -168,18 +168,14 @@ support_rad = 1.92
                 g.min_consistency,
                 g.heading_growth_per_rad
             ),
-            (1.0, 0.5, 0.3)
+            (1.0, 0.7, 0.3),
+            "the gate is the core's"
         );
         assert!(g.pose_from_best_hypothesis);
-        assert_eq!(g.reset_after_rejected_scans, 5, "the core's");
-        let text = include_str!("../../../../docs/real-data-strict.toml");
-        let strict = localizer_config(text, "docs/real-data-strict.toml", MOUNT).unwrap();
-        let s = &strict.grid;
-        assert_eq!((s.min_consistency, s.reset_after_rejected_scans), (0.7, 15));
-        assert_eq!(
-            (s.min_wall_length_m, s.heading_growth_per_rad),
-            (g.min_wall_length_m, g.heading_growth_per_rad)
-        );
-        assert_ne!(cfg, LocalizerConfig::new(MOUNT));
+        assert_eq!(g.reset_after_rejected_scans, 15);
+        assert_eq!(cfg.lps.wall_min_observations, 1);
+        let core = LocalizerConfig::new(MOUNT);
+        assert_eq!(core.lps.wall_min_observations, 2, "the profile changes it");
+        assert_ne!(cfg, core);
     }
 }
