@@ -15,6 +15,8 @@
 #   CONFIG (localizer profile passed to `fuzzyloc eval --config`, e.g. docs/real-data.toml, the
 #   experimental profile for maps built from a real building's scans; default none = the core's
 #   defaults, set on the simulated maps; docs/real-data.md has both side by side),
+#   ODOMETRY (default "derived synthetic"; "synthetic" for logs whose ODOM lines are the corrected
+#   poses or unusable: seattle, infinite-corridor, orebro, see ../shared/data/README.txt),
 #   HALVES (logs also evaluated with a map from the first half and the second half's every scan,
 #   default "intel": its scans are subsampled, so every other scan is 1.1 m / 32° apart).
 set -euo pipefail
@@ -26,6 +28,7 @@ STARTS=${STARTS:-20}
 SEED=${SEED:-1}
 LOGS=${LOGS:-intel freiburg-079}
 HALVES=${HALVES-intel}
+ODOMETRY=${ODOMETRY:-derived synthetic}
 NICE=${NICE:-nice -n 10}
 LIMIT=()
 if [[ -n "${MAX_SCANS:-}" ]]; then LIMIT=(--max-scans "$MAX_SCANS"); fi
@@ -43,7 +46,7 @@ for name in $LOGS; do
   echo "== $name: map from the even scans" >&2
   $NICE "$FUZZYLOC" map build --carmen "$log" --subset even --out "$map" --json >"$OUT/$name-map.json"
   $NICE "$FUZZYLOC" map render "$map" --png "$OUT/$name-even.png" --carmen "$log" --subset odd
-  for odo in derived synthetic; do
+  for odo in $ODOMETRY; do
     for mode in tracking global; do
       tag="$name-$odo-$mode"
       echo "== $tag" >&2
@@ -59,7 +62,7 @@ for name in $HALVES; do
   map="$OUT/$name-first-half.toml"
   echo "== $name: map from the first half" >&2
   $NICE "$FUZZYLOC" map build --carmen "$log" --subset first-half --out "$map" --json >"$OUT/$name-halves-map.json"
-  for odo in derived synthetic; do
+  for odo in $ODOMETRY; do
     for mode in tracking global; do
       tag="$name-halves-$odo-$mode"
       echo "== $tag" >&2
@@ -80,7 +83,7 @@ done
   for row in "${rows[@]}"; do
     label=${row%%:*}
     prefix=${row#*:}
-    for odo in derived synthetic; do
+    for odo in $ODOMETRY; do
       for mode in tracking global; do
         jq -r --arg n "$label" '
           def f(x; d): if x == null then "n/a" else (x * pow(10; d) | round / pow(10; d) | tostring) end;
