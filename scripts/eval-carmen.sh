@@ -2,21 +2,23 @@
 # Evaluation of fuzzyloc on the real CARMEN logs in ../shared/data (issue #8). Not part of the
 # test suite: it reads logs the project does not ship and takes minutes of CPU.
 #
-# For each log (Intel Research Lab, Freiburg 079): build a line map from the even scans, render
-# it over the odd scans, then evaluate on the odd scans with both odometry kinds (derived from
-# the log, synthetic = truth + declared skid-steer noise) in tracking and global mode. Every
-# result is a JSON file (the bench's report.json keys + global_success_ratio, starts) plus
-# figures; a summary table in markdown goes to stdout and $OUT/summary.md.
+# For each log (default: Intel Research Lab, Freiburg 079): build a line map from the even scans,
+# render it over the odd scans, then evaluate on the odd scans with both odometry kinds (derived
+# from the log, synthetic = truth + declared skid-steer noise; ODOMETRY below) in tracking and
+# global mode. Every result is a JSON file (the bench's report.json keys + global_success_ratio,
+# starts) plus figures; a summary table in markdown goes to stdout and $OUT/summary.md.
 #
 # Usage: scripts/eval-carmen.sh [OUT_DIR]
 # Environment: DATA (log directory, default ../shared/data), STARTS (global starts, default 20),
 #   SEED (synthetic odometry seed, default 1), MAX_SCANS (evaluate only the first N scans of the
-#   subset: a quick run), LOGS (default "intel freiburg-079"), NICE (default "nice -n 10"),
+#   subset: a quick run), LOGS (default "intel freiburg-079"), NICE (default "nice -n 10";
+#   NICE= for none),
 #   CONFIG (localizer profile passed to `fuzzyloc eval --config`, e.g. docs/real-data.toml, the
 #   experimental profile for maps built from a real building's scans; default none = the core's
 #   defaults, set on the simulated maps; docs/real-data.md has both side by side),
 #   ODOMETRY (default "derived synthetic"; "synthetic" for logs whose ODOM lines are the corrected
-#   poses or unusable: seattle, infinite-corridor, orebro, see ../shared/data/README.txt),
+#   poses or unusable: seattle, infinite-corridor, orebro, see ../shared/data/README.txt; with
+#   other LOGS set HALVES= too),
 #   HALVES (logs also evaluated with a map from the first half and the second half's every scan,
 #   default "intel": its scans are subsampled, so every other scan is 1.1 m / 32° apart).
 set -euo pipefail
@@ -29,7 +31,7 @@ SEED=${SEED:-1}
 LOGS=${LOGS:-intel freiburg-079}
 HALVES=${HALVES-intel}
 ODOMETRY=${ODOMETRY:-derived synthetic}
-NICE=${NICE:-nice -n 10}
+NICE=${NICE-nice -n 10}
 LIMIT=()
 if [[ -n "${MAX_SCANS:-}" ]]; then LIMIT=(--max-scans "$MAX_SCANS"); fi
 CONFIG=${CONFIG:-}
@@ -51,7 +53,7 @@ for name in $LOGS; do
       tag="$name-$odo-$mode"
       echo "== $tag" >&2
       $NICE "$FUZZYLOC" eval --map "$map" --carmen "$log" --subset odd --odometry "$odo" \
-        --seed "$SEED" --mode "$mode" --starts "$STARTS" "${LIMIT[@]}" --json \
+        --seed "$SEED" --mode "$mode" --starts "$STARTS" ${LIMIT[@]+"${LIMIT[@]}"} --json \
         --figures "$OUT/$tag" >"$OUT/$tag.json"
     done
   done
@@ -67,7 +69,7 @@ for name in $HALVES; do
       tag="$name-halves-$odo-$mode"
       echo "== $tag" >&2
       $NICE "$FUZZYLOC" eval --map "$map" --carmen "$log" --subset second-half --odometry "$odo" \
-        --seed "$SEED" --mode "$mode" --starts "$STARTS" "${LIMIT[@]}" --json \
+        --seed "$SEED" --mode "$mode" --starts "$STARTS" ${LIMIT[@]+"${LIMIT[@]}"} --json \
         --figures "$OUT/$tag" >"$OUT/$tag.json"
     done
   done

@@ -70,7 +70,8 @@ pub struct OdometryAgreement {
     pub backward_m: f64,
     /// Of those, the ones the derived odometry reports as going forwards.
     pub backward_reported_forward: usize,
-    /// |Δθ derived − Δθ true| per increment, degrees (nearest-rank quantiles).
+    /// |Δθ derived − Δθ true| per increment, degrees (quantile p: the sorted value at index
+    /// round((n − 1)·p)).
     pub rotation_error_deg_median: f64,
     pub rotation_error_deg_p95: f64,
     /// |Δ(x, y) derived − Δ(x, y) true| per increment (robot frame), metres.
@@ -712,7 +713,6 @@ impl CarmenLog {
         b.finish()
     }
 
-    /// Derived-odometry displacement from scan `a` to scan `b` (robot frame at `a`).
     /// How the derived odometry agrees with the ground truth over consecutive pairs of
     /// `scans` (indices into [`CarmenLog::scans`], each with a truth): the numbers that say
     /// what a log's odometry can support (docs/real-data.md).
@@ -750,6 +750,7 @@ impl CarmenLog {
         a
     }
 
+    /// Derived-odometry displacement from scan `a` to scan `b` (robot frame at `a`).
     pub fn derived_displacement(&self, a: usize, b: usize) -> Displacement {
         Displacement::between(
             &self.scans[a].derived_odometry,

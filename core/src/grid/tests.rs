@@ -407,7 +407,8 @@ fn the_along_wall_test_needs_the_configured_fraction_of_the_segment_on_the_wall(
 fn the_maps_uncertainty_widens_the_band_by_as_much() {
     // From ignorance, a segment 1.5 m ahead: cells 1.5 m from the divider x = 4 are full.
     // 0.2 m off the band is at the floor for an exact map and full for a map whose walls
-    // may be 0.2 m off; 0.35 m off is at the floor for both.
+    // may be 0.2 m off; 0.35 m off is below full for both (on the slope for the uncertain
+    // map) and 0.4 m off at the floor for both.
     let mut m = room(8.0, 4.0);
     m.walls.push(Wall::new(4.0, 0.0, 4.0, 4.0));
     for (u, at_02, at_035) in [(0.0, false, false), (0.2, true, false)] {
@@ -439,7 +440,8 @@ fn the_maps_uncertainty_widens_the_candidate_heading_by_the_walls_possible_turn(
     // The robot 1.5 m in front of the 4 m divider, its belief sharp at a heading 3.4° off the
     // wall's: the observation's heading core (±1.3°) leaves it at the slope of the trapezoid
     // for an exact map. A map whose walls may be 0.1 m off at each end may turn that wall by
-    // 2·atan(0.2 / 4) = 5.7°, which covers the 3.4°: consistency 1.
+    // ±atan(0.2 / 4) = ±2.9°; the candidate's core widens by 5.7° in all, to ±4.2°, which
+    // covers the 3.4°: consistency 1.
     let mut m = room(8.0, 4.0);
     m.walls.push(Wall::new(4.0, 0.0, 4.0, 4.0));
     let consistency_at = |u: f64| {

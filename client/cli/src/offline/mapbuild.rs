@@ -380,6 +380,15 @@ impl MapBuilder {
             .iter()
             .filter(|c| c.length_m() >= cfg.min_length_m && c.n_scans >= cfg.min_scans)
             .collect();
+        // Phantom lines first, so that a duplicate is only dropped beside a wall that stays.
+        if cfg.max_pass_through < 1.0 && !self.beams.is_empty() {
+            let before = kept.len();
+            kept.retain(|c| {
+                let (hits, crossings) = beam_interactions(&c.wall(), &self.origins, &self.beams);
+                crossings as f64 <= cfg.max_pass_through * (hits + crossings) as f64
+            });
+            self.stats.walls_carved = before - kept.len();
+        }
         if cfg.max_duplicate_offset_m > 0.0 {
             // The best supported first: of two copies of one surface, the one fitted to more
             // readings stays (not the longer one: a copy from a pass with pose error may be a
@@ -400,15 +409,7 @@ impl MapBuilder {
             kept = out;
         }
         kept.sort_by(|a, b| b.length_m().total_cmp(&a.length_m()));
-        let mut walls: Vec<Wall> = kept.iter().map(|c| c.wall()).collect();
-        if cfg.max_pass_through < 1.0 && !self.beams.is_empty() {
-            let before = walls.len();
-            walls.retain(|w| {
-                let (hits, crossings) = beam_interactions(w, &self.origins, &self.beams);
-                crossings as f64 <= cfg.max_pass_through * (hits + crossings) as f64
-            });
-            self.stats.walls_carved = before - walls.len();
-        }
+        let walls: Vec<Wall> = kept.iter().map(|c| c.wall()).collect();
         self.stats.walls_kept = walls.len();
         self.stats.uncertainty_m = self.residual_quantile(&walls, cfg.uncertainty_quantile);
         (walls, self.stats)
@@ -648,6 +649,50 @@ mod tests {
             .any(|w| (w.a.x - 3.0).abs() < 0.05 && (w.b.x - 3.0).abs() < 0.05);
         assert!(!phantom, "the phantom survived: {walls:?}");
         assert!(walls.len() >= 2, "the corridor walls must stay: {walls:?}");
+    }
+
+    #[test]
+    fn a_copy_of_a_phantom_wall_is_not_dropped_with_it() {
+        // The corridor's south wall (y = 3.6) seen from the corridor, and a heavier phantom
+        // 12 cm in front of it that every beam to the wall passes through: the phantom is
+        // carved, and the real wall must not have been dropped as its duplicate first.
+        let office = builtin("office").expect("office");
+        let inc = 0.5f64.to_radians();
+        let mut b = MapBuilder::new(
+            MapBuildConfig::default(),
+            ExtractorConfig::default(),
+            Pose2::IDENTITY,
+        );
+        for k in 0..6 {
+            let pose = Pose2::new(2.0 + 1.0 * k as f64, 4.4, 0.0);
+            let ranges: Vec<f32> = (0..361)
+                .map(|i| {
+                    let a = pose.heading_rad - std::f64::consts::FRAC_PI_2 + i as f64 * inc;
+                    office
+                        .cast_ray(Point2::new(pose.x_m, pose.y_m), a, 30.0, false)
+                        .map_or(81.0, |r| r as f32)
+                })
+                .collect();
+            b.add_scan(
+                &Scan::from_ranges(0, -std::f64::consts::FRAC_PI_2, inc, 80.0, ranges),
+                &pose,
+            );
+        }
+        for k in 0..4 {
+            b.add_segment(Point2::new(1.0, 3.72), Point2::new(8.0, 3.72), 1e5, 100 + k);
+        }
+        let (walls, stats) = b.finish();
+        assert!(stats.walls_carved >= 1, "{stats:?}");
+        let at = |y: f64| {
+            walls
+                .iter()
+                .any(|w| (w.a.y - y).abs() < 0.03 && (w.b.y - y).abs() < 0.03 && w.length_m() > 3.0)
+        };
+        assert!(!at(3.72), "the phantom survived: {walls:?}");
+        assert!(
+            at(3.6),
+            "the real wall was lost with the phantom: {walls:?} {stats:?}"
+        );
     }
 
     #[test]

@@ -131,8 +131,9 @@ pub struct MapBuildArgs {
     /// space check with the same scans); 1 disables it.
     #[arg(long, default_value_t = 0.3, value_name = "RATIO")]
     pub max_pass_through: f64,
-    /// Drop a wall when a longer wall runs along it with both its endpoints within this
-    /// distance (a surface fitted twice); 0 keeps every wall.
+    /// Drop a wall when a better supported wall (fitted to more readings) runs along it: both
+    /// its endpoints within this distance of that wall's line, directions within 10°, and 90 %
+    /// of its length beside it (a surface fitted twice); 0 keeps every wall.
     #[arg(long, default_value_t = 0.2, value_name = "M")]
     pub max_duplicate_offset_m: f64,
     /// The wall uncertainty the map declares (`uncertainty_m`, widening the localizer's
@@ -307,6 +308,16 @@ pub fn run_map(cmd: &MapCommand) -> Result<()> {
 }
 
 fn build_map(a: &MapBuildArgs) -> Result<()> {
+    // Options first: a bad one should not cost a log's parse and a whole build.
+    if let Some(u) = a.uncertainty_m {
+        if !(u.is_finite() && (0.0..=1.0).contains(&u)) {
+            bail!("--uncertainty-m {u}: must be a number of metres in [0, 1]");
+        }
+    }
+    let d = a.max_duplicate_offset_m;
+    if !(d.is_finite() && (0.0..=1.0).contains(&d)) {
+        bail!("--max-duplicate-offset-m {d}: must be a number of metres in [0, 1] (0 keeps every wall)");
+    }
     let log = load_log(&a.carmen)?;
     let idx = a.subset.select(&log);
     if idx.is_empty() {
@@ -352,19 +363,13 @@ fn build_map(a: &MapBuildArgs) -> Result<()> {
         .trim_end_matches(".gz")
         .trim_end_matches(".log")
         .to_string();
-    let uncertainty_m = match a.uncertainty_m {
-        Some(u) if !(u.is_finite() && (0.0..=1.0).contains(&u)) => {
-            bail!("--uncertainty-m {u}: must be a number of metres in [0, 1]")
-        }
-        Some(u) => u,
-        None => stats.uncertainty_m,
-    };
+    let uncertainty_m = a.uncertainty_m.unwrap_or(stats.uncertainty_m);
     let map =
         Map::new(format!("{stem}-{}", a.subset.name()), walls).with_uncertainty(uncertainty_m);
     let total_len: f64 = map.walls.iter().map(|w| w.length_m()).sum();
     let header = format!(
         "# Built by: fuzzyloc map build --carmen {} --subset {} --min-length-m {} --min-scans {} \
-         --max-angle-deg {} --max-offset-m {} --max-gap-m {} --max-pass-through {} --max-duplicate-offset-m {}\n# {} scans, {} segments used, {} walls, {:.1} m of wall\n",
+         --max-angle-deg {} --max-offset-m {} --max-gap-m {} --max-pass-through {} --max-duplicate-offset-m {}{}\n# {} scans, {} segments used, {} walls, {:.1} m of wall\n",
         a.carmen.display(),
         a.subset.name(),
         a.min_length_m,
@@ -374,6 +379,8 @@ fn build_map(a: &MapBuildArgs) -> Result<()> {
         a.max_gap_m,
         a.max_pass_through,
         a.max_duplicate_offset_m,
+        a.uncertainty_m
+            .map_or(String::new(), |u| format!(" --uncertainty-m {u}")),
         stats.scans_used,
         stats.segments_used,
         map.walls.len(),
