@@ -612,8 +612,9 @@ mod tests {
         assert_eq!(beam_interactions(&w, &origins, &beams), (10, 10));
     }
 
-    #[test]
-    fn a_phantom_wall_across_free_space_is_carved() {
+    /// A builder fed six noise-free 361-beam scans of the simulated office, taken along the
+    /// corridor at height `y_m` every `step_m` from x = 2 m, facing east.
+    fn office_corridor_builder(y_m: f64, step_m: f64) -> MapBuilder {
         let office = builtin("office").expect("office");
         let inc = 0.5f64.to_radians();
         let mut b = MapBuilder::new(
@@ -621,10 +622,8 @@ mod tests {
             ExtractorConfig::default(),
             Pose2::IDENTITY,
         );
-        let poses: Vec<Pose2> = (0..6)
-            .map(|k| Pose2::new(2.0 + 1.5 * k as f64, 4.85, 0.0))
-            .collect();
-        for pose in &poses {
+        for k in 0..6 {
+            let pose = Pose2::new(2.0 + step_m * k as f64, y_m, 0.0);
             let ranges: Vec<f32> = (0..361)
                 .map(|i| {
                     let a = pose.heading_rad - std::f64::consts::FRAC_PI_2 + i as f64 * inc;
@@ -635,9 +634,15 @@ mod tests {
                 .collect();
             b.add_scan(
                 &Scan::from_ranges(0, -std::f64::consts::FRAC_PI_2, inc, 80.0, ranges),
-                pose,
+                &pose,
             );
         }
+        b
+    }
+
+    #[test]
+    fn a_phantom_wall_across_free_space_is_carved() {
+        let mut b = office_corridor_builder(4.85, 1.5);
         // A line the robot drove through, "seen" in four scans: beams cross it everywhere.
         for k in 0..4 {
             b.add_segment(Point2::new(3.0, 4.0), Point2::new(3.0, 5.7), 30.0, 100 + k);
@@ -656,28 +661,7 @@ mod tests {
         // The corridor's south wall (y = 3.6) seen from the corridor, and a heavier phantom
         // 12 cm in front of it that every beam to the wall passes through: the phantom is
         // carved, and the real wall must not have been dropped as its duplicate first.
-        let office = builtin("office").expect("office");
-        let inc = 0.5f64.to_radians();
-        let mut b = MapBuilder::new(
-            MapBuildConfig::default(),
-            ExtractorConfig::default(),
-            Pose2::IDENTITY,
-        );
-        for k in 0..6 {
-            let pose = Pose2::new(2.0 + 1.0 * k as f64, 4.4, 0.0);
-            let ranges: Vec<f32> = (0..361)
-                .map(|i| {
-                    let a = pose.heading_rad - std::f64::consts::FRAC_PI_2 + i as f64 * inc;
-                    office
-                        .cast_ray(Point2::new(pose.x_m, pose.y_m), a, 30.0, false)
-                        .map_or(81.0, |r| r as f32)
-                })
-                .collect();
-            b.add_scan(
-                &Scan::from_ranges(0, -std::f64::consts::FRAC_PI_2, inc, 80.0, ranges),
-                &pose,
-            );
-        }
+        let mut b = office_corridor_builder(4.4, 1.0);
         for k in 0..4 {
             b.add_segment(Point2::new(1.0, 3.72), Point2::new(8.0, 3.72), 1e5, 100 + k);
         }
