@@ -507,6 +507,7 @@ section_fields!(apply_grid_scalars, dump_grid_scalars, GridConfig {
     f64 along_tolerance_m,
     f64 rho_width_scale,
     f32 min_consistency,
+    bool rejected_scans_lower_reliability,
     u32 reset_after_rejected_scans,
     bool snap_offsets,
     bool disjoint_candidates_pick_best,

@@ -170,6 +170,11 @@ pub struct GridConfig {
     /// Observations whose best cell `max h·μ` is below this are skipped as clutter
     /// ([ENG] pitfall 5); 0 disables.
     pub min_consistency: f32,
+    /// [ENG] A scan whose observations were all rejected by the gate lowers the reported
+    /// reliability to the best of their consistencies (otherwise the untouched belief keeps
+    /// reporting its own sharpness): `localized` drops on the first such scan after a kidnap
+    /// instead of when the reset comes.
+    pub rejected_scans_lower_reliability: bool,
     /// After this many consecutive full-pass scans whose observations were all rejected as
     /// inconsistent with the belief, the belief is reset to ignorance (relocalisation after a
     /// kidnap); 0 disables.
@@ -251,6 +256,7 @@ impl Default for GridConfig {
             along_tolerance_m: 0.5,
             rho_width_scale: 1.0,
             min_consistency: 0.7,
+            rejected_scans_lower_reliability: true,
             reset_after_rejected_scans: 5,
             snap_offsets: true,
             disjoint_candidates_pick_best: true,
@@ -508,6 +514,8 @@ pub struct PossibilityGrid {
     scan_attempted: u32,
     scan_applied: u32,
     scan_rejected: u32,
+    /// Best consistency among the current scan's rejected observations.
+    scan_rejected_best: f32,
     /// Consecutive scans whose observations were all rejected or unmatched.
     scans_all_rejected: u32,
     stats: GridStats,
@@ -638,6 +646,7 @@ impl PossibilityGrid {
             scan_attempted: 0,
             scan_applied: 0,
             scan_rejected: 0,
+            scan_rejected_best: 0.0,
             scans_all_rejected: 0,
             stats: GridStats::default(),
         };
@@ -845,6 +854,7 @@ impl PossibilityGrid {
         self.scan_attempted = 0;
         self.scan_applied = 0;
         self.scan_rejected = 0;
+        self.scan_rejected_best = 0.0;
         let target = if full {
             self.inner
         } else {
@@ -1306,6 +1316,7 @@ impl PossibilityGrid {
             if bias < self.cfg.min_consistency {
                 self.stats.observations_rejected += 1;
                 self.scan_rejected += 1;
+                self.scan_rejected_best = self.scan_rejected_best.max(bias);
                 return ObserveOutcome::Rejected { consistency: bias };
             }
             self.stats.observations_applied += 1;
@@ -1346,6 +1357,7 @@ impl PossibilityGrid {
         if hmax < self.cfg.min_consistency {
             self.stats.observations_rejected += 1;
             self.scan_rejected += 1;
+            self.scan_rejected_best = self.scan_rejected_best.max(hmax);
             return ObserveOutcome::Rejected { consistency: hmax };
         }
         self.stats.observations_applied += 1;
@@ -1510,10 +1522,18 @@ impl PossibilityGrid {
         }
         self.active = act;
         let reliability_state = (hmax - bmax).max(0.0);
-        let reliability = self
+        let mut reliability = self
             .scan_consistency
-            .map_or(reliability_state, |sc| sc.min(reliability_state))
-            .max(0.0) as f64;
+            .map_or(reliability_state, |sc| sc.min(reliability_state));
+        if self.cfg.rejected_scans_lower_reliability
+            && self.scan_applied == 0
+            && self.scan_rejected > 0
+        {
+            // Every wall of this scan contradicts the belief: it is not a reliable one, even
+            // though the belief itself (kept untouched by the gate) is still sharp.
+            reliability = reliability.min(self.scan_rejected_best);
+        }
+        let reliability = reliability.max(0.0) as f64;
         out.reliability = reliability;
         out.hypotheses.clear();
         if sw <= 0.0 {

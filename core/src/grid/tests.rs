@@ -549,6 +549,57 @@ fn a_belief_without_a_top_region_runs_full_passes_and_is_reset_after_the_rejecti
 }
 
 #[test]
+fn a_scan_whose_walls_are_all_rejected_is_not_reported_as_reliable() {
+    // A sharp belief at (2, 2) facing +x (the wall x = 8 is 6 m ahead), and a scan that sees
+    // a wall 1.5 m ahead: the belief cannot explain it, the gate rejects it and the belief is
+    // untouched. With the option the estimate says so (reliability at most the rejected
+    // consistency, not localized); without it the untouched belief still reports itself.
+    let m = room(8.0, 4.0);
+    let sharp = HeadingTrap {
+        h: 1.0,
+        c: 0.0,
+        core: 0.05,
+        support: 0.2,
+        b: 0.01,
+    };
+    for lower in [true, false] {
+        let cfg = GridConfig {
+            rejected_scans_lower_reliability: lower,
+            ..GridConfig::default()
+        };
+        let mut g = PossibilityGrid::new(&m, &cfg).unwrap();
+        paint(&mut g, &[((2.0, 2.0), sharp)]);
+        let before = est(&mut g);
+        assert!(before.localized && before.reliability > 0.9, "{before:?}");
+        g.begin_scan();
+        let consistency = match g.observe(&seg(1.5, 0.0, 0.5)) {
+            ObserveOutcome::Rejected { consistency } => consistency as f64,
+            other => panic!("expected a rejection, got {other:?}"),
+        };
+        let mut e = before.clone();
+        g.estimate(&mut e);
+        if lower {
+            assert!(
+                e.reliability <= consistency + 1e-9,
+                "{} > {consistency}",
+                e.reliability
+            );
+            assert!(!e.localized);
+        } else {
+            assert!((e.reliability - before.reliability).abs() < 1e-6);
+            assert!(e.localized);
+        }
+        // The pose itself is the untouched belief's either way.
+        assert!((e.pose.x_m - before.pose.x_m).abs() < 1e-9);
+        // An applied observation in the next scan restores the belief's own reliability.
+        g.begin_scan();
+        let _ = g.observe(&seg(6.0, 0.0, 0.5));
+        g.estimate(&mut e);
+        assert!(e.localized, "an explained wall: {e:?}");
+    }
+}
+
+#[test]
 fn malformed_segments_leave_the_belief_untouched() {
     let m = room(6.0, 4.0);
     let mut g = grid(&m);
