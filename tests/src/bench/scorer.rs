@@ -390,9 +390,15 @@ impl Scorer {
         // lost them, so the hw process must count them (fuzzyloc-hw counts gaps in the scan
         // timing as missed scans).
         let scans_emitted = truth.iter().filter(|t| t.stamp_ns <= cutoff).count() as u64;
+        // By the emitted scan each estimate belongs to (the truth sample nearest its stamp),
+        // not by its own stamp: the hw process's acquisition stamp differs from the
+        // emulator's by a few ms of jitter, and a scan emitted just before the cut-off but
+        // stamped just after it was counted as emitted and never localized (lost, uncounted).
         let estimates_after_cutoff = estimates
             .iter()
-            .filter(|e| e.scan_stamp_ns > cutoff)
+            .filter(|e| {
+                nearest_truth_stamp(&truth, e.scan_stamp_ns).unwrap_or(e.scan_stamp_ns) > cutoff
+            })
             .count() as u64;
 
         let converged_after_m = converged_idx
@@ -457,6 +463,17 @@ fn path_length_until(truth: &[TruthRecord], cum: &[f64], stamp_ns: u64) -> f64 {
         0.0
     } else {
         cum[i - 1]
+    }
+}
+
+/// The stamp of the time-sorted truth sample nearest to `stamp_ns` (ties: the earlier one).
+fn nearest_truth_stamp(truth: &[TruthRecord], stamp_ns: u64) -> Option<u64> {
+    let i = truth.partition_point(|t| t.stamp_ns < stamp_ns);
+    let after = truth.get(i).map(|t| t.stamp_ns);
+    let before = i.checked_sub(1).map(|j| truth[j].stamp_ns);
+    match (before, after) {
+        (Some(b), Some(a)) => Some(if stamp_ns - b <= a - stamp_ns { b } else { a }),
+        (b, a) => b.or(a),
     }
 }
 
@@ -605,6 +622,21 @@ mod tests {
         let ev = s.evaluate(&cfg, &[]);
         assert_eq!((ev.scans_emitted, ev.estimates_after_cutoff), (90, 10));
         assert!((ev.path_length_m - 1.98).abs() < 1e-9);
+        // The hw's stamps run 3 ms late (acquisition-time jitter): the 90th scan, emitted at
+        // the cut-off, is stamped after it but is still one of the 90 emitted, not lost.
+        let mut s = Scorer::new();
+        for t in truth_line(100, 0) {
+            s.push_truth(t);
+            s.push_estimate(estimate(
+                t.scan_seq,
+                t.stamp_ns + 3_000_000,
+                t.pose,
+                true,
+                0.1,
+            ));
+        }
+        let ev = s.evaluate(&cfg, &[]);
+        assert_eq!((ev.scans_emitted, ev.estimates_after_cutoff), (90, 10));
     }
 
     #[test]
