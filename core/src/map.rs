@@ -36,7 +36,24 @@ impl Wall {
     pub fn line(&self) -> NormalLine {
         NormalLine::through(self.a, self.b)
     }
+    /// Whether this wall lies on `other`'s line: both its endpoints within `tol_m` of that
+    /// line and the two directions within [`ALONG_MAX_ANGLE_RAD`] (false for `tol_m <= 0` and
+    /// for a zero-length wall). Two such walls are one surface drawn twice.
+    pub fn lies_along(&self, other: &Wall, tol_m: f64) -> bool {
+        let (u, v) = (other.b - other.a, self.b - self.a);
+        let (lu, lv) = (u.norm(), v.norm());
+        if tol_m <= 0.0 || lu <= 0.0 || lv <= 0.0 {
+            return false;
+        }
+        let line = other.line();
+        (u.x * v.y - u.y * v.x).abs() / (lu * lv) <= ALONG_MAX_ANGLE_RAD.sin()
+            && line.signed_distance(self.a).abs() <= tol_m
+            && line.signed_distance(self.b).abs() <= tol_m
+    }
 }
+
+/// Largest angle between two walls that [`Wall::lies_along`] treats as one line.
+pub const ALONG_MAX_ANGLE_RAD: f64 = 10.0 * std::f64::consts::PI / 180.0;
 
 /// An object of the simulated world that the localization map does not contain.
 #[derive(Debug, Clone, Copy, PartialEq)]

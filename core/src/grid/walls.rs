@@ -143,23 +143,6 @@ fn occluded(
     (h - l > 1e-9).then_some((l, h))
 }
 
-/// Largest angle between two lines that [`WallTable::build`] may treat as one surface.
-pub const COPLANAR_MAX_ANGLE_RAD: f64 = 10.0 * std::f64::consts::PI / 180.0;
-
-/// Whether wall `k` lies on wall `j`'s line: both endpoints within `tol_m` of it and the two
-/// directions within [`COPLANAR_MAX_ANGLE_RAD`].
-fn coplanar(j: &Wall, k: &Wall, tol_m: f64) -> bool {
-    if tol_m <= 0.0 {
-        return false;
-    }
-    let line = NormalLine::through(j.a, j.b);
-    let (u, v) = (j.b - j.a, k.b - k.a);
-    let sin = (u.x * v.y - u.y * v.x).abs() / (u.norm() * v.norm()).max(1e-12);
-    sin <= COPLANAR_MAX_ANGLE_RAD.sin()
-        && line.signed_distance(k.a).abs() <= tol_m
-        && line.signed_distance(k.b).abs() <= tol_m
-}
-
 /// Hull of `[lo, hi]` minus the union of `occ` (which is sorted in place).
 fn visible_hull(lo: f64, hi: f64, occ: &mut [(f64, f64)]) -> Option<(f64, f64)> {
     occ.sort_by(|x, y| x.0.total_cmp(&y.0));
@@ -192,7 +175,7 @@ impl WallTable {
     /// Builds the table. `min_wall_m`: shorter walls are never matched (they still occlude).
     /// `max_range_m`: laser range; `min_visible_m`: shortest visible piece that counts.
     /// `coplanar_m`: a wall never occludes another whose line it lies on, within this distance
-    /// at both its endpoints (and within [`COPLANAR_MAX_ANGLE_RAD`]): two such lines are one
+    /// at both its endpoints ([`Wall::lies_along`]): two such lines are one
     /// surface drawn twice, as in maps built from scans, where a wall's fused pieces lie a few
     /// centimetres apart and the front copy would hide the other from every cell. 0 = exact
     /// occlusion by every other wall.
@@ -249,7 +232,7 @@ impl WallTable {
                             && a0 <= x1 + r
                             && b1 >= y0 - r
                             && b0 <= y1 + r
-                            && !coplanar(j, &map.walls[k], coplanar_m)
+                            && !map.walls[k].lies_along(j, coplanar_m)
                     })
                     .collect()
             })
@@ -444,8 +427,8 @@ mod tests {
         ];
         let map = Map::new("twice", walls.clone());
         let lay = layout_for(&map, 0.1);
-        let (col, row) = (20, 10); // (2.0, 1.0)
-                                   // Exact occlusion: B hides A beyond x ≈ 4.05 from the cell.
+        // From the cell at (2.0, 1.0), with exact occlusion B hides A beyond x ≈ 4.05.
+        let (col, row) = (20, 10);
         let t = WallTable::build(&map, &lay, 2.0, 8.0, 0.05, 0.0);
         let (_, _, _, vmin, vmax) = t.lookup(col, row, 0).unwrap();
         assert!(
@@ -471,16 +454,13 @@ mod tests {
             "{vmin} {vmax}"
         );
         // Nearly parallel but 10° off is not the same surface.
-        assert!(!coplanar(
-            &Wall::new(0.0, 0.0, 4.0, 0.0),
-            &Wall::new(0.0, 0.0, 1.0, 0.2),
-            0.25
-        ));
-        assert!(coplanar(
-            &Wall::new(0.0, 0.0, 4.0, 0.0),
-            &Wall::new(1.0, 0.1, 3.0, 0.05),
-            0.15
-        ));
+        let base = Wall::new(0.0, 0.0, 4.0, 0.0);
+        assert!(!Wall::new(0.0, 0.0, 1.0, 0.2).lies_along(&base, 0.25));
+        assert!(Wall::new(1.0, 0.1, 3.0, 0.05).lies_along(&base, 0.15));
+        assert!(
+            !Wall::new(1.0, 0.1, 3.0, 0.05).lies_along(&base, 0.0),
+            "0 = never"
+        );
     }
 
     #[test]

@@ -331,15 +331,11 @@ impl MapBuilder {
             if seg.length_m() <= 0.0 {
                 continue;
             }
+            let mid = Point2::new(0.5 * (p.x + qq.x), 0.5 * (p.y + qq.y));
             let best = walls
                 .iter()
                 .filter(|wl| is_duplicate(&seg, wl, NEAR_M))
-                .map(|wl| {
-                    let u = (wl.b - wl.a) / wl.length_m();
-                    let n = Vector2::new(-u.y, u.x);
-                    let m = Point2::new(0.5 * (p.x + qq.x), 0.5 * (p.y + qq.y));
-                    (m - wl.a).dot(&n).abs()
-                })
+                .map(|wl| wl.line().signed_distance(mid).abs())
                 .min_by(f64::total_cmp);
             if let Some(d) = best {
                 res.push((d, w));
@@ -436,20 +432,11 @@ const DUPLICATE_BESIDE: f64 = 0.9;
 /// Whether `short` runs along `long` (see [`MapBuildConfig::max_duplicate_offset_m`]);
 /// `short` is the less supported one, not necessarily the shorter.
 fn is_duplicate(short: &Wall, long: &Wall, max_offset_m: f64) -> bool {
+    if !short.lies_along(long, max_offset_m) {
+        return false;
+    }
     let (ls, ll) = (short.length_m(), long.length_m());
-    if ls <= 0.0 || ll <= 0.0 {
-        return false;
-    }
     let u = (long.b - long.a) / ll;
-    let v = (short.b - short.a) / ls;
-    if (u.x * v.y - u.y * v.x).abs() > 10f64.to_radians().sin() {
-        return false;
-    }
-    let n = Vector2::new(-u.y, u.x);
-    let off = |p: Point2<f64>| (p - long.a).dot(&n).abs();
-    if off(short.a) > max_offset_m || off(short.b) > max_offset_m {
-        return false;
-    }
     let (ta, tb) = ((short.a - long.a).dot(&u), (short.b - long.a).dot(&u));
     let beside = (ta.max(tb).min(ll) - ta.min(tb).max(0.0)).max(0.0);
     beside >= DUPLICATE_BESIDE * ls
