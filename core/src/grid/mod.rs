@@ -468,6 +468,9 @@ pub struct PossibilityGrid {
     map_area_m2: f64,
     /// The map's declared wall uncertainty ([`Map::uncertainty_m`]), metres.
     map_uncertainty_m: f64,
+    /// Per table wall, how far that uncertainty may turn it (full width, radians): a wall of
+    /// length L whose ends may each be u off turns by up to ±atan(2u / L).
+    wall_turn_rad: Vec<f32>,
     front: Cells,
     back: Cells,
     // Observation scratch (the per-cell union S, then the product result).
@@ -594,6 +597,22 @@ impl PossibilityGrid {
             0.5 * g,
             cfg.coplanar_occluder_m,
         );
+        let map_uncertainty_m = if map.uncertainty_m.is_finite() {
+            map.uncertainty_m.max(0.0)
+        } else {
+            0.0
+        };
+        let wall_turn_rad = walls
+            .walls
+            .iter()
+            .map(|w| {
+                if map_uncertainty_m > 0.0 {
+                    2.0 * (2.0 * map_uncertainty_m as f32 / w.length_m).atan()
+                } else {
+                    0.0
+                }
+            })
+            .collect();
         let flat = HeadingTrap::flat(cfg.bias);
         let mut grid = PossibilityGrid {
             cfg: cfg.clone(),
@@ -604,11 +623,8 @@ impl PossibilityGrid {
             origin_y_m,
             inner,
             map_area_m2: (b.width_m() * b.height_m()).max(g * g),
-            map_uncertainty_m: if map.uncertainty_m.is_finite() {
-                map.uncertainty_m.max(0.0)
-            } else {
-                0.0
-            },
+            map_uncertainty_m,
+            wall_turn_rad,
             front: Cells::new(n, flat),
             back: Cells::new(n, flat),
             s_h: vec![0.0; n],
@@ -1170,13 +1186,9 @@ impl PossibilityGrid {
                     if min_on_wall > ow.length_m + 2.0 * tol {
                         continue;
                     }
-                    // The map's uncertainty turns a wall of length L by up to atan(2u / L)
-                    // either way: the candidate heading is that much less certain.
-                    let turn = if u > 0.0 {
-                        2.0 * (2.0 * u as f32 / ow.length_m).atan()
-                    } else {
-                        0.0
-                    };
+                    // The map's uncertainty may turn the wall: the candidate heading is that
+                    // much less certain.
+                    let turn = self.wall_turn_rad[grp.wall as usize];
                     let (core_w, sup_w) = ((core_o + turn).min(TAU), (sup_o + turn).min(TAU));
                     let ds = &t.dist_m[grp.start as usize..grp.end as usize];
                     let lo = ds.partition_point(|&d| d < rho - hs - reach);
