@@ -8,39 +8,45 @@ Usage: scripts/failure-classes.py [--threshold M] TRACE...
   When TRACE's sibling <stem>.json (`--json` output of the same run) exists, it gives the mode and
   each global run's length; otherwise a run starts where the scan index does not increase and the
   mode is "global" when the file name contains "global".
-Prints a markdown table: one row per trace (its file stem) and a pooled row per log, columns: the
-number of scans with position error > THRESHOLD (default 0.3 m, the scorer's convergence radius),
-then each class's share of them. Every scan of every run counts (global runs from their first
-scan: before convergence is a class of its own).
+Prints two markdown tables, one row per trace (its file stem) and a pooled row per log and mode:
+ - every scan with position error > THRESHOLD (default 0.3 m, the scorer's convergence radius),
+   then each class's share of them (where the time goes). Every scan of every run counts (global
+   runs from their first scan: before convergence is a class of its own);
+ - the episodes (maximal runs of consecutive scans > THRESHOLD) by the class of their first scan
+   (what the belief was doing as it left the truth; --no-onsets leaves this table out).
 
 Signals per scan (from the trace line): position error e, heading error h, reported heading width,
 truth in box, hypotheses n_hyp, localized, segments extracted / in the LPS / applied (obs) /
 rejected (rej, includes "no candidate"), and the cumulative reset counters (a reset in this scan =
 either counter grew since the previous line). Derived: the run's first convergence (localized and
-e < 0.3 m); the last "good" scan (e ≤ THRESHOLD); the onset of the current bad episode (the first
-scan after the last good one); the truth's heading sweep (sum of |Δheading| of the truth) over the
-TURN_SCANS scans up to the onset.
+e < 0.3 m); the last "good" scan (e ≤ THRESHOLD); the last reset; whether `localized` was
+reported since; the observations applied and rejected over the recent scans; the error's
+components along and across the robot's true heading.
 
-Classes, decided in this priority order (the first rule that holds wins):
- 1. not yet converged   global mode, the run has not converged yet (the search from ignorance).
+Classes, decided in this priority order (the first rule that holds wins); "recent" = this scan
+and the RECENT_SCANS−1 (9) before it in the run:
+ 1. not yet converged   global mode, the run has not converged yet and is not `localized`: the
+                        search from ignorance is still on.
  2. after a reset       the belief was reset (rejection streak or collapse) since the last good
                         scan, and has not reported `localized` since that reset (re-searching).
- 3. heading lost, turn  h > HEADING_LOST_DEG (10°) and the truth turned ≥ TURN_DEG (30°) within
-                        the TURN_SCANS (10) scans up to the episode's onset: lost in/after a turn.
- 4. heading lost        h > 10° otherwise.
- 5. no evidence         no observation applied in this scan nor in the EVIDENCE_SCANS−1 (3)
-                        before, and none rejected either (nothing reached the grid).
- 6. walls rejected      no observation applied in those EVIDENCE_SCANS scans, but some rejected:
-                        the gate refuses what the scans see (true walls, at a wrong belief).
- 7. wrong place held    localized, e > 1 m, heading fine: a confident wrong pose (aliasing,
-                        a look-alike place) that the applied observations keep confirming.
+ 3. no evidence         recent scans applied ≤ STARVED (2) observations in all and rejected
+                        ≤ STARVED: (almost) nothing reaches the grid, it dead-reckons on odometry
+                        (wall segments not re-observed, too short, or none extracted).
+ 4. walls rejected      recent scans applied ≤ STARVED observations but rejected more: the gate
+                        refuses what the scans see (true walls, against a belief already off).
+ 5. rotated pose held   `localized`, heading error within ROT_TOL (20°) of 90° or of 180°: the
+                        belief holds a pose rotated by a quarter or half turn that explains the
+                        perpendicular / opposite walls (a symmetry of the building).
+ 6. heading lost        heading error > HEADING_LOST_DEG (10°), otherwise.
+ 7. wrong place held    `localized`, error > FAR_M (1 m), heading fine: a confident wrong
+                        position (a look-alike place) the applied observations keep confirming.
  8. ambiguous           more than one hypothesis (the estimate sits on the wrong one or between).
- 9. far, not localized  e > 1 m, not localized, one hypothesis: a wide, unconfident belief.
-10. along-track slip    e ≤ 1 m, the error mostly along the robot's true heading (|along| ≥ 2
-                        |across|): the corridor direction, which the walls beside it do not fix.
-11. sparse evidence     e ≤ 1 m, at most 1 observation applied per scan on average over the last
-                        EVIDENCE_SCANS scans.
-12. unclassified        none of the above.
+ 9. far, not localized  error > 1 m, not `localized`, one hypothesis: a wide, unconfident belief.
+10. along-track slip    error ≤ 1 m, mostly along the robot's true heading (|along| ≥ 2 |across|):
+                        the corridor direction, which the walls beside the robot do not fix.
+11. sparse evidence     error ≤ 1 m, at most 1 observation applied per scan on average over the
+                        recent scans.
+12. unclassified        none of the above (an offset ≤ 1 m across the track with evidence).
 """
 import argparse
 import json
@@ -51,18 +57,18 @@ import sys
 from collections import Counter, OrderedDict
 
 HEADING_LOST_DEG = 10.0
-TURN_DEG = 30.0
-TURN_SCANS = 10
-EVIDENCE_SCANS = 4
+ROT_TOL = 20.0
+RECENT_SCANS = 10
+STARVED = 2
 FAR_M = 1.0
 
 CLASSES = [
     "not yet converged",
     "after a reset",
-    "heading lost, turn",
-    "heading lost",
     "no evidence",
     "walls rejected",
+    "rotated pose held",
+    "heading lost",
     "wrong place held",
     "ambiguous",
     "far, not localized",
@@ -128,12 +134,9 @@ def split_runs(path, scans):
     return mode, runs
 
 
-def angdiff(a, b):
-    return (a - b + math.pi) % (2 * math.pi) - math.pi
-
-
 def classify_run(run, mode, thr):
-    """Yields the class of every scan of the run with err > thr."""
+    """Yields (class, onset) for every scan of the run with err > thr; onset: the first scan of an
+    episode (the previous scan was good, or it is the run's first)."""
     converged = False
     last_good = -1
     last_reset = -1
@@ -152,24 +155,25 @@ def classify_run(run, mode, thr):
         if s["err"] <= thr:
             last_good = i
             continue
-        yield decide(run, i, s, mode, converged, last_good, last_reset, loc_since_reset)
+        onset = last_good == i - 1
+        yield decide(run, i, s, mode, converged, last_good, last_reset, loc_since_reset), onset
 
 
 def decide(run, i, s, mode, converged, last_good, last_reset, loc_since_reset):
-    if mode == "global" and not converged:
+    if mode == "global" and not converged and not s["loc"]:
         return "not yet converged"
     if last_reset > last_good and not loc_since_reset:
         return "after a reset"
-    heading_ok = s["herr"] <= HEADING_LOST_DEG
-    if not heading_ok:
-        onset = last_good + 1
-        lo = max(1, onset - TURN_SCANS + 1)
-        sweep = sum(abs(angdiff(run[j]["th"], run[j - 1]["th"])) for j in range(lo, onset + 1))
-        return "heading lost, turn" if math.degrees(sweep) >= TURN_DEG else "heading lost"
-    recent = run[max(0, i - EVIDENCE_SCANS + 1):i + 1]
+    recent = run[max(0, i - RECENT_SCANS + 1):i + 1]
     applied = sum(r["obs"] for r in recent)
-    if applied == 0:
-        return "walls rejected" if sum(r["rej"] for r in recent) > 0 else "no evidence"
+    rejected = sum(r["rej"] for r in recent)
+    if applied <= STARVED:
+        return "no evidence" if rejected <= STARVED else "walls rejected"
+    h = s["herr"]
+    if s["loc"] and (abs(h - 90.0) <= ROT_TOL or h >= 180.0 - ROT_TOL):
+        return "rotated pose held"
+    if h > HEADING_LOST_DEG:
+        return "heading lost"
     if s["loc"] and s["err"] > FAR_M:
         return "wrong place held"
     if s["hyp"] > 1:
@@ -193,40 +197,59 @@ def log_of(stem):
     return stem
 
 
+def table(rows, pooled, what, thr):
+    used = [k for k in CLASSES if any(c[k] for _, c, _ in rows.values())] or ["unclassified"]
+    print(f"| run | scans | {what} | " + " | ".join(used) + " |")
+    print("|---|---|---|" + "---|" * len(used))
+    for name, (n, c, t) in list(rows.items()) + (list(pooled.items()) if len(rows) > 1 else []):
+        cells = [f"{100 * c[k] / n:.0f} %" if n and c[k] else "–" for k in used]
+        print(f"| {name} | {t} | {n} | " + " | ".join(cells) + " |")
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--threshold", type=float, default=0.3, help="position error, m (0.3)")
     ap.add_argument("--json", action="store_true", help="counts as JSON instead of markdown")
+    ap.add_argument("--no-onsets", action="store_true", help="only the per-scan table")
     ap.add_argument("traces", nargs="+")
     a = ap.parse_args()
-    rows = OrderedDict()
-    pooled = OrderedDict()
+    rows, pooled = OrderedDict(), OrderedDict()
+    erows, epooled = OrderedDict(), OrderedDict()
     for path in a.traces:
         stem = os.path.basename(path)
         stem = stem[:-len(".trace")] if stem.endswith(".trace") else stem
         scans = parse(path)
         if not scans:
             print(f"{path}: no per-scan lines (was it run with -vv?)", file=sys.stderr)
-            rows[stem] = (0, Counter(), 0)
+            rows[stem] = erows[stem] = (0, Counter(), 0)
             continue
         mode, runs = split_runs(path, scans)
-        c = Counter()
+        c, e = Counter(), Counter()
         for run in runs:
-            c.update(classify_run(run, mode, a.threshold))
-        rows[stem] = (sum(c.values()), c, len(scans))
+            for cls, onset in classify_run(run, mode, a.threshold):
+                c[cls] += 1
+                e[cls] += onset
+        e = +e
         key = f"{log_of(stem)} ({mode}, pooled)"
-        n0, c0, t0 = pooled.get(key, (0, Counter(), 0))
-        pooled[key] = (n0 + sum(c.values()), c0 + c, t0 + len(scans))
+        for r, p, cnt in ((rows, pooled, c), (erows, epooled, e)):
+            r[stem] = (sum(cnt.values()), cnt, len(scans))
+            n0, c0, t0 = p.get(key, (0, Counter(), 0))
+            p[key] = (n0 + sum(cnt.values()), c0 + cnt, t0 + len(scans))
     if a.json:
-        print(json.dumps({k: {"scans": t, "above": n, "classes": dict(c)}
+        print(json.dumps({k: {"scans": t, "above": n, "classes": dict(c),
+                              "episodes": erows.get(k, epooled.get(k))[0],
+                              "episode_onsets": dict(erows.get(k, epooled.get(k))[1])}
                           for k, (n, c, t) in list(rows.items()) + list(pooled.items())}, indent=1))
         return
-    used = [k for k in CLASSES if any(c[k] for _, c, _ in rows.values())] or ["unclassified"]
-    print(f"| run | scans | > {a.threshold:g} m | " + " | ".join(used) + " |")
-    print("|---|---|---|" + "---|" * len(used))
-    for name, (n, c, t) in list(rows.items()) + (list(pooled.items()) if len(rows) > 1 else []):
-        cells = [f"{100 * c[k] / n:.0f} %" if n and c[k] else "–" for k in used]
-        print(f"| {name} | {t} | {n} | " + " | ".join(cells) + " |")
+    print(f"Every scan with a position error > {a.threshold:g} m, by class (share of those scans):")
+    print()
+    table(rows, pooled, f"> {a.threshold:g} m", a.threshold)
+    if not a.no_onsets:
+        print()
+        print(f"Episodes (consecutive scans > {a.threshold:g} m), by the class of their first scan "
+              "(what the belief was doing when it left the truth):")
+        print()
+        table(erows, epooled, "episodes", a.threshold)
 
 
 if __name__ == "__main__":
