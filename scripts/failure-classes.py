@@ -3,7 +3,7 @@
 trace of `fuzzyloc -vv eval` (client/cli/src/offline/eval.rs: one DEBUG line per scan). Python 3
 standard library only.
 
-Usage: scripts/failure-classes.py [--threshold M] TRACE...
+Usage: scripts/failure-classes.py [--threshold M] [--no-onsets] [--json] TRACE...
   TRACE: the stderr of `fuzzyloc -vv eval ...` (scripts/eval-protocol.sh writes OUT/<tag>.trace).
   When TRACE's sibling <stem>.json (`--json` output of the same run) exists, it gives the mode and
   each global run's length; otherwise a run starts where the scan index does not increase and the
@@ -32,7 +32,7 @@ and the RECENT_SCANS−1 (9) before it in the run:
  3. no evidence         recent scans applied ≤ STARVED (2) observations in all and rejected
                         ≤ STARVED: (almost) nothing reaches the grid, it dead-reckons on odometry
                         (wall segments not re-observed, too short, or none extracted).
- 4. walls rejected      recent scans applied ≤ STARVED observations but rejected more: the gate
+ 4. walls rejected      recent scans applied ≤ STARVED observations, rejected > STARVED: the gate
                         refuses what the scans see (true walls, against a belief already off).
  5. rotated pose held   `localized`, heading error within ROT_TOL (20°) of 90° or of 180°: the
                         belief holds a pose rotated by a quarter or half turn that explains the
@@ -46,7 +46,12 @@ and the RECENT_SCANS−1 (9) before it in the run:
                         the corridor direction, which the walls beside the robot do not fix.
 11. sparse evidence     error ≤ 1 m, at most 1 observation applied per scan on average over the
                         recent scans.
-12. unclassified        none of the above (an offset ≤ 1 m across the track with evidence).
+12. off-centre, wide    error ≤ 1 m, truth inside the reported box: the belief is wide enough (a
+                        plateau) and its estimate sits off its true part.
+13. overconfident shift error ≤ 1 m, truth outside the reported box: the belief moved off the truth
+                        and claims to exclude it (an observation that fitted the tail, issue #12).
+14. unclassified        none of the above (12 and 13 cover the rest; only a malformed line
+                        could land here).
 """
 import argparse
 import json
@@ -74,6 +79,8 @@ CLASSES = [
     "far, not localized",
     "along-track slip",
     "sparse evidence",
+    "off-centre, wide",
+    "overconfident shift",
     "unclassified",
 ]
 
@@ -187,6 +194,10 @@ def decide(run, i, s, mode, converged, last_good, last_reset, loc_since_reset):
         return "along-track slip"
     if applied / len(recent) <= 1.0:
         return "sparse evidence"
+    if s["box"]:
+        return "off-centre, wide"
+    if not s["box"]:
+        return "overconfident shift"
     return "unclassified"
 
 
