@@ -2,7 +2,7 @@
 //! (Owner: core-localization issue #3. The public signatures below are the contract that the
 //! daemon, the bench and the offline evaluation are written against: keep them.)
 
-use crate::geometry::Pose2;
+use crate::geometry::{Point2, Pose2};
 use crate::grid::{GridBuildError, GridConfig, GridStats, ObserveOutcome, PossibilityGrid};
 use crate::lps::{LocalPerceptualState, LpsConfig};
 use crate::map::Map;
@@ -96,6 +96,8 @@ pub struct ScanSummary {
     pub only_predicted: bool,
     /// Observations skipped as clutter (best match below `min_consistency`) or unmatched.
     pub n_segments_rejected: u32,
+    /// What the beam observation did.
+    pub beams: crate::grid::BeamOutcome,
 }
 
 /// Counters over the localizer's life.
@@ -170,6 +172,8 @@ pub struct Localizer {
     grid: PossibilityGrid,
     segments: Vec<FuzzySegment>,
     observe_buf: Vec<FuzzySegment>,
+    /// The scan's usable beams in the robot frame (beam observation).
+    beam_points: Vec<Point2<f64>>,
     /// Odometry accumulated since the last scan (robot frame at the last scan).
     since_scan: Displacement,
     stats: LocalizerStats,
@@ -205,6 +209,7 @@ impl Localizer {
             lps: LocalPerceptualState::new(config.lps),
             segments: Vec::with_capacity(256),
             observe_buf: Vec::with_capacity(256),
+            beam_points: Vec::with_capacity(1024),
             map,
             config,
             estimate,
@@ -308,6 +313,10 @@ impl Localizer {
                 ObserveOutcome::Rejected { .. } | ObserveOutcome::NoCandidate => rejected += 1,
             }
         }
+        // The beams: endpoints and free space of a subsample, against the map.
+        scan.points_in_robot_frame(&mount, &mut self.beam_points);
+        let laser = Point2::new(mount.x_m, mount.y_m);
+        let beams = self.grid.observe_beams(&self.beam_points, laser);
         self.grid.estimate(&mut self.estimate);
         let only_predicted = observed == 0;
         if only_predicted {
@@ -319,6 +328,7 @@ impl Localizer {
             n_segments_observed: observed,
             only_predicted,
             n_segments_rejected: rejected,
+            beams,
         }
     }
     /// Back to total ignorance (global localization). The LPS is kept: it is local.

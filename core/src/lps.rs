@@ -77,7 +77,10 @@ pub struct LpsConfig {
     pub wall_min_points: u32,
     /// Wall filter: largest ρ support width, metres. Default 0.15 m \[ENG].
     pub wall_max_support_m: f64,
-    /// Wall filter: least number of scans it was observed in. Default 2 \[ENG].
+    /// Wall filter: least number of scans it was observed in. Default 1: a wall from its first
+    /// observation. Real logs keep a scan every 0.2–1 m and 4–32°, so a segment is rarely
+    /// matched again within the LPS tolerances (Intel: 1.0 wall per scan reached the grid at 2,
+    /// 2.8 at 1); clutter seen once is handled by the grid's gate and the beams.
     pub wall_min_observations: u32,
     /// Wall filter: least distance from the robot to the segment, metres. Default 0.3 m \[ENG].
     pub wall_min_distance_m: f64,
@@ -172,7 +175,7 @@ impl Default for LpsConfig {
             wall_min_length_m: 0.8,
             wall_min_points: 10,
             wall_max_support_m: 0.15,
-            wall_min_observations: 2,
+            wall_min_observations: 1,
             wall_min_distance_m: 0.3,
             supersede: true,
             supersede_max_angle_rad: 10f64.to_radians(),

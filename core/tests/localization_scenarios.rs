@@ -120,8 +120,10 @@ fn symmetric_room_reports_two_modes_and_is_not_localized() {
             "{target:?}: {best:?}"
         );
     }
-    // The centre of gravity falls between the modes, where the robot is not.
-    assert!((e.pose.x_m - 3.0).abs() < 0.3 && (e.pose.y_m - 2.0).abs() < 0.3);
+    // The pose is the best mode's, not the centre of gravity between the modes (where the
+    // robot is not); `localized` stays false.
+    let h0 = &e.hypotheses[0];
+    assert!((e.pose.x_m - h0.x_m).abs() < 1e-9 && (e.pose.y_m - h0.y_m).abs() < 1e-9);
 }
 
 fn office_truth() -> Vec<Pose2> {

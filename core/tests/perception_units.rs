@@ -320,7 +320,11 @@ fn clean_merges_contained_segments() {
 
 #[test]
 fn wall_filter_needs_reobservation_length_and_distance() {
-    let cfg = LpsConfig::default();
+    // Re-observation as a filter (the default takes walls from their first observation).
+    let cfg = LpsConfig {
+        wall_min_observations: 2,
+        ..LpsConfig::default()
+    };
     let wall = seg((2.0, -1.5), (2.0, 1.5), 0.03, 0.06, 80);
     let short = seg((1.0, -0.25), (1.0, 0.25), 0.03, 0.06, 30);
     let mut lps = LocalPerceptualState::new(cfg);
@@ -333,6 +337,12 @@ fn wall_filter_needs_reobservation_length_and_distance() {
     assert_eq!(lps.wall_segments().len(), 1);
     assert!((lps.wall_segments()[0].rho_m - 2.0).abs() < 1e-9);
     assert_eq!(lps.wall_segments()[0].n_observations, 2);
+    // With the default, the long wall is one from its first observation; the short piece
+    // never is.
+    let mut lps = LocalPerceptualState::new(LpsConfig::default());
+    lps.integrate(&[wall, short]);
+    assert_eq!(lps.wall_segments().len(), 1);
+    assert!((lps.wall_segments()[0].rho_m - 2.0).abs() < 1e-9);
 }
 
 #[test]

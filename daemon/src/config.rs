@@ -26,11 +26,10 @@
 //! [lps]                        # fuzzyloc_core::lps::LpsConfig, field names as keys
 //! [grid]                       # fuzzyloc_core::grid::GridConfig (cell_size_m = 0.10, ...);
 //!                              # enums as strings: envelope = "faithful" | "tight",
-//!                              # normalisation = "additive" | "divide",
 //!                              # motion = "per_cell" | "global_shift"
-//! [grid.obs_heading]           # mode = "from_segment" (core_extra_rad, support_extra_rad)
-//!                              #      | "fixed" (core_rad, support_rad)
+//! [grid.obs_heading]           # core_extra_rad, support_extra_rad
 //! [grid.window]                # fuzzyloc_core::grid::WindowConfig
+//! [grid.beams]                 # fuzzyloc_core::grid::BeamConfig (the beam observation)
 //! ```
 //! `fuzzylocd --print-config` prints all keys with their default values. The defaults of the
 //! algorithm sections are those of the core (documented there, with their source).
@@ -39,7 +38,7 @@ use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
 
 use fuzzyloc_core::grid::{
-    EnvelopeMode, GridConfig, MotionModel, Normalisation, ObsHeading, WindowConfig,
+    BeamConfig, EnvelopeMode, GridConfig, MotionModel, ObsHeading, WindowConfig,
 };
 use fuzzyloc_core::lps::LpsConfig;
 use fuzzyloc_core::map::{builtin, BUILTIN_MAPS};
@@ -76,6 +75,12 @@ pub enum ConfigError {
     },
     #[error("{path}: key `map`: {reason}")]
     Map { path: String, reason: String },
+    #[error("{path}: key `{key}` was removed: {replacement}")]
+    Removed {
+        path: String,
+        key: String,
+        replacement: &'static str,
+    },
 }
 
 /// The whole daemon configuration.
@@ -218,9 +223,15 @@ impl DaemonConfig {
                 apply_window(&mut ws, &mut localizer.grid.window)?;
                 ws.finish()?;
             }
+            if let Some(b) = s.table("beams")? {
+                let mut bs = Section::new(path, "grid.beams", b);
+                apply_beams(&mut bs, &mut localizer.grid.beams)?;
+                check_beams(&bs, &localizer.grid.beams)?;
+                bs.finish()?;
+            }
             if let Some(o) = s.table("obs_heading")? {
                 let mut os = Section::new(path, "grid.obs_heading", o);
-                localizer.grid.obs_heading = obs_heading(&mut os)?;
+                obs_heading(&mut os, &mut localizer.grid.obs_heading)?;
                 os.finish()?;
             }
             s.finish()?;
@@ -316,6 +327,17 @@ impl<'a> Section<'a> {
             expected,
             found: format!("{} `{v}`", v.type_str()),
         }
+    }
+    /// A key that no longer exists: refused with what replaced it.
+    fn removed(&self, k: &str, replacement: &'static str) -> Result<(), ConfigError> {
+        if self.table.contains_key(k) {
+            return Err(ConfigError::Removed {
+                path: self.path.to_string(),
+                key: self.key(k),
+                replacement,
+            });
+        }
+        Ok(())
     }
     fn missing(&self, k: &str) -> ConfigError {
         ConfigError::Missing {
@@ -511,7 +533,6 @@ section_fields!(apply_grid_scalars, dump_grid_scalars, GridConfig {
     u32 reset_after_rejected_scans,
     bool snap_offsets,
     bool disjoint_candidates_pick_best,
-    bool rho_phi_coupling,
     f32 along_min_fraction,
     f32 top_threshold,
     f32 box_margin_cells,
@@ -526,20 +547,99 @@ section_fields!(apply_window, dump_window, WindowConfig {
     f64 full_pass_below_reliability,
 });
 
+section_fields!(apply_beams, dump_beams, BeamConfig {
+    usize beams,
+    f64 fall_m,
+    f32 crossing_reliability,
+    f32 endpoint_reliability,
+    f32 reliability,
+    f32 independent_beams,
+    f64 min_travel_m,
+    f64 min_turn_rad,
+    f32 min_height,
+    f64 extra_half_span_rad,
+    f64 max_half_span_rad,
+    f64 heading_step_rad,
+    usize max_poses,
+});
+
+fn check_beams(s: &Section<'_>, b: &BeamConfig) -> Result<(), ConfigError> {
+    s.check(
+        b.beams <= 1081,
+        "beams",
+        "must be at most 1081 (a scan's beams)",
+    )?;
+    s.check(
+        b.fall_m > 0.0 && b.fall_m <= 2.0,
+        "fall_m",
+        "must be in (0, 2] metres",
+    )?;
+    s.check(
+        (0.0..=1.0).contains(&b.crossing_reliability),
+        "crossing_reliability",
+        "must be in [0, 1]",
+    )?;
+    s.check(
+        (0.0..=1.0).contains(&b.endpoint_reliability),
+        "endpoint_reliability",
+        "must be in [0, 1]",
+    )?;
+    s.check(
+        (0.0..=1.0).contains(&b.reliability),
+        "reliability",
+        "must be in [0, 1]",
+    )?;
+    s.check(
+        (0.0..=1.0).contains(&b.min_height),
+        "min_height",
+        "must be in [0, 1]",
+    )?;
+    s.check(
+        b.extra_half_span_rad >= 0.0
+            && b.max_half_span_rad > 0.0
+            && b.max_half_span_rad <= std::f64::consts::PI,
+        "max_half_span_rad",
+        "spans must be >= 0 and the maximum in (0, π]",
+    )?;
+    s.check(
+        b.heading_step_rad > 0.0 && b.heading_step_rad <= std::f64::consts::PI,
+        "heading_step_rad",
+        "must be in (0, π]",
+    )?;
+    s.check(
+        b.max_poses <= 10_000_000,
+        "max_poses",
+        "must be at most 10 000 000",
+    )
+}
+
 const ENVELOPES: [(&str, EnvelopeMode); 2] = [
     ("faithful", EnvelopeMode::Faithful),
     ("tight", EnvelopeMode::Tight),
-];
-const NORMALISATIONS: [(&str, Normalisation); 2] = [
-    ("additive", Normalisation::Additive),
-    ("divide", Normalisation::Divide),
 ];
 const MOTIONS: [(&str, MotionModel); 2] = [
     ("per_cell", MotionModel::PerCell),
     ("global_shift", MotionModel::GlobalShift),
 ];
 
+/// Keys of earlier versions, refused with what replaced them.
+const REMOVED_GRID_KEYS: [(&str, &str); 2] = [
+    (
+        "normalisation",
+        "normalisation is always additive (the divide variant lost its comparison; \
+         docs/decisions.md)",
+    ),
+    (
+        "rho_phi_coupling",
+        "the band lies at ρ from the wall ([PAPER]); the coupling made the belief \
+         overconfident (docs/decisions.md)",
+    ),
+];
+
 fn apply_grid(s: &mut Section<'_>, g: &mut GridConfig) -> Result<(), ConfigError> {
+    for (k, why) in REMOVED_GRID_KEYS {
+        s.removed(k, why)?;
+    }
     apply_grid_scalars(s, g)?;
     s.check(g.cell_size_m > 0.0, "cell_size_m", "must be > 0")?;
     s.check(g.rho_width_scale > 0.0, "rho_width_scale", "must be > 0")?;
@@ -566,30 +666,30 @@ fn apply_grid(s: &mut Section<'_>, g: &mut GridConfig) -> Result<(), ConfigError
     if let Some(v) = s.choice("envelope", &ENVELOPES)? {
         g.envelope = v;
     }
-    if let Some(v) = s.choice("normalisation", &NORMALISATIONS)? {
-        g.normalisation = v;
-    }
     if let Some(v) = s.choice("motion", &MOTIONS)? {
         g.motion = v;
     }
     Ok(())
 }
 
-fn obs_heading(s: &mut Section<'_>) -> Result<ObsHeading, ConfigError> {
-    let modes = [("from_segment", 0), ("fixed", 1)];
-    let mode = s.choice("mode", &modes)?.ok_or_else(|| s.missing("mode"))?;
-    let mut num = |k| s.f64(k)?.ok_or_else(|| s.missing(k));
-    Ok(if mode == 0 {
-        ObsHeading::FromSegment {
-            core_extra_rad: num("core_extra_rad")?,
-            support_extra_rad: num("support_extra_rad")?,
-        }
-    } else {
-        ObsHeading::Fixed {
-            core_rad: num("core_rad")?,
-            support_rad: num("support_rad")?,
-        }
-    })
+fn obs_heading(s: &mut Section<'_>, o: &mut ObsHeading) -> Result<(), ConfigError> {
+    const WHY: &str = "the observation's heading comes from the segment's φ trapezoid widened \
+                       by core_extra_rad / support_extra_rad ([TCS]'s fixed widths lost their \
+                       comparison; docs/decisions.md)";
+    for k in ["mode", "core_rad", "support_rad"] {
+        s.removed(k, WHY)?;
+    }
+    if let Some(v) = s.f64("core_extra_rad")? {
+        o.core_extra_rad = v;
+    }
+    if let Some(v) = s.f64("support_extra_rad")? {
+        o.support_extra_rad = v;
+    }
+    s.check(
+        o.core_extra_rad >= 0.0 && o.support_extra_rad >= 0.0,
+        "core_extra_rad",
+        "the extra widths must be >= 0",
+    )
 }
 
 fn name_of<T: PartialEq + Copy>(choices: &[(&'static str, T)], v: T) -> &'static str {
@@ -605,29 +705,16 @@ fn dump_grid(g: &GridConfig, out: &mut String) {
         "envelope = {:?}\n",
         name_of(&ENVELOPES, g.envelope)
     ));
-    out.push_str(&format!(
-        "normalisation = {:?}\n",
-        name_of(&NORMALISATIONS, g.normalisation)
-    ));
     out.push_str(&format!("motion = {:?}\n", name_of(&MOTIONS, g.motion)));
     out.push_str("\n[grid.obs_heading]\n");
-    match g.obs_heading {
-        ObsHeading::FromSegment {
-            core_extra_rad,
-            support_extra_rad,
-        } => out.push_str(&format!(
-            "mode = \"from_segment\"\ncore_extra_rad = {core_extra_rad:?}\n\
-             support_extra_rad = {support_extra_rad:?}\n"
-        )),
-        ObsHeading::Fixed {
-            core_rad,
-            support_rad,
-        } => out.push_str(&format!(
-            "mode = \"fixed\"\ncore_rad = {core_rad:?}\nsupport_rad = {support_rad:?}\n"
-        )),
-    }
+    out.push_str(&format!(
+        "core_extra_rad = {:?}\nsupport_extra_rad = {:?}\n",
+        g.obs_heading.core_extra_rad, g.obs_heading.support_extra_rad
+    ));
     out.push_str("\n[grid.window]\n");
     dump_window(&g.window, out);
+    out.push_str("\n[grid.beams]\n");
+    dump_beams(&g.beams, out);
 }
 
 /// A complete config with every key at its default (for `--print-config`).
@@ -699,7 +786,8 @@ mod tests {
         let text = format!(
             "max_odometry_jump_m = 1.5\n{MINIMAL}[extractor]\nmin_points = 9\n[lps]\ncapacity = 10\n\
              [grid]\ncell_size_m = 0.2\nmotion = \"global_shift\"\n[grid.window]\nenabled = false\n\
-             [grid.obs_heading]\nmode = \"fixed\"\ncore_rad = 0.3\nsupport_rad = 1.9\n"
+             [grid.obs_heading]\ncore_extra_rad = 0.3\nsupport_extra_rad = 1.9\n\
+             [grid.beams]\nbeams = 12\nmin_travel_m = 0.5\n"
         );
         let c = parse(&text).unwrap();
         let l = &c.localizer;
@@ -710,12 +798,38 @@ mod tests {
         assert!(!l.grid.window.enabled);
         assert_eq!(
             l.grid.obs_heading,
-            ObsHeading::Fixed {
-                core_rad: 0.3,
-                support_rad: 1.9
+            ObsHeading {
+                core_extra_rad: 0.3,
+                support_extra_rad: 1.9
             }
         );
+        assert_eq!((l.grid.beams.beams, l.grid.beams.min_travel_m), (12, 0.5));
         assert_eq!(l.max_odometry_jump_m, 1.5);
+        // Keys of earlier versions are refused with what replaced them.
+        for (section, line, key) in [
+            ("grid", "normalisation = \"divide\"", "grid.normalisation"),
+            ("grid", "rho_phi_coupling = true", "grid.rho_phi_coupling"),
+            (
+                "grid.obs_heading",
+                "mode = \"fixed\"",
+                "grid.obs_heading.mode",
+            ),
+        ] {
+            let e = parse(&format!("{MINIMAL}[{section}]\n{line}\n")).unwrap_err();
+            assert!(
+                matches!(&e, ConfigError::Removed { key: k, replacement, .. }
+                    if k == key && replacement.contains("docs/decisions.md")),
+                "{line}: {e}"
+            );
+        }
+        let e = parse(&format!(
+            "{MINIMAL}[grid.beams]\ncrossing_reliability = 1.5\n"
+        ))
+        .unwrap_err();
+        assert!(
+            matches!(&e, ConfigError::Invalid { key, .. } if key == "grid.beams.crossing_reliability"),
+            "{e}"
+        );
         let e = parse(&format!("{MINIMAL}[grid]\nmotion = \"teleport\"\n")).unwrap_err();
         assert!(
             matches!(&e, ConfigError::Invalid { key, .. } if key == "grid.motion"),
@@ -772,13 +886,12 @@ mod tests {
             );
         }
         let ok = parse(&format!(
-            "{MINIMAL}[grid]\nalong_min_fraction = 1.0\nrho_phi_coupling = true\n\
+            "{MINIMAL}[grid]\nalong_min_fraction = 1.0\n\
              box_margin_cells = 1\ncoplanar_occluder_m = 0\n"
         ))
         .unwrap();
         assert_eq!(ok.localizer.grid.coplanar_occluder_m, 0.0);
         assert_eq!(ok.localizer.grid.along_min_fraction, 1.0);
-        assert!(ok.localizer.grid.rho_phi_coupling);
         assert_eq!(ok.localizer.grid.box_margin_cells, 1.0);
         let e = parse("map = \"office\"\n[laser_mount]\nx_m = 0\ny_m = 0\n").unwrap_err();
         assert!(matches!(&e, ConfigError::Missing { key, .. } if key == "laser_mount.heading_rad"));

@@ -39,6 +39,7 @@
 //! along-wall bounds; cells in no band (including those that see no wall) go to the floor;
 //! flat trapezoids count their height as bias in the reliability; optional tight envelope.
 
+pub mod beams;
 pub mod trapezoid;
 pub mod walls;
 
@@ -50,21 +51,12 @@ use crate::map::Map;
 use crate::odometry::Displacement;
 use crate::segment::FuzzySegment;
 
+pub use beams::{BeamConfig, BeamOutcome, DistanceField};
 pub use trapezoid::{EnvelopeMode, HeadingTrap};
 use walls::{Layout, WallTable, SIDE_BIT, TILE};
 
 /// Heading weights in the estimate fall as `1 / (1 + core / HEADING_PRECISION_RAD)`.
 const HEADING_PRECISION_RAD: f64 = 0.1;
-
-/// Normalisation after each update (algorithm.md §2.5).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
-pub enum Normalisation {
-    /// [TCS] add `1 − H` to every h and b: conflict becomes uniform ignorance (bias rises).
-    #[default]
-    Additive,
-    /// Divide every h and b by `H` (the commented-out older [TCS] variant).
-    Divide,
-}
 
 /// How predict moves the belief.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -77,17 +69,14 @@ pub enum MotionModel {
     GlobalShift,
 }
 
-/// Heading trapezoid of the sensor model.
+/// Heading trapezoid of the sensor model [ENG §2.4]: core = the segment's φ core +
+/// `core_extra_rad`, support = φ support + `support_extra_rad` (absorbs discretisation and the
+/// per-cell heading spread). ([TCS]'s fixed 20°/110° widths lost their comparison and were
+/// removed; docs/decisions.md.)
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub enum ObsHeading {
-    /// [ENG §2.4] core = segment's φ core + `core_extra_rad`, support = φ support +
-    /// `support_extra_rad` (absorbs discretisation and the per-cell heading spread).
-    FromSegment {
-        core_extra_rad: f64,
-        support_extra_rad: f64,
-    },
-    /// [TCS] fixed widths (20° core, 110° support in the reference code).
-    Fixed { core_rad: f64, support_rad: f64 },
+pub struct ObsHeading {
+    pub core_extra_rad: f64,
+    pub support_extra_rad: f64,
 }
 
 /// Active-window settings (cost in proportion to the belief's extent).
@@ -129,7 +118,9 @@ pub struct GridConfig {
     /// never match it). 8 m: a SICK LMS in mm mode.
     pub max_range_m: f64,
     /// Map walls shorter than this are never matched by observations (they still occlude).
-    /// [TCS] 2.0 m.
+    /// 1.0 m: maps built from scans hold a building's walls as fused pieces, many 1–2 m long
+    /// (door jambs, pillars, the walls between doors); [TCS]'s 2.0 m, made for hand-drawn
+    /// maps, ignores them.
     pub min_wall_length_m: f64,
     /// [ENG] Visibility: a map wall lying on another's line (both endpoints within this
     /// distance, directions within 10°) does not occlude it — one surface drawn twice. Maps
@@ -142,7 +133,8 @@ pub struct GridConfig {
     /// Cell bias floor. [TCS] 0.01.
     pub bias: f32,
     pub envelope: EnvelopeMode,
-    pub normalisation: Normalisation,
+    /// Normalisation after each update is additive ([TCS]: `1 − H` added to every h and b, so
+    /// conflict becomes uniform ignorance); the divide variant was removed (docs/decisions.md).
     pub motion: MotionModel,
     /// Odometry is accumulated until its translation reaches this or its rotation
     /// `step_rotation_rad` (then applied in full, never dropped).
@@ -154,7 +146,8 @@ pub struct GridConfig {
     /// Soft edge of every step's dilation (SE weight at one cell). [TCS] BlurPosBias 0.08.
     pub blur_edge: f32,
     /// Heading core growth per radian turned and per metre travelled; the support grows by
-    /// twice as much. [TCS] ≈ 10°/60° = 0.17 per radian.
+    /// twice as much. 0.3 per radian: real odometry turns 5–20 % wrong ([TCS] ≈ 10°/60° =
+    /// 0.17 covers only good encoders).
     pub heading_growth_per_rad: f64,
     pub heading_growth_per_m: f64,
     /// Cells whose heading core is wider than this have no usable heading: per-cell predict
@@ -177,7 +170,9 @@ pub struct GridConfig {
     pub rejected_scans_lower_reliability: bool,
     /// After this many consecutive full-pass scans whose observations were all rejected as
     /// inconsistent with the belief, the belief is reset to ignorance (relocalisation after a
-    /// kidnap); 0 disables.
+    /// kidnap); 0 disables. 15: after a turn with odometry errors true walls stay inconsistent
+    /// with a sharp heading for a few scans; restarting global localization then, in a
+    /// building of look-alike corridors, loses more than waiting.
     pub reset_after_rejected_scans: u32,
     /// [ENG] An applied observation moves each cell's sub-cell position, along the normal of
     /// its best-matching wall, onto the observed distance (cells stay inside their square).
@@ -186,19 +181,6 @@ pub struct GridConfig {
     /// (a segment at the same distance from two perpendicular walls) are alternatives: keep
     /// the one the cell's belief supports best instead of their hull. `false` = [TCS] hull.
     pub disjoint_candidates_pick_best: bool,
-    /// [ENG] ρ–φ coupling. A segment's ρ is the distance from the robot to its *infinite* line,
-    /// so an orientation error δ of a segment whose midpoint lies `s` metres along the line
-    /// from the foot of the normal moves ρ by ≈ `s·δ` (0.1 m for a 1.4° error 4.3 m away: a
-    /// short wall seen at grazing incidence through a door). The band is placed where the
-    /// segment's *midpoint* says the wall is, under the heading in the cell's own core nearest
-    /// to the candidate's (`ρ cos Δ + s sin Δ`, Δ = that heading difference); where the prior
-    /// core holds the candidate heading, Δ = 0 and the band is the paper's; Δ is clamped to
-    /// half the observation's heading core. Off by default ([PAPER/TCS]: the band at ρ
-    /// whatever the cell's heading): on the simulated office (6 seeds of the bench scenario)
-    /// it cut the p95 error of the tracked runs to 0.05–0.07 m but lost one run of six, and
-    /// it makes the belief overconfident (core/tests/localization_office.rs: the truth left
-    /// the box at 47 of 160 scans, none without it).
-    pub rho_phi_coupling: bool,
     /// [ENG] The along-wall test ([PAPER] "rectangle": the observed segment fits inside the
     /// wall's visible extent from the cell, ± `along_tolerance_m`) relaxed to: at least this
     /// fraction of the segment's length lies on that extent (± the tolerance). LPS segments are
@@ -223,9 +205,12 @@ pub struct GridConfig {
     /// [ENG] With several hypotheses, the estimate's pose is the best one's (highest peak,
     /// then largest) instead of the centre of gravity of the whole top region ([PAPER]),
     /// which then lies between the places and is no place at all. The box still covers
-    /// every hypothesis, and `localized` stays false.
+    /// every hypothesis, and `localized` stays false. On by default.
     pub pose_from_best_hypothesis: bool,
     pub window: WindowConfig,
+    /// The beam observation ([`beams`]): endpoints and free space of a subsample of each
+    /// scan's beams against the map.
+    pub beams: BeamConfig,
 }
 
 impl Default for GridConfig {
@@ -235,21 +220,20 @@ impl Default for GridConfig {
             border_m: 0.30,
             max_cells: 4_000_000,
             max_range_m: 8.0,
-            min_wall_length_m: 2.0,
+            min_wall_length_m: 1.0,
             coplanar_occluder_m: 0.15,
             bias: 0.01,
             envelope: EnvelopeMode::Faithful,
-            normalisation: Normalisation::Additive,
             motion: MotionModel::PerCell,
             step_translation_m: 0.005,
             step_rotation_rad: 0.25f64.to_radians(),
             blur_per_m: 0.10,
             blur_per_rad: 0.05,
             blur_edge: 0.08,
-            heading_growth_per_rad: 0.15,
+            heading_growth_per_rad: 0.3,
             heading_growth_per_m: 2.0f64.to_radians(),
             push_max_core_rad: 90f64.to_radians(),
-            obs_heading: ObsHeading::FromSegment {
+            obs_heading: ObsHeading {
                 core_extra_rad: 2f64.to_radians(),
                 support_extra_rad: 15f64.to_radians(),
             },
@@ -257,16 +241,16 @@ impl Default for GridConfig {
             rho_width_scale: 1.0,
             min_consistency: 0.7,
             rejected_scans_lower_reliability: true,
-            reset_after_rejected_scans: 5,
+            reset_after_rejected_scans: 15,
             snap_offsets: true,
             disjoint_candidates_pick_best: true,
-            rho_phi_coupling: false,
             along_min_fraction: 0.7,
             top_threshold: 0.8,
             box_margin_cells: 2.0,
             localized_quality: 0.5,
-            pose_from_best_hypothesis: false,
+            pose_from_best_hypothesis: true,
             window: WindowConfig::default(),
+            beams: BeamConfig::default(),
         }
     }
 }
@@ -500,6 +484,12 @@ pub struct PossibilityGrid {
     stack: Vec<u32>,
     comps: Vec<Comp>,
     walls: WallTable,
+    /// Distance to the nearest wall (beam observation).
+    field: DistanceField,
+    beam: beams::BeamScratch,
+    /// Motion since the beam observation was last applied (infinite after a reset).
+    beam_travel_m: f64,
+    beam_turn_rad: f64,
     window: Rect,
     active: Option<Rect>,
     /// Logical value of every cell outside the window (they are stored at `bias`).
@@ -513,7 +503,6 @@ pub struct PossibilityGrid {
     /// Minimum consistency `H − B` of the observations of the current scan.
     scan_consistency: Option<f32>,
     last_shift: f32,
-    last_scale: f32,
     scan_attempted: u32,
     scan_applied: u32,
     scan_rejected: u32,
@@ -647,6 +636,10 @@ impl PossibilityGrid {
             stack: Vec::with_capacity(n),
             comps: Vec::with_capacity(4096),
             walls,
+            field: DistanceField::build(map, 0.5 * g),
+            beam: beams::BeamScratch::new(&cfg.beams),
+            beam_travel_m: f64::INFINITY,
+            beam_turn_rad: f64::INFINITY,
             window: inner,
             active: Some(inner),
             floor_h: cfg.bias,
@@ -658,7 +651,6 @@ impl PossibilityGrid {
             full_this_scan: true,
             scan_consistency: None,
             last_shift: 0.0,
-            last_scale: 1.0,
             scan_attempted: 0,
             scan_applied: 0,
             scan_rejected: 0,
@@ -762,6 +754,7 @@ impl PossibilityGrid {
     /// Total ignorance (G0 = 1 everywhere inside the map).
     pub fn reset_ignorance(&mut self) {
         self.row_floor.fill(f32::NAN);
+        self.beam_travel_m = f64::INFINITY;
         let ign = HeadingTrap::ignorance(self.cfg.bias);
         let inner = self.inner;
         self.fill_all_outside(self.cfg.bias);
@@ -783,7 +776,6 @@ impl PossibilityGrid {
         self.force_full = true;
         self.scan_consistency = None;
         self.last_shift = 0.0;
-        self.last_scale = 1.0;
     }
 
     /// Writes `v` (flat) into every cell of both buffers (construction and resets only).
@@ -846,6 +838,7 @@ impl PossibilityGrid {
         self.pending = Displacement::ZERO;
         self.blur_acc_cells = 0.0;
         self.heading_ref_rad = heading_rad;
+        self.beam_travel_m = f64::INFINITY;
         self.force_full = true;
         self.scan_consistency = None;
     }
@@ -940,6 +933,8 @@ impl PossibilityGrid {
         let g = self.g;
         let trans = p.translation_m();
         let rot = p.dtheta_rad.abs();
+        self.beam_travel_m += trans;
+        self.beam_turn_rad += rot;
         self.blur_acc_cells += (self.cfg.blur_per_m * trans + self.cfg.blur_per_rad * rot) / g;
         let n_full = self.blur_acc_cells.floor();
         self.blur_acc_cells -= n_full;
@@ -1121,19 +1116,10 @@ impl PossibilityGrid {
             + g * std::f64::consts::FRAC_1_SQRT_2
             + u) as f32)
             .max(hc + 1e-3);
-        let (core_o, sup_o) = match cfg.obs_heading {
-            ObsHeading::FromSegment {
-                core_extra_rad,
-                support_extra_rad,
-            } => (
-                seg.phi_core_rad + core_extra_rad,
-                seg.phi_support_rad.max(seg.phi_core_rad) + support_extra_rad,
-            ),
-            ObsHeading::Fixed {
-                core_rad,
-                support_rad,
-            } => (core_rad, support_rad.max(core_rad)),
-        };
+        let (core_o, sup_o) = (
+            seg.phi_core_rad + cfg.obs_heading.core_extra_rad,
+            seg.phi_support_rad.max(seg.phi_core_rad) + cfg.obs_heading.support_extra_rad,
+        );
         let (core_o, sup_o) = ((core_o as f32).min(TAU), (sup_o as f32).min(TAU));
         let (sp, cp) = seg.phi_rad.sin_cos();
         let s1 = -sp * seg.start.x + cp * seg.start.y;
@@ -1142,16 +1128,6 @@ impl PossibilityGrid {
         let seg_len = hi_p - lo_p;
         // Along-wall test: this much of the segment must lie on the wall's visible extent.
         let min_on_wall = cfg.along_min_fraction.clamp(0.0, 1.0) * seg_len;
-        // ρ–φ coupling: the midpoint's offset along the line, and how far the band can move
-        // (heading differences are clamped at half the observation's heading core).
-        let coupling = cfg.rho_phi_coupling;
-        let s_mid = 0.5 * (lo_p + hi_p);
-        let d_max = 0.5 * core_o;
-        let reach = if coupling {
-            (seg.rho_m as f32) * (1.0 - d_max.cos()) + s_mid.abs() * d_max.sin()
-        } else {
-            0.0
-        };
         let tol = cfg.along_tolerance_m as f32;
         let rho = seg.rho_m as f32;
         let phi = seg.phi_rad;
@@ -1191,8 +1167,8 @@ impl PossibilityGrid {
                     let turn = self.wall_turn_rad[grp.wall as usize];
                     let (core_w, sup_w) = ((core_o + turn).min(TAU), (sup_o + turn).min(TAU));
                     let ds = &t.dist_m[grp.start as usize..grp.end as usize];
-                    let lo = ds.partition_point(|&d| d < rho - hs - reach);
-                    let hi = ds.partition_point(|&d| d <= rho + hs + reach);
+                    let lo = ds.partition_point(|&d| d < rho - hs);
+                    let hi = ds.partition_point(|&d| d <= rho + hs);
                     if lo >= hi {
                         continue;
                     }
@@ -1214,18 +1190,7 @@ impl PossibilityGrid {
                         let pos = rs & SIDE_BIT != 0;
                         let cand_c = if pos { c_pos } else { c_neg };
                         let idx = row * self.width + col;
-                        let rho_exp = if coupling {
-                            // Δ = candidate heading − the nearest heading of the prior's core.
-                            let mut d = cand_c - self.front.c[idx];
-                            d -= TAU * (d / TAU).round();
-                            let dd = ((d.abs() - 0.5 * self.front.core[idx]).max(0.0))
-                                .min(d_max)
-                                .copysign(d);
-                            rho * dd.cos() + s_mid * dd.sin()
-                        } else {
-                            rho
-                        };
-                        let delta = (t.dist_m[k] - rho_exp).abs();
+                        let delta = (t.dist_m[k] - rho).abs();
                         let mu = if delta <= hc {
                             1.0
                         } else {
@@ -1260,7 +1225,7 @@ impl PossibilityGrid {
                             continue;
                         }
                         let beta = if pos { beta_pos } else { beta_neg };
-                        let snap = (t.dist_m[k] - rho_exp) * inv_g;
+                        let snap = (t.dist_m[k] - rho) * inv_g;
                         if self.stamp[idx] != epoch {
                             self.stamp[idx] = epoch;
                             self.touched.push(idx as u32);
@@ -1389,13 +1354,9 @@ impl PossibilityGrid {
             };
         }
         // Pass 2: write the window, normalised.
-        let (shift, scale) = match self.cfg.normalisation {
-            Normalisation::Additive => (1.0 - hmax, 1.0),
-            Normalisation::Divide => (0.0, 1.0 / hmax),
-        };
+        let shift = 1.0 - hmax;
         self.last_shift = shift;
-        self.last_scale = scale;
-        let floor = (bias * scale + shift).min(1.0);
+        let floor = (bias + shift).min(1.0);
         // The offsets of the touched cells, before the window is overwritten.
         for &idx in &self.touched {
             let i = idx as usize;
@@ -1418,8 +1379,8 @@ impl PossibilityGrid {
         }
         for &idx in &self.touched {
             let i = idx as usize;
-            let h = (self.s_h[i] * scale + shift).min(1.0);
-            let b = (self.s_b[i] * scale + shift).min(h);
+            let h = (self.s_h[i] + shift).min(1.0);
+            let b = (self.s_b[i] + shift).min(h);
             let t = HeadingTrap {
                 h,
                 c: self.s_c[i],
@@ -1590,10 +1551,7 @@ impl PossibilityGrid {
             }
         }
         for k in self.comps.iter().take(MAX_HYPOTHESES) {
-            let peak = match self.cfg.normalisation {
-                Normalisation::Additive => k.peak - self.last_shift,
-                Normalisation::Divide => k.peak / self.last_scale,
-            };
+            let peak = k.peak - self.last_shift;
             out.hypotheses.push(Hypothesis {
                 x_m: k.sx / k.sw,
                 y_m: k.sy / k.sw,

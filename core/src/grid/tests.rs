@@ -199,7 +199,8 @@ fn rotation_turns_every_heading_and_widens_it() {
     let after = g.cell(33, 23);
     assert!((after.c - 0.5).abs() < 1e-6);
     assert!(after.core > before.core && after.support > before.support);
-    assert!((after.core - before.core - (0.15 * 0.5) as f32).abs() < 1e-5);
+    let growth = g.config().heading_growth_per_rad as f32;
+    assert!((after.core - before.core - growth * 0.5).abs() < 1e-5);
 }
 
 #[test]
@@ -301,8 +302,13 @@ fn two_symmetric_blobs_give_two_hypotheses_and_low_focus() {
         let near_b = (h.x_m - 8.0).abs() < 1e-6 && (h.y_m - 3.0).abs() < 1e-6;
         assert!(near_a || near_b, "{h:?}");
     }
-    // The CoG lies between them, where nothing is: that is why the hypotheses exist.
-    assert!((e.pose.x_m - 5.0).abs() < 1e-6 && (e.pose.y_m - 2.0).abs() < 1e-6);
+    // The pose is the best hypothesis's (equal peaks and sizes: the first in scan order), not
+    // the CoG between them, where nothing is.
+    assert!((e.pose.x_m - 2.0).abs() < 1e-6 && (e.pose.y_m - 1.0).abs() < 1e-6);
+    let mut paper = g.clone();
+    paper.cfg.pose_from_best_hypothesis = false;
+    let e_paper = est(&mut paper);
+    assert!((e_paper.pose.x_m - 5.0).abs() < 1e-6 && (e_paper.pose.y_m - 2.0).abs() < 1e-6);
     assert!(!e.localized);
     let two = e.focus;
     // One blob alone: high focus, localized.
@@ -666,20 +672,6 @@ fn update_normalises_and_keeps_the_invariants() {
 }
 
 #[test]
-fn divide_normalisation_scales() {
-    let m = room(6.0, 4.0);
-    let cfg = GridConfig {
-        normalisation: Normalisation::Divide,
-        ..Default::default()
-    };
-    let mut g = PossibilityGrid::new(&m, &cfg).unwrap();
-    g.begin_scan();
-    g.observe(&seg(2.0, 0.0, 0.4));
-    let hmax = g.heights().iter().copied().fold(0.0f32, f32::max);
-    assert_eq!(hmax, 1.0);
-}
-
-#[test]
 fn a_collapsed_belief_is_reset_to_ignorance() {
     let m = room(6.0, 4.0);
     let cfg = GridConfig {
@@ -789,13 +781,11 @@ fn disjoint_candidates_keep_the_one_the_belief_supports() {
 }
 
 #[test]
-fn rho_phi_coupling_places_the_band_where_the_segment_midpoint_says_under_the_prior_heading() {
+fn the_band_lies_at_rho_from_the_wall_whatever_the_segments_position_along_it() {
     // A 16 × 4 m room; a column of cells at x = 5 whose heading is known to be 0 (narrow
-    // core). The segment is the north wall (y = 4) seen 1 m long, 6 m ahead and to the left
-    // (midpoint along-coordinate s = −6 for φ ≈ 90°), with φ off by 1°: at heading 0 it
-    // implies the wall's normal at 91°, i.e. the robot heading −1°. Without coupling the band
-    // is at ρ from the wall whatever the cell's heading; with it, at ρ cos Δ + s sin Δ for the
-    // prior heading.
+    // core). The segment is the north wall (y = 4) seen 1 m long, 6 m ahead and to the left,
+    // with φ off by 1°: the band is at ρ from the wall ([PAPER]), not where the midpoint
+    // would put it under the prior heading.
     let m = room(16.0, 4.0);
     let rho = 2.0;
     let phi = 91f64.to_radians();
@@ -815,45 +805,29 @@ fn rho_phi_coupling_places_the_band_where_the_segment_midpoint_says_under_the_pr
         // Cell centres (the grid's origin is at −0.3 m).
         .map(|k| ((5.0, 0.5 + 0.1 * k as f64), prior))
         .collect();
-    let mut peaks = Vec::new();
-    for coupling in [false, true] {
-        let cfg = GridConfig {
-            rho_phi_coupling: coupling,
-            snap_offsets: false,
-            ..Default::default()
-        };
-        let mut g = PossibilityGrid::new(&m, &cfg).unwrap();
-        paint(&mut g, &column);
-        g.begin_scan();
-        let outcome = g.observe(&s);
-        assert!(
-            matches!(outcome, ObserveOutcome::Applied { .. }),
-            "coupling {coupling}: {outcome:?}"
-        );
-        // The band's centre: the h-weighted mean y of the column's cells at full height.
-        let (mut sum, mut w) = (0.0, 0.0);
-        for &((x, y), _) in &column {
-            let (c, r) = g.cell_at(x, y).unwrap();
-            let h = g.cell(c, r).h as f64;
-            if h > 0.99 {
-                sum += y;
-                w += 1.0;
-            }
+    let cfg = GridConfig {
+        snap_offsets: false,
+        ..Default::default()
+    };
+    let mut g = PossibilityGrid::new(&m, &cfg).unwrap();
+    paint(&mut g, &column);
+    g.begin_scan();
+    let outcome = g.observe(&s);
+    assert!(
+        matches!(outcome, ObserveOutcome::Applied { .. }),
+        "{outcome:?}"
+    );
+    // The band's centre: the h-weighted mean y of the column's cells at full height.
+    let (mut sum, mut w) = (0.0, 0.0);
+    for &((x, y), _) in &column {
+        let (c, r) = g.cell_at(x, y).unwrap();
+        let h = g.cell(c, r).h as f64;
+        if h > 0.99 {
+            sum += y;
+            w += 1.0;
         }
-        assert!(w > 0.0, "coupling {coupling}: no cell at full height");
-        peaks.push(sum / w);
     }
-    // Without coupling: the band at 4 − ρ·cos(1°)… the cell distances are compared with ρ.
-    assert!(
-        (peaks[0] - (4.0 - rho)).abs() <= 0.06,
-        "uncoupled band at y = {}",
-        peaks[0]
-    );
-    // Δ = −(1° − half the prior core, 0.1°): ρ_exp − ρ = s sin Δ = +0.094 m, so the band
-    // moves 0.094 m away from the wall (one cell, to y ≈ 1.9).
-    let shift = peaks[1] - peaks[0];
-    assert!(
-        (shift + 6.0 * 0.9f64.to_radians().sin()).abs() <= 0.06,
-        "coupled band moved by {shift:.3} m"
-    );
+    assert!(w > 0.0, "no cell at full height");
+    let peak = sum / w;
+    assert!((peak - (4.0 - rho)).abs() <= 0.06, "band at y = {peak}");
 }

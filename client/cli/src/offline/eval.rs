@@ -252,7 +252,7 @@ impl Driver<'_> {
                 tracing::debug!(
                     "scan {k}: truth ({:.2}, {:.2}, {:.1}°) est ({:.2}, {:.2}, {:.1}°) err {:.3} m \
                      {:.1}° (width {:.1}°) box {} rel {:.2} hyp {} loc {} floor {:.2} | segs {} lps {} obs {} rej {} | \
-                     total applied {} rejected {} resets {}/{}",
+                     total applied {} rejected {} resets {}/{} | beams {} share {:.2}",
                     s.truth.x_m,
                     s.truth.y_m,
                     s.truth.heading_rad.to_degrees(),
@@ -275,6 +275,8 @@ impl Driver<'_> {
                     g.observations_rejected,
                     g.resets_on_rejection,
                     g.resets_on_collapse,
+                    summary.beams.n_cells,
+                    summary.beams.best_share,
                 );
             }
             // `-vvv`: the hypotheses behind the estimate.

@@ -230,7 +230,7 @@ pub struct EvalArgs {
     pub figures: Option<PathBuf>,
     /// Localizer parameter overrides: a TOML file in the daemon's format (`max_odometry_jump_m`,
     /// `[extractor]`, `[lps]`, `[grid]`, `[grid.obs_heading]`, `[grid.window]`; see
-    /// `fuzzylocd --print-config`), e.g. docs/real-data.toml. Default: the core's defaults.
+    /// `fuzzylocd --print-config`). Default: the core's defaults.
     #[arg(long, value_name = "FILE")]
     pub config: Option<PathBuf>,
     /// No progress bar.

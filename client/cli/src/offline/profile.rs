@@ -100,12 +100,12 @@ min_consistency = 0.0
 reset_after_rejected_scans = 0
 rho_width_scale = 2
 snap_offsets = false
-rho_phi_coupling = false
 along_min_fraction = 1.0
 [grid.obs_heading]
-mode = "fixed"
-core_rad = 0.349
-support_rad = 1.92
+core_extra_rad = 0.349
+support_extra_rad = 1.92
+[grid.beams]
+beams = 0
 "#;
         let cfg = localizer_config(text, "p.toml", MOUNT).unwrap();
         assert_eq!(cfg.laser_mount, MOUNT);
@@ -117,15 +117,15 @@ support_rad = 1.92
         assert_eq!(cfg.grid.reset_after_rejected_scans, 0);
         assert_eq!(cfg.grid.rho_width_scale, 2.0);
         assert!(!cfg.grid.snap_offsets);
-        assert!(!cfg.grid.rho_phi_coupling);
         assert_eq!(cfg.grid.along_min_fraction, 1.0);
         assert_eq!(
             cfg.grid.obs_heading,
-            ObsHeading::Fixed {
-                core_rad: 0.349,
-                support_rad: 1.92
+            ObsHeading {
+                core_extra_rad: 0.349,
+                support_extra_rad: 1.92
             }
         );
+        assert_eq!(cfg.grid.beams.beams, 0);
         // Untouched fields keep the defaults.
         assert_eq!(
             cfg.grid.cell_size_m,
@@ -155,27 +155,5 @@ support_rad = 1.92
         );
         let e = localizer_config("[grid", "p.toml", MOUNT).unwrap_err();
         assert!(e.to_string().starts_with("p.toml: not valid TOML"), "{e}");
-    }
-
-    #[test]
-    fn the_shipped_profile_parses_with_the_values_the_report_measured() {
-        let text = include_str!("../../../../docs/real-data.toml");
-        let cfg = localizer_config(text, "docs/real-data.toml", MOUNT).unwrap();
-        let g = &cfg.grid;
-        assert_eq!(
-            (
-                g.min_wall_length_m,
-                g.min_consistency,
-                g.heading_growth_per_rad
-            ),
-            (1.0, 0.7, 0.3),
-            "the gate is the core's"
-        );
-        assert!(g.pose_from_best_hypothesis);
-        assert_eq!(g.reset_after_rejected_scans, 15);
-        assert_eq!(cfg.lps.wall_min_observations, 1);
-        let core = LocalizerConfig::new(MOUNT);
-        assert_eq!(core.lps.wall_min_observations, 2, "the profile changes it");
-        assert_ne!(cfg, core);
     }
 }
