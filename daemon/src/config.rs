@@ -556,6 +556,7 @@ section_fields!(apply_beams, dump_beams, BeamConfig {
     f32 independent_beams,
     f64 min_travel_m,
     f64 min_turn_rad,
+    f32 full_share,
     f32 min_height,
     f64 extra_half_span_rad,
     f64 max_half_span_rad,
@@ -588,6 +589,11 @@ fn check_beams(s: &Section<'_>, b: &BeamConfig) -> Result<(), ConfigError> {
         (0.0..=1.0).contains(&b.reliability),
         "reliability",
         "must be in [0, 1]",
+    )?;
+    s.check(
+        b.full_share > 0.0 && b.full_share <= 1.0,
+        "full_share",
+        "must be in (0, 1]",
     )?;
     s.check(
         (0.0..=1.0).contains(&b.min_height),
@@ -837,9 +843,12 @@ mod tests {
         );
         let e = parse(&format!("{MINIMAL}[grid.window]\nenabeld = true\n")).unwrap_err();
         assert!(e.to_string().contains("`grid.window.enabeld`"), "{e}");
-        let e = parse(&format!("{MINIMAL}[grid.obs_heading]\nmode = \"fixed\"\n")).unwrap_err();
+        let e = parse(&format!(
+            "{MINIMAL}[grid.obs_heading]\ncore_extra_rad = -1.0\n"
+        ))
+        .unwrap_err();
         assert!(
-            matches!(&e, ConfigError::Missing { key, .. } if key == "grid.obs_heading.core_rad"),
+            matches!(&e, ConfigError::Invalid { key, .. } if key == "grid.obs_heading.core_extra_rad"),
             "{e}"
         );
     }

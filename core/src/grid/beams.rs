@@ -165,6 +165,10 @@ pub struct BeamConfig {
     /// furniture, the same map error: evidence once, as AMCL's `update_min_d`/`update_min_a`).
     pub min_travel_m: f64,
     pub min_turn_rad: f64,
+    /// The share of beams a true pose explains in a furnished building (median 0.77 at the
+    /// localized, correct estimates of the real logs; 0.37 at the wrong ones): a best pose
+    /// explaining less bounds the reported reliability by `share / full_share`.
+    pub full_share: f32,
     /// Cells below this height are not evaluated (they are not candidates of this scan).
     pub min_height: f32,
     /// Headings are sampled over the cell's core widened by this on each side (radians), at
@@ -190,6 +194,7 @@ impl Default for BeamConfig {
             independent_beams: 8.0,
             min_travel_m: 0.2,
             min_turn_rad: 10f64.to_radians(),
+            full_share: 0.8,
             min_height: 0.5,
             extra_half_span_rad: 5f64.to_radians(),
             max_half_span_rad: 45f64.to_radians(),
@@ -298,6 +303,7 @@ impl PossibilityGrid {
         self.beam_travel_m = 0.0;
         self.beam_turn_rad = 0.0;
         let share = hits_at_best / n_beams;
+        self.beam_consistency = (share / cfg.full_share.max(1e-3)).min(1.0);
         let r = (cfg.reliability * share).clamp(0.0, 1.0);
         let floor_s = 1.0 - r;
         // The update: each evaluated cell is intersected with a narrow trapezoid at its best

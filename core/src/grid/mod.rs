@@ -490,6 +490,9 @@ pub struct PossibilityGrid {
     /// Motion since the beam observation was last applied (infinite after a reset).
     beam_travel_m: f64,
     beam_turn_rad: f64,
+    /// How well the belief's best pose explained the last applied beam observation, in
+    /// `[0, 1]` (1 until one is applied, and after a reset or a set pose).
+    beam_consistency: f32,
     window: Rect,
     active: Option<Rect>,
     /// Logical value of every cell outside the window (they are stored at `bias`).
@@ -640,6 +643,7 @@ impl PossibilityGrid {
             beam: beams::BeamScratch::new(&cfg.beams),
             beam_travel_m: f64::INFINITY,
             beam_turn_rad: f64::INFINITY,
+            beam_consistency: 1.0,
             window: inner,
             active: Some(inner),
             floor_h: cfg.bias,
@@ -755,6 +759,7 @@ impl PossibilityGrid {
     pub fn reset_ignorance(&mut self) {
         self.row_floor.fill(f32::NAN);
         self.beam_travel_m = f64::INFINITY;
+        self.beam_consistency = 1.0;
         let ign = HeadingTrap::ignorance(self.cfg.bias);
         let inner = self.inner;
         self.fill_all_outside(self.cfg.bias);
@@ -839,6 +844,7 @@ impl PossibilityGrid {
         self.blur_acc_cells = 0.0;
         self.heading_ref_rad = heading_rad;
         self.beam_travel_m = f64::INFINITY;
+        self.beam_consistency = 1.0;
         self.force_full = true;
         self.scan_consistency = None;
     }
@@ -1507,7 +1513,12 @@ impl PossibilityGrid {
             reliability = reliability.min(self.scan_rejected_best);
         }
         let reliability = reliability.max(0.0) as f64;
-        out.reliability = reliability;
+        // The reported reliability is also bounded by how much of the scan the belief's best
+        // pose explains (the beam observation's consistency): a belief that holds only wrong
+        // poses compares them with each other and keeps its sharpness, but explains few
+        // beams. The window keeps its own rule (a full pass on every such scan would cost).
+        let reported = reliability.min(self.beam_consistency as f64);
+        out.reliability = reported;
         out.hypotheses.clear();
         if sw <= 0.0 {
             // No top region: every cell below `top_threshold`. Normalisation restores a peak
@@ -1568,8 +1579,7 @@ impl PossibilityGrid {
                 n_cells: k.n,
             });
         }
-        out.localized =
-            self.comps.len() == 1 && reliability * out.focus >= self.cfg.localized_quality;
+        out.localized = self.comps.len() == 1 && reported * out.focus >= self.cfg.localized_quality;
         // The next scan's window: a full pass when the belief is in conflict or nothing in the
         // window explained this scan's walls (the robot may be elsewhere).
         if reliability < self.cfg.window.full_pass_below_reliability
