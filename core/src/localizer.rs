@@ -118,6 +118,9 @@ pub enum LocalizerBuildError {
     TooManyCells { n_cells: usize, max_cells: usize },
     #[error("the map has no wall")]
     EmptyMap,
+    /// A map built in code that the loader would have refused (see [`Map::validate`]).
+    #[error("invalid map: {entry}: {reason}")]
+    InvalidMap { entry: String, reason: String },
     #[error("invalid parameter {name}: {reason}")]
     InvalidParameter { name: &'static str, reason: String },
 }
@@ -180,6 +183,11 @@ impl Localizer {
         if map.walls.is_empty() {
             return Err(LocalizerBuildError::EmptyMap);
         }
+        map.validate(&map.name)
+            .map_err(|e| LocalizerBuildError::InvalidMap {
+                entry: e.entry.unwrap_or_default(),
+                reason: e.reason,
+            })?;
         config
             .extractor
             .validate()

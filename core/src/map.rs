@@ -52,6 +52,11 @@ impl Wall {
     }
 }
 
+/// Largest magnitude of any map coordinate, metres: a building fits in ±10 km. Beyond it the
+/// grid's cell arithmetic loses meaning (and a value like 1e300 overflows every count), so the
+/// loader refuses it and [`Map::validate`] reports it for maps built in code.
+pub const MAX_COORDINATE_M: f64 = 10_000.0;
+
 /// Largest angle between two walls that [`Wall::lies_along`] treats as one line.
 pub const ALONG_MAX_ANGLE_RAD: f64 = 10.0 * std::f64::consts::PI / 180.0;
 
@@ -182,6 +187,43 @@ impl Map {
         self
     }
 
+    /// Checks what the loader checks, for a map built in code: at least one wall, every
+    /// coordinate finite and within ±[`MAX_COORDINATE_M`], no zero-length wall. `source`
+    /// names the origin in the error.
+    pub fn validate(&self, source: &str) -> Result<(), MapLoadError> {
+        let err = |entry: String, reason: String| MapLoadError {
+            source: source.to_string(),
+            entry: Some(entry),
+            reason,
+        };
+        if self.walls.is_empty() {
+            return Err(err("walls".into(), "the map has no walls".into()));
+        }
+        for (i, w) in self.walls.iter().enumerate() {
+            check_coordinates(&[w.a.x, w.a.y, w.b.x, w.b.y])
+                .map_err(|r| err(format!("walls[{i}]"), r))?;
+            if w.length_m() < 1e-6 {
+                return Err(err(
+                    format!("walls[{i}]"),
+                    "zero-length wall (both endpoints coincide)".into(),
+                ));
+            }
+        }
+        for (i, c) in self.clutter.iter().enumerate() {
+            let nums = match *c {
+                Clutter::Box {
+                    centre,
+                    width_m,
+                    height_m,
+                    angle_rad,
+                } => vec![centre.x, centre.y, width_m, height_m, angle_rad],
+                Clutter::Circle { centre, radius_m } => vec![centre.x, centre.y, radius_m],
+            };
+            check_coordinates(&nums).map_err(|r| err(format!("clutter[{i}]"), r))?;
+        }
+        Ok(())
+    }
+
     /// Parses the TOML map format (see the module docs). `source` names the origin in errors.
     pub fn from_toml_str(text: &str, source: &str) -> Result<Map, MapLoadError> {
         let err = |entry: Option<String>, reason: String| MapLoadError {
@@ -231,6 +273,7 @@ impl Map {
         for (i, w) in walls_v.iter().enumerate() {
             let entry = Some(format!("walls[{i}]"));
             let nums = numbers(w, 4).map_err(|r| err(entry.clone(), r))?;
+            check_coordinates(&nums).map_err(|r| err(entry.clone(), r))?;
             let wall = Wall::new(nums[0], nums[1], nums[2], nums[3]);
             if wall.length_m() < 1e-6 {
                 return Err(err(
@@ -253,15 +296,19 @@ impl Map {
                 let t = item
                     .as_table()
                     .ok_or_else(|| err(entry.clone(), "must be a table".into()))?;
-                clutter.push(parse_clutter(t).map_err(|r| err(entry.clone(), r))?);
+                let c = parse_clutter(t).map_err(|r| err(entry.clone(), r))?;
+                clutter.push(c);
             }
         }
-        Ok(Map {
+        let map = Map {
             name,
             walls,
             clutter,
             uncertainty_m,
-        })
+        };
+        // Clutter sizes and positions get the same bound as wall coordinates.
+        map.validate(source)?;
+        Ok(map)
     }
 
     /// Writes the map in the TOML format read by [`Map::from_toml_str`].
@@ -416,6 +463,22 @@ fn numbers(v: &toml::Value, n: usize) -> Result<Vec<f64>, String> {
             }
         })
         .collect()
+}
+
+/// Every value finite and within ±[`MAX_COORDINATE_M`] (values shown with 4 significant
+/// digits, never as 300-digit numbers).
+fn check_coordinates(nums: &[f64]) -> Result<(), String> {
+    for (k, &f) in nums.iter().enumerate() {
+        if !f.is_finite() {
+            return Err(format!("element {k} is not finite ({f})"));
+        }
+        if f.abs() > MAX_COORDINATE_M {
+            return Err(format!(
+                "element {k} ({f:.3e}) is beyond ±{MAX_COORDINATE_M:.0} m (a building fits in ±10 km)"
+            ));
+        }
+    }
+    Ok(())
 }
 
 fn parse_clutter(t: &toml::Table) -> Result<Clutter, String> {

@@ -557,9 +557,26 @@ impl PossibilityGrid {
         }
         let g = cfg.cell_size_m;
         let b = map.bounds();
-        let width = ((b.width_m() + 2.0 * cfg.border_m) / g).ceil() as usize + 1;
-        let height = ((b.height_m() + 2.0 * cfg.border_m) / g).ceil() as usize + 1;
-        let n = width.saturating_mul(height);
+        // Counted in f64 and checked before any cast: a huge or non-finite extent must not
+        // saturate (`as usize`) and wrap (`+ 1`) into a small count that passes the cap.
+        let side = |extent_m: f64| -> Option<usize> {
+            let cells = ((extent_m + 2.0 * cfg.border_m) / g).ceil();
+            // Below 2^40 the cast is exact and the `+ 1` cannot wrap.
+            (cells.is_finite() && cells >= 0.0 && cells < (1u64 << 40) as f64)
+                .then(|| cells as usize + 1)
+        };
+        let (Some(width), Some(height)) = (side(b.width_m()), side(b.height_m())) else {
+            return Err(GridBuildError::TooManyCells {
+                n_cells: usize::MAX,
+                max_cells: cfg.max_cells,
+            });
+        };
+        let n = width
+            .checked_mul(height)
+            .ok_or(GridBuildError::TooManyCells {
+                n_cells: usize::MAX,
+                max_cells: cfg.max_cells,
+            })?;
         if n > cfg.max_cells {
             return Err(GridBuildError::TooManyCells {
                 n_cells: n,
