@@ -19,3 +19,5 @@ pub mod serial;
 pub mod sick;
 /// The simulated world: robot kinematics, encoders, laser model (owner: issue #5).
 pub mod sim;
+/// Exit codes of the binaries: usage and configuration errors exit 2 (issue #14).
+pub mod usage;

@@ -278,15 +278,28 @@ fn export(args: &Args, s: &Scenario, path: &std::path::Path) -> Result<()> {
     Ok(())
 }
 
-fn main() -> Result<()> {
+/// Exit codes: 0 ok, 1 runtime failure, 2 usage or configuration error (a bad scenario,
+/// map or flag value).
+fn main() -> std::process::ExitCode {
     let args = Args::parse();
+    match run(args) {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("fuzzyloc-emu: error: {e:#}");
+            std::process::ExitCode::from(fuzzyloc_hw::usage::exit_code(&e))
+        }
+    }
+}
+
+fn run(args: Args) -> Result<()> {
+    use fuzzyloc_hw::usage::UsageResultExt;
     tracing_subscriber::fmt()
         .with_env_filter(
             tracing_subscriber::EnvFilter::try_from_default_env().unwrap_or_else(|_| "info".into()),
         )
         .with_writer(std::io::stderr)
         .init();
-    let s = build(&args)?;
+    let s = build(&args).usage()?;
     if let Some(path) = &args.export_carmen {
         return export(&args, &s, path);
     }
@@ -304,7 +317,7 @@ fn main() -> Result<()> {
         ("--drop-rate", args.drop_rate),
     ] {
         if v.is_some_and(|r| !(0.0..=1.0).contains(&r)) {
-            bail!("{flag}: not a probability");
+            fuzzyloc_hw::usage_bail!("{flag}: not a probability");
         }
     }
     let none = || Some(PathBuf::new());

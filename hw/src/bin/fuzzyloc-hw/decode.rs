@@ -87,7 +87,8 @@ fn load(args: &DecodeArgs) -> anyhow::Result<Vec<u8>> {
 }
 
 pub fn run(args: &DecodeArgs) -> anyhow::Result<()> {
-    let bytes = load(args)?;
+    // The capture is named on the command line: unreadable or bad hex is a usage error.
+    let bytes = fuzzyloc_hw::usage::UsageResultExt::usage(load(args))?;
     let stdout = std::io::stdout();
     let mut out = std::io::BufWriter::new(stdout.lock());
     let mut emit = |v: Value| -> anyhow::Result<()> {

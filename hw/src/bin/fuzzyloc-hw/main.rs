@@ -11,6 +11,8 @@ mod decode;
 mod replay;
 mod run;
 
+use std::process::ExitCode;
+
 use clap::{Parser, Subcommand};
 
 #[derive(Debug, Parser)]
@@ -43,11 +45,20 @@ enum Command {
     Replay(replay::ReplayArgs),
 }
 
-fn main() -> anyhow::Result<()> {
+/// Exit codes: 0 ok, 1 runtime failure, 2 usage or configuration error (clap's own usage
+/// errors exit 2 too).
+fn main() -> ExitCode {
     let cli = Cli::parse();
-    match &cli.command {
+    let r = match &cli.command {
         Command::Run(a) => run::run(a),
         Command::Decode(a) => decode::run(a),
         Command::Replay(a) => replay::run(a),
+    };
+    match r {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("fuzzyloc-hw: error: {e:#}");
+            ExitCode::from(fuzzyloc_hw::usage::exit_code(&e))
+        }
     }
 }

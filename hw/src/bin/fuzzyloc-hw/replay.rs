@@ -12,19 +12,24 @@
 //!
 //! Pacing: `--rate R` plays the log's time scaled by R (the log's scan times, made monotonic);
 //! `--max` publishes as fast as the subscribers' event loop allows, with `--max-gap-ms`
-//! between scans so a daemon can keep up (0 = no wait at all).
+//! between scans so a daemon can keep up (0 = no wait at all). A jump in the log's time longer
+//! than `--max-log-gap-s` (a log pieced together, a clock reset) is reported with its line and
+//! skipped: the replay goes on at the next scan instead of waiting for hours. Every wait checks
+//! for SIGINT/SIGTERM at least every 20 ms.
 
 use std::path::PathBuf;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
-use anyhow::{bail, Context, Result};
+use anyhow::{Context, Result};
 use fuzzyloc_core::geometry::Pose2;
 use fuzzyloc_hw::carmen::{CarmenLog, ReadConfig, SkidSteerNoise, SyntheticOdometry};
 use fuzzyloc_hw::publish::{
     OdometryKind, OdometryPublisher, ScanPublisher, StatusPublisher, TruthPublisher,
 };
+use fuzzyloc_hw::usage::{num, UsageResultExt};
+use fuzzyloc_hw::usage_bail;
 use fuzzyloc_shm::iceoryx2::prelude::SignalHandlingMode;
 use fuzzyloc_shm::services::{self, Root};
 use fuzzyloc_shm::{now_ns, HwStatus, HW_DEVICE_LASER, HW_DEVICE_ODOMETRY};
@@ -53,8 +58,9 @@ pub enum ReplaySubset {
 #[command(after_help = "Examples:\n  \
     fuzzyloc-hw replay --carmen intel-corrected.log.gz --rate 2\n  \
     fuzzyloc-hw replay --carmen fr079.log.gz --subset odd --odometry synthetic --seed 3 --max\n\n\
-    Run `fuzzylocd --map MAP.toml` on the same root to localize on the log; a map built with\n\
-    `fuzzyloc map build --subset even` pairs with `--subset odd` here.")]
+    Run `fuzzylocd --config robot.toml` (its `map` key names the map, its `root` this --root)\n\
+    to localize on the log; a map built with `fuzzyloc map build --subset even` pairs with\n\
+    `--subset odd` here.")]
 pub struct ReplayArgs {
     /// CARMEN log (plain or .gz): FLASER / ROBOTLASER1 / RAWLASER1 scans, ODOM, PARAM.
     #[arg(long, value_name = "LOG")]
@@ -86,6 +92,56 @@ pub struct ReplayArgs {
     /// Wait this long before the first scan so subscribers can connect, seconds.
     #[arg(long, default_value_t = 0.5, value_name = "S")]
     pub startup_delay_s: f64,
+    /// A jump in the log's time longer than this (seconds of log time) is reported and
+    /// skipped instead of waited out.
+    #[arg(long, default_value_t = 5.0, value_name = "S")]
+    pub max_log_gap_s: f64,
+}
+
+/// A jump in the log's time that the replay skipped.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LogGap {
+    /// Index in the plan of the scan after the jump.
+    pub plan_idx: usize,
+    pub gap_s: f64,
+}
+
+/// When each planned scan is due, nanoseconds after the first, on the log's clock scaled by
+/// `rate`, with every jump longer than `max_gap_ns` removed (and reported).
+pub fn schedule(stamps_ns: &[u64], rate: f64, max_gap_ns: u64) -> (Vec<u64>, Vec<LogGap>) {
+    let mut due = Vec::with_capacity(stamps_ns.len());
+    let mut gaps = Vec::new();
+    let mut log_elapsed = 0u64;
+    for (k, &t) in stamps_ns.iter().enumerate() {
+        if k > 0 {
+            let step = t.saturating_sub(stamps_ns[k - 1]);
+            if step > max_gap_ns {
+                gaps.push(LogGap {
+                    plan_idx: k,
+                    gap_s: step as f64 * 1e-9,
+                });
+            } else {
+                log_elapsed += step;
+            }
+        }
+        due.push((log_elapsed as f64 / rate) as u64);
+    }
+    (due, gaps)
+}
+
+/// Sleeps for `d` unless `stop` is raised first (checked every 20 ms); true when stopped.
+fn sleep_unless_stopped(stop: &AtomicBool, d: Duration) -> bool {
+    let end = Instant::now() + d;
+    loop {
+        if stop.load(Ordering::SeqCst) {
+            return true;
+        }
+        let now = Instant::now();
+        if now >= end {
+            return false;
+        }
+        std::thread::sleep((end - now).min(Duration::from_millis(20)));
+    }
 }
 
 /// The scans to replay and the odometry pose to publish with each (cumulative frame).
@@ -124,22 +180,65 @@ pub fn plan(log: &CarmenLog, a: &ReplayArgs) -> Vec<(usize, Pose2)> {
 }
 
 pub fn run(a: &ReplayArgs) -> Result<()> {
-    let rate_ok = a.rate.is_finite() && a.rate > 0.0;
+    // Without a subscriber the warnings below (bad lines, time jumps) went nowhere.
+    let _ = tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
+        )
+        .with_writer(std::io::stderr)
+        .try_init();
+    let rate_ok = a.rate.is_finite() && a.rate > 0.0 && a.rate <= 1e6;
     if !a.max && !rate_ok {
-        bail!("--rate must be a positive number, got {}", a.rate);
+        usage_bail!("--rate must be a number in (0, 1e6], got {}", num(a.rate));
     }
-    let log = CarmenLog::read_file(&a.carmen, &ReadConfig::default())?;
+    if !(a.max_gap_ms.is_finite() && (0.0..=60_000.0).contains(&a.max_gap_ms)) {
+        usage_bail!(
+            "--max-gap-ms must be in [0, 60000], got {}",
+            num(a.max_gap_ms)
+        );
+    }
+    if !(a.startup_delay_s.is_finite() && (0.0..=3600.0).contains(&a.startup_delay_s)) {
+        usage_bail!(
+            "--startup-delay-s must be in [0, 3600], got {}",
+            num(a.startup_delay_s)
+        );
+    }
+    if !(a.max_log_gap_s.is_finite() && a.max_log_gap_s > 0.0 && a.max_log_gap_s <= 1e6) {
+        usage_bail!(
+            "--max-log-gap-s must be in (0, 1e6] seconds, got {}",
+            num(a.max_log_gap_s)
+        );
+    }
+    let root = Root::new(&a.root).context("--root").usage()?;
+    // The log is named on the command line: one that cannot be read is a usage error.
+    let log = CarmenLog::read_file(&a.carmen, &ReadConfig::default()).usage()?;
     for b in log.bad_lines.iter().take(20) {
         warn!("{}: {b}", a.carmen.display());
     }
     if log.scans.is_empty() {
-        bail!(
+        usage_bail!(
             "{}: no front-laser scan in {} lines",
             a.carmen.display(),
             log.n_lines
         );
     }
     let plan = plan(&log, a);
+    let stamps: Vec<u64> = plan
+        .iter()
+        .map(|&(i, _)| log.scans[i].scan.stamp_ns)
+        .collect();
+    let (due_ns, gaps) = schedule(&stamps, a.rate, (a.max_log_gap_s * 1e9) as u64);
+    for g in &gaps {
+        let line = log.scans[plan[g.plan_idx].0].line_no;
+        warn!(
+            "{}: the log's time jumps by {:.1} s before line {line} (more than --max-log-gap-s \
+             {}): skipped",
+            a.carmen.display(),
+            g.gap_s,
+            a.max_log_gap_s
+        );
+    }
     info!(
         "{}: {} scans to replay ({} bad lines skipped), laser mount {:?}",
         a.carmen.display(),
@@ -154,7 +253,6 @@ pub fn run(a: &ReplayArgs) -> Result<()> {
         );
     }
 
-    let root = Root::new(&a.root)?;
     let node = services::create_node_with("fuzzyloc-hw-replay", SignalHandlingMode::Disabled)?;
     let mut scan_pub = ScanPublisher::new(&node, &root)?;
     let mut odo_pub = OdometryPublisher::new(&node, &root, OdometryKind::Replay, 1.0)?;
@@ -166,14 +264,10 @@ pub fn run(a: &ReplayArgs) -> Result<()> {
         ctrlc::set_handler(move || stop.store(true, Ordering::SeqCst))
             .context("installing the Ctrl-C handler")?;
     }
-    std::thread::sleep(Duration::from_secs_f64(a.startup_delay_s.max(0.0)));
+    let stopped = sleep_unless_stopped(&stop, Duration::from_secs_f64(a.startup_delay_s));
     info!("replaying under fuzzyloc/{root}/ (Ctrl-C to stop)");
 
     let t0_wall = now_ns();
-    let t0_log = plan
-        .first()
-        .map(|&(i, _)| log.scans[i].scan.stamp_ns)
-        .unwrap_or(0);
     let mut scratch = Vec::with_capacity(1024);
     let mut status = HwStatus {
         devices: HW_DEVICE_LASER | HW_DEVICE_ODOMETRY,
@@ -182,23 +276,21 @@ pub fn run(a: &ReplayArgs) -> Result<()> {
     let mut last_status = 0u64;
     let mut prev_pose: Option<Pose2> = None;
     let (mut translation_m, mut rotation_rad) = (0.0, 0.0);
-    for &(i, odo) in &plan {
-        if stop.load(Ordering::SeqCst) {
+    let mut stopped = stopped;
+    for (k, &(i, odo)) in plan.iter().enumerate() {
+        let s = &log.scans[i];
+        // Pace on the log's clock (monotonic stamps, long jumps removed) scaled by the rate.
+        if !stopped {
+            let wait = if a.max {
+                Duration::from_secs_f64(a.max_gap_ms * 1e-3)
+            } else {
+                Duration::from_nanos((t0_wall + due_ns[k]).saturating_sub(now_ns()))
+            };
+            stopped = sleep_unless_stopped(&stop, wait);
+        }
+        if stopped {
             info!("stopped by signal");
             break;
-        }
-        let s = &log.scans[i];
-        // Pace on the log's clock (monotonic stamps) scaled by the rate.
-        if a.max {
-            if a.max_gap_ms > 0.0 {
-                std::thread::sleep(Duration::from_secs_f64(a.max_gap_ms * 1e-3));
-            }
-        } else {
-            let due = t0_wall + ((s.scan.stamp_ns - t0_log) as f64 / a.rate) as u64;
-            let now = now_ns();
-            if due > now {
-                std::thread::sleep(Duration::from_nanos(due - now));
-            }
         }
         let stamp = now_ns();
         // Cumulative translation and rotation, as an rFLEX-like base would count them.
@@ -246,11 +338,40 @@ pub fn run(a: &ReplayArgs) -> Result<()> {
     status.uptime_ns = stamp - t0_wall;
     status_pub.publish(stamp, status).ok();
     info!(
-        "replayed {} scans and {} odometry samples ({} dropped) in {:.1} s",
+        "replayed {} scans and {} odometry samples ({} dropped, {} time jumps skipped) in {:.1} s",
         status.scans_published,
         status.odometry_published,
         status.dropped,
+        gaps.len(),
         (stamp - t0_wall) as f64 * 1e-9
     );
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn r14_a_jump_in_the_logs_time_is_skipped_and_reported() {
+        let s = 1_000_000_000u64;
+        // 0.1 s steps, then a 3-hour jump, then 0.1 s steps again.
+        let stamps = [10 * s, 10 * s + s / 10, 10_810 * s, 10_810 * s + s / 10];
+        let (due, gaps) = schedule(&stamps, 2.0, 5 * s);
+        assert_eq!(due, vec![0, s / 20, s / 20, s / 10]);
+        assert_eq!(gaps.len(), 1);
+        assert_eq!(gaps[0].plan_idx, 2);
+        assert!((gaps[0].gap_s - 10_799.9).abs() < 1e-6, "{gaps:?}");
+        // Below the limit nothing is skipped.
+        let (due, gaps) = schedule(&stamps[..2], 1.0, 5 * s);
+        assert_eq!((due, gaps), (vec![0, s / 10], vec![]));
+    }
+
+    #[test]
+    fn waits_end_when_stopped() {
+        let stop = AtomicBool::new(true);
+        assert!(sleep_unless_stopped(&stop, Duration::from_secs(3600)));
+        let go = AtomicBool::new(false);
+        assert!(!sleep_unless_stopped(&go, Duration::ZERO));
+    }
 }

@@ -23,6 +23,7 @@ use fuzzyloc_hw::serial::{Backoff, SerialLink, SerialOptions};
 use fuzzyloc_hw::sick::driver::LmsDriver;
 use fuzzyloc_hw::sick::protocol::{Baud, MeasuringMode, Units, Variant};
 use fuzzyloc_hw::sick::session::{LmsScan, Session, SessionConfig, SessionEvent};
+use fuzzyloc_hw::usage::{num, UsageResultExt};
 use fuzzyloc_shm::iceoryx2::prelude::SignalHandlingMode;
 use fuzzyloc_shm::services::{self, Root};
 use fuzzyloc_shm::{now_ns, HwStatus, HW_DEVICE_LASER, HW_DEVICE_ODOMETRY};
@@ -274,6 +275,61 @@ pub fn effective_config(a: &RunArgs) -> anyhow::Result<HwToml> {
         o.poll_hz = v;
     }
     Ok(c)
+}
+
+/// Range checks of the values no later stage checks (issue #14 item 9); each message names the
+/// config key and its flag. Limits: a mount within 10 m of the robot centre, a track width in
+/// (0, 10] m, a poll rate in (0, 1000] Hz, a reply timeout in (0, 60 000] ms, a power-up wait
+/// in [0, 600] s, tick scales finite and >= 0 (0 = the bridge's default).
+pub fn validate(c: &HwToml) -> anyhow::Result<()> {
+    let l = &c.laser;
+    for (i, (key, limit)) in [("x_m", 10.0), ("y_m", 10.0), ("heading_rad", 10.0)]
+        .into_iter()
+        .enumerate()
+    {
+        let v = l.mount[i];
+        anyhow::ensure!(
+            v.is_finite() && v.abs() <= limit,
+            "laser.mount ({key}, --mount element {}) must be a finite number within ±{limit}, got {}",
+            i + 1,
+            num(v)
+        );
+    }
+    anyhow::ensure!(
+        l.power_up_wait_s.is_finite() && (0.0..=600.0).contains(&l.power_up_wait_s),
+        "laser.power_up_wait_s (--power-up-wait-s) must be in [0, 600] s, got {}",
+        num(l.power_up_wait_s)
+    );
+    if c.odometry.kind == "none" {
+        return Ok(());
+    }
+    let o = &c.odometry;
+    anyhow::ensure!(
+        o.track_width_m.is_finite() && o.track_width_m > 0.0 && o.track_width_m <= 10.0,
+        "odometry.track_width_m (--track-width) must be in (0, 10] m, got {}",
+        num(o.track_width_m)
+    );
+    anyhow::ensure!(
+        o.poll_hz.is_finite() && o.poll_hz > 0.0 && o.poll_hz <= 1000.0,
+        "odometry.poll_hz (--poll-hz) must be in (0, 1000] Hz, got {}",
+        num(o.poll_hz)
+    );
+    anyhow::ensure!(
+        o.timeout_ms > 0 && o.timeout_ms <= 60_000,
+        "odometry.timeout_ms must be in (0, 60000] ms, got {}",
+        o.timeout_ms
+    );
+    for (key, v) in [
+        ("odometry.ticks_per_m (--ticks-per-m)", o.ticks_per_m),
+        ("odometry.ticks_per_rad (--ticks-per-rad)", o.ticks_per_rad),
+    ] {
+        anyhow::ensure!(
+            v.is_finite() && (0.0..=1e9).contains(&v),
+            "{key} must be in [0, 1e9] (0 = the bridge's default), got {}",
+            num(v)
+        );
+    }
+    Ok(())
 }
 
 /// Validates the laser section into a session configuration.
@@ -586,7 +642,8 @@ fn odometry_thread(
 }
 
 pub fn run(a: &RunArgs) -> anyhow::Result<()> {
-    let cfg = effective_config(a)?;
+    let cfg = effective_config(a).usage()?;
+    validate(&cfg).usage()?;
     if a.print_config {
         print!("{}", toml::to_string(&cfg)?);
         return Ok(());
@@ -598,21 +655,22 @@ pub fn run(a: &RunArgs) -> anyhow::Result<()> {
         )
         .with_writer(std::io::stderr)
         .try_init();
-    let root = Root::new(cfg.root.as_deref().unwrap_or("default"))?;
+    let root = Root::new(cfg.root.as_deref().unwrap_or("default"))
+        .context("root")
+        .usage()?;
     let session_cfg = if cfg.laser.enabled {
-        Some(session_config(&cfg.laser)?)
+        Some(session_config(&cfg.laser).usage()?)
     } else {
         None
     };
     let odo = if cfg.odometry.kind == "none" {
         None
     } else {
-        Some(make_source(&cfg.odometry)?)
+        Some(make_source(&cfg.odometry).usage()?)
     };
-    anyhow::ensure!(
-        session_cfg.is_some() || odo.is_some(),
-        "nothing to run: the laser is disabled and odometry kind is none"
-    );
+    if session_cfg.is_none() && odo.is_none() {
+        fuzzyloc_hw::usage_bail!("nothing to run: the laser is disabled and odometry kind is none");
+    }
 
     let stop = Arc::new(AtomicBool::new(false));
     {

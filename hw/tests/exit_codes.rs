@@ -1,0 +1,143 @@
+//! Issue #14 items 8 and 9: every usage or configuration error of `fuzzyloc-hw` and
+//! `fuzzyloc-emu` exits 2 (README: 0 ok, 1 runtime failure, 2 usage), before any device or
+//! service is opened, with a message that names the key or flag.
+
+use std::process::{Command, Output};
+
+fn hw(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_fuzzyloc-hw"))
+        .args(args)
+        .env("FUZZYLOC_ROOT", "exit-codes-never-used")
+        .output()
+        .expect("run fuzzyloc-hw")
+}
+
+fn emu(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_fuzzyloc-emu"))
+        .args(args)
+        .output()
+        .expect("run fuzzyloc-emu")
+}
+
+/// Asserts exit code 2 and a single-line message containing every one of `needles`.
+fn assert_usage(out: &Output, needles: &[&str]) {
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "stderr: {err}");
+    for n in needles {
+        assert!(err.contains(n), "{n:?} missing from: {err}");
+    }
+    assert!(!err.contains("panicked"), "{err}");
+}
+
+#[test]
+fn r14_hw_run_config_and_flag_errors_exit_2() {
+    let dir = tempfile::tempdir().unwrap();
+    let bad = dir.path().join("robot.toml");
+    std::fs::write(&bad, "[laser]\nbogus = 1\n").unwrap();
+    let cfg = bad.to_str().unwrap();
+    assert_usage(&hw(&["run", "--config", cfg]), &["bogus", "robot.toml"]);
+    let missing = dir.path().join("missing.toml");
+    assert_usage(
+        &hw(&["run", "--config", missing.to_str().unwrap()]),
+        &["missing.toml"],
+    );
+    let nowhere = dir.path().join("no-such-tty");
+    let port = nowhere.to_str().unwrap();
+    assert_usage(
+        &hw(&["run", "--laser-port", port, "--laser-baud", "1234"]),
+        &["1234"],
+    );
+    assert_usage(
+        &hw(&["run", "--laser-port", port, "--mount", "1", "2"]),
+        &["--mount"],
+    );
+    assert_usage(
+        &hw(&["run", "--laser-port", port, "--variant", "170/3"]),
+        &["not supported"],
+    );
+    assert_usage(&hw(&["run", "--no-laser"]), &["nothing to run"]);
+    // clap's own errors keep their 2.
+    assert_usage(&hw(&["run", "--no-such-flag"]), &["--no-such-flag"]);
+}
+
+#[test]
+fn r14_hw_run_values_out_of_range_name_their_key() {
+    let port = "/nonexistent/fuzzyloc-tty";
+    let odo = [
+        "run",
+        "--no-laser",
+        "--odometry",
+        "arduino",
+        "--odometry-port",
+        port,
+    ];
+    for (flag, v, key) in [
+        ("--track-width", "nan", "odometry.track_width_m"),
+        ("--track-width", "0", "odometry.track_width_m"),
+        ("--poll-hz", "0", "odometry.poll_hz"),
+        ("--ticks-per-m", "inf", "odometry.ticks_per_m"),
+    ] {
+        let mut args = odo.to_vec();
+        args.extend([flag, v]);
+        assert_usage(&hw(&args), &[key, flag]);
+    }
+    let laser = ["run", "--laser-port", port, "--mount"];
+    for mount in ["0.1,0,nan", "1e300,0,0"] {
+        let mut args = laser.to_vec();
+        args.push(mount);
+        let out = hw(&args);
+        assert_usage(&out, &["laser.mount"]);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(err.len() < 300, "no 300-digit numbers: {err}");
+    }
+}
+
+#[test]
+fn r14_hw_replay_usage_errors_exit_2() {
+    let dir = tempfile::tempdir().unwrap();
+    let log = dir.path().join("one.log");
+    std::fs::write(&log, "FLASER 3 1 2 3 0 0 0 0 0 0 1.0 h 1.0\n").unwrap();
+    let log = log.to_str().unwrap();
+    assert_usage(
+        &hw(&["replay", "--carmen", log, "--rate", "0"]),
+        &["--rate"],
+    );
+    assert_usage(
+        &hw(&["replay", "--carmen", log, "--rate", "nan"]),
+        &["--rate"],
+    );
+    assert_usage(
+        &hw(&["replay", "--carmen", log, "--max-log-gap-s", "0"]),
+        &["--max-log-gap-s"],
+    );
+    let missing = dir.path().join("missing.log");
+    assert_usage(
+        &hw(&["replay", "--carmen", missing.to_str().unwrap()]),
+        &["missing.log"],
+    );
+    let empty = dir.path().join("empty.log");
+    std::fs::write(&empty, "# nothing\n").unwrap();
+    assert_usage(
+        &hw(&["replay", "--carmen", empty.to_str().unwrap()]),
+        &["no front-laser scan"],
+    );
+}
+
+#[test]
+fn r14_hw_decode_and_emu_usage_errors_exit_2() {
+    assert_usage(
+        &hw(&["decode", "lms", "/nonexistent/capture.hex"]),
+        &["capture.hex"],
+    );
+    assert_usage(&emu(&["--crc-rate", "2", "--no-truth"]), &["--crc-rate"]);
+    assert_usage(&emu(&["--scenario", "/nonexistent/s.toml"]), &["s.toml"]);
+}
+
+#[test]
+fn r14_replay_help_names_no_missing_flag() {
+    let out = hw(&["replay", "--help"]);
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert_eq!(out.status.code(), Some(0));
+    assert!(!text.contains("fuzzylocd --map"), "{text}");
+    assert!(text.contains("fuzzylocd --config"), "{text}");
+}
