@@ -10,6 +10,49 @@ use crate::odometry::Displacement;
 use crate::scan::{LaserMount, Scan};
 use crate::segment::{ExtractorConfig, FuzzySegment, SegmentExtractor};
 
+/// Largest accepted [`GridConfig::max_cells`] (2^24 ≈ 16.8 M cells, about 1.9 GB of grid
+/// state at [`GRID_BYTES_PER_CELL`]).
+pub const MAX_CELLS_LIMIT: usize = 1 << 24;
+
+/// Bytes of grid state per cell: two belief buffers of 7 `f32`, 10 `f32` of scratch, four
+/// `u32` stamps and work lists (see `PossibilityGrid::new`).
+pub const GRID_BYTES_PER_CELL: u64 = 2 * 7 * 4 + 10 * 4 + 4 * 4;
+
+/// Bytes a localizer holds whatever the map: component and work lists, extractor and LPS
+/// buffers, vector growth slack (measured: about 1.6 MB on the office map).
+pub const FIXED_BYTES: u64 = 2 << 20;
+
+/// Bytes per record of the cell–wall table (column, row, distance, foot, visible extent).
+pub const WALL_RECORD_BYTES: u64 = 2 + 2 + 4 * 4;
+
+/// What a localizer would allocate, estimated from the map and the configuration alone
+/// (nothing is allocated to compute it). The wall-table figure is an upper bound: every cell
+/// within `max_range_m` of a wall, before visibility prunes it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct MemoryEstimate {
+    pub n_cells: u64,
+    pub grid_bytes: u64,
+    pub wall_records: u64,
+    pub wall_table_bytes: u64,
+    pub lps_bytes: u64,
+    pub total_bytes: u64,
+}
+
+impl std::fmt::Display for MemoryEstimate {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let mb = |b: u64| b as f64 / (1u64 << 20) as f64;
+        write!(
+            f,
+            "about {:.0} MB (grid {} cells: {:.0} MB; cell–wall table up to {} records: {:.0} MB)",
+            mb(self.total_bytes),
+            self.n_cells,
+            mb(self.grid_bytes),
+            self.wall_records,
+            mb(self.wall_table_bytes)
+        )
+    }
+}
+
 /// Most hypotheses reported in an [`Estimate`].
 pub const MAX_HYPOTHESES: usize = 8;
 
@@ -201,6 +244,22 @@ impl Localizer {
                 reason: "must be positive".into(),
             });
         }
+        config
+            .lps
+            .validate()
+            .map_err(|e| LocalizerBuildError::InvalidParameter {
+                name: e.name,
+                reason: e.reason,
+            })?;
+        if config.grid.max_cells > MAX_CELLS_LIMIT {
+            return Err(LocalizerBuildError::InvalidParameter {
+                name: "max_cells",
+                reason: format!(
+                    "must be at most {MAX_CELLS_LIMIT}, got {}",
+                    config.grid.max_cells
+                ),
+            });
+        }
         let grid = PossibilityGrid::new(&map, &config.grid)?;
         let mut estimate = Estimate {
             hypotheses: Vec::with_capacity(MAX_HYPOTHESES),
@@ -220,6 +279,48 @@ impl Localizer {
             since_scan: Displacement::ZERO,
             stats: LocalizerStats::default(),
         })
+    }
+    /// The memory a localizer for `map` with `config` would allocate (see
+    /// [`MemoryEstimate`]); saturates instead of overflowing on absurd inputs.
+    pub fn estimate_memory(map: &Map, config: &LocalizerConfig) -> MemoryEstimate {
+        let g = config.grid.cell_size_m;
+        let b = map.bounds();
+        let side = |extent_m: f64| ((extent_m + 2.0 * config.grid.border_m) / g).ceil() + 1.0;
+        let n_cells_f = side(b.width_m()) * side(b.height_m());
+        let to_u64 = |v: f64| {
+            if v.is_finite() && v >= 0.0 {
+                v.min(u64::MAX as f64) as u64
+            } else {
+                u64::MAX
+            }
+        };
+        let n_cells = to_u64(n_cells_f);
+        let r = config.grid.max_range_m;
+        let wall_records_f: f64 = map
+            .walls
+            .iter()
+            .map(|w| {
+                ((2.0 * r * w.length_m() + std::f64::consts::PI * r * r) / (g * g)).min(n_cells_f)
+            })
+            .sum();
+        let wall_records = to_u64(wall_records_f);
+        let grid_bytes = n_cells.saturating_mul(GRID_BYTES_PER_CELL);
+        let wall_table_bytes = wall_records
+            .saturating_mul(WALL_RECORD_BYTES)
+            .saturating_add((map.walls.len() as u64).saturating_mul(64));
+        let lps_bytes = (config.lps.capacity as u64)
+            .saturating_mul(4 * std::mem::size_of::<FuzzySegment>() as u64);
+        MemoryEstimate {
+            n_cells,
+            grid_bytes,
+            wall_records,
+            wall_table_bytes,
+            lps_bytes,
+            total_bytes: grid_bytes
+                .saturating_add(wall_table_bytes)
+                .saturating_add(lps_bytes)
+                .saturating_add(FIXED_BYTES),
+        }
     }
     pub fn map(&self) -> &Map {
         &self.map

@@ -94,12 +94,19 @@ pub struct LpsConfig {
     pub supersede_min_overlap: f64,
 }
 
+/// Largest accepted [`LpsConfig::capacity`]: storage is `4 × capacity` segments, so 4096 is
+/// a few megabytes, while a scan yields a few dozen segments.
+pub const MAX_CAPACITY: usize = 4096;
+
 impl LpsConfig {
     /// Checks every parameter; the error names the first bad one.
     pub fn validate(&self) -> Result<(), ConfigError> {
         let bad = |name: &'static str, reason: String| Err(ConfigError { name, reason });
-        if self.capacity == 0 {
-            return bad("capacity", "must be ≥ 1".into());
+        if !(1..=MAX_CAPACITY).contains(&self.capacity) {
+            return bad(
+                "capacity",
+                format!("must be in [1, {MAX_CAPACITY}], got {}", self.capacity),
+            );
         }
         let nonneg = [
             ("growth_per_m", self.growth_per_m),

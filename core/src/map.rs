@@ -57,6 +57,14 @@ impl Wall {
 /// loader refuses it and [`Map::validate`] reports it for maps built in code.
 pub const MAX_COORDINATE_M: f64 = 10_000.0;
 
+/// Most walls in a map. A large building drawn wall by wall has a few thousand; beyond this the
+/// cell–wall table alone would need gigabytes.
+pub const MAX_WALLS: usize = 100_000;
+
+/// Longest map text accepted by [`Map::from_toml_str`], bytes (about 600 bytes per wall at
+/// [`MAX_WALLS`]): a larger text is refused before it is parsed.
+pub const MAX_MAP_TEXT_BYTES: usize = 64 << 20;
+
 /// Largest angle between two walls that [`Wall::lies_along`] treats as one line.
 pub const ALONG_MAX_ANGLE_RAD: f64 = 10.0 * std::f64::consts::PI / 180.0;
 
@@ -199,6 +207,15 @@ impl Map {
         if self.walls.is_empty() {
             return Err(err("walls".into(), "the map has no walls".into()));
         }
+        if self.walls.len() > MAX_WALLS {
+            return Err(err(
+                "walls".into(),
+                format!(
+                    "{} walls, more than the {MAX_WALLS} accepted",
+                    self.walls.len()
+                ),
+            ));
+        }
         for (i, w) in self.walls.iter().enumerate() {
             check_coordinates(&[w.a.x, w.a.y, w.b.x, w.b.y])
                 .map_err(|r| err(format!("walls[{i}]"), r))?;
@@ -231,6 +248,16 @@ impl Map {
             entry,
             reason,
         };
+        if text.len() > MAX_MAP_TEXT_BYTES {
+            return Err(err(
+                None,
+                format!(
+                    "the map text is {} MB, more than the {} MB accepted",
+                    text.len() >> 20,
+                    MAX_MAP_TEXT_BYTES >> 20
+                ),
+            ));
+        }
         let table: toml::Table = text
             .parse()
             .map_err(|e: toml::de::Error| err(None, format!("not valid TOML: {}", e.message())))?;
@@ -269,6 +296,15 @@ impl Map {
                     "must be an array of [x1, y1, x2, y2]".into(),
                 )
             })?;
+        if walls_v.len() > MAX_WALLS {
+            return Err(err(
+                Some("walls".into()),
+                format!(
+                    "{} walls, more than the {MAX_WALLS} accepted",
+                    walls_v.len()
+                ),
+            ));
+        }
         let mut walls = Vec::with_capacity(walls_v.len());
         for (i, w) in walls_v.iter().enumerate() {
             let entry = Some(format!("walls[{i}]"));

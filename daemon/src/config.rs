@@ -12,6 +12,13 @@
 //! start_from_state = false     # begin from the saved pose instead of ignorance   (default false)
 //! state_sigma_xy_m = 0.5       # uncertainty of that start, ± metres              (default 0.5)
 //! state_sigma_heading_deg = 10 # and ± degrees                                    (default 10)
+//! max_memory_mb = 2048         # refuse a map/grid whose estimated memory exceeds this
+//!                              # (default 2048, at most 65536)
+//!
+//! Documented maxima (issue #14): `lps.capacity` in [1, 4096], `grid.max_cells` at most 2^24,
+//! a map at most 100 000 walls with every coordinate within ±10 km; `laser_mount.x_m`/`y_m`
+//! within ±10 m and `heading_rad` within ±10 rad; `state_sigma_xy_m` in [0.01, 1000] m and
+//! `state_sigma_heading_deg` in [0.1, 180]; `state_file`'s directory must exist.
 //!
 //! [laser_mount]                # the laser's pose in the robot frame              (required)
 //! x_m = 0.0
@@ -41,10 +48,15 @@ use std::path::{Path, PathBuf};
 use fuzzyloc_core::grid::{
     EnvelopeMode, GridConfig, MotionModel, Normalisation, ObsHeading, WindowConfig,
 };
+use fuzzyloc_core::localizer::MAX_CELLS_LIMIT;
 use fuzzyloc_core::lps::LpsConfig;
 use fuzzyloc_core::map::{builtin, BUILTIN_MAPS};
 use fuzzyloc_core::segment::ExtractorConfig;
-use fuzzyloc_core::{LaserMount, LocalizerConfig, Map, Pose2};
+use fuzzyloc_core::{LaserMount, Localizer, LocalizerConfig, Map, Pose2};
+use fuzzyloc_shm::{short_number, SET_POSE_SIGMA_HEADING_RAD, SET_POSE_SIGMA_XY_M};
+
+/// Largest accepted `max_memory_mb`.
+pub const MAX_MEMORY_MB: u64 = 65_536;
 
 /// Why a configuration was refused. Every variant names the key (dotted path) or the file.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -93,6 +105,8 @@ pub struct DaemonConfig {
     pub start_from_state: bool,
     pub state_sigma_xy_m: f64,
     pub state_sigma_heading_rad: f64,
+    /// Most memory the localizer may need, by [`Localizer::estimate_memory`], bytes.
+    pub max_memory_bytes: u64,
     pub laser_mount: LaserMount,
     /// The localizer configuration: laser mount, odometry gate and the algorithm sections.
     pub localizer: LocalizerConfig,
@@ -153,6 +167,22 @@ impl DaemonConfig {
             "must be at least 10",
         )?;
         let state_file = top.string("state_file")?.map(PathBuf::from);
+        if let Some(f) = &state_file {
+            // Checked once here instead of failing at every save period.
+            let dir = match f.parent() {
+                Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
+                _ => PathBuf::from("."),
+            };
+            if !dir.is_dir() {
+                return Err(top.invalid(
+                    "state_file",
+                    format!("its directory {} does not exist", dir.display()),
+                ));
+            }
+            if f.is_dir() {
+                return Err(top.invalid("state_file", format!("{} is a directory", f.display())));
+            }
+        }
         let save_pose_period_s = top.f64("save_pose_period_s")?.unwrap_or(5.0);
         top.check(
             save_pose_period_s >= 0.1,
@@ -164,9 +194,23 @@ impl DaemonConfig {
             return Err(top.invalid("start_from_state", "needs `state_file`".to_string()));
         }
         let state_sigma_xy_m = top.f64("state_sigma_xy_m")?.unwrap_or(0.5);
-        top.check(state_sigma_xy_m > 0.0, "state_sigma_xy_m", "must be > 0")?;
+        let (lo, hi) = SET_POSE_SIGMA_XY_M;
+        top.check_range(state_sigma_xy_m, lo, hi, "state_sigma_xy_m")?;
         let sigma_deg = top.f64("state_sigma_heading_deg")?.unwrap_or(10.0);
-        top.check(sigma_deg > 0.0, "state_sigma_heading_deg", "must be > 0")?;
+        let (lo, hi) = SET_POSE_SIGMA_HEADING_RAD;
+        top.check_range(
+            sigma_deg,
+            lo.to_degrees(),
+            hi.to_degrees(),
+            "state_sigma_heading_deg",
+        )?;
+        let max_memory_mb = top.u64("max_memory_mb")?.unwrap_or(2048);
+        top.check_range(
+            max_memory_mb as f64,
+            1.0,
+            MAX_MEMORY_MB as f64,
+            "max_memory_mb",
+        )?;
 
         let mount_table = top
             .table("laser_mount")?
@@ -178,6 +222,13 @@ impl DaemonConfig {
             m.f64("heading_rad")?
                 .ok_or_else(|| m.missing("heading_rad"))?,
         );
+        for (k, v, limit) in [
+            ("x_m", laser_mount.x_m, 10.0),
+            ("y_m", laser_mount.y_m, 10.0),
+            ("heading_rad", laser_mount.heading_rad, 10.0),
+        ] {
+            m.check_range(v, -limit, limit, k)?;
+        }
         m.finish()?;
 
         let mut localizer = LocalizerConfig::new(laser_mount);
@@ -209,6 +260,11 @@ impl DaemonConfig {
             let mut s = Section::new(path, "lps", t);
             apply_lps(&mut s, &mut localizer.lps)?;
             s.finish()?;
+            localizer.lps.validate().map_err(|e| ConfigError::Invalid {
+                path: path.to_string(),
+                key: format!("lps.{}", e.name),
+                reason: e.reason.clone(),
+            })?;
         }
         if let Some(t) = top.table("grid")? {
             let mut s = Section::new(path, "grid", t);
@@ -226,6 +282,33 @@ impl DaemonConfig {
             s.finish()?;
         }
         top.finish()?;
+        let invalid = |key: &str, reason: String| ConfigError::Invalid {
+            path: path.to_string(),
+            key: key.to_string(),
+            reason,
+        };
+        if localizer.grid.max_cells > MAX_CELLS_LIMIT {
+            return Err(invalid(
+                "grid.max_cells",
+                format!(
+                    "must be at most {MAX_CELLS_LIMIT}, got {}",
+                    localizer.grid.max_cells
+                ),
+            ));
+        }
+        // Estimated before anything is allocated (`--check` included).
+        let max_memory_bytes = max_memory_mb << 20;
+        let need = Localizer::estimate_memory(&map, &localizer);
+        if need.total_bytes > max_memory_bytes {
+            return Err(invalid(
+                "max_memory_mb",
+                format!(
+                    "the localizer for this map would need {need}, more than max_memory_mb = \
+                     {max_memory_mb}: use a coarser grid.cell_size_m, a smaller map or a \
+                     larger max_memory_mb"
+                ),
+            ));
+        }
         Ok(DaemonConfig {
             root,
             map_source,
@@ -238,6 +321,7 @@ impl DaemonConfig {
             start_from_state,
             state_sigma_xy_m,
             state_sigma_heading_rad: sigma_deg.to_radians(),
+            max_memory_bytes,
             laser_mount,
             localizer,
         })
@@ -335,6 +419,22 @@ impl<'a> Section<'a> {
             Ok(())
         } else {
             Err(self.invalid(k, reason.to_string()))
+        }
+    }
+    /// `v` within `[lo, hi]`, or an error naming the key and the range (numbers kept short).
+    fn check_range(&self, v: f64, lo: f64, hi: f64, k: &str) -> Result<(), ConfigError> {
+        if v >= lo && v <= hi {
+            Ok(())
+        } else {
+            Err(self.invalid(
+                k,
+                format!(
+                    "must be in [{}, {}], got {}",
+                    short_number(lo),
+                    short_number(hi),
+                    short_number(v)
+                ),
+            ))
         }
     }
     fn f64(&mut self, k: &'a str) -> Result<Option<f64>, ConfigError> {
@@ -644,7 +744,8 @@ pub fn default_config_text() -> String {
          save_pose_period_s = 5.0\n\
          start_from_state = false\n\
          state_sigma_xy_m = 0.5\n\
-         state_sigma_heading_deg = 10.0\n\n\
+         state_sigma_heading_deg = 10.0\n\
+         max_memory_mb = 2048\n\n\
          [laser_mount]               # required: the laser's pose on the robot\n\
          x_m = 0.0\n\
          y_m = 0.0\n\
@@ -796,5 +897,80 @@ mod tests {
         assert!(e.to_string().contains("/nonexistent/x.toml"), "{e}");
         let e = parse("map = \n").unwrap_err();
         assert!(matches!(e, ConfigError::Syntax { .. }));
+    }
+
+    /// Issue #14 items 6 and 9: out-of-range values are refused naming the key, with short
+    /// numbers; memory is estimated before anything is allocated.
+    #[test]
+    fn r14_range_and_size_checks_name_the_key() {
+        let mount = |x: &str| {
+            format!("map = \"office\"\n[laser_mount]\nx_m = {x}\ny_m = 0\nheading_rad = 0\n")
+        };
+        let e = parse(&mount("1e300")).unwrap_err();
+        assert!(
+            matches!(&e, ConfigError::Invalid { key, .. } if key == "laser_mount.x_m"),
+            "{e}"
+        );
+        assert!(
+            e.to_string().contains("1.000e300") && e.to_string().len() < 120,
+            "{e}"
+        );
+        let e = parse(&mount("nan")).unwrap_err();
+        assert!(e.to_string().contains("laser_mount.x_m"), "{e}");
+        for (text, key) in [
+            (format!("{MINIMAL}[lps]\ncapacity = 0\n"), "lps.capacity"),
+            (
+                format!("{MINIMAL}[lps]\ncapacity = 1000000000\n"),
+                "lps.capacity",
+            ),
+            (
+                format!("{MINIMAL}[grid]\nmax_cells = 4294967295\n"),
+                "grid.max_cells",
+            ),
+            (
+                format!("state_sigma_xy_m = 1e300\n{MINIMAL}"),
+                "state_sigma_xy_m",
+            ),
+            (
+                format!("state_sigma_heading_deg = 1e-300\n{MINIMAL}"),
+                "state_sigma_heading_deg",
+            ),
+            (format!("max_memory_mb = 0\n{MINIMAL}"), "max_memory_mb"),
+            (
+                format!("state_file = \"/nonexistent-dir-r14/x.pose\"\n{MINIMAL}"),
+                "state_file",
+            ),
+        ] {
+            let e = parse(&text).unwrap_err();
+            assert!(
+                matches!(&e, ConfigError::Invalid { key: k, .. } if k == key),
+                "{key}: {e}"
+            );
+            assert!(e.to_string().len() < 200, "{e}");
+        }
+        let e = parse(&format!(
+            "state_file = \"/nonexistent-dir-r14/x.pose\"\n{MINIMAL}"
+        ))
+        .unwrap_err();
+        assert!(
+            e.to_string()
+                .contains("/nonexistent-dir-r14 does not exist"),
+            "{e}"
+        );
+        // A fine grid on the basement needs more than a 64 MB budget: refused with the estimate.
+        let text = "max_memory_mb = 64\nmap = \"basement\"\n[laser_mount]\nx_m = 0\ny_m = 0\n\
+                    heading_rad = 0\n[grid]\ncell_size_m = 0.05\n";
+        let e = parse(text).unwrap_err();
+        assert!(
+            matches!(&e, ConfigError::Invalid { key, .. } if key == "max_memory_mb"),
+            "{e}"
+        );
+        assert!(e.to_string().contains("would need about"), "{e}");
+        assert!(e.to_string().contains("MB"), "{e}");
+        let c = parse(&format!("max_memory_mb = 64\n{MINIMAL}")).unwrap();
+        assert_eq!(c.max_memory_bytes, 64 << 20);
+        let dir = std::env::temp_dir();
+        let ok = format!("state_file = {:?}\n{MINIMAL}", dir.join("r14.pose"));
+        assert!(parse(&ok).is_ok());
     }
 }

@@ -11,6 +11,8 @@ use fuzzyloc_shm::{
     POSE_FLAG_NO_ODOMETRY, POSE_FLAG_ODOMETRY_REJECTED, POSE_FLAG_ONLY_PREDICTED,
 };
 
+use fuzzyloc_shm::short_number;
+
 use crate::config::DaemonConfig;
 use crate::histogram::Histogram;
 use crate::odometry::OdometryTracker;
@@ -365,35 +367,21 @@ impl Engine {
     }
 
     fn set_pose(&mut self, req: &ControlRequest) -> (ReasonCode, String) {
-        let vals = [
-            req.x_m,
-            req.y_m,
-            req.heading_rad,
-            req.sigma_xy_m,
-            req.sigma_heading_rad,
-        ];
-        if vals.iter().any(|v| !v.is_finite()) {
-            return (
-                ReasonCode::InvalidValue,
-                "pose or sigma is not finite".to_string(),
-            );
-        }
-        if req.sigma_xy_m <= 0.0 || req.sigma_heading_rad <= 0.0 {
-            return (
-                ReasonCode::InvalidValue,
-                format!(
-                    "sigmas must be > 0 (got {} m, {} rad)",
-                    req.sigma_xy_m, req.sigma_heading_rad
-                ),
-            );
+        if let Err(reason) = req.check_set_pose() {
+            return (ReasonCode::InvalidValue, reason);
         }
         let b = self.localizer.map().bounds();
         if !b.contains(req.x_m, req.y_m) {
             return (
                 ReasonCode::OutsideMap,
                 format!(
-                    "pose ({:.2}, {:.2}) is outside the map [{:.2}, {:.2}]x[{:.2}, {:.2}]",
-                    req.x_m, req.y_m, b.min_x_m, b.max_x_m, b.min_y_m, b.max_y_m
+                    "pose ({}, {}) is outside the map [{:.2}, {:.2}]x[{:.2}, {:.2}]",
+                    short_number(req.x_m),
+                    short_number(req.y_m),
+                    b.min_x_m,
+                    b.max_x_m,
+                    b.min_y_m,
+                    b.max_y_m
                 ),
             );
         }
@@ -564,6 +552,40 @@ mod tests {
         assert_eq!(r.status.requests, 7);
         let (r, _) = e.handle_request(&ControlRequest::new(ControlKind::Relocalize, 7), 0);
         assert!(r.is_accepted());
+    }
+
+    /// Issue #14 item 9: set-pose numbers out of their documented ranges are refused, naming
+    /// the field, without 300-digit numbers; the edges of the ranges are accepted.
+    #[test]
+    fn r14_set_pose_sigmas_and_heading_are_range_checked() {
+        let mut e = engine();
+        let b = e.localizer.map().bounds();
+        let (cx, cy) = (0.5 * (b.min_x_m + b.max_x_m), 0.5 * (b.min_y_m + b.max_y_m));
+        for (i, (h, sxy, sh, field)) in [
+            (0.0, 1e300, 0.2, "sigma_xy_m"),
+            (0.0, 1e-300, 0.2, "sigma_xy_m"),
+            (1e20, 0.5, 0.2, "heading_rad"),
+            (0.0, 0.5, 1e-300, "sigma_heading_rad"),
+            (0.0, 0.5, 4.0, "sigma_heading_rad"),
+        ]
+        .into_iter()
+        .enumerate()
+        {
+            let req = ControlRequest::set_pose(i as u64, cx, cy, h, sxy, sh);
+            let (r, _) = e.handle_request(&req, 0);
+            assert_eq!(r.reason_code(), Some(ReasonCode::InvalidValue), "{field}");
+            assert!(r.reason_str().contains(field), "{}", r.reason_str());
+            assert!(r.reason_str().len() < 120, "{}", r.reason_str());
+        }
+        let (r, _) = e.handle_request(&ControlRequest::set_pose(9, 1e300, cy, 0.0, 0.5, 0.2), 0);
+        assert_eq!(r.reason_code(), Some(ReasonCode::OutsideMap));
+        assert!(r.reason_str().contains("1.000e300"), "{}", r.reason_str());
+        let pi = std::f64::consts::PI;
+        for (sxy, sh) in [(0.01, pi), (1000.0, 0.1f64.to_radians())] {
+            let req = ControlRequest::set_pose(10, cx, cy, -4.0 * pi, sxy, sh);
+            let (r, _) = e.handle_request(&req, 0);
+            assert!(r.is_accepted(), "{sxy} {sh}: {}", r.reason_str());
+        }
     }
 
     #[test]

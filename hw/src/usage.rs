@@ -42,11 +42,7 @@ pub fn exit_code(e: &anyhow::Error) -> u8 {
 /// A number for a message: plain when it reads well, else 4 significant digits in exponent
 /// form, so a refusal of `1e300` never prints 300 digits.
 pub fn num(v: f64) -> String {
-    if v == 0.0 || !v.is_finite() || (1e-3..1e6).contains(&v.abs()) {
-        format!("{v}")
-    } else {
-        format!("{v:.3e}")
-    }
+    fuzzyloc_shm::short_number(v)
 }
 
 /// Bails out of the current function with a usage error (`format!` arguments).

@@ -63,6 +63,50 @@ pub struct ControlRequest {
 }
 const _: () = assert!(core::mem::size_of::<ControlRequest>() == 56);
 
+/// Accepted range of a set-pose `sigma_xy_m`, metres: a centimetre to a building.
+pub const SET_POSE_SIGMA_XY_M: (f64, f64) = (0.01, 1000.0);
+/// Accepted range of a set-pose `sigma_heading_rad`: 0.1° to ±180°.
+pub const SET_POSE_SIGMA_HEADING_RAD: (f64, f64) =
+    (0.1 * core::f64::consts::PI / 180.0, core::f64::consts::PI);
+/// Largest accepted |heading| of a set-pose, radians (±720°; beyond it the angle has lost its
+/// precision, e.g. 1e20 rad).
+pub const SET_POSE_MAX_ABS_HEADING_RAD: f64 = 4.0 * core::f64::consts::PI;
+
+impl ControlRequest {
+    /// Checks a set-pose request's numbers against the documented ranges (the map bounds are
+    /// the daemon's to check). The message names the field and shows the value briefly.
+    pub fn check_set_pose(&self) -> Result<(), String> {
+        for (name, v) in [("x_m", self.x_m), ("y_m", self.y_m)] {
+            if !v.is_finite() {
+                return Err(format!("{name} must be a finite number, got {v}"));
+            }
+        }
+        if !(self.heading_rad.is_finite() && self.heading_rad.abs() <= SET_POSE_MAX_ABS_HEADING_RAD)
+        {
+            return Err(format!(
+                "heading_rad must be within ±{:.2} rad (±720°), got {}",
+                SET_POSE_MAX_ABS_HEADING_RAD,
+                crate::short_number(self.heading_rad)
+            ));
+        }
+        let (lo, hi) = SET_POSE_SIGMA_XY_M;
+        if !(self.sigma_xy_m >= lo && self.sigma_xy_m <= hi) {
+            return Err(format!(
+                "sigma_xy_m must be in [{lo}, {hi}] m, got {}",
+                crate::short_number(self.sigma_xy_m)
+            ));
+        }
+        let (lo, hi) = SET_POSE_SIGMA_HEADING_RAD;
+        if !(self.sigma_heading_rad >= lo && self.sigma_heading_rad <= hi) {
+            return Err(format!(
+                "sigma_heading_rad must be in [{lo:.5}, {hi:.5}] rad (0.1° to 180°), got {}",
+                crate::short_number(self.sigma_heading_rad)
+            ));
+        }
+        Ok(())
+    }
+}
+
 impl ControlRequest {
     pub fn new(kind: ControlKind, request_id: u64) -> Self {
         ControlRequest {

@@ -19,7 +19,10 @@
 pub mod control;
 pub mod services;
 
-pub use control::{ControlKind, ControlRequest, ControlResponse, ReasonCode, REASON_LEN};
+pub use control::{
+    ControlKind, ControlRequest, ControlResponse, ReasonCode, REASON_LEN,
+    SET_POSE_MAX_ABS_HEADING_RAD, SET_POSE_SIGMA_HEADING_RAD, SET_POSE_SIGMA_XY_M,
+};
 pub use iceoryx2;
 pub use services::{Ipc, Root, ServiceError, Topic, TopicPublisher, TopicSubscriber};
 
@@ -27,6 +30,16 @@ use iceoryx2::prelude::ZeroCopySend;
 
 /// Most beams a [`LaserScan`] can carry (a SICK LMS 2xx at 0.25° over 180° has 721).
 pub const MAX_BEAMS: usize = 1024;
+
+/// A number for a message: plain when it reads well, else 4 significant digits in exponent
+/// form, so a refusal of `1e300` never prints 300 digits (issue #14 item 10).
+pub fn short_number(v: f64) -> String {
+    if v == 0.0 || !v.is_finite() || (1e-3..1e6).contains(&v.abs()) {
+        format!("{v}")
+    } else {
+        format!("{v:.3e}")
+    }
+}
 /// Most hypotheses in a [`PoseEstimate`] (equal to `fuzzyloc_core::localizer::MAX_HYPOTHESES`;
 /// the daemon asserts the equality at compile time).
 pub const MAX_HYPOTHESES: usize = 8;

@@ -65,6 +65,38 @@ fn bad_usage_exits_2() {
     assert!(stderr(&o).contains("a/b"), "{}", stderr(&o));
 }
 
+/// Issue #14 item 9: set-pose numbers beyond their documented ranges are usage errors that name
+/// the argument, with short numbers.
+#[test]
+fn r14_set_pose_out_of_range_exits_2_naming_the_argument() {
+    let root = unique_root("r14range");
+    for (args, name) in [
+        (
+            &["set-pose", "1", "2", "3", "--sigma-xy", "1e300"][..],
+            "--sigma-xy",
+        ),
+        (
+            &["set-pose", "1", "2", "3", "--sigma-xy", "1e-300"],
+            "--sigma-xy",
+        ),
+        (&["set-pose", "1", "2", "1e20"], "HEADING_DEG"),
+        (
+            &["set-pose", "1", "2", "3", "--sigma-heading-deg", "1e-300"],
+            "--sigma-heading-deg",
+        ),
+        (
+            &["set-pose", "1", "2", "3", "--sigma-heading-deg", "500"],
+            "--sigma-heading-deg",
+        ),
+    ] {
+        let o = run_cli(Some(&root), args);
+        let e = stderr(&o);
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {e}");
+        assert!(e.contains(name), "{args:?}: {e}");
+        assert!(e.len() < 400 && !e.contains("00000000000"), "{args:?}: {e}");
+    }
+}
+
 #[test]
 fn help_teaches_with_examples() {
     let o = run_cli(None, &["--help"]);

@@ -274,21 +274,31 @@ fn require_daemon(client: &mut Client, root: &str) -> Result<()> {
 fn run_live(cli: &Cli, cmd: &Command) -> Result<()> {
     // Validate arguments before touching shared memory.
     if let Command::SetPose(a) = cmd {
-        for (name, v) in [("X", a.x_m), ("Y", a.y_m), ("HEADING_DEG", a.heading_deg)] {
+        for (name, v) in [("X", a.x_m), ("Y", a.y_m)] {
             if !v.is_finite() {
                 usage_error(&format!("{name} must be a finite number, got {v}"));
             }
         }
-        if !(a.sigma_xy.is_finite() && a.sigma_xy > 0.0) {
+        let max_deg = fuzzyloc_shm::SET_POSE_MAX_ABS_HEADING_RAD.to_degrees();
+        if !(a.heading_deg.is_finite() && a.heading_deg.abs() <= max_deg) {
             usage_error(&format!(
-                "--sigma-xy must be > 0 metres, got {}",
-                a.sigma_xy
+                "HEADING_DEG must be within ±{max_deg:.0}°, got {}",
+                short_number(a.heading_deg)
             ));
         }
-        if !(a.sigma_heading_deg.is_finite() && a.sigma_heading_deg > 0.0) {
+        let (lo, hi) = fuzzyloc_shm::SET_POSE_SIGMA_XY_M;
+        if !(a.sigma_xy >= lo && a.sigma_xy <= hi) {
             usage_error(&format!(
-                "--sigma-heading-deg must be > 0, got {}",
-                a.sigma_heading_deg
+                "--sigma-xy must be in [{lo}, {hi}] metres, got {}",
+                short_number(a.sigma_xy)
+            ));
+        }
+        let (lo, hi) = fuzzyloc_shm::SET_POSE_SIGMA_HEADING_RAD;
+        let (lo, hi) = (lo.to_degrees(), hi.to_degrees());
+        if !(a.sigma_heading_deg >= lo && a.sigma_heading_deg <= hi) {
+            usage_error(&format!(
+                "--sigma-heading-deg must be in [{lo:.1}, {hi:.0}] degrees, got {}",
+                short_number(a.sigma_heading_deg)
             ));
         }
     }
@@ -343,6 +353,8 @@ fn run_live(cli: &Cli, cmd: &Command) -> Result<()> {
         Command::Map(_) | Command::Eval(_) => unreachable!("dispatched in main"),
     }
 }
+
+use fuzzyloc_shm::short_number;
 
 fn non_empty<'a>(s: &'a str, fallback: &'a str) -> &'a str {
     if s.is_empty() {
