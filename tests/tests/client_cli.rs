@@ -97,6 +97,45 @@ fn r14_set_pose_out_of_range_exits_2_naming_the_argument() {
     }
 }
 
+/// Issue #14 items 1 and 8: the map that `--check` used to accept and the first scan panicked
+/// on is refused at load, with exit code 2, by `fuzzylocd --check` and by `fuzzyloc eval`.
+#[test]
+fn r14_an_extreme_map_is_a_configuration_error_everywhere() {
+    let dir = Scratch::new();
+    let map = dir.write("bad.toml", "walls = [[0,0,10,0],[0,0,1e300,5]]\n");
+    let cfg = dir.write(
+        "robot.toml",
+        &format!(
+            "map = {:?}\n[laser_mount]\nx_m = 0\ny_m = 0\nheading_rad = 0\n",
+            map.display().to_string()
+        ),
+    );
+    let o = std::process::Command::new(fuzzyloc_e2e::fuzzylocd())
+        .arg("--config")
+        .arg(&cfg)
+        .arg("--check")
+        .output()
+        .unwrap();
+    let e = stderr(&o);
+    assert_eq!(o.status.code(), Some(2), "{e}");
+    assert!(e.contains("walls[1]") && e.contains("±10000 m"), "{e}");
+    let log = dir.write("one.log", "FLASER 3 1 2 3 0 0 0 0 0 0 1.0 h 1.0\n");
+    let o = run_cli(
+        None,
+        &[
+            "eval",
+            "--map",
+            map.to_str().unwrap(),
+            "--carmen",
+            log.to_str().unwrap(),
+        ],
+    );
+    let e = stderr(&o);
+    assert_eq!(o.status.code(), Some(2), "{e}");
+    assert!(e.contains("walls[1]"), "{e}");
+    assert!(!e.contains("panicked"), "{e}");
+}
+
 #[test]
 fn help_teaches_with_examples() {
     let o = run_cli(None, &["--help"]);

@@ -207,7 +207,8 @@ fn main() -> ExitCode {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("fuzzyloc: error: {e:#}");
-            ExitCode::from(1)
+            // 2 for a usage or configuration error (a bad map, log or profile), else 1.
+            ExitCode::from(fuzzyloc_hw::usage::exit_code(&e))
         }
     }
 }
@@ -589,8 +590,13 @@ fn cmd_status(client: &mut Client, a: &StatusArgs) -> Result<()> {
     Ok(())
 }
 
-/// A built-in map name or a TOML file.
+/// A built-in map name or a TOML file; errors are usage errors (exit code 2).
 fn load_map(spec: &str) -> Result<Map> {
+    use fuzzyloc_hw::usage::UsageResultExt;
+    load_map_inner(spec).usage()
+}
+
+fn load_map_inner(spec: &str) -> Result<Map> {
     if let Some(m) = builtin(spec) {
         return Ok(m);
     }

@@ -25,6 +25,7 @@ use anyhow::{bail, Context, Result};
 use fuzzyloc_core::localizer::{Localizer, LocalizerConfig};
 use fuzzyloc_core::map::{builtin, Map, BUILTIN_MAPS};
 use fuzzyloc_hw::carmen::{CarmenLog, ReadConfig};
+use fuzzyloc_hw::usage::{UsageError, UsageResultExt};
 
 use self::eval::{EvalConfig, Mode, OdometryKind};
 use self::mapbuild::{MapBuildConfig, MapBuilder};
@@ -109,7 +110,7 @@ pub struct MapBuildArgs {
     /// Which scans to build from.
     #[arg(long, value_enum, default_value_t = Subset::Even)]
     pub subset: Subset,
-    /// Output map (TOML, the format of `fuzzylocd --map`).
+    /// Output map (TOML, the map format that `fuzzylocd`'s `map` config key reads).
     #[arg(long, value_name = "MAP.toml")]
     pub out: PathBuf,
     /// Shortest wall kept, metres.
@@ -239,7 +240,12 @@ pub struct EvalArgs {
 }
 
 /// Loads a map file or a built-in map.
+/// Errors are usage errors (exit code 2): the map is named on the command line.
 pub fn load_map(name: &str) -> Result<Map> {
+    load_map_inner(name).usage()
+}
+
+fn load_map_inner(name: &str) -> Result<Map> {
     let path = Path::new(name);
     if path.exists() {
         let text = std::fs::read_to_string(path).with_context(|| format!("reading {name}"))?;
@@ -256,7 +262,8 @@ pub fn load_map(name: &str) -> Result<Map> {
 
 /// Reads a CARMEN log, reporting its bad lines on the log output.
 pub fn load_log(path: &Path) -> Result<CarmenLog> {
-    let log = CarmenLog::read_file(path, &ReadConfig::default())?;
+    // Named on the command line: an unreadable log is a usage error (exit code 2).
+    let log = CarmenLog::read_file(path, &ReadConfig::default()).usage()?;
     for b in log.bad_lines.iter().take(20) {
         tracing::warn!("{}: {b}", path.display());
     }
@@ -461,8 +468,11 @@ pub fn run_eval(a: &EvalArgs) -> Result<()> {
         ..Default::default()
     };
     let n_walls = map.walls.len();
-    let mut loc = Localizer::new(map.clone(), localizer_config(&log, a.config.as_deref())?)
-        .map_err(|e| anyhow::anyhow!("{}: cannot build the localizer: {e}", a.map))?;
+    let mut loc = Localizer::new(
+        map.clone(),
+        localizer_config(&log, a.config.as_deref()).usage()?,
+    )
+    .map_err(|e| UsageError::new(format!("{}: cannot build the localizer: {e}", a.map)))?;
     let expected = match a.mode {
         Mode::Tracking => idx.len() as u64,
         // Each run covers about window_m of path; the bar's length is an estimate.
