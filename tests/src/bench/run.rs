@@ -265,9 +265,11 @@ impl Progress {
 
 /// Runs one scenario; `stop` is raised by Ctrl-C (the run then ends early but still reports).
 pub fn run(opts: &RunOptions, stop: Arc<AtomicBool>) -> Result<RunOutcome> {
-    let scenario = BenchScenario::resolve(&opts.scenario)?;
+    // Usage errors (exit code 2): a scenario that cannot be read, a flag out of range.
+    let scenario =
+        fuzzyloc_hw::usage::UsageResultExt::usage(BenchScenario::resolve(&opts.scenario))?;
     if !(opts.speed.is_finite() && opts.speed > 0.0 && opts.speed <= 5.0) {
-        bail!("--speed must be in (0, 5], got {}", opts.speed);
+        fuzzyloc_hw::usage_bail!("--speed must be in (0, 5], got {}", opts.speed);
     }
     let duration_s = opts.duration_s.unwrap_or(if scenario.duration_s > 0.0 {
         scenario.duration_s
@@ -275,7 +277,7 @@ pub fn run(opts: &RunOptions, stop: Arc<AtomicBool>) -> Result<RunOutcome> {
         60.0
     });
     if !(duration_s.is_finite() && duration_s >= 3.0) {
-        bail!("--duration must be at least 3 s, got {duration_s}");
+        fuzzyloc_hw::usage_bail!("--duration must be at least 3 s, got {duration_s}");
     }
     let (_bin_dir, [emu_bin, hw_bin, daemon_bin]) = supervisor::locate_binaries()?;
 

@@ -132,7 +132,7 @@ fn main() -> ExitCode {
         }
         Err(e) => {
             eprintln!("fuzzyloc-bench: {e:#}");
-            ExitCode::FAILURE
+            ExitCode::from(fuzzyloc_hw::usage::exit_code(&e))
         }
     }
 }
