@@ -307,67 +307,151 @@ impl ClientBuilder {
     }
 }
 
-/// Every port of one connection. Field order is drop order: ports before the node.
-struct Ports {
-    pose: TopicSubscriber<PoseEstimate>,
-    lps: TopicSubscriber<LpsSegments>,
-    status: TopicSubscriber<DaemonStatus>,
-    belief: TopicSubscriber<[f32], BeliefHeader>,
-    rpc: RpcClient<Ipc, ControlRequest, (), ControlResponse, ()>,
+/// A subscriber with the factory that keeps its service open (field order is drop order).
+struct Sub<T: Debug + IceoryxSend + ?Sized + 'static, H: Debug + ZeroCopySend = ()> {
+    port: TopicSubscriber<T, H>,
+    _topic: Topic<T, H>,
+}
+
+/// The request side of the control service, made on the first request.
+struct Rpc {
+    client: RpcClient<Ipc, ControlRequest, (), ControlResponse, ()>,
     request_notifier: Notifier<Ipc>,
     reply_listener: Listener<Ipc>,
-    // The factories keep the services open and answer "is a daemon there?".
+}
+
+/// Every port of one connection. Field order is drop order: ports before the node.
+///
+/// The node, the control factory (to tell whether a daemon is there) and the pose and status
+/// subscribers are made at connection; the LPS and belief subscribers and the request client
+/// are made on first use, so a pose follower takes no belief, LPS or request slot (issue #14:
+/// eight followers used to fill the belief service and lock everyone out).
+struct Ports {
+    pose: Option<Sub<PoseEstimate>>,
+    lps: Option<Sub<LpsSegments>>,
+    status: Option<Sub<DaemonStatus>>,
+    belief: Option<Sub<[f32], BeliefHeader>>,
+    rpc: Option<Rpc>,
+    // The factory keeps the service open and answers "is a daemon there?".
     control: Control,
-    _pose_topic: Topic<PoseEstimate>,
-    _lps_topic: Topic<LpsSegments>,
-    _status_topic: Topic<DaemonStatus>,
-    _belief_topic: Topic<[f32], BeliefHeader>,
     node: Node<Ipc>,
+}
+
+fn ipc_failure(e: ServiceError) -> IpcFailure {
+    let service = match &e {
+        ServiceError::OpenOrCreate { name, .. } | ServiceError::Port { name, .. } => name.clone(),
+        ServiceError::InvalidName { name, .. } => name.clone(),
+        ServiceError::Node { name, .. } => name.clone(),
+        ServiceError::InvalidRoot { root, .. } => root.clone(),
+    };
+    IpcFailure {
+        service,
+        detail: e.to_string(),
+    }
 }
 
 impl Ports {
     fn open(root: &Root, node_name: &str, mode: SignalHandlingMode) -> Result<Ports, ServiceError> {
         let node = services::create_node_with(node_name, mode)?;
-        let pose_topic = services::pose(&node, root)?;
-        let lps_topic = services::lps(&node, root)?;
-        let status_topic = services::daemon_status(&node, root)?;
-        let belief_topic = services::belief(&node, root)?;
         let control = services::control(&node, root)?;
-        let port_err = |port: &'static str, e: &dyn Debug| ServiceError::Port {
-            name: control.name.clone(),
-            port,
-            detail: format!("{e:?}"),
-        };
-        let rpc = control
-            .rpc
-            .client_builder()
-            .create()
-            .map_err(|e| port_err("client", &e))?;
-        let request_notifier = control
-            .requests
-            .notifier_builder()
-            .create()
-            .map_err(|e| port_err("notifier", &e))?;
-        let reply_listener = control
-            .replies
-            .listener_builder()
-            .create()
-            .map_err(|e| port_err("listener", &e))?;
-        Ok(Ports {
-            pose: pose_topic.subscriber(None)?,
-            lps: lps_topic.subscriber(Some(1))?,
-            status: status_topic.subscriber(Some(1))?,
-            belief: belief_topic.subscriber(None)?,
-            rpc,
-            request_notifier,
-            reply_listener,
+        let mut p = Ports {
+            pose: None,
+            lps: None,
+            status: None,
+            belief: None,
+            rpc: None,
             control,
-            _pose_topic: pose_topic,
-            _lps_topic: lps_topic,
-            _status_topic: status_topic,
-            _belief_topic: belief_topic,
             node,
-        })
+        };
+        // Poses and the 1 Hz status are subscribed at once, so that what is published after
+        // the connection is buffered for the first read (both services admit 128 clients).
+        let fail = |f: IpcFailure| ServiceError::Port {
+            name: f.service,
+            port: "subscriber",
+            detail: f.detail,
+        };
+        p.pose(root).map_err(fail)?;
+        p.status(root).map_err(fail)?;
+        Ok(p)
+    }
+
+    fn pose(&mut self, root: &Root) -> Result<&TopicSubscriber<PoseEstimate>, IpcFailure> {
+        if self.pose.is_none() {
+            let topic = services::pose(&self.node, root).map_err(ipc_failure)?;
+            let port = topic.subscriber(None).map_err(ipc_failure)?;
+            self.pose = Some(Sub {
+                port,
+                _topic: topic,
+            });
+        }
+        Ok(&self.pose.as_ref().expect("made above").port)
+    }
+
+    fn lps(&mut self, root: &Root) -> Result<&TopicSubscriber<LpsSegments>, IpcFailure> {
+        if self.lps.is_none() {
+            let topic = services::lps(&self.node, root).map_err(ipc_failure)?;
+            let port = topic.subscriber(Some(1)).map_err(ipc_failure)?;
+            self.lps = Some(Sub {
+                port,
+                _topic: topic,
+            });
+        }
+        Ok(&self.lps.as_ref().expect("made above").port)
+    }
+
+    fn status(&mut self, root: &Root) -> Result<&TopicSubscriber<DaemonStatus>, IpcFailure> {
+        if self.status.is_none() {
+            let topic = services::daemon_status(&self.node, root).map_err(ipc_failure)?;
+            let port = topic.subscriber(Some(1)).map_err(ipc_failure)?;
+            self.status = Some(Sub {
+                port,
+                _topic: topic,
+            });
+        }
+        Ok(&self.status.as_ref().expect("made above").port)
+    }
+
+    fn belief(&mut self, root: &Root) -> Result<&TopicSubscriber<[f32], BeliefHeader>, IpcFailure> {
+        if self.belief.is_none() {
+            let topic = services::belief(&self.node, root).map_err(ipc_failure)?;
+            let port = topic.subscriber(None).map_err(ipc_failure)?;
+            self.belief = Some(Sub {
+                port,
+                _topic: topic,
+            });
+        }
+        Ok(&self.belief.as_ref().expect("made above").port)
+    }
+
+    fn rpc(&mut self) -> Result<&Rpc, IpcFailure> {
+        if self.rpc.is_none() {
+            let c = &self.control;
+            let fail = |port: &str, e: &dyn Debug| IpcFailure {
+                service: c.name.clone(),
+                detail: format!("cannot create a {port}: {e:?}"),
+            };
+            let client = c
+                .rpc
+                .client_builder()
+                .create()
+                .map_err(|e| fail("client", &e))?;
+            let request_notifier = c
+                .requests
+                .notifier_builder()
+                .create()
+                .map_err(|e| fail("notifier", &e))?;
+            let reply_listener = c
+                .replies
+                .listener_builder()
+                .create()
+                .map_err(|e| fail("listener", &e))?;
+            self.rpc = Some(Rpc {
+                client,
+                request_notifier,
+                reply_listener,
+            });
+        }
+        Ok(self.rpc.as_ref().expect("made above"))
     }
 }
 
@@ -520,6 +604,12 @@ impl Client {
         Ok(self.ports.as_ref().expect("ensure built the ports"))
     }
 
+    /// The ports, built if needed, for making a port on first use.
+    fn ports_mut(&mut self) -> Result<&mut Ports, IpcFailure> {
+        self.ensure()?;
+        Ok(self.ports.as_mut().expect("ensure built the ports"))
+    }
+
     /// Drops the ports after a failure so that the next call rebuilds them.
     fn broken<E: From<IpcFailure>>(&mut self, f: IpcFailure) -> E {
         tracing::warn!(service = %f.service, detail = %f.detail, "iceoryx2 failure; reconnecting");
@@ -554,8 +644,8 @@ impl Client {
 
     fn drain_pose(&mut self) -> Result<(), ReceiveError> {
         let res = self.ensure().and_then(|()| {
-            let p = self.ports.as_ref().expect("ensured");
-            drain_newest(&p.pose, &mut self.pose)
+            let p = self.ports.as_mut().expect("ensured");
+            drain_newest(p.pose(&self.root)?, &mut self.pose)
         });
         match res {
             Ok(true) => {
@@ -606,8 +696,12 @@ impl Client {
             self.maybe_cleanup(false);
             // Wake at least once a second to reap dead nodes and notice rebuilt services.
             let slice = (deadline - now).min(CLEANUP_PERIOD);
-            let wake = match self.ports() {
-                Ok(p) => wait_on(&p.pose.listener, slice),
+            let root = self.root.clone();
+            let wake = match self
+                .ports_mut()
+                .and_then(|p| p.pose(&root).map(|s| wait_on(&s.listener, slice)))
+            {
+                Ok(w) => w,
                 Err(f) => return Err(self.broken(f)),
             };
             match wake {
@@ -621,11 +715,12 @@ impl Client {
         }
     }
 
-    /// The newest local perceptual state (segments for viewers), without waiting.
+    /// The newest local perceptual state (segments for viewers), without waiting. The LPS is
+    /// subscribed at the first call, which therefore sees only what the daemon publishes next.
     pub fn latest_lps(&mut self) -> Result<Option<LpsSegments>, ReceiveError> {
         let res = self.ensure().and_then(|()| {
-            let p = self.ports.as_ref().expect("ensured");
-            drain_newest(&p.lps, &mut self.lps)
+            let p = self.ports.as_mut().expect("ensured");
+            drain_newest(p.lps(&self.root)?, &mut self.lps)
         });
         res.map_err(|f| self.broken::<ReceiveError>(f))?;
         Ok(self.lps)
@@ -634,8 +729,8 @@ impl Client {
     /// The newest status the daemon published on its 1 Hz topic, without a request.
     pub fn latest_status(&mut self) -> Result<Option<DaemonStatus>, ReceiveError> {
         let res = self.ensure().and_then(|()| {
-            let p = self.ports.as_ref().expect("ensured");
-            drain_newest(&p.status, &mut self.status)
+            let p = self.ports.as_mut().expect("ensured");
+            drain_newest(p.status(&self.root)?, &mut self.status)
         });
         res.map_err(|f| self.broken::<ReceiveError>(f))?;
         Ok(self.status)
@@ -662,11 +757,14 @@ impl Client {
         let handle_signals = self.signal_handling == SignalHandlingMode::HandleTerminationRequests;
         let result: Result<Result<ControlResponse, RequestError>, IpcFailure> = (|| {
             let p = self.ports.as_mut().expect("daemon_present connected");
-            let pending = p
-                .rpc
+            p.rpc()?;
+            let p = &*p;
+            let rpc = p.rpc.as_ref().expect("made by rpc()");
+            let pending = rpc
+                .client
                 .send_copy(req)
                 .map_err(|e| fail(format!("send: {e:?}")))?;
-            p.request_notifier
+            rpc.request_notifier
                 .notify()
                 .map_err(|e| fail(format!("notify: {e:?}")))?;
             loop {
@@ -688,7 +786,7 @@ impl Client {
                 if handle_signals && p.node.wait(Duration::ZERO).is_err() {
                     return Ok(Err(RequestError::Interrupted { kind }));
                 }
-                match wait_on(&p.reply_listener, deadline - now) {
+                match wait_on(&rpc.reply_listener, deadline - now) {
                     Wake::Woken => {}
                     Wake::Interrupted => return Ok(Err(RequestError::Interrupted { kind })),
                     Wake::Failed(d) => return Err(fail(d)),
@@ -744,15 +842,19 @@ impl Client {
     pub fn belief(&mut self) -> Result<BeliefSnapshot, RequestError> {
         // Throw away what is buffered: only a snapshot taken after the request will do.
         {
-            let p = self.ports()?;
-            let _ = p.belief.drain_events();
+            let root = self.root.clone();
+            let b = match self.ports_mut().and_then(|p| p.belief(&root)) {
+                Ok(b) => b,
+                Err(f) => return Err(self.broken(f)),
+            };
+            let _ = b.drain_events();
             loop {
-                match p.belief.subscriber.receive() {
+                match b.subscriber.receive() {
                     Ok(Some(_)) => continue,
                     Ok(None) => break,
                     Err(e) => {
                         let f = IpcFailure {
-                            service: p.belief.name.clone(),
+                            service: b.name.clone(),
                             detail: format!("{e:?}"),
                         };
                         return Err(self.broken(f));
@@ -766,10 +868,14 @@ impl Client {
         let timeout = self.request_timeout;
         let deadline = started + timeout;
         let root = self.root.to_string();
+        let root_v = self.root.clone();
         loop {
-            let p = self.ports()?;
-            let _ = p.belief.drain_events();
-            let got = match p.belief.subscriber.receive() {
+            let b = match self.ports_mut().and_then(|p| p.belief(&root_v)) {
+                Ok(b) => b,
+                Err(f) => return Err(self.broken(f)),
+            };
+            let _ = b.drain_events();
+            let got = match b.subscriber.receive() {
                 Ok(Some(s)) => {
                     let h = *s.user_header();
                     // seq 0 from the daemon means "not numbered": take the first one after.
@@ -778,7 +884,7 @@ impl Client {
                 Ok(None) => None,
                 Err(e) => {
                     let f = IpcFailure {
-                        service: p.belief.name.clone(),
+                        service: b.name.clone(),
                         detail: format!("{e:?}"),
                     };
                     return Err(self.broken(f));
@@ -800,8 +906,11 @@ impl Client {
                     kind: ControlKind::BeliefSnapshot,
                 });
             }
-            let p = self.ports()?;
-            match wait_on(&p.belief.listener, deadline - now) {
+            let b = match self.ports_mut().and_then(|p| p.belief(&root_v)) {
+                Ok(b) => b,
+                Err(f) => return Err(self.broken(f)),
+            };
+            match wait_on(&b.listener, deadline - now) {
                 Wake::Woken => {}
                 Wake::Interrupted => {
                     return Err(RequestError::Interrupted {
@@ -810,7 +919,7 @@ impl Client {
                 }
                 Wake::Failed(detail) => {
                     let f = IpcFailure {
-                        service: p.belief.name.clone(),
+                        service: b.name.clone(),
                         detail,
                     };
                     return Err(self.broken(f));
@@ -852,6 +961,35 @@ mod tests {
                 "{name} depends on the core: {deps:?}"
             );
         }
+    }
+
+    /// Issue #14 item 2: a pose client takes a pose and a status slot, never a belief, LPS or
+    /// request slot; those are taken by the first call that needs them.
+    #[test]
+    fn r14_a_pose_client_takes_no_belief_lps_or_request_slot() {
+        let root = unique_root("slots");
+        let daemon = FakeDaemon::new(&root);
+        // Ten: more than the eight belief slots that used to lock everyone out.
+        let mut clients: Vec<Client> = (0..10)
+            .map(|_| ClientBuilder::new(&root).create().unwrap())
+            .collect();
+        daemon.publish_pose(1, 1.0);
+        for c in &mut clients {
+            assert!(c.daemon_present());
+            assert_eq!(c.wait_pose(Duration::from_secs(5)).unwrap().x_m, 1.0);
+        }
+        let node = services::create_node("slot-probe").unwrap();
+        let r = Root::new(&root).unwrap();
+        let belief = services::belief(&node, &r).unwrap();
+        let lps = services::lps(&node, &r).unwrap();
+        let pose = services::pose(&node, &r).unwrap();
+        let control = services::control(&node, &r).unwrap();
+        assert_eq!(belief.data.dynamic_config().number_of_subscribers(), 0);
+        assert_eq!(lps.data.dynamic_config().number_of_subscribers(), 0);
+        assert_eq!(control.rpc.dynamic_config().number_of_clients(), 0);
+        assert_eq!(pose.data.dynamic_config().number_of_subscribers(), 10);
+        assert!(clients[0].latest_lps().unwrap().is_none());
+        assert_eq!(lps.data.dynamic_config().number_of_subscribers(), 1);
     }
 
     #[test]

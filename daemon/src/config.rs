@@ -29,6 +29,14 @@
 //! max_odometry_jump_rad = 1.047
 //! max_scans_since_seen = 0      # LPS segments older than this many scans are not observed
 //!
+//! [clients]                    # how many clients each service admits, each in [1, 1024]
+//! pose_subscribers = 128       # `pose` subscribers (followers, planners)        (default 128)
+//! status_subscribers = 128     # `daemon_status` subscribers                     (default 128)
+//! lps_subscribers = 16         # `lps` subscribers (viewers)                      (default 16)
+//! belief_subscribers = 8       # `belief` subscribers (viewers)                   (default 8)
+//! control_clients = 128        # clients sending requests (status, relocalize)   (default 128)
+//!                              # Clients take a request slot only when they send a request.
+//!
 //! [extractor]                  # fuzzyloc_core::segment::ExtractorConfig, field names as keys
 //! [lps]                        # fuzzyloc_core::lps::LpsConfig, field names as keys
 //! [grid]                       # fuzzyloc_core::grid::GridConfig (cell_size_m = 0.10, ...);
@@ -105,6 +113,8 @@ pub struct DaemonConfig {
     pub start_from_state: bool,
     pub state_sigma_xy_m: f64,
     pub state_sigma_heading_rad: f64,
+    /// How many clients each client-facing service admits (`[clients]`).
+    pub clients: fuzzyloc_shm::ClientCapacity,
     /// Most memory the localizer may need, by [`Localizer::estimate_memory`], bytes.
     pub max_memory_bytes: u64,
     pub laser_mount: LaserMount,
@@ -243,6 +253,24 @@ impl DaemonConfig {
         if let Some(v) = top.u32("max_scans_since_seen")? {
             localizer.max_scans_since_seen = v;
         }
+        let mut clients = fuzzyloc_shm::ClientCapacity::default();
+        if let Some(t) = top.table("clients")? {
+            let mut s = Section::new(path, "clients", t);
+            let c = &mut clients;
+            for (k, slot) in [
+                ("pose_subscribers", &mut c.pose_subscribers),
+                ("status_subscribers", &mut c.status_subscribers),
+                ("lps_subscribers", &mut c.lps_subscribers),
+                ("belief_subscribers", &mut c.belief_subscribers),
+                ("control_clients", &mut c.control_clients),
+            ] {
+                if let Some(v) = s.usize(k)? {
+                    s.check_range(v as f64, 1.0, fuzzyloc_shm::MAX_CLIENT_CAPACITY as f64, k)?;
+                    *slot = v;
+                }
+            }
+            s.finish()?;
+        }
         if let Some(t) = top.table("extractor")? {
             let mut s = Section::new(path, "extractor", t);
             apply_extractor(&mut s, &mut localizer.extractor)?;
@@ -322,6 +350,7 @@ impl DaemonConfig {
             state_sigma_xy_m,
             state_sigma_heading_rad: sigma_deg.to_radians(),
             max_memory_bytes,
+            clients,
             laser_mount,
             localizer,
         })
@@ -758,6 +787,17 @@ pub fn default_config_text() -> String {
     );
     let at = out.find("[laser_mount]").expect("template has the section");
     out.insert_str(at, &gate);
+    let c = fuzzyloc_shm::ClientCapacity::default();
+    out.push_str(&format!(
+        "[clients]                   # how many clients each service admits, each in [1, 1024]\n\
+         pose_subscribers = {}\nstatus_subscribers = {}\nlps_subscribers = {}\n\
+         belief_subscribers = {}\ncontrol_clients = {}\n\n",
+        c.pose_subscribers,
+        c.status_subscribers,
+        c.lps_subscribers,
+        c.belief_subscribers,
+        c.control_clients
+    ));
     out.push_str("[extractor]\n");
     dump_extractor(&defaults.extractor, &mut out);
     out.push_str("\n[lps]\n");
@@ -969,6 +1009,22 @@ mod tests {
         assert!(e.to_string().contains("MB"), "{e}");
         let c = parse(&format!("max_memory_mb = 64\n{MINIMAL}")).unwrap();
         assert_eq!(c.max_memory_bytes, 64 << 20);
+        // [clients]: each service's client capacity, bounded.
+        let c = parse(&format!("{MINIMAL}[clients]\npose_subscribers = 256\n")).unwrap();
+        assert_eq!(c.clients.pose_subscribers, 256);
+        assert_eq!(c.clients.belief_subscribers, 8);
+        assert_eq!(parse(MINIMAL).unwrap().clients.pose_subscribers, 128);
+        let e = parse(&format!("{MINIMAL}[clients]\ncontrol_clients = 0\n")).unwrap_err();
+        assert!(
+            matches!(&e, ConfigError::Invalid { key, .. } if key == "clients.control_clients"),
+            "{e}"
+        );
+        let e = parse(&format!("{MINIMAL}[clients]\npose_subscriber = 9\n")).unwrap_err();
+        assert!(
+            e.to_string()
+                .contains("did you mean `clients.pose_subscribers`"),
+            "{e}"
+        );
         let dir = std::env::temp_dir();
         let ok = format!("state_file = {:?}\n{MINIMAL}", dir.join("r14.pose"));
         assert!(parse(&ok).is_ok());

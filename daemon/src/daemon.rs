@@ -123,7 +123,8 @@ pub fn force_clean(root: &Root) -> Result<Vec<String>, RunError> {
 
 fn open_ports(node: &Node<Ipc>, root: &Root, engine: &Engine) -> Result<Ports, RunError> {
     // The control server first: it is the single-daemon lock (max one server per root).
-    let control = services::control(node, root)?;
+    let cap = &engine.config.clients;
+    let control = services::control_with(node, root, cap)?;
     let server = control.rpc.server_builder().create().map_err(|e| {
         let detail = format!("{e:?}");
         if detail.contains("ExceedsMaxSupportedServers") {
@@ -156,12 +157,12 @@ fn open_ports(node: &Node<Ipc>, root: &Root, engine: &Engine) -> Result<Ports, R
         .map_err(|e| port_err(&control.name, "notifier", format!("{e:?}")))?;
     let scans = services::scan(node, root)?.subscriber(Some(4))?;
     let odometry = services::odometry(node, root)?.subscriber(Some(64))?;
-    let pose = services::pose(node, root)?.publisher()?;
-    let lps = services::lps(node, root)?.publisher()?;
-    let status = services::daemon_status(node, root)?.publisher()?;
+    let pose = services::pose_with(node, root, cap)?.publisher()?;
+    let lps = services::lps_with(node, root, cap)?.publisher()?;
+    let status = services::daemon_status_with(node, root, cap)?.publisher()?;
     let belief = match belief::grid_shape(&engine.localizer) {
         Some(shape) => {
-            let p = services::belief(node, root)?.belief_publisher(shape.n_floats())?;
+            let p = services::belief_with(node, root, cap)?.belief_publisher(shape.n_floats())?;
             Some((p, shape))
         }
         None => {

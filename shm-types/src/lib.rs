@@ -24,7 +24,10 @@ pub use control::{
     SET_POSE_MAX_ABS_HEADING_RAD, SET_POSE_SIGMA_HEADING_RAD, SET_POSE_SIGMA_XY_M,
 };
 pub use iceoryx2;
-pub use services::{Ipc, Root, ServiceError, Topic, TopicPublisher, TopicSubscriber};
+pub use services::{
+    ClientCapacity, Ipc, Root, ServiceError, Topic, TopicPublisher, TopicSubscriber,
+    MAX_CLIENT_CAPACITY,
+};
 
 use iceoryx2::prelude::ZeroCopySend;
 

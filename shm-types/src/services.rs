@@ -11,20 +11,29 @@
 //! |---|---|---|---|---|---|
 //! | `scan` | [`LaserScan`] | 0 | 4 (overflow drops the oldest) | 4 | 16 |
 //! | `odometry` | [`OdometrySample`] | 1 | 64 | 4 | 16 |
-//! | `pose` | [`PoseEstimate`] | 1 | 16 | 2 | 32 |
-//! | `lps` | [`LpsSegments`] | 1 | 2 | 2 | 16 |
-//! | `belief` | `[f32]` + [`BeliefHeader`] | 1 | 1 | 2 | 8 |
+//! | `pose` | [`PoseEstimate`] | 1 | 16 | 2 | [`ClientCapacity`] (default 128) |
+//! | `lps` | [`LpsSegments`] | 1 | 2 | 2 | [`ClientCapacity`] (default 16) |
+//! | `belief` | `[f32]` + [`BeliefHeader`] | 1 | 1 | 2 | [`ClientCapacity`] (default 8) |
 //! | `truth` | [`Truth`] | 1 | 64 | 4 | 16 |
 //! | `hw_status` | [`HwStatus`] | 1 | 4 | 4 | 16 |
-//! | `daemon_status` | [`DaemonStatus`] | 1 | 4 | 2 | 16 |
-//! | `control` | [`ControlRequest`] → [`ControlResponse`] | – | – | **1 server** | 32 clients |
+//! | `daemon_status` | [`DaemonStatus`] | 1 | 4 | 2 | [`ClientCapacity`] (default 128) |
+//! | `control` | [`ControlRequest`] → [`ControlResponse`] | – | – | **1 server** | [`ClientCapacity`] (default 128 clients) |
 //!
 //! `control` allows a single server: that is the "one daemon per root" lock (a dead daemon's
 //! server port is reclaimed by the dead-node cleanup that runs when a node is created).
 //! Requests wake the daemon through the `control` event service; the daemon's answers are
 //! announced on the `control_reply` event service.
 //!
-//! Max nodes is 64 for every service, event services allow 32 notifiers and 64 listeners. All
+//! **Client-facing services** (`pose`, `lps`, `belief`, `daemon_status`, `control`) admit as
+//! many clients as their creator's [`ClientCapacity`] says (the daemon's `[clients]` config
+//! keys). Their plain functions ([`pose`], …) *join*: they open the existing service without
+//! asking for any QoS, so a client fits whatever capacity the daemon chose, and create it with
+//! the default capacity only when it does not exist yet. The `*_with` variants open or create
+//! with an explicit capacity (the daemon). Each of those services, and its event service, admits
+//! `capacity + 16` nodes; `control` admits a node for every client of every kind (a client
+//! opens it to see whether a daemon is there, without taking a request slot).
+//!
+//! Otherwise max nodes is 64 for every service, event services allow 32 notifiers and 64 listeners. All
 //! event services emit [`EVENT_NOTIFIER_DEAD`] to their listeners when a dead notifier (a crashed
 //! publisher process) is cleaned up.
 
@@ -60,6 +69,75 @@ pub const EVENT_SAMPLE: EventId = EventId::new(0);
 pub const EVENT_NOTIFIER_DEAD: EventId = EventId::new(200);
 
 const MAX_NODES: usize = 64;
+/// Nodes a client-facing service admits beyond its client capacity (daemon, hw, tools).
+const NODE_MARGIN: usize = 16;
+
+/// Largest accepted value of each [`ClientCapacity`] field.
+pub const MAX_CLIENT_CAPACITY: usize = 1024;
+
+/// How many clients each client-facing service admits (issue #14: eight followers used to
+/// lock out `status` and `relocalize`). Fixed by the creator of the services, the daemon.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ClientCapacity {
+    /// `pose` subscribers (`fuzzyloc pose --follow`, planners). Default 128.
+    pub pose_subscribers: usize,
+    /// `daemon_status` subscribers. Default 128.
+    pub status_subscribers: usize,
+    /// `lps` subscribers (viewers). Default 16.
+    pub lps_subscribers: usize,
+    /// `belief` subscribers (viewers; each holds a large sample). Default 8.
+    pub belief_subscribers: usize,
+    /// `control` clients (requests: status, relocalize, set-pose, belief). Default 128.
+    pub control_clients: usize,
+}
+
+impl Default for ClientCapacity {
+    fn default() -> Self {
+        Self {
+            pose_subscribers: 128,
+            status_subscribers: 128,
+            lps_subscribers: 16,
+            belief_subscribers: 8,
+            control_clients: 128,
+        }
+    }
+}
+
+impl ClientCapacity {
+    /// Every field in `[1, MAX_CLIENT_CAPACITY]`; the error names the field.
+    pub fn validate(&self) -> Result<(), (&'static str, usize)> {
+        for (name, v) in [
+            ("pose_subscribers", self.pose_subscribers),
+            ("status_subscribers", self.status_subscribers),
+            ("lps_subscribers", self.lps_subscribers),
+            ("belief_subscribers", self.belief_subscribers),
+            ("control_clients", self.control_clients),
+        ] {
+            if !(1..=MAX_CLIENT_CAPACITY).contains(&v) {
+                return Err((name, v));
+            }
+        }
+        Ok(())
+    }
+    /// Nodes the `control` service admits: every client of every kind, plus the margin.
+    fn control_nodes(&self) -> usize {
+        self.pose_subscribers
+            + self.status_subscribers
+            + self.lps_subscribers
+            + self.belief_subscribers
+            + self.control_clients
+            + NODE_MARGIN
+    }
+}
+
+/// How a service is opened.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Open {
+    /// Open or create with the given QoS (fails if an existing service offers less).
+    Require,
+    /// Open whatever exists without asking for any QoS; create with the given QoS if absent.
+    Join,
+}
 const EVENT_MAX_NOTIFIERS: usize = 32;
 const EVENT_MAX_LISTENERS: usize = 64;
 /// Retries for the transient states of iceoryx2 issue #1578 (open while someone cleans up).
@@ -347,13 +425,44 @@ fn service_name(name: &str) -> Result<ServiceName, ServiceError> {
 }
 
 fn event_service(node: &Node<Ipc>, name: &str) -> Result<EventFactory, ServiceError> {
+    event_service_sized(
+        node,
+        name,
+        EventSize {
+            nodes: MAX_NODES,
+            notifiers: EVENT_MAX_NOTIFIERS,
+            listeners: EVENT_MAX_LISTENERS,
+        },
+        Open::Require,
+    )
+}
+
+/// Capacity of one event service.
+#[derive(Debug, Clone, Copy)]
+struct EventSize {
+    nodes: usize,
+    notifiers: usize,
+    listeners: usize,
+}
+
+fn event_service_sized(
+    node: &Node<Ipc>,
+    name: &str,
+    size: EventSize,
+    how: Open,
+) -> Result<EventFactory, ServiceError> {
     let sn = service_name(name)?;
+    if how == Open::Join {
+        if let Ok(f) = node.service_builder(&sn).event().open() {
+            return Ok(f);
+        }
+    }
     with_retry(name, "event", || {
         node.service_builder(&sn)
             .event()
-            .max_nodes(MAX_NODES)
-            .max_notifiers(EVENT_MAX_NOTIFIERS)
-            .max_listeners(EVENT_MAX_LISTENERS)
+            .max_nodes(size.nodes)
+            .max_notifiers(size.notifiers)
+            .max_listeners(size.listeners)
             .event_id_max_value(255)
             .notifier_dead_event(EVENT_NOTIFIER_DEAD)
             .open_or_create()
@@ -394,6 +503,44 @@ fn topic<T: Debug + ZeroCopySend + 'static>(
     Ok(Topic { name, data, event })
 }
 
+/// A client-facing topic admitting `q.subscribers` subscribers (see the module docs).
+fn client_topic<T: Debug + ZeroCopySend + 'static>(
+    node: &Node<Ipc>,
+    root: &Root,
+    service: &str,
+    q: Qos,
+    how: Open,
+) -> Result<Topic<T>, ServiceError> {
+    let name = root.service_name(service);
+    let sn = service_name(&name)?;
+    let nodes = q.subscribers + NODE_MARGIN;
+    let size = EventSize {
+        nodes,
+        notifiers: EVENT_MAX_NOTIFIERS,
+        listeners: nodes,
+    };
+    if how == Open::Join {
+        if let Ok(data) = node.service_builder(&sn).publish_subscribe::<T>().open() {
+            let event = event_service_sized(node, &name, size, Open::Join)?;
+            return Ok(Topic { name, data, event });
+        }
+    }
+    let data = with_retry(&name, "publish-subscribe", || {
+        node.service_builder(&sn)
+            .publish_subscribe::<T>()
+            .history_size(q.history)
+            .subscriber_max_buffer_size(q.buffer)
+            .subscriber_max_borrowed_samples(q.borrowed)
+            .max_publishers(q.publishers)
+            .max_subscribers(q.subscribers)
+            .max_nodes(nodes)
+            .enable_safe_overflow(true)
+            .open_or_create()
+    })?;
+    let event = event_service_sized(node, &name, size, Open::Require)?;
+    Ok(Topic { name, data, event })
+}
+
 /// `fuzzyloc/<root>/scan`: laser scans (hw, replay, emulator → daemon). No history: a daemon
 /// that (re)starts must not localize with an old scan.
 pub fn scan(node: &Node<Ipc>, root: &Root) -> Result<Topic<LaserScan>, ServiceError> {
@@ -421,27 +568,64 @@ pub fn odometry(node: &Node<Ipc>, root: &Root) -> Result<Topic<OdometrySample>, 
 }
 
 /// `fuzzyloc/<root>/pose`: the daemon's estimates; history 1 = "latest pose" for new clients.
+/// Joins the existing service (see the module docs).
 pub fn pose(node: &Node<Ipc>, root: &Root) -> Result<Topic<PoseEstimate>, ServiceError> {
+    pose_sized(node, root, &ClientCapacity::default(), Open::Join)
+}
+
+/// [`pose`] opened or created with `cap.pose_subscribers` (the daemon).
+pub fn pose_with(
+    node: &Node<Ipc>,
+    root: &Root,
+    cap: &ClientCapacity,
+) -> Result<Topic<PoseEstimate>, ServiceError> {
+    pose_sized(node, root, cap, Open::Require)
+}
+
+fn pose_sized(
+    node: &Node<Ipc>,
+    root: &Root,
+    cap: &ClientCapacity,
+    how: Open,
+) -> Result<Topic<PoseEstimate>, ServiceError> {
     let q = Qos {
         history: 1,
         buffer: 16,
         borrowed: 2,
         publishers: 2,
-        subscribers: 32,
+        subscribers: cap.pose_subscribers,
     };
-    topic(node, root, "pose", q)
+    client_topic(node, root, "pose", q, how)
 }
 
-/// `fuzzyloc/<root>/lps`: the local perceptual state for viewers.
+/// `fuzzyloc/<root>/lps`: the local perceptual state for viewers (joins, see [`pose`]).
 pub fn lps(node: &Node<Ipc>, root: &Root) -> Result<Topic<LpsSegments>, ServiceError> {
+    lps_sized(node, root, &ClientCapacity::default(), Open::Join)
+}
+
+/// [`lps`] opened or created with `cap.lps_subscribers` (the daemon).
+pub fn lps_with(
+    node: &Node<Ipc>,
+    root: &Root,
+    cap: &ClientCapacity,
+) -> Result<Topic<LpsSegments>, ServiceError> {
+    lps_sized(node, root, cap, Open::Require)
+}
+
+fn lps_sized(
+    node: &Node<Ipc>,
+    root: &Root,
+    cap: &ClientCapacity,
+    how: Open,
+) -> Result<Topic<LpsSegments>, ServiceError> {
     let q = Qos {
         history: 1,
         buffer: 2,
         borrowed: 2,
         publishers: 2,
-        subscribers: 16,
+        subscribers: cap.lps_subscribers,
     };
-    topic(node, root, "lps", q)
+    client_topic(node, root, "lps", q, how)
 }
 
 /// `fuzzyloc/<root>/truth`: ground truth of the emulator (for the bench).
@@ -468,23 +652,77 @@ pub fn hw_status(node: &Node<Ipc>, root: &Root) -> Result<Topic<HwStatus>, Servi
     topic(node, root, "hw_status", q)
 }
 
-/// `fuzzyloc/<root>/daemon_status`: the daemon's health (1 Hz).
+/// `fuzzyloc/<root>/daemon_status`: the daemon's health (1 Hz); joins, see [`pose`].
 pub fn daemon_status(node: &Node<Ipc>, root: &Root) -> Result<Topic<DaemonStatus>, ServiceError> {
+    daemon_status_sized(node, root, &ClientCapacity::default(), Open::Join)
+}
+
+/// [`daemon_status`] opened or created with `cap.status_subscribers` (the daemon).
+pub fn daemon_status_with(
+    node: &Node<Ipc>,
+    root: &Root,
+    cap: &ClientCapacity,
+) -> Result<Topic<DaemonStatus>, ServiceError> {
+    daemon_status_sized(node, root, cap, Open::Require)
+}
+
+fn daemon_status_sized(
+    node: &Node<Ipc>,
+    root: &Root,
+    cap: &ClientCapacity,
+    how: Open,
+) -> Result<Topic<DaemonStatus>, ServiceError> {
     let q = Qos {
         history: 1,
         buffer: 4,
         borrowed: 2,
         publishers: 2,
-        subscribers: 16,
+        subscribers: cap.status_subscribers,
     };
-    topic(node, root, "daemon_status", q)
+    client_topic(node, root, "daemon_status", q, how)
 }
 
 /// `fuzzyloc/<root>/belief`: possibility-grid snapshots, `[f32]` layers + [`BeliefHeader`]
 /// (layout documented on the header). Buffer 1: viewers want the newest, never a queue.
+/// Joins, see [`pose`].
 pub fn belief(node: &Node<Ipc>, root: &Root) -> Result<Topic<[f32], BeliefHeader>, ServiceError> {
+    belief_sized(node, root, &ClientCapacity::default(), Open::Join)
+}
+
+/// [`belief`] opened or created with `cap.belief_subscribers` (the daemon).
+pub fn belief_with(
+    node: &Node<Ipc>,
+    root: &Root,
+    cap: &ClientCapacity,
+) -> Result<Topic<[f32], BeliefHeader>, ServiceError> {
+    belief_sized(node, root, cap, Open::Require)
+}
+
+fn belief_sized(
+    node: &Node<Ipc>,
+    root: &Root,
+    cap: &ClientCapacity,
+    how: Open,
+) -> Result<Topic<[f32], BeliefHeader>, ServiceError> {
     let name = root.service_name("belief");
     let sn = service_name(&name)?;
+    let nodes = cap.belief_subscribers + NODE_MARGIN;
+    let size = EventSize {
+        nodes,
+        notifiers: EVENT_MAX_NOTIFIERS,
+        listeners: nodes,
+    };
+    if how == Open::Join {
+        if let Ok(data) = node
+            .service_builder(&sn)
+            .publish_subscribe::<[f32]>()
+            .user_header::<BeliefHeader>()
+            .open()
+        {
+            let event = event_service_sized(node, &name, size, Open::Join)?;
+            return Ok(Topic { name, data, event });
+        }
+    }
     let data = with_retry(&name, "publish-subscribe", || {
         node.service_builder(&sn)
             .publish_subscribe::<[f32]>()
@@ -493,12 +731,12 @@ pub fn belief(node: &Node<Ipc>, root: &Root) -> Result<Topic<[f32], BeliefHeader
             .subscriber_max_buffer_size(1)
             .subscriber_max_borrowed_samples(2)
             .max_publishers(2)
-            .max_subscribers(8)
-            .max_nodes(MAX_NODES)
+            .max_subscribers(cap.belief_subscribers)
+            .max_nodes(nodes)
             .enable_safe_overflow(true)
             .open_or_create()
     })?;
-    let event = event_service(node, &name)?;
+    let event = event_service_sized(node, &name, size, Open::Require)?;
     Ok(Topic { name, data, event })
 }
 
@@ -514,23 +752,59 @@ pub struct Control {
 }
 
 /// `fuzzyloc/<root>/control` (+ `control_reply` event): relocalize, set pose, belief snapshot,
-/// status. One server only (see the module documentation).
+/// status. One server only (see the module documentation). Joins, see [`pose`].
 pub fn control(node: &Node<Ipc>, root: &Root) -> Result<Control, ServiceError> {
+    control_sized(node, root, &ClientCapacity::default(), Open::Join)
+}
+
+/// [`control`] opened or created with `cap` (the daemon).
+pub fn control_with(
+    node: &Node<Ipc>,
+    root: &Root,
+    cap: &ClientCapacity,
+) -> Result<Control, ServiceError> {
+    control_sized(node, root, cap, Open::Require)
+}
+
+fn control_sized(
+    node: &Node<Ipc>,
+    root: &Root,
+    cap: &ClientCapacity,
+    how: Open,
+) -> Result<Control, ServiceError> {
     let name = root.service_name("control");
     let sn = service_name(&name)?;
-    let rpc = with_retry(&name, "request-response", || {
-        node.service_builder(&sn)
+    let nodes = cap.control_nodes();
+    // Clients notify requests and listen for replies: both sized by the request slots.
+    let size = EventSize {
+        nodes,
+        notifiers: cap.control_clients + NODE_MARGIN,
+        listeners: cap.control_clients + NODE_MARGIN,
+    };
+    let joined = match how {
+        Open::Join => node
+            .service_builder(&sn)
             .request_response::<ControlRequest, ControlResponse>()
-            .max_servers(1)
-            .max_clients(32)
-            .max_nodes(MAX_NODES)
-            .max_active_requests_per_client(4)
-            .max_response_buffer_size(4)
-            .enable_fire_and_forget_requests(true)
-            .open_or_create()
-    })?;
-    let requests = event_service(node, &name)?;
-    let replies = event_service(node, &root.service_name("control_reply"))?;
+            .open()
+            .ok(),
+        Open::Require => None,
+    };
+    let rpc = match joined {
+        Some(rpc) => rpc,
+        None => with_retry(&name, "request-response", || {
+            node.service_builder(&sn)
+                .request_response::<ControlRequest, ControlResponse>()
+                .max_servers(1)
+                .max_clients(cap.control_clients)
+                .max_nodes(nodes)
+                .max_active_requests_per_client(4)
+                .max_response_buffer_size(4)
+                .enable_fire_and_forget_requests(true)
+                .open_or_create()
+        })?,
+    };
+    let requests = event_service_sized(node, &name, size, how)?;
+    let replies = event_service_sized(node, &root.service_name("control_reply"), size, how)?;
     Ok(Control {
         name,
         rpc,
@@ -648,6 +922,47 @@ mod tests {
         assert_eq!(got.request_id, 9);
         assert!(!got.is_accepted());
         assert_eq!(got.reason_str(), "outside");
+    }
+
+    /// Issue #14 item 2: the daemon's `[clients]` capacity is what the services admit, and a
+    /// client joins whatever capacity exists (lower than the defaults included).
+    #[test]
+    fn r14_clients_join_the_capacity_the_daemon_chose() {
+        let node = create_node("shm-test").unwrap();
+        let root = unique_root("cap");
+        let cap = ClientCapacity {
+            pose_subscribers: 3,
+            control_clients: 2,
+            ..ClientCapacity::default()
+        };
+        let daemon_pose = pose_with(&node, &root, &cap).unwrap();
+        let _publisher = daemon_pose.publisher().unwrap();
+        let joined = pose(&node, &root).unwrap();
+        assert_eq!(joined.data.static_config().max_subscribers(), 3);
+        let subs: Vec<_> = (0..3).map(|_| joined.subscriber(None).unwrap()).collect();
+        let e = joined.subscriber(None).unwrap_err();
+        assert!(
+            e.to_string().contains("ExceedsMaxSupportedSubscribers"),
+            "{e}"
+        );
+        drop(subs);
+        let c = control_with(&node, &root, &cap).unwrap();
+        let joined = control(&node, &root).unwrap();
+        assert_eq!(joined.rpc.static_config().max_clients(), 2);
+        let _clients: Vec<_> = (0..2)
+            .map(|_| joined.rpc.client_builder().create().unwrap())
+            .collect();
+        assert!(c.rpc.client_builder().create().is_err());
+        // Without a daemon, the first client creates the services with the defaults.
+        let other = unique_root("capdefault");
+        let t = pose(&node, &other).unwrap();
+        assert_eq!(t.data.static_config().max_subscribers(), 128);
+        assert_eq!(ClientCapacity::default().validate(), Ok(()));
+        let bad = ClientCapacity {
+            lps_subscribers: 0,
+            ..ClientCapacity::default()
+        };
+        assert_eq!(bad.validate(), Err(("lps_subscribers", 0)));
     }
 
     #[test]

@@ -340,7 +340,8 @@ fn belief_png_has_the_documented_size() {
             "no-such-map",
         ],
     );
-    assert_eq!(o.status.code(), Some(1));
+    // A usage error since issue #14 item 8 (was 1).
+    assert_eq!(o.status.code(), Some(2));
     assert!(stderr(&o).contains("no-such-map") && stderr(&o).contains("office"));
 }
 
