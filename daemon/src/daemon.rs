@@ -234,8 +234,13 @@ pub fn run(mut engine: Engine) -> Result<(), RunError> {
         .map_err(|e| RunError::WaitSet(format!("{e:?}")))?;
     let ws_err = |e: WaitSetAttachmentError| RunError::WaitSet(format!("{e:?}"));
     let scan_timeout = Duration::from_millis(engine.config.scan_timeout_ms);
+    // Woken at least every 200 ms without scans, so that a stale pose decays in time (issue
+    // #14 item 10) whatever `scan_timeout_ms` is; the warning still waits for the timeout.
     let scan_guard = waitset
-        .attach_deadline(&ports.scans.listener, scan_timeout)
+        .attach_deadline(
+            &ports.scans.listener,
+            scan_timeout.min(Duration::from_millis(200)),
+        )
         .map_err(ws_err)?;
     let odom_guard = waitset
         .attach_notification(&ports.odometry.listener)
@@ -277,12 +282,17 @@ pub fn run(mut engine: Engine) -> Result<(), RunError> {
                     info!("scans are arriving again");
                     input_silent = false;
                 }
-            } else if id.has_missed_deadline(&scan_guard) && !input_silent {
-                warn!(
-                    "no scan for {} ms: is the hw process running?",
-                    scan_timeout.as_millis()
-                );
-                input_silent = true;
+            } else if id.has_missed_deadline(&scan_guard) {
+                let since_ns = engine.last_scan_ns.unwrap_or(engine.started_ns);
+                let silent_for = Duration::from_nanos(now_ns().saturating_sub(since_ns));
+                if !input_silent && silent_for >= scan_timeout {
+                    warn!(
+                        "no scan for {} ms: is the hw process running?",
+                        scan_timeout.as_millis()
+                    );
+                    input_silent = true;
+                }
+                publish_stale_pose(&ports, &mut engine);
             }
             if id.has_event_from(&control_guard) {
                 let _ = ports.control_listener.try_wait(|_| {});
@@ -297,6 +307,7 @@ pub fn run(mut engine: Engine) -> Result<(), RunError> {
                 }
             }
             if id.has_event_from(&tick) {
+                publish_stale_pose(&ports, &mut engine);
                 let now = now_ns();
                 let st = engine.status(now);
                 publish_result(&mut engine, ports.status.send_copy(st));
@@ -395,6 +406,16 @@ fn on_scans(ports: &Ports, engine: &mut Engine) -> Result<bool, RunError> {
     }
     engine.finish_cycle(received_ns, now_ns());
     Ok(true)
+}
+
+/// While no scan arrives, publishes the last pose with its reliability decayed (see
+/// [`Engine::stale_pose`]), so that followers do not keep a confident pose.
+fn publish_stale_pose(ports: &Ports, engine: &mut Engine) {
+    if let Some(mut pose) = engine.stale_pose(now_ns()) {
+        pose.publish_stamp_ns = now_ns();
+        let sent = ports.pose.send_copy(pose);
+        publish_result(engine, sent);
+    }
 }
 
 /// A failed publish (e.g. a subscriber process died mid-connection) is logged and counted, never

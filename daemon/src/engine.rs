@@ -8,7 +8,8 @@ use fuzzyloc_shm::{
     ControlKind, ControlRequest, ControlResponse, DaemonStatus, Hypothesis, LaserScan, LpsSegment,
     LpsSegments, OdometrySample, PoseEstimate, ReasonCode, DAEMON_STATE_NO_INPUT,
     DAEMON_STATE_RUNNING, DAEMON_STATE_WAITING, LPS_FLAG_WALL, MAX_HYPOTHESES, MAX_LPS_SEGMENTS,
-    POSE_FLAG_NO_ODOMETRY, POSE_FLAG_ODOMETRY_REJECTED, POSE_FLAG_ONLY_PREDICTED,
+    POSE_FLAG_NO_ODOMETRY, POSE_FLAG_NO_SCAN, POSE_FLAG_ODOMETRY_REJECTED,
+    POSE_FLAG_ONLY_PREDICTED,
 };
 
 use fuzzyloc_shm::short_number;
@@ -22,6 +23,23 @@ const _: () = assert!(
     CORE_MAX == MAX_HYPOTHESES,
     "shm and core disagree on MAX_HYPOTHESES"
 );
+
+/// No scan for this long (since the last one was received): the published pose and status are
+/// stale, reported not localized, and their reliability starts to decay (issue #14 item 10).
+/// Twice the 5 Hz period of an LMS at 38 400 baud, so a scan that is merely late does not count.
+pub const STALE_AFTER_NS: u64 = 400_000_000;
+/// ... reaching 0 at this age: below any localized threshold within 1 s of the last scan.
+pub const STALE_ZERO_NS: u64 = 1_000_000_000;
+
+/// The reliability of a pose computed `age_ns` ago from a scan that gave `reliability`: kept
+/// up to [`STALE_AFTER_NS`], then linearly down to 0 at [`STALE_ZERO_NS`].
+pub fn decayed_reliability(reliability: f64, age_ns: u64) -> f64 {
+    if age_ns <= STALE_AFTER_NS {
+        return reliability;
+    }
+    let f = (STALE_ZERO_NS.saturating_sub(age_ns)) as f64 / (STALE_ZERO_NS - STALE_AFTER_NS) as f64;
+    reliability * f.clamp(0.0, 1.0)
+}
 
 /// Why a scan was not processed.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
@@ -68,6 +86,11 @@ pub struct Engine {
     pub status_seq: u64,
     /// The newest pose that was localized (what the state file stores).
     pub last_reliable: Option<SavedPose>,
+    /// Reliability and localized flag of the last scan's pose (the published ones decay).
+    scan_reliability: f64,
+    scan_localized: u32,
+    /// A stale pose with reliability 0 was published since the last scan: nothing more to say.
+    stale_done: bool,
 }
 
 impl std::fmt::Debug for Engine {
@@ -122,6 +145,9 @@ impl Engine {
             last_scan_ns: None,
             status_seq: 0,
             last_reliable: None,
+            scan_reliability: 0.0,
+            scan_localized: 0,
+            stale_done: false,
         })
     }
 
@@ -195,10 +221,13 @@ impl Engine {
         p.box_max_x_m = e.box_max_x_m;
         p.box_max_y_m = e.box_max_y_m;
         p.reliability = e.reliability;
+        self.scan_reliability = e.reliability;
+        self.stale_done = false;
         p.focus = e.focus;
         p.cycle_ns = cycle_ns;
         p.skipped_scans = std::mem::take(&mut self.skipped_since_pose);
         p.localized = u32::from(e.localized);
+        self.scan_localized = p.localized;
         p.flags = flags;
         p.n_segments_extracted = summary.n_segments_extracted;
         p.n_segments_lps = summary.n_segments_lps;
@@ -282,11 +311,44 @@ impl Engine {
         &self.pose
     }
 
+    /// Reliability and localized flag of the last pose as of `now_ns` (see
+    /// [`decayed_reliability`]): a pose older than [`STALE_AFTER_NS`] is not localized.
+    pub fn reliability_at(&self, now_ns: u64) -> (f64, bool) {
+        match self.last_scan_ns {
+            None => (self.pose.reliability, self.pose.is_localized()),
+            Some(t) => {
+                let age = now_ns.saturating_sub(t);
+                let r = decayed_reliability(self.scan_reliability, age);
+                (r, self.scan_localized != 0 && age <= STALE_AFTER_NS)
+            }
+        }
+    }
+
+    /// While no scan arrives: the last pose again, flagged [`POSE_FLAG_NO_SCAN`], with its
+    /// reliability decayed and not localized, to publish so that followers see it fall. `None`
+    /// while scans are fresh, before the first scan, and once a pose at reliability 0 went out.
+    pub fn stale_pose(&mut self, now_ns: u64) -> Option<PoseEstimate> {
+        let t = self.last_scan_ns?;
+        if self.stale_done || now_ns.saturating_sub(t) <= STALE_AFTER_NS {
+            return None;
+        }
+        let (r, localized) = self.reliability_at(now_ns);
+        let p = &mut self.pose;
+        p.seq += 1;
+        p.reliability = r;
+        p.localized = u32::from(localized);
+        p.flags |= POSE_FLAG_NO_SCAN;
+        p.skipped_scans = 0;
+        self.stale_done = r == 0.0;
+        Some(*p)
+    }
+
     /// The status sample at `now_ns`.
     pub fn status(&mut self, now_ns: u64) -> DaemonStatus {
         self.status_seq += 1;
         let s = &self.stats;
         let timeout_ns = self.config.scan_timeout_ms * 1_000_000;
+        let (reliability, localized) = self.reliability_at(now_ns);
         let state = match self.last_scan_ns {
             None => DAEMON_STATE_WAITING,
             Some(t) if now_ns.saturating_sub(t) > timeout_ns => DAEMON_STATE_NO_INPUT,
@@ -314,8 +376,8 @@ impl Engine {
             x_m: self.pose.x_m,
             y_m: self.pose.y_m,
             heading_rad: self.pose.heading_rad,
-            reliability: self.pose.reliability,
-            localized: self.pose.localized,
+            reliability,
+            localized: u32::from(localized),
             state,
         }
     }
@@ -482,6 +544,43 @@ mod tests {
         let st = e.status(10_000_000_000);
         assert_eq!(st.state, DAEMON_STATE_NO_INPUT);
         assert_eq!(st.seq, 2);
+    }
+
+    /// Issue #14 item 10: after the last scan, the published pose and the status lose their
+    /// confidence: not localized after 0.4 s, reliability 0 at 1 s; a new scan restores it.
+    #[test]
+    fn r14_reliability_decays_while_no_scan_arrives() {
+        let ms = 1_000_000u64;
+        let mut e = engine();
+        let t0 = 5_000 * ms;
+        e.process_scan(&scan(1, t0), t0, || t0).unwrap();
+        // As if the scan had localized the robot confidently (hw dies right after).
+        e.scan_reliability = 0.99;
+        e.scan_localized = 1;
+        let st = e.status(t0 + 300 * ms);
+        assert_eq!((st.reliability, st.localized), (0.99, 1));
+        assert_eq!(
+            e.stale_pose(t0 + 300 * ms),
+            None,
+            "a late scan is not stale yet"
+        );
+        let p = e.stale_pose(t0 + 700 * ms).expect("a stale pose");
+        assert!((p.reliability - 0.495).abs() < 1e-9, "{}", p.reliability);
+        assert!(!p.is_localized());
+        assert_ne!(p.flags & POSE_FLAG_NO_SCAN, 0);
+        assert_eq!(p.seq, 2, "a new pose message");
+        let st = e.status(t0 + 1_000 * ms);
+        assert_eq!((st.reliability, st.localized), (0.0, 0));
+        let p = e.stale_pose(t0 + 1_000 * ms).expect("the last stale pose");
+        assert_eq!(p.reliability, 0.0);
+        assert_eq!(e.stale_pose(t0 + 1_500 * ms), None, "nothing more to say");
+        // Scans again: the stale flag goes, reliability is the scan's again.
+        let t1 = t0 + 2_000 * ms;
+        let (p, _) = e.process_scan(&scan(2, t1), t1, || t1).unwrap();
+        assert_eq!(p.flags & POSE_FLAG_NO_SCAN, 0);
+        assert_eq!(e.status(t1).reliability, e.last_pose().reliability);
+        assert_eq!(decayed_reliability(0.8, 0), 0.8);
+        assert_eq!(decayed_reliability(0.8, 10 * STALE_ZERO_NS), 0.0);
     }
 
     #[test]

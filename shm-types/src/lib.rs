@@ -225,6 +225,9 @@ pub const POSE_FLAG_ONLY_PREDICTED: u32 = 1;
 pub const POSE_FLAG_ODOMETRY_REJECTED: u32 = 2;
 /// [`PoseEstimate::flags`]: no odometry sample was available for this scan.
 pub const POSE_FLAG_NO_ODOMETRY: u32 = 4;
+/// [`PoseEstimate::flags`]: published without a new scan (none for longer than the daemon's
+/// stale delay): the last scan's pose with its reliability decayed, never localized.
+pub const POSE_FLAG_NO_SCAN: u32 = 8;
 
 /// The localizer's output after one scan (`fuzzyloc/<root>/pose`), world frame.
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]

@@ -6,7 +6,9 @@ use fuzzyloc_core::map::builtin;
 use fuzzyloc_core::Pose2;
 use fuzzyloc_e2e::synth::{Rates, Script, SynthPublisher};
 use fuzzyloc_e2e::{daemon_config, unique_root, Observer, Proc, Scratch, WATCHDOG};
-use fuzzyloc_shm::{ControlKind, ControlRequest, ReasonCode, POSE_FLAG_NO_ODOMETRY};
+use fuzzyloc_shm::{
+    ControlKind, ControlRequest, ReasonCode, POSE_FLAG_NO_ODOMETRY, POSE_FLAG_NO_SCAN,
+};
 
 #[test]
 fn the_pose_converges_on_the_synthetic_robot_and_is_saved() {
@@ -57,6 +59,22 @@ fn the_pose_converges_on_the_synthetic_robot_and_is_saved() {
         p.scan_stamp_ns
     );
     feeder.stop().expect("publisher");
+
+    // Issue #14 item 10: with the input gone, the published pose loses its confidence (flagged
+    // "no scan", not localized, reliability down to 0) and so does the status.
+    let stale = obs
+        .next_pose_where(WATCHDOG, |p| {
+            p.flags & POSE_FLAG_NO_SCAN != 0 && p.reliability == 0.0
+        })
+        .expect("a stale pose at reliability 0");
+    assert!(!stale.is_localized());
+    let mut obs_status = Observer::new(&root);
+    let r = obs_status
+        .request_until_served(ControlRequest::new(ControlKind::GetStatus, 0))
+        .expect("status");
+    assert_eq!(r.status.localized, 0, "{:?}", r.status);
+    assert_eq!(r.status.reliability, 0.0);
+    assert_eq!(r.status.state, fuzzyloc_shm::DAEMON_STATE_NO_INPUT);
 
     // SIGTERM saves the last reliable pose; it is where the robot was.
     daemon.signal(libc::SIGTERM);

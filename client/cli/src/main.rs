@@ -430,6 +430,8 @@ fn pose_line(p: &PoseEstimate) -> String {
         p.reliability,
         if p.is_localized() {
             "LOCALIZED"
+        } else if p.flags & fuzzyloc_shm::POSE_FLAG_NO_SCAN != 0 {
+            "not localized (no scan)"
         } else {
             "not localized"
         },
@@ -771,6 +773,10 @@ fn cmd_latency(client: &mut Client, a: &LatencyArgs, t: Duration) -> Result<()> 
             gaps += p.seq.saturating_sub(s + 1);
         }
         last_seq = Some(p.seq);
+        // A pose republished without a scan has no scan-to-client latency.
+        if p.flags & fuzzyloc_shm::POSE_FLAG_NO_SCAN != 0 {
+            continue;
+        }
         if let Some(l) = latency_us(&p, client.last_pose_received_ns()) {
             lat_us.push(l);
         }

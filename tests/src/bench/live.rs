@@ -177,6 +177,11 @@ impl Live {
             self.scorer.push_truth(truth_record(s.payload()));
         }
         while let Some(s) = self.pose.subscriber.receive().context("receiving a pose")? {
+            // The bench scores one estimate per scan: poses republished while no scan arrives
+            // (reliability decaying, never localized) are not estimates of a scan.
+            if s.payload().flags & fuzzyloc_shm::POSE_FLAG_NO_SCAN != 0 {
+                continue;
+            }
             let recv = now_ns();
             self.scorer
                 .push_estimate(estimate_record(s.payload(), recv));
