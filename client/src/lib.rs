@@ -61,13 +61,14 @@ pub const DEFAULT_REQUEST_TIMEOUT: Duration = Duration::from_secs(2);
 /// Dead-node cleanup is cheap but not free: do it at most this often while waiting.
 const CLEANUP_PERIOD: Duration = Duration::from_secs(1);
 
-/// Why a client could not be created.
+/// Why a client could not be created. The message carries the cause (which is not also the
+/// `source()`, so that an error chain printed with `{:#}` does not repeat it).
 #[derive(Debug, thiserror::Error)]
 pub enum ConnectError {
-    #[error("invalid root: {0}")]
-    InvalidRoot(#[source] ServiceError),
-    #[error("cannot open the fuzzyloc services of root '{root}': {source}")]
-    Services { root: String, source: ServiceError },
+    #[error("{0}")]
+    InvalidRoot(ServiceError),
+    #[error("cannot open the fuzzyloc services of root '{root}': {error}")]
+    Services { root: String, error: ServiceError },
 }
 
 /// Why a subscription (pose, LPS, status) gave no sample.
@@ -281,13 +282,12 @@ impl ClientBuilder {
     /// without a daemon: use [`Client::daemon_present`] to tell, or just wait for poses.
     pub fn create(self) -> Result<Client, ConnectError> {
         let root = Root::new(&self.root).map_err(ConnectError::InvalidRoot)?;
-        let ports =
-            Ports::open(&root, &self.node_name, self.signal_handling).map_err(|source| {
-                ConnectError::Services {
-                    root: self.root.clone(),
-                    source,
-                }
-            })?;
+        let ports = Ports::open(&root, &self.node_name, self.signal_handling).map_err(|error| {
+            ConnectError::Services {
+                root: self.root.clone(),
+                error,
+            }
+        })?;
         Ok(Client {
             root,
             node_name: self.node_name,
@@ -343,6 +343,7 @@ fn ipc_failure(e: ServiceError) -> IpcFailure {
         ServiceError::InvalidName { name, .. } => name.clone(),
         ServiceError::Node { name, .. } => name.clone(),
         ServiceError::InvalidRoot { root, .. } => root.clone(),
+        ServiceError::PermissionDenied { name, .. } => name.clone(),
     };
     IpcFailure {
         service,

@@ -643,18 +643,14 @@ pub struct CarmenLog {
 }
 
 /// Why a log file could not be read at all (bad lines are not this: see [`CarmenLog::bad_lines`]).
+/// The message carries the I/O error; it is not also given as the `source()`, so that an error
+/// chain (`{:#}`) does not print it twice.
 #[derive(Debug, thiserror::Error)]
 pub enum LogReadError {
-    #[error("{path}: {source}")]
-    Io {
-        path: String,
-        source: std::io::Error,
-    },
-    #[error("{path}: gzip stream is corrupt: {source}")]
-    Gzip {
-        path: String,
-        source: std::io::Error,
-    },
+    #[error("{path}: {error}")]
+    Io { path: String, error: std::io::Error },
+    #[error("{path}: gzip stream is corrupt: {error}")]
+    Gzip { path: String, error: std::io::Error },
 }
 
 /// Whether `bytes` start with the gzip magic number.
@@ -666,9 +662,9 @@ impl CarmenLog {
     /// Reads a plain or gzip-compressed log file.
     pub fn read_file(path: &Path, config: &ReadConfig) -> Result<CarmenLog, LogReadError> {
         let name = path.display().to_string();
-        let bytes = std::fs::read(path).map_err(|source| LogReadError::Io {
+        let bytes = std::fs::read(path).map_err(|error| LogReadError::Io {
             path: name.clone(),
-            source,
+            error,
         })?;
         Self::from_bytes(&bytes, &name, config)
     }
@@ -685,7 +681,7 @@ impl CarmenLog {
                 .read_to_end(&mut text)
                 .map_err(|e| LogReadError::Gzip {
                     path: source.to_string(),
-                    source: e,
+                    error: e,
                 })?;
             Ok(Self::from_text_bytes(&text, config))
         } else {

@@ -27,6 +27,11 @@ fn assert_usage(out: &Output, needles: &[&str]) {
         assert!(err.contains(n), "{n:?} missing from: {err}");
     }
     assert!(!err.contains("panicked"), "{err}");
+    // Issue #14 item 10: no part of the message appears twice.
+    let parts: Vec<&str> = err.trim().split(": ").collect();
+    for (i, a) in parts.iter().enumerate() {
+        assert!(!parts[i + 1..].contains(a), "{a:?} repeats in {err:?}");
+    }
 }
 
 #[test]

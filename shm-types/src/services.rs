@@ -165,6 +165,68 @@ pub enum ServiceError {
     },
     #[error("cannot create the iceoryx2 node {name:?}: {detail}")]
     Node { name: String, detail: String },
+    /// iceoryx2's files belong to another user (they are private to the user that made them).
+    #[error("cannot use {name}: permission denied: {reason}")]
+    PermissionDenied { name: String, reason: String },
+}
+
+/// Why iceoryx2 failed, when the cause is that this process may not use its files: the first
+/// of iceoryx2's directories (root, nodes, services) and `/dev/shm` that this process cannot
+/// enter and write, with its owner and mode. iceoryx2 itself reports this as `InternalError`.
+pub fn permission_problem() -> Option<String> {
+    use std::os::unix::fs::MetadataExt;
+    let g = &iceoryx2::config::Config::global_config().global;
+    let to_string = |p: &dyn core::fmt::Display| p.to_string();
+    let dirs = [
+        to_string(g.root_path()),
+        to_string(&g.node_dir()),
+        to_string(&g.service_dir()),
+        "/dev/shm".to_string(),
+    ];
+    for dir in dirs {
+        let Ok(c) = std::ffi::CString::new(dir.clone()) else {
+            continue;
+        };
+        // SAFETY: `c` is a valid NUL-terminated string for the duration of the call.
+        let denied = unsafe { libc::access(c.as_ptr(), libc::W_OK | libc::X_OK) } != 0
+            && std::io::Error::last_os_error().kind() == std::io::ErrorKind::PermissionDenied;
+        if denied {
+            let owner = std::fs::metadata(&dir)
+                .map(|m| {
+                    format!(
+                        "owner uid {}, gid {}, mode {:04o}",
+                        m.uid(),
+                        m.gid(),
+                        m.mode() & 0o7777
+                    )
+                })
+                .unwrap_or_else(|_| "owner unknown".into());
+            // SAFETY: geteuid has no preconditions.
+            let me = unsafe { libc::geteuid() };
+            return Some(format!(
+                "{dir} ({owner}) is not writable by this process (uid {me}): every fuzzyloc \
+                 process of a robot must run as the same user"
+            ));
+        }
+    }
+    None
+}
+
+/// A failure on `name`, as [`ServiceError::PermissionDenied`] when that is the cause.
+fn diagnose(name: &str, e: ServiceError) -> ServiceError {
+    let detail = e.to_string();
+    if detail.contains("InternalError")
+        || detail.contains("InsufficientPermissions")
+        || detail.contains("PermissionDenied")
+    {
+        if let Some(reason) = permission_problem() {
+            return ServiceError::PermissionDenied {
+                name: name.to_string(),
+                reason,
+            };
+        }
+    }
+    e
 }
 
 /// A validated service root: 1–64 characters of `[A-Za-z0-9_.-]`.
@@ -226,7 +288,12 @@ pub fn create_node_with(name: &str, mode: SignalHandlingMode) -> Result<Node<Ipc
         .name(&node_name)
         .signal_handling_mode(mode)
         .create::<Ipc>()
-        .map_err(|e| err(format!("{e:?}")))
+        .map_err(|e| {
+            diagnose(
+                &format!("the iceoryx2 node {name:?}"),
+                err(format!("{e:?}")),
+            )
+        })
 }
 
 /// A data service plus its wake-up event service.
@@ -405,11 +472,12 @@ fn with_retry<T, E: Debug>(
                 let detail = format!("{e:?}");
                 attempt += 1;
                 if attempt >= OPEN_RETRIES || !TRANSIENT.iter().any(|t| detail.contains(t)) {
-                    return Err(ServiceError::OpenOrCreate {
+                    let e = ServiceError::OpenOrCreate {
                         name: name.to_string(),
                         pattern,
                         detail,
-                    });
+                    };
+                    return Err(diagnose(name, e));
                 }
                 std::thread::sleep(OPEN_RETRY_PAUSE);
             }

@@ -136,6 +136,51 @@ fn r14_an_extreme_map_is_a_configuration_error_everywhere() {
     assert!(!e.contains("panicked"), "{e}");
 }
 
+/// No part of an error message appears twice (issue #14 item 10: "error chains repeat").
+fn assert_no_repeats(msg: &str) {
+    let parts: Vec<&str> = msg.trim().split(": ").collect();
+    for (i, a) in parts.iter().enumerate() {
+        assert!(!parts[i + 1..].contains(a), "{a:?} repeats in {msg:?}");
+    }
+}
+
+/// Issue #14 item 10: another user gets "permission denied" naming iceoryx2's directory and its
+/// owner, not `InternalError`, and the message does not repeat itself. Needs root (to run the
+/// CLI as `nobody` with setpriv); as another user the CLI is already that other user, and the
+/// message check runs on the no-daemon error instead.
+#[test]
+fn r14_another_user_gets_permission_denied_once() {
+    let root = unique_root("perm");
+    // A service of ours exists, so that iceoryx2's directories do too.
+    let _d = FakeDaemon::start(&root);
+    let is_root = unsafe { libc::geteuid() } == 0;
+    let setpriv = std::path::Path::new("/usr/bin/setpriv");
+    if !(is_root && setpriv.exists()) {
+        let o = run_cli(Some(&unique_root("permnone")), &["status"]);
+        assert_no_repeats(&stderr(&o));
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    use std::os::unix::fs::PermissionsExt;
+    std::fs::set_permissions(dir.path(), std::fs::Permissions::from_mode(0o755)).unwrap();
+    let bin = dir.path().join("fuzzyloc");
+    std::fs::copy(fuzzyloc_bin(), &bin).unwrap();
+    let mut cmd = std::process::Command::new(setpriv);
+    cmd.args(["--reuid=65534", "--regid=65534", "--clear-groups"])
+        .arg(&bin)
+        .args(["--root", &root, "status"])
+        .env_remove("FUZZYLOC_ROOT");
+    let o = run_with_watchdog(cmd);
+    let e = stderr(&o);
+    assert_eq!(o.status.code(), Some(1), "{e}");
+    assert!(
+        e.contains("permission denied") && e.contains("uid 65534"),
+        "{e}"
+    );
+    assert!(!e.contains("InternalError"), "{e}");
+    assert_no_repeats(&e);
+}
+
 #[test]
 fn help_teaches_with_examples() {
     let o = run_cli(None, &["--help"]);

@@ -256,8 +256,7 @@ fn connect(cli: &Cli) -> Result<Client> {
     let client = ClientBuilder::new(&cli.root)
         .node_name("fuzzyloc-cli")
         .request_timeout(t)
-        .create()
-        .with_context(|| format!("cannot open the iceoryx2 services of root '{}'", cli.root))?;
+        .create()?;
     Ok(client)
 }
 

@@ -61,10 +61,11 @@ pub enum RenderError {
     },
     #[error("invalid grid geometry: {reason}")]
     GridGeometry { reason: &'static str },
-    #[error("could not write PNG {path}: {source}")]
+    /// The message carries the image error (not also its `source()`: no repeat in `{:#}`).
+    #[error("could not write PNG {path}: {error}")]
     Save {
         path: PathBuf,
-        source: image::ImageError,
+        error: image::ImageError,
     },
 }
 
@@ -768,9 +769,9 @@ impl Canvas {
         let path = path.as_ref();
         self.img
             .save_with_format(path, image::ImageFormat::Png)
-            .map_err(|source| RenderError::Save {
+            .map_err(|error| RenderError::Save {
                 path: path.to_path_buf(),
-                source,
+                error,
             })
     }
 
@@ -779,9 +780,9 @@ impl Canvas {
         let mut out = std::io::Cursor::new(Vec::new());
         self.img
             .write_to(&mut out, image::ImageFormat::Png)
-            .map_err(|source| RenderError::Save {
+            .map_err(|error| RenderError::Save {
                 path: PathBuf::from("<memory>"),
-                source,
+                error,
             })?;
         Ok(out.into_inner())
     }
