@@ -75,6 +75,13 @@ pub struct LocalizerConfig {
     /// not fed to the grid (they carry the odometry error since they were last seen).
     /// Default 0: only segments seen in the current scan.
     pub max_scans_since_seen: u32,
+    /// A pose given from outside ([`Localizer::set_pose`]: an operator, a state file) is a
+    /// prior, not a measurement: the estimate is not reported localized until this many
+    /// consecutive scans confirmed it (at least two observations applied, more applied than
+    /// rejected), and the same number of consecutive contradicting scans (more observations
+    /// rejected than applied) drop it: the belief goes back to ignorance. Default 5 (1 s of a
+    /// 5 Hz laser) [ENG, issue #14]; 0 = a prior is trusted at once (the old behaviour).
+    pub prior_confirm_scans: u32,
 }
 
 impl LocalizerConfig {
@@ -88,6 +95,7 @@ impl LocalizerConfig {
             max_odometry_jump_m: 2.0,
             max_odometry_jump_rad: std::f64::consts::FRAC_PI_3,
             max_scans_since_seen: 0,
+            prior_confirm_scans: 5,
         }
     }
 }
@@ -151,6 +159,9 @@ pub struct LocalizerStats {
     pub odometry_rejected: u64,
     /// Scans whose accumulated odometry the LPS refused (it was cleared).
     pub lps_resets: u64,
+    /// Priors (set poses) confirmed by the observations, and dropped as contradicted.
+    pub priors_confirmed: u64,
+    pub priors_dropped: u64,
     pub grid: GridStats,
 }
 
@@ -219,6 +230,22 @@ pub struct Localizer {
     /// Odometry accumulated since the last scan (robot frame at the last scan).
     since_scan: Displacement,
     stats: LocalizerStats,
+    /// A set pose not yet confirmed by the observations (see
+    /// [`LocalizerConfig::prior_confirm_scans`]).
+    prior: Option<PriorCheck>,
+}
+
+/// Progress of the confirmation of a prior.
+#[derive(Debug, Clone, Copy)]
+struct PriorCheck {
+    confirmed_in_row: u32,
+    contradicted_in_row: u32,
+    /// The grid's reset count when the prior was set: a reset since leaves nothing of it.
+    grid_resets: u64,
+}
+
+fn grid_resets(s: &GridStats) -> u64 {
+    s.resets_on_collapse + s.resets_on_rejection
 }
 
 impl Localizer {
@@ -278,6 +305,7 @@ impl Localizer {
             grid,
             since_scan: Displacement::ZERO,
             stats: LocalizerStats::default(),
+            prior: None,
         })
     }
     /// The memory a localizer for `map` with `config` would allocate (see
@@ -418,6 +446,7 @@ impl Localizer {
             }
         }
         self.grid.estimate(&mut self.estimate);
+        self.check_prior(observed, rejected);
         let only_predicted = observed == 0;
         if only_predicted {
             self.stats.scans_only_predicted += 1;
@@ -430,8 +459,46 @@ impl Localizer {
             n_segments_rejected: rejected,
         }
     }
+    /// The prior rule of [`LocalizerConfig::prior_confirm_scans`], after a scan's estimate.
+    fn check_prior(&mut self, observed: u32, rejected: u32) {
+        let Some(mut pc) = self.prior else {
+            return;
+        };
+        let k = self.config.prior_confirm_scans;
+        if grid_resets(&self.grid.stats()) != pc.grid_resets {
+            self.prior = None; // the grid went back to ignorance: no prior left
+            return;
+        }
+        if observed >= 2 && observed > rejected {
+            pc.confirmed_in_row += 1;
+            pc.contradicted_in_row = 0;
+        } else {
+            pc.confirmed_in_row = 0;
+            if rejected > observed {
+                pc.contradicted_in_row += 1;
+            }
+        }
+        if pc.confirmed_in_row >= k {
+            self.prior = None;
+            self.stats.priors_confirmed += 1;
+        } else if pc.contradicted_in_row >= k {
+            self.prior = None;
+            self.stats.priors_dropped += 1;
+            self.reset_global();
+        } else {
+            self.prior = Some(pc);
+            self.estimate.localized = false;
+        }
+    }
+
+    /// Whether a set pose still waits for the observations to confirm it.
+    pub fn prior_pending(&self) -> bool {
+        self.prior.is_some()
+    }
+
     /// Back to total ignorance (global localization). The LPS is kept: it is local.
     pub fn reset_global(&mut self) {
+        self.prior = None;
         self.grid.reset_ignorance();
         self.grid.estimate(&mut self.estimate);
     }
@@ -460,6 +527,14 @@ impl Localizer {
             sigma_heading_rad,
         );
         self.grid.estimate(&mut self.estimate);
+        if self.config.prior_confirm_scans > 0 {
+            self.prior = Some(PriorCheck {
+                confirmed_in_row: 0,
+                contradicted_in_row: 0,
+                grid_resets: grid_resets(&self.grid.stats()),
+            });
+            self.estimate.localized = false;
+        }
         Ok(())
     }
 }

@@ -12,6 +12,7 @@
 //! start_from_state = false     # begin from the saved pose instead of ignorance   (default false)
 //! state_sigma_xy_m = 0.5       # uncertainty of that start, ± metres              (default 0.5)
 //! state_sigma_heading_deg = 10 # and ± degrees                                    (default 10)
+//! state_max_age_s = 120        # a saved pose older than this is not used         (default 120)
 //! max_memory_mb = 2048         # refuse a map/grid whose estimated memory exceeds this
 //!                              # (default 2048, at most 65536)
 //!
@@ -28,6 +29,8 @@
 //! max_odometry_jump_m = 2.0    # one odometry step above this is rejected        (core default)
 //! max_odometry_jump_rad = 1.047
 //! max_scans_since_seen = 0      # LPS segments older than this many scans are not observed
+//! prior_confirm_scans = 5       # a set pose / saved pose is not localized until this many
+//!                              # scans confirmed it (0 = trusted at once; at most 1000)
 //!
 //! [clients]                    # how many clients each service admits, each in [1, 1024]
 //! pose_subscribers = 128       # `pose` subscribers (followers, planners)        (default 128)
@@ -113,6 +116,8 @@ pub struct DaemonConfig {
     pub start_from_state: bool,
     pub state_sigma_xy_m: f64,
     pub state_sigma_heading_rad: f64,
+    /// A saved pose older than this is not used, seconds.
+    pub state_max_age_s: f64,
     /// How many clients each client-facing service admits (`[clients]`).
     pub clients: fuzzyloc_shm::ClientCapacity,
     /// Most memory the localizer may need, by [`Localizer::estimate_memory`], bytes.
@@ -214,6 +219,8 @@ impl DaemonConfig {
             hi.to_degrees(),
             "state_sigma_heading_deg",
         )?;
+        let state_max_age_s = top.f64("state_max_age_s")?.unwrap_or(120.0);
+        top.check_range(state_max_age_s, 1.0, 1e7, "state_max_age_s")?;
         let max_memory_mb = top.u64("max_memory_mb")?.unwrap_or(2048);
         top.check_range(
             max_memory_mb as f64,
@@ -252,6 +259,10 @@ impl DaemonConfig {
         }
         if let Some(v) = top.u32("max_scans_since_seen")? {
             localizer.max_scans_since_seen = v;
+        }
+        if let Some(v) = top.u32("prior_confirm_scans")? {
+            top.check_range(v as f64, 0.0, 1000.0, "prior_confirm_scans")?;
+            localizer.prior_confirm_scans = v;
         }
         let mut clients = fuzzyloc_shm::ClientCapacity::default();
         if let Some(t) = top.table("clients")? {
@@ -349,6 +360,7 @@ impl DaemonConfig {
             start_from_state,
             state_sigma_xy_m,
             state_sigma_heading_rad: sigma_deg.to_radians(),
+            state_max_age_s,
             max_memory_bytes,
             clients,
             laser_mount,
@@ -774,6 +786,7 @@ pub fn default_config_text() -> String {
          start_from_state = false\n\
          state_sigma_xy_m = 0.5\n\
          state_sigma_heading_deg = 10.0\n\
+         state_max_age_s = 120.0\n\
          max_memory_mb = 2048\n\n\
          [laser_mount]               # required: the laser's pose on the robot\n\
          x_m = 0.0\n\
@@ -782,8 +795,12 @@ pub fn default_config_text() -> String {
     );
     // Top-level keys must precede the tables: splice the odometry gate in before them.
     let gate = format!(
-        "max_odometry_jump_m = {:?}\nmax_odometry_jump_rad = {:?}\nmax_scans_since_seen = {:?}\n\n",
-        defaults.max_odometry_jump_m, defaults.max_odometry_jump_rad, defaults.max_scans_since_seen
+        "max_odometry_jump_m = {:?}\nmax_odometry_jump_rad = {:?}\nmax_scans_since_seen = {:?}\n\
+         prior_confirm_scans = {:?}\n\n",
+        defaults.max_odometry_jump_m,
+        defaults.max_odometry_jump_rad,
+        defaults.max_scans_since_seen,
+        defaults.prior_confirm_scans
     );
     let at = out.find("[laser_mount]").expect("template has the section");
     out.insert_str(at, &gate);

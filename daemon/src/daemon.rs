@@ -207,7 +207,7 @@ pub fn run(mut engine: Engine) -> Result<(), RunError> {
     if engine.config.start_from_state {
         if let Some(path) = engine.config.state_file.clone() {
             match SavedPose::load(&path) {
-                Ok(saved) => match engine.start_from(&saved) {
+                Ok(saved) => match engine.start_from(&saved, crate::state::unix_now_s()) {
                     Ok(()) => info!(
                         "starting from the saved pose ({:.2}, {:.2}, {:.1}°) of {}",
                         saved.x_m,
@@ -504,11 +504,24 @@ fn save_state(engine: &Engine, saved: &mut Option<SavedPose>) {
     let (Some(path), Some(p)) = (&engine.config.state_file, &engine.last_reliable) else {
         return;
     };
-    if saved.as_ref() == Some(p) {
+    // The time of the pose (its scan), so that a pose no longer confirmed ages in the file.
+    let age_s = now_ns().saturating_sub(engine.last_reliable_ns) as f64 * 1e-9;
+    let stamped = SavedPose {
+        saved_unix_s: crate::state::unix_now_s() - age_s,
+        ..p.clone()
+    };
+    let same = |s: &SavedPose| {
+        SavedPose {
+            saved_unix_s: 0.0,
+            ..s.clone()
+        } == *p
+            && (s.saved_unix_s - stamped.saved_unix_s).abs() < 0.5
+    };
+    if saved.as_ref().is_some_and(same) {
         return;
     }
-    match p.save(path) {
-        Ok(()) => *saved = Some(p.clone()),
+    match stamped.save(path) {
+        Ok(()) => *saved = Some(stamped),
         Err(e) => error!("cannot save the pose: {e}"),
     }
 }

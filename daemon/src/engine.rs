@@ -17,7 +17,7 @@ use fuzzyloc_shm::short_number;
 use crate::config::DaemonConfig;
 use crate::histogram::Histogram;
 use crate::odometry::OdometryTracker;
-use crate::state::SavedPose;
+use crate::state::{SavedOdometry, SavedPose};
 
 const _: () = assert!(
     CORE_MAX == MAX_HYPOTHESES,
@@ -84,13 +84,18 @@ pub struct Engine {
     pub started_ns: u64,
     pub last_scan_ns: Option<u64>,
     pub status_seq: u64,
-    /// The newest pose that was localized (what the state file stores).
+    /// The newest pose that was localized (what the state file stores), and when its scan was
+    /// received (monotonic ns): the file's time is that of the pose, not of the write.
     pub last_reliable: Option<SavedPose>,
+    pub last_reliable_ns: u64,
     /// Reliability and localized flag of the last scan's pose (the published ones decay).
     scan_reliability: f64,
     scan_localized: u32,
     /// A stale pose with reliability 0 was published since the last scan: nothing more to say.
     stale_done: bool,
+    /// The saved pose started from, until the first odometry sample tells how far the robot
+    /// moved since it was saved.
+    catch_up: Option<SavedPose>,
 }
 
 impl std::fmt::Debug for Engine {
@@ -145,15 +150,20 @@ impl Engine {
             last_scan_ns: None,
             status_seq: 0,
             last_reliable: None,
+            last_reliable_ns: 0,
             scan_reliability: 0.0,
             scan_localized: 0,
             stale_done: false,
+            catch_up: None,
         })
     }
 
     /// Buffers one odometry sample (bad ones are counted and dropped).
     pub fn push_odometry(&mut self, s: &OdometrySample) {
         self.stats.odometry_seen += 1;
+        if let Some(saved) = self.catch_up.take() {
+            self.catch_up_from(&saved, s);
+        }
         if self.odometry.push(s).is_err() {
             self.stats.odometry_rejected += 1;
         }
@@ -252,12 +262,20 @@ impl Engine {
             *dst = Hypothesis::default();
         }
         if e.localized {
+            self.last_reliable_ns = received_ns;
             self.last_reliable = Some(SavedPose {
                 map: self.config.map_source.clone(),
                 x_m: e.pose.x_m,
                 y_m: e.pose.y_m,
                 heading_rad: e.pose.heading_rad,
                 reliability: e.reliability,
+                saved_unix_s: 0.0,
+                odometry: self.odometry.applied().map(|o| SavedOdometry {
+                    seq: o.seq,
+                    x_m: o.x_m,
+                    y_m: o.y_m,
+                    heading_rad: o.heading_rad,
+                }),
             });
         }
 
@@ -382,13 +400,26 @@ impl Engine {
         }
     }
 
-    /// Starts from a saved pose (`start_from_state`); refuses one from another map.
-    pub fn start_from(&mut self, saved: &SavedPose) -> Result<(), String> {
+    /// Starts from a saved pose (`start_from_state`) at wall-clock time `now_unix_s`; refuses
+    /// one from another map, one without a time or older than `state_max_age_s`. The pose is a
+    /// prior (not localized until the scans confirm it), moved by the odometry of the time the
+    /// daemon was down once the first odometry sample arrives (if the hw process kept running).
+    pub fn start_from(&mut self, saved: &SavedPose, now_unix_s: f64) -> Result<(), String> {
         if saved.map != self.config.map_source {
             return Err(format!(
                 "saved pose is for map {:?}, this daemon runs {:?}",
                 saved.map, self.config.map_source
             ));
+        }
+        let max = self.config.state_max_age_s;
+        match saved.age_s(now_unix_s) {
+            None => return Err("the saved pose has no time, or one in the future".to_string()),
+            Some(age) if age > max => {
+                return Err(format!(
+                    "the saved pose is {age:.0} s old, more than state_max_age_s = {max}"
+                ))
+            }
+            Some(_) => {}
         }
         self.localizer
             .set_pose(
@@ -396,7 +427,44 @@ impl Engine {
                 self.config.state_sigma_xy_m,
                 self.config.state_sigma_heading_rad,
             )
-            .map_err(|e| e.to_string())
+            .map_err(|e| e.to_string())?;
+        self.catch_up = saved.odometry.is_some().then(|| saved.clone());
+        Ok(())
+    }
+
+    /// Moves the start pose by the odometry between the save and `s`, when `s` continues the
+    /// stream of the save (a higher sequence number: the same hw process).
+    fn catch_up_from(&mut self, saved: &SavedPose, s: &OdometrySample) {
+        let Some(o) = saved.odometry else {
+            return;
+        };
+        if s.seq <= o.seq || !s.is_finite() {
+            tracing::warn!(
+                "the odometry stream restarted since the pose was saved: the robot's motion \
+                 meanwhile is unknown (the scans must confirm the saved pose)"
+            );
+            return;
+        }
+        let d = fuzzyloc_core::Displacement::between(
+            &Pose2::new(o.x_m, o.y_m, o.heading_rad),
+            &Pose2::new(s.x_m, s.y_m, s.heading_rad),
+        );
+        let start = Pose2::new(saved.x_m, saved.y_m, saved.heading_rad).compose(&d.as_pose());
+        // Dead reckoning over the gap is uncertain too: 10 % of the distance and of the turn.
+        let sxy = self.config.state_sigma_xy_m + 0.1 * d.translation_m();
+        let sh = self.config.state_sigma_heading_rad + 0.1 * (s.heading_rad - o.heading_rad).abs();
+        match self
+            .localizer
+            .set_pose(start, sxy.min(1000.0), sh.min(std::f64::consts::PI))
+        {
+            Ok(()) => tracing::info!(
+                "the robot moved {:.2} m since the pose was saved: starting at ({:.2}, {:.2})",
+                d.translation_m(),
+                start.x_m,
+                start.y_m
+            ),
+            Err(e) => tracing::warn!("the saved pose moved by the odometry is unusable: {e}"),
+        }
     }
 
     /// Carries out a control request. Returns the response and whether a belief snapshot must
@@ -696,7 +764,74 @@ mod tests {
             y_m: 1.0,
             heading_rad: 0.0,
             reliability: 1.0,
+            saved_unix_s: 1000.0,
+            odometry: None,
         };
-        assert!(e.start_from(&saved).unwrap_err().contains("basement"));
+        assert!(e
+            .start_from(&saved, 1001.0)
+            .unwrap_err()
+            .contains("basement"));
+    }
+
+    /// Issue #14 item 3: a saved pose is used only when recent (it carries its time), is a
+    /// prior (not localized before the scans confirm it), and is moved by the odometry of the
+    /// time the daemon was down when the same hw process kept publishing.
+    #[test]
+    fn r14_a_saved_pose_is_a_recent_prior_moved_by_the_odometry_since() {
+        let saved = SavedPose {
+            map: "office".into(),
+            x_m: 2.0,
+            y_m: 4.85,
+            heading_rad: 0.0,
+            reliability: 0.99,
+            saved_unix_s: 10_000.0,
+            odometry: Some(SavedOdometry {
+                seq: 100,
+                x_m: 5.0,
+                y_m: 1.0,
+                heading_rad: 0.0,
+            }),
+        };
+        let mut e = engine();
+        let err = e.start_from(&saved, 10_000.0 + 121.0).unwrap_err();
+        assert!(
+            err.contains("121 s old") && err.contains("state_max_age_s = 120"),
+            "{err}"
+        );
+        let no_time = SavedPose {
+            saved_unix_s: 0.0,
+            ..saved.clone()
+        };
+        assert!(e
+            .start_from(&no_time, 10_000.0)
+            .unwrap_err()
+            .contains("no time"));
+        e.start_from(&saved, 10_008.0).unwrap();
+        assert!(e.localizer.prior_pending());
+        assert!(
+            !e.localizer.estimate().localized,
+            "a prior is not a measurement"
+        );
+        // The hw process kept running: 3 m forward in its odometry frame since the save.
+        let s = OdometrySample {
+            seq: 180,
+            stamp_ns: 1,
+            x_m: 8.0,
+            y_m: 1.0,
+            heading_rad: 0.0,
+            ..Default::default()
+        };
+        e.push_odometry(&s);
+        let p = e.localizer.estimate().pose;
+        assert!(
+            (p.x_m - 5.0).abs() < 0.2 && (p.y_m - 4.85).abs() < 0.2,
+            "{p:?}"
+        );
+        // A restarted hw (lower seq): the motion is unknown, the saved pose stays as it is.
+        let mut e = engine();
+        e.start_from(&saved, 10_008.0).unwrap();
+        e.push_odometry(&OdometrySample { seq: 3, ..s });
+        let p = e.localizer.estimate().pose;
+        assert!((p.x_m - 2.0).abs() < 0.2, "{p:?}");
     }
 }

@@ -153,6 +153,11 @@ impl OdometryTracker {
         }
     }
 
+    /// The cumulative odometry pose of the last scan (what the state file records).
+    pub fn applied(&self) -> Option<OdomPose> {
+        self.applied
+    }
+
     pub fn len(&self) -> usize {
         self.samples.len()
     }

@@ -24,7 +24,7 @@ pub enum ProfileError {
 }
 
 /// Top-level keys of a daemon config that are not algorithm parameters.
-const NOT_ALGORITHM: [&str; 11] = [
+const NOT_ALGORITHM: [&str; 14] = [
     "root",
     "map",
     "laser_mount",
@@ -36,6 +36,9 @@ const NOT_ALGORITHM: [&str; 11] = [
     "start_from_state",
     "state_sigma_xy_m",
     "state_sigma_heading_deg",
+    "state_max_age_s",
+    "max_memory_mb",
+    "clients",
 ];
 
 /// Applies the overrides in `text` (named `path` in errors) to the defaults for `mount`.
