@@ -241,3 +241,57 @@ fn a_burst_of_scans_is_coalesced_to_the_newest_and_counted() {
         Some(0)
     );
 }
+
+/// Issue #14 item 3, the operator's case against the real daemon: `set-pose 4 4 0` with the
+/// robot standing at (7.95, 4.05). Before: `LOCALIZED 0.99` at 3.5–5 m error for more than
+/// 10 s. Now no pose is reported localized at an error above 1 m, and the daemon localizes the
+/// robot where it is again.
+#[test]
+fn r14_a_wrong_set_pose_is_never_reported_localized() {
+    let dir = Scratch::new();
+    let root = unique_root("wrongpose");
+    let daemon = Proc::daemon(&dir.write("d.toml", &daemon_config(&root, "")));
+    let mut obs = Observer::new(&root);
+    obs.request_until_served(ControlRequest::new(ControlKind::GetStatus, 0))
+        .unwrap_or_else(|| panic!("no reply: {}", daemon.stderr_text()));
+    let truth = Pose2::new(7.95, 4.05, 0.0);
+    let feeder = SynthPublisher::spawn(
+        &root,
+        builtin("office").unwrap(),
+        Script::still(truth),
+        Rates::default(),
+    );
+    let wrong = ControlRequest::set_pose(0, 4.0, 4.0, 0.0, 0.5, 10f64.to_radians());
+    let r = obs.request(wrong, WATCHDOG).expect("reply");
+    assert!(r.is_accepted(), "{}", r.reason_str());
+    let first_seq = r.status.last_scan_seq;
+    let (mut n, mut wrong_localized, mut back) = (0, 0, None);
+    let done = obs.next_pose_where(WATCHDOG, |p| {
+        if p.scan_seq <= first_seq || p.flags & fuzzyloc_shm::POSE_FLAG_NO_SCAN != 0 {
+            return false;
+        }
+        n += 1;
+        let err_m = (p.x_m - truth.x_m).hypot(p.y_m - truth.y_m);
+        if p.is_localized() && err_m > 1.0 {
+            wrong_localized += 1;
+        }
+        if p.is_localized() && err_m < 0.5 && back.is_none() {
+            back = Some(n);
+        }
+        n >= 40
+    });
+    assert!(
+        done.is_some(),
+        "watchdog: {n} poses; {}",
+        daemon.stderr_text()
+    );
+    assert_eq!(
+        wrong_localized, 0,
+        "scans reported localized > 1 m from the truth"
+    );
+    assert!(
+        back.is_some(),
+        "never localized at the truth again in {n} scans"
+    );
+    feeder.stop().expect("publisher");
+}
