@@ -295,3 +295,80 @@ fn r14_a_wrong_set_pose_is_never_reported_localized() {
     );
     feeder.stop().expect("publisher");
 }
+
+/// Issue #14 item 3, the restart case: the daemon is killed (-9) while the robot drives along
+/// the corridor and is restarted with `start_from_state` 3 s later. Before: the stale pose was
+/// reported `localized` at 0.99 with the truth outside the box. Now the saved pose is moved by
+/// the odometry of the gap and is a prior: no pose is reported localized at an error above
+/// 1 m. Watchdogs only; the 3 s is the length of the outage, not an assertion.
+#[test]
+fn r14_a_restart_from_a_stale_state_file_is_never_confidently_wrong() {
+    let dir = Scratch::new();
+    let root = unique_root("restart");
+    let state = dir.path().join("pose.toml");
+    let extra = format!(
+        "state_file = {:?}\nsave_pose_period_s = 0.5\nstart_from_state = true",
+        state.display().to_string()
+    );
+    let cfg = dir.write("d.toml", &daemon_config(&root, &extra));
+    let mut first = Proc::daemon(&cfg);
+    let obs = Observer::new(&root);
+    let feeder = SynthPublisher::spawn(
+        &root,
+        builtin("office").unwrap(),
+        Script::office_corridor(),
+        Rates::default(),
+    );
+    let err_of = |p: &fuzzyloc_shm::PoseEstimate| {
+        feeder
+            .truth_for_scan(p.scan_seq)
+            .map(|t| (p.x_m - t.x_m).hypot(p.y_m - t.y_m))
+    };
+    let hit = obs.next_pose_where(WATCHDOG, |p| {
+        p.is_localized() && err_of(p).is_some_and(|e| e < 0.5)
+    });
+    assert!(hit.is_some(), "never localized: {}", first.stderr_text());
+    // Let a state file be written, then kill the daemon while the robot keeps driving.
+    let until = std::time::Instant::now() + std::time::Duration::from_secs(2);
+    while std::time::Instant::now() < until {
+        let _ = obs.next_pose_where(std::time::Duration::from_millis(200), |_| false);
+    }
+    assert!(state.exists(), "state file: {}", first.stderr_text());
+    first.kill9();
+    std::thread::sleep(std::time::Duration::from_secs(3));
+    let second = Proc::daemon(&cfg);
+    let (mut n, mut wrong_localized) = (0, 0);
+    let done = obs.next_pose_where(WATCHDOG, |p| {
+        if p.flags & fuzzyloc_shm::POSE_FLAG_NO_SCAN != 0 {
+            return false;
+        }
+        let Some(e) = err_of(p) else { return false };
+        n += 1;
+        if p.is_localized() && e > 1.0 {
+            wrong_localized += 1;
+        }
+        n >= 40
+    });
+    assert!(
+        done.is_some(),
+        "watchdog: {n} poses; {}",
+        second.stderr_text()
+    );
+    assert!(
+        second
+            .stderr_text()
+            .contains("starting from the saved pose"),
+        "{}",
+        second.stderr_text()
+    );
+    // The same hw stream kept running: the gap's odometry moved the start pose.
+    assert!(
+        second
+            .stderr_text()
+            .contains("since the pose was saved: starting at"),
+        "{}",
+        second.stderr_text()
+    );
+    assert_eq!(wrong_localized, 0, "{}", second.stderr_text());
+    feeder.stop().expect("publisher");
+}
