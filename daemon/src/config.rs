@@ -389,6 +389,21 @@ fn load_map(source: &str, path: &str, base_dir: Option<&Path>) -> Result<Map, Co
             file = dir.join(file);
         }
     }
+    // A huge file is refused by its size, before it is read (issue #14 item 6).
+    if let Ok(md) = std::fs::metadata(&file) {
+        let max = fuzzyloc_core::map::MAX_MAP_TEXT_BYTES as u64;
+        if md.len() > max {
+            return Err(ConfigError::Map {
+                path: path.to_string(),
+                reason: format!(
+                    "{} is {} MB, more than the {} MB a map may have",
+                    file.display(),
+                    md.len() >> 20,
+                    max >> 20
+                ),
+            });
+        }
+    }
     let text = std::fs::read_to_string(&file).map_err(|e| ConfigError::Map {
         path: path.to_string(),
         reason: format!("cannot read {}: {e}", file.display()),
@@ -1042,6 +1057,18 @@ mod tests {
                 .contains("did you mean `clients.pose_subscribers`"),
             "{e}"
         );
+        // A map file larger than any map is refused by its size, before it is read.
+        let big = tempfile::NamedTempFile::with_suffix(".toml").unwrap();
+        big.as_file()
+            .set_len(fuzzyloc_core::map::MAX_MAP_TEXT_BYTES as u64 + 1)
+            .unwrap();
+        let text = format!(
+            "map = {:?}\n[laser_mount]\nx_m = 0\ny_m = 0\nheading_rad = 0\n",
+            big.path().display().to_string()
+        );
+        let e = parse(&text).unwrap_err();
+        assert!(matches!(e, ConfigError::Map { .. }), "{e}");
+        assert!(e.to_string().contains("more than the 64 MB"), "{e}");
         let dir = std::env::temp_dir();
         let ok = format!("state_file = {:?}\n{MINIMAL}", dir.join("r14.pose"));
         assert!(parse(&ok).is_ok());
