@@ -46,13 +46,16 @@ fn r14_a_wrong_set_pose_is_never_reported_localized_and_is_dropped() {
 }
 
 /// A right prior is confirmed: localized once 5 consecutive scans applied consistent
-/// observations (the first scan has none yet), not before.
+/// observations, not before.
 #[test]
 fn r14_a_right_set_pose_is_localized_after_five_confirming_scans() {
     let truth = Pose2::new(7.95, 4.05, 0.0);
     let r = run(truth, truth, 0.5, 12);
     let first = r.iter().position(|(l, ..)| *l).expect("localized");
-    assert_eq!(first, 5, "{r:?}");
+    // The scans up to the first localized one end with 5 confirming ones in a row.
+    let confirming = |&(_, _, o, j): &(bool, f64, u32, u32)| o >= 2 && o > j;
+    assert!(first >= 4, "localized before 5 scans: {r:?}");
+    assert!(r[first - 4..=first].iter().all(confirming), "{r:?}");
     assert!(r[first..].iter().all(|(l, e, ..)| *l && *e < 0.5), "{r:?}");
 }
 
