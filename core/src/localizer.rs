@@ -198,17 +198,31 @@ impl From<GridBuildError> for LocalizerBuildError {
 pub enum OdometryRejected {
     #[error("odometry is not finite")]
     NotFinite,
-    #[error("odometry jump too large: {translation_m:.3} m, {rotation_rad:.3} rad")]
+    #[error(
+        "odometry jump too large: {} m, {} rad",
+        short(*translation_m),
+        short(*rotation_rad)
+    )]
     TooLarge {
         translation_m: f64,
         rotation_rad: f64,
     },
 }
 
+/// A number for a message: 2 decimals when it reads well, else 4 significant digits in
+/// exponent form (a refusal of 1e300 must not print 300 digits).
+fn short(v: f64) -> String {
+    if v.is_finite() && v.abs() < 1e6 {
+        format!("{v:.2}")
+    } else {
+        format!("{v:.3e}")
+    }
+}
+
 /// Why a pose could not be set.
 #[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
 pub enum SetPoseError {
-    #[error("pose ({x_m:.2}, {y_m:.2}) is outside the map")]
+    #[error("pose ({}, {}) is outside the map", short(*x_m), short(*y_m))]
     OutsideMap { x_m: f64, y_m: f64 },
     #[error("pose or uncertainty is not finite or not positive")]
     Invalid,

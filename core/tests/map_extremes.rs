@@ -166,3 +166,22 @@ fn r14_a_map_at_the_limit_is_refused_by_cell_count() {
         "{e}"
     );
 }
+
+/// Issue #14 item 10: refusals do not print 300-digit numbers.
+#[test]
+fn r14_refusals_print_short_numbers() {
+    use fuzzyloc_core::localizer::{OdometryRejected, SetPoseError};
+    let e = SetPoseError::OutsideMap {
+        x_m: 1e300,
+        y_m: 2.0,
+    };
+    assert_eq!(e.to_string(), "pose (1.000e300, 2.00) is outside the map");
+    let e = OdometryRejected::TooLarge {
+        translation_m: 1e300,
+        rotation_rad: 0.5,
+    };
+    assert_eq!(
+        e.to_string(),
+        "odometry jump too large: 1.000e300 m, 0.50 rad"
+    );
+}

@@ -526,7 +526,11 @@ impl Engine {
             ),
             Err(SetPoseError::OutsideMap { x_m, y_m }) => (
                 ReasonCode::OutsideMap,
-                format!("pose ({x_m:.2}, {y_m:.2}) is outside the map"),
+                format!(
+                    "pose ({}, {}) is outside the map",
+                    short_number(x_m),
+                    short_number(y_m)
+                ),
             ),
             Err(e) => (ReasonCode::InvalidValue, e.to_string()),
         }
