@@ -10,6 +10,49 @@ use crate::odometry::Displacement;
 use crate::scan::{LaserMount, Scan};
 use crate::segment::{ExtractorConfig, FuzzySegment, SegmentExtractor};
 
+/// Largest accepted [`GridConfig::max_cells`] (2^24 ≈ 16.8 M cells, about 1.9 GB of grid
+/// state at [`GRID_BYTES_PER_CELL`]).
+pub const MAX_CELLS_LIMIT: usize = 1 << 24;
+
+/// Bytes of grid state per cell: two belief buffers of 7 `f32`, 10 `f32` of scratch, four
+/// `u32` stamps and work lists (see `PossibilityGrid::new`).
+pub const GRID_BYTES_PER_CELL: u64 = 2 * 7 * 4 + 10 * 4 + 4 * 4;
+
+/// Bytes a localizer holds whatever the map: component and work lists, extractor and LPS
+/// buffers, vector growth slack (measured: about 1.6 MB on the office map).
+pub const FIXED_BYTES: u64 = 2 << 20;
+
+/// Bytes per record of the cell–wall table (column, row, distance, foot, visible extent).
+pub const WALL_RECORD_BYTES: u64 = 2 + 2 + 4 * 4;
+
+/// What a localizer would allocate, estimated from the map and the configuration alone
+/// (nothing is allocated to compute it). The wall-table figure is an upper bound: every cell
+/// within `max_range_m` of a wall, before visibility prunes it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct MemoryEstimate {
+    pub n_cells: u64,
+    pub grid_bytes: u64,
+    pub wall_records: u64,
+    pub wall_table_bytes: u64,
+    pub lps_bytes: u64,
+    pub total_bytes: u64,
+}
+
+impl std::fmt::Display for MemoryEstimate {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let mb = |b: u64| b as f64 / (1u64 << 20) as f64;
+        write!(
+            f,
+            "about {:.0} MB (grid {} cells: {:.0} MB; cell–wall table up to {} records: {:.0} MB)",
+            mb(self.total_bytes),
+            self.n_cells,
+            mb(self.grid_bytes),
+            self.wall_records,
+            mb(self.wall_table_bytes)
+        )
+    }
+}
+
 /// Most hypotheses reported in an [`Estimate`].
 pub const MAX_HYPOTHESES: usize = 8;
 
@@ -32,6 +75,13 @@ pub struct LocalizerConfig {
     /// not fed to the grid (they carry the odometry error since they were last seen).
     /// Default 0: only segments seen in the current scan.
     pub max_scans_since_seen: u32,
+    /// A pose given from outside ([`Localizer::set_pose`]: an operator, a state file) is a
+    /// prior, not a measurement: the estimate is not reported localized until this many
+    /// consecutive scans confirmed it (at least two observations applied, more applied than
+    /// rejected), and the same number of consecutive contradicting scans (more observations
+    /// rejected than applied) drop it: the belief goes back to ignorance. Default 5 (1 s of a
+    /// 5 Hz laser) [ENG, issue #14]; 0 = a prior is trusted at once (the old behaviour).
+    pub prior_confirm_scans: u32,
 }
 
 impl LocalizerConfig {
@@ -45,6 +95,7 @@ impl LocalizerConfig {
             max_odometry_jump_m: 2.0,
             max_odometry_jump_rad: std::f64::consts::FRAC_PI_3,
             max_scans_since_seen: 0,
+            prior_confirm_scans: 5,
         }
     }
 }
@@ -110,6 +161,9 @@ pub struct LocalizerStats {
     pub odometry_rejected: u64,
     /// Scans whose accumulated odometry the LPS refused (it was cleared).
     pub lps_resets: u64,
+    /// Priors (set poses) confirmed by the observations, and dropped as contradicted.
+    pub priors_confirmed: u64,
+    pub priors_dropped: u64,
     pub grid: GridStats,
 }
 
@@ -120,6 +174,9 @@ pub enum LocalizerBuildError {
     TooManyCells { n_cells: usize, max_cells: usize },
     #[error("the map has no wall")]
     EmptyMap,
+    /// A map built in code that the loader would have refused (see [`Map::validate`]).
+    #[error("invalid map: {entry}: {reason}")]
+    InvalidMap { entry: String, reason: String },
     #[error("invalid parameter {name}: {reason}")]
     InvalidParameter { name: &'static str, reason: String },
 }
@@ -143,17 +200,31 @@ impl From<GridBuildError> for LocalizerBuildError {
 pub enum OdometryRejected {
     #[error("odometry is not finite")]
     NotFinite,
-    #[error("odometry jump too large: {translation_m:.3} m, {rotation_rad:.3} rad")]
+    #[error(
+        "odometry jump too large: {} m, {} rad",
+        short(*translation_m),
+        short(*rotation_rad)
+    )]
     TooLarge {
         translation_m: f64,
         rotation_rad: f64,
     },
 }
 
+/// A number for a message: 2 decimals when it reads well, else 4 significant digits in
+/// exponent form (a refusal of 1e300 must not print 300 digits).
+fn short(v: f64) -> String {
+    if v.is_finite() && v.abs() < 1e6 {
+        format!("{v:.2}")
+    } else {
+        format!("{v:.3e}")
+    }
+}
+
 /// Why a pose could not be set.
 #[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
 pub enum SetPoseError {
-    #[error("pose ({x_m:.2}, {y_m:.2}) is outside the map")]
+    #[error("pose ({}, {}) is outside the map", short(*x_m), short(*y_m))]
     OutsideMap { x_m: f64, y_m: f64 },
     #[error("pose or uncertainty is not finite or not positive")]
     Invalid,
@@ -177,6 +248,22 @@ pub struct Localizer {
     /// Odometry accumulated since the last scan (robot frame at the last scan).
     since_scan: Displacement,
     stats: LocalizerStats,
+    /// A set pose not yet confirmed by the observations (see
+    /// [`LocalizerConfig::prior_confirm_scans`]).
+    prior: Option<PriorCheck>,
+}
+
+/// Progress of the confirmation of a prior.
+#[derive(Debug, Clone, Copy)]
+struct PriorCheck {
+    confirmed_in_row: u32,
+    contradicted_in_row: u32,
+    /// The grid's reset count when the prior was set: a reset since leaves nothing of it.
+    grid_resets: u64,
+}
+
+fn grid_resets(s: &GridStats) -> u64 {
+    s.resets_on_collapse + s.resets_on_rejection
 }
 
 impl Localizer {
@@ -184,6 +271,11 @@ impl Localizer {
         if map.walls.is_empty() {
             return Err(LocalizerBuildError::EmptyMap);
         }
+        map.validate(&map.name)
+            .map_err(|e| LocalizerBuildError::InvalidMap {
+                entry: e.entry.unwrap_or_default(),
+                reason: e.reason,
+            })?;
         config
             .extractor
             .validate()
@@ -195,6 +287,22 @@ impl Localizer {
             return Err(LocalizerBuildError::InvalidParameter {
                 name: "max_odometry_jump_m/rad",
                 reason: "must be positive".into(),
+            });
+        }
+        config
+            .lps
+            .validate()
+            .map_err(|e| LocalizerBuildError::InvalidParameter {
+                name: e.name,
+                reason: e.reason,
+            })?;
+        if config.grid.max_cells > MAX_CELLS_LIMIT {
+            return Err(LocalizerBuildError::InvalidParameter {
+                name: "max_cells",
+                reason: format!(
+                    "must be at most {MAX_CELLS_LIMIT}, got {}",
+                    config.grid.max_cells
+                ),
             });
         }
         let grid = PossibilityGrid::new(&map, &config.grid)?;
@@ -216,7 +324,50 @@ impl Localizer {
             grid,
             since_scan: Displacement::ZERO,
             stats: LocalizerStats::default(),
+            prior: None,
         })
+    }
+    /// The memory a localizer for `map` with `config` would allocate (see
+    /// [`MemoryEstimate`]); saturates instead of overflowing on absurd inputs.
+    pub fn estimate_memory(map: &Map, config: &LocalizerConfig) -> MemoryEstimate {
+        let g = config.grid.cell_size_m;
+        let b = map.bounds();
+        let side = |extent_m: f64| ((extent_m + 2.0 * config.grid.border_m) / g).ceil() + 1.0;
+        let n_cells_f = side(b.width_m()) * side(b.height_m());
+        let to_u64 = |v: f64| {
+            if v.is_finite() && v >= 0.0 {
+                v.min(u64::MAX as f64) as u64
+            } else {
+                u64::MAX
+            }
+        };
+        let n_cells = to_u64(n_cells_f);
+        let r = config.grid.max_range_m;
+        let wall_records_f: f64 = map
+            .walls
+            .iter()
+            .map(|w| {
+                ((2.0 * r * w.length_m() + std::f64::consts::PI * r * r) / (g * g)).min(n_cells_f)
+            })
+            .sum();
+        let wall_records = to_u64(wall_records_f);
+        let grid_bytes = n_cells.saturating_mul(GRID_BYTES_PER_CELL);
+        let wall_table_bytes = wall_records
+            .saturating_mul(WALL_RECORD_BYTES)
+            .saturating_add((map.walls.len() as u64).saturating_mul(64));
+        let lps_bytes = (config.lps.capacity as u64)
+            .saturating_mul(4 * std::mem::size_of::<FuzzySegment>() as u64);
+        MemoryEstimate {
+            n_cells,
+            grid_bytes,
+            wall_records,
+            wall_table_bytes,
+            lps_bytes,
+            total_bytes: grid_bytes
+                .saturating_add(wall_table_bytes)
+                .saturating_add(lps_bytes)
+                .saturating_add(FIXED_BYTES),
+        }
     }
     pub fn map(&self) -> &Map {
         &self.map
@@ -318,6 +469,7 @@ impl Localizer {
         let laser = Point2::new(mount.x_m, mount.y_m);
         let beams = self.grid.observe_beams(&self.beam_points, laser);
         self.grid.estimate(&mut self.estimate);
+        self.check_prior(observed, rejected);
         let only_predicted = observed == 0;
         if only_predicted {
             self.stats.scans_only_predicted += 1;
@@ -331,8 +483,46 @@ impl Localizer {
             beams,
         }
     }
+    /// The prior rule of [`LocalizerConfig::prior_confirm_scans`], after a scan's estimate.
+    fn check_prior(&mut self, observed: u32, rejected: u32) {
+        let Some(mut pc) = self.prior else {
+            return;
+        };
+        let k = self.config.prior_confirm_scans;
+        if grid_resets(&self.grid.stats()) != pc.grid_resets {
+            self.prior = None; // the grid went back to ignorance: no prior left
+            return;
+        }
+        if observed >= 2 && observed > rejected {
+            pc.confirmed_in_row += 1;
+            pc.contradicted_in_row = 0;
+        } else {
+            pc.confirmed_in_row = 0;
+            if rejected > observed {
+                pc.contradicted_in_row += 1;
+            }
+        }
+        if pc.confirmed_in_row >= k {
+            self.prior = None;
+            self.stats.priors_confirmed += 1;
+        } else if pc.contradicted_in_row >= k {
+            self.prior = None;
+            self.stats.priors_dropped += 1;
+            self.reset_global();
+        } else {
+            self.prior = Some(pc);
+            self.estimate.localized = false;
+        }
+    }
+
+    /// Whether a set pose still waits for the observations to confirm it.
+    pub fn prior_pending(&self) -> bool {
+        self.prior.is_some()
+    }
+
     /// Back to total ignorance (global localization). The LPS is kept: it is local.
     pub fn reset_global(&mut self) {
+        self.prior = None;
         self.grid.reset_ignorance();
         self.grid.estimate(&mut self.estimate);
     }
@@ -361,6 +551,14 @@ impl Localizer {
             sigma_heading_rad,
         );
         self.grid.estimate(&mut self.estimate);
+        if self.config.prior_confirm_scans > 0 {
+            self.prior = Some(PriorCheck {
+                confirmed_in_row: 0,
+                contradicted_in_row: 0,
+                grid_resets: grid_resets(&self.grid.stats()),
+            });
+            self.estimate.localized = false;
+        }
         Ok(())
     }
 }

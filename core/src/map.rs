@@ -52,6 +52,19 @@ impl Wall {
     }
 }
 
+/// Largest magnitude of any map coordinate, metres: a building fits in ±10 km. Beyond it the
+/// grid's cell arithmetic loses meaning (and a value like 1e300 overflows every count), so the
+/// loader refuses it and [`Map::validate`] reports it for maps built in code.
+pub const MAX_COORDINATE_M: f64 = 10_000.0;
+
+/// Most walls in a map. A large building drawn wall by wall has a few thousand; beyond this the
+/// cell–wall table alone would need gigabytes.
+pub const MAX_WALLS: usize = 100_000;
+
+/// Longest map text accepted by [`Map::from_toml_str`], bytes (about 600 bytes per wall at
+/// [`MAX_WALLS`]): a larger text is refused before it is parsed.
+pub const MAX_MAP_TEXT_BYTES: usize = 64 << 20;
+
 /// Largest angle between two walls that [`Wall::lies_along`] treats as one line.
 pub const ALONG_MAX_ANGLE_RAD: f64 = 10.0 * std::f64::consts::PI / 180.0;
 
@@ -182,6 +195,52 @@ impl Map {
         self
     }
 
+    /// Checks what the loader checks, for a map built in code: at least one wall, every
+    /// coordinate finite and within ±[`MAX_COORDINATE_M`], no zero-length wall. `source`
+    /// names the origin in the error.
+    pub fn validate(&self, source: &str) -> Result<(), MapLoadError> {
+        let err = |entry: String, reason: String| MapLoadError {
+            source: source.to_string(),
+            entry: Some(entry),
+            reason,
+        };
+        if self.walls.is_empty() {
+            return Err(err("walls".into(), "the map has no walls".into()));
+        }
+        if self.walls.len() > MAX_WALLS {
+            return Err(err(
+                "walls".into(),
+                format!(
+                    "{} walls, more than the {MAX_WALLS} accepted",
+                    self.walls.len()
+                ),
+            ));
+        }
+        for (i, w) in self.walls.iter().enumerate() {
+            check_coordinates(&[w.a.x, w.a.y, w.b.x, w.b.y])
+                .map_err(|r| err(format!("walls[{i}]"), r))?;
+            if w.length_m() < 1e-6 {
+                return Err(err(
+                    format!("walls[{i}]"),
+                    "zero-length wall (both endpoints coincide)".into(),
+                ));
+            }
+        }
+        for (i, c) in self.clutter.iter().enumerate() {
+            let nums = match *c {
+                Clutter::Box {
+                    centre,
+                    width_m,
+                    height_m,
+                    angle_rad,
+                } => vec![centre.x, centre.y, width_m, height_m, angle_rad],
+                Clutter::Circle { centre, radius_m } => vec![centre.x, centre.y, radius_m],
+            };
+            check_coordinates(&nums).map_err(|r| err(format!("clutter[{i}]"), r))?;
+        }
+        Ok(())
+    }
+
     /// Parses the TOML map format (see the module docs). `source` names the origin in errors.
     pub fn from_toml_str(text: &str, source: &str) -> Result<Map, MapLoadError> {
         let err = |entry: Option<String>, reason: String| MapLoadError {
@@ -189,6 +248,16 @@ impl Map {
             entry,
             reason,
         };
+        if text.len() > MAX_MAP_TEXT_BYTES {
+            return Err(err(
+                None,
+                format!(
+                    "the map text is {} MB, more than the {} MB accepted",
+                    text.len() >> 20,
+                    MAX_MAP_TEXT_BYTES >> 20
+                ),
+            ));
+        }
         let table: toml::Table = text
             .parse()
             .map_err(|e: toml::de::Error| err(None, format!("not valid TOML: {}", e.message())))?;
@@ -227,10 +296,20 @@ impl Map {
                     "must be an array of [x1, y1, x2, y2]".into(),
                 )
             })?;
+        if walls_v.len() > MAX_WALLS {
+            return Err(err(
+                Some("walls".into()),
+                format!(
+                    "{} walls, more than the {MAX_WALLS} accepted",
+                    walls_v.len()
+                ),
+            ));
+        }
         let mut walls = Vec::with_capacity(walls_v.len());
         for (i, w) in walls_v.iter().enumerate() {
             let entry = Some(format!("walls[{i}]"));
             let nums = numbers(w, 4).map_err(|r| err(entry.clone(), r))?;
+            check_coordinates(&nums).map_err(|r| err(entry.clone(), r))?;
             let wall = Wall::new(nums[0], nums[1], nums[2], nums[3]);
             if wall.length_m() < 1e-6 {
                 return Err(err(
@@ -253,15 +332,19 @@ impl Map {
                 let t = item
                     .as_table()
                     .ok_or_else(|| err(entry.clone(), "must be a table".into()))?;
-                clutter.push(parse_clutter(t).map_err(|r| err(entry.clone(), r))?);
+                let c = parse_clutter(t).map_err(|r| err(entry.clone(), r))?;
+                clutter.push(c);
             }
         }
-        Ok(Map {
+        let map = Map {
             name,
             walls,
             clutter,
             uncertainty_m,
-        })
+        };
+        // Clutter sizes and positions get the same bound as wall coordinates.
+        map.validate(source)?;
+        Ok(map)
     }
 
     /// Writes the map in the TOML format read by [`Map::from_toml_str`].
@@ -416,6 +499,22 @@ fn numbers(v: &toml::Value, n: usize) -> Result<Vec<f64>, String> {
             }
         })
         .collect()
+}
+
+/// Every value finite and within ±[`MAX_COORDINATE_M`] (values shown with 4 significant
+/// digits, never as 300-digit numbers).
+fn check_coordinates(nums: &[f64]) -> Result<(), String> {
+    for (k, &f) in nums.iter().enumerate() {
+        if !f.is_finite() {
+            return Err(format!("element {k} is not finite ({f})"));
+        }
+        if f.abs() > MAX_COORDINATE_M {
+            return Err(format!(
+                "element {k} ({f:.3e}) is beyond ±{MAX_COORDINATE_M:.0} m (a building fits in ±10 km)"
+            ));
+        }
+    }
+    Ok(())
 }
 
 fn parse_clutter(t: &toml::Table) -> Result<Clutter, String> {

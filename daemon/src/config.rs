@@ -12,6 +12,14 @@
 //! start_from_state = false     # begin from the saved pose instead of ignorance   (default false)
 //! state_sigma_xy_m = 0.5       # uncertainty of that start, ± metres              (default 0.5)
 //! state_sigma_heading_deg = 10 # and ± degrees                                    (default 10)
+//! state_max_age_s = 120        # a saved pose older than this is not used         (default 120)
+//! max_memory_mb = 2048         # refuse a map/grid whose estimated memory exceeds this
+//!                              # (default 2048, at most 65536)
+//!
+//! Documented maxima (issue #14): `lps.capacity` in [1, 4096], `grid.max_cells` at most 2^24,
+//! a map at most 100 000 walls with every coordinate within ±10 km; `laser_mount.x_m`/`y_m`
+//! within ±10 m and `heading_rad` within ±10 rad; `state_sigma_xy_m` in [0.01, 1000] m and
+//! `state_sigma_heading_deg` in [0.1, 180]; `state_file`'s directory must exist.
 //!
 //! [laser_mount]                # the laser's pose in the robot frame              (required)
 //! x_m = 0.0
@@ -21,6 +29,16 @@
 //! max_odometry_jump_m = 2.0    # one odometry step above this is rejected        (core default)
 //! max_odometry_jump_rad = 1.047
 //! max_scans_since_seen = 0      # LPS segments older than this many scans are not observed
+//! prior_confirm_scans = 5       # a set pose / saved pose is not localized until this many
+//!                              # scans confirmed it (0 = trusted at once; at most 1000)
+//!
+//! [clients]                    # how many clients each service admits, each in [1, 1024]
+//! pose_subscribers = 128       # `pose` subscribers (followers, planners)        (default 128)
+//! status_subscribers = 128     # `daemon_status` subscribers                     (default 128)
+//! lps_subscribers = 16         # `lps` subscribers (viewers)                      (default 16)
+//! belief_subscribers = 8       # `belief` subscribers (viewers)                   (default 8)
+//! control_clients = 128        # clients sending requests (status, relocalize)   (default 128)
+//!                              # Clients take a request slot only when they send a request.
 //!
 //! [extractor]                  # fuzzyloc_core::segment::ExtractorConfig, field names as keys
 //! [lps]                        # fuzzyloc_core::lps::LpsConfig, field names as keys
@@ -40,10 +58,15 @@ use std::path::{Path, PathBuf};
 use fuzzyloc_core::grid::{
     BeamConfig, EnvelopeMode, GridConfig, MotionModel, ObsHeading, WindowConfig,
 };
+use fuzzyloc_core::localizer::MAX_CELLS_LIMIT;
 use fuzzyloc_core::lps::LpsConfig;
 use fuzzyloc_core::map::{builtin, BUILTIN_MAPS};
 use fuzzyloc_core::segment::ExtractorConfig;
-use fuzzyloc_core::{LaserMount, LocalizerConfig, Map, Pose2};
+use fuzzyloc_core::{LaserMount, Localizer, LocalizerConfig, Map, Pose2};
+use fuzzyloc_shm::{short_number, SET_POSE_SIGMA_HEADING_RAD, SET_POSE_SIGMA_XY_M};
+
+/// Largest accepted `max_memory_mb`.
+pub const MAX_MEMORY_MB: u64 = 65_536;
 
 /// Why a configuration was refused. Every variant names the key (dotted path) or the file.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
@@ -98,6 +121,12 @@ pub struct DaemonConfig {
     pub start_from_state: bool,
     pub state_sigma_xy_m: f64,
     pub state_sigma_heading_rad: f64,
+    /// A saved pose older than this is not used, seconds.
+    pub state_max_age_s: f64,
+    /// How many clients each client-facing service admits (`[clients]`).
+    pub clients: fuzzyloc_shm::ClientCapacity,
+    /// Most memory the localizer may need, by [`Localizer::estimate_memory`], bytes.
+    pub max_memory_bytes: u64,
     pub laser_mount: LaserMount,
     /// The localizer configuration: laser mount, odometry gate and the algorithm sections.
     pub localizer: LocalizerConfig,
@@ -158,6 +187,22 @@ impl DaemonConfig {
             "must be at least 10",
         )?;
         let state_file = top.string("state_file")?.map(PathBuf::from);
+        if let Some(f) = &state_file {
+            // Checked once here instead of failing at every save period.
+            let dir = match f.parent() {
+                Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
+                _ => PathBuf::from("."),
+            };
+            if !dir.is_dir() {
+                return Err(top.invalid(
+                    "state_file",
+                    format!("its directory {} does not exist", dir.display()),
+                ));
+            }
+            if f.is_dir() {
+                return Err(top.invalid("state_file", format!("{} is a directory", f.display())));
+            }
+        }
         let save_pose_period_s = top.f64("save_pose_period_s")?.unwrap_or(5.0);
         top.check(
             save_pose_period_s >= 0.1,
@@ -169,9 +214,25 @@ impl DaemonConfig {
             return Err(top.invalid("start_from_state", "needs `state_file`".to_string()));
         }
         let state_sigma_xy_m = top.f64("state_sigma_xy_m")?.unwrap_or(0.5);
-        top.check(state_sigma_xy_m > 0.0, "state_sigma_xy_m", "must be > 0")?;
+        let (lo, hi) = SET_POSE_SIGMA_XY_M;
+        top.check_range(state_sigma_xy_m, lo, hi, "state_sigma_xy_m")?;
         let sigma_deg = top.f64("state_sigma_heading_deg")?.unwrap_or(10.0);
-        top.check(sigma_deg > 0.0, "state_sigma_heading_deg", "must be > 0")?;
+        let (lo, hi) = SET_POSE_SIGMA_HEADING_RAD;
+        top.check_range(
+            sigma_deg,
+            lo.to_degrees(),
+            hi.to_degrees(),
+            "state_sigma_heading_deg",
+        )?;
+        let state_max_age_s = top.f64("state_max_age_s")?.unwrap_or(120.0);
+        top.check_range(state_max_age_s, 1.0, 1e7, "state_max_age_s")?;
+        let max_memory_mb = top.u64("max_memory_mb")?.unwrap_or(2048);
+        top.check_range(
+            max_memory_mb as f64,
+            1.0,
+            MAX_MEMORY_MB as f64,
+            "max_memory_mb",
+        )?;
 
         let mount_table = top
             .table("laser_mount")?
@@ -183,6 +244,13 @@ impl DaemonConfig {
             m.f64("heading_rad")?
                 .ok_or_else(|| m.missing("heading_rad"))?,
         );
+        for (k, v, limit) in [
+            ("x_m", laser_mount.x_m, 10.0),
+            ("y_m", laser_mount.y_m, 10.0),
+            ("heading_rad", laser_mount.heading_rad, 10.0),
+        ] {
+            m.check_range(v, -limit, limit, k)?;
+        }
         m.finish()?;
 
         let mut localizer = LocalizerConfig::new(laser_mount);
@@ -196,6 +264,28 @@ impl DaemonConfig {
         }
         if let Some(v) = top.u32("max_scans_since_seen")? {
             localizer.max_scans_since_seen = v;
+        }
+        if let Some(v) = top.u32("prior_confirm_scans")? {
+            top.check_range(v as f64, 0.0, 1000.0, "prior_confirm_scans")?;
+            localizer.prior_confirm_scans = v;
+        }
+        let mut clients = fuzzyloc_shm::ClientCapacity::default();
+        if let Some(t) = top.table("clients")? {
+            let mut s = Section::new(path, "clients", t);
+            let c = &mut clients;
+            for (k, slot) in [
+                ("pose_subscribers", &mut c.pose_subscribers),
+                ("status_subscribers", &mut c.status_subscribers),
+                ("lps_subscribers", &mut c.lps_subscribers),
+                ("belief_subscribers", &mut c.belief_subscribers),
+                ("control_clients", &mut c.control_clients),
+            ] {
+                if let Some(v) = s.usize(k)? {
+                    s.check_range(v as f64, 1.0, fuzzyloc_shm::MAX_CLIENT_CAPACITY as f64, k)?;
+                    *slot = v;
+                }
+            }
+            s.finish()?;
         }
         if let Some(t) = top.table("extractor")? {
             let mut s = Section::new(path, "extractor", t);
@@ -214,6 +304,11 @@ impl DaemonConfig {
             let mut s = Section::new(path, "lps", t);
             apply_lps(&mut s, &mut localizer.lps)?;
             s.finish()?;
+            localizer.lps.validate().map_err(|e| ConfigError::Invalid {
+                path: path.to_string(),
+                key: format!("lps.{}", e.name),
+                reason: e.reason.clone(),
+            })?;
         }
         if let Some(t) = top.table("grid")? {
             let mut s = Section::new(path, "grid", t);
@@ -237,6 +332,33 @@ impl DaemonConfig {
             s.finish()?;
         }
         top.finish()?;
+        let invalid = |key: &str, reason: String| ConfigError::Invalid {
+            path: path.to_string(),
+            key: key.to_string(),
+            reason,
+        };
+        if localizer.grid.max_cells > MAX_CELLS_LIMIT {
+            return Err(invalid(
+                "grid.max_cells",
+                format!(
+                    "must be at most {MAX_CELLS_LIMIT}, got {}",
+                    localizer.grid.max_cells
+                ),
+            ));
+        }
+        // Estimated before anything is allocated (`--check` included).
+        let max_memory_bytes = max_memory_mb << 20;
+        let need = Localizer::estimate_memory(&map, &localizer);
+        if need.total_bytes > max_memory_bytes {
+            return Err(invalid(
+                "max_memory_mb",
+                format!(
+                    "the localizer for this map would need {need}, more than max_memory_mb = \
+                     {max_memory_mb}: use a coarser grid.cell_size_m, a smaller map or a \
+                     larger max_memory_mb"
+                ),
+            ));
+        }
         Ok(DaemonConfig {
             root,
             map_source,
@@ -249,6 +371,9 @@ impl DaemonConfig {
             start_from_state,
             state_sigma_xy_m,
             state_sigma_heading_rad: sigma_deg.to_radians(),
+            state_max_age_s,
+            max_memory_bytes,
+            clients,
             laser_mount,
             localizer,
         })
@@ -273,6 +398,21 @@ fn load_map(source: &str, path: &str, base_dir: Option<&Path>) -> Result<Map, Co
     if file.is_relative() {
         if let Some(dir) = base_dir {
             file = dir.join(file);
+        }
+    }
+    // A huge file is refused by its size, before it is read (issue #14 item 6).
+    if let Ok(md) = std::fs::metadata(&file) {
+        let max = fuzzyloc_core::map::MAX_MAP_TEXT_BYTES as u64;
+        if md.len() > max {
+            return Err(ConfigError::Map {
+                path: path.to_string(),
+                reason: format!(
+                    "{} is {} MB, more than the {} MB a map may have",
+                    file.display(),
+                    md.len() >> 20,
+                    max >> 20
+                ),
+            });
         }
     }
     let text = std::fs::read_to_string(&file).map_err(|e| ConfigError::Map {
@@ -357,6 +497,22 @@ impl<'a> Section<'a> {
             Ok(())
         } else {
             Err(self.invalid(k, reason.to_string()))
+        }
+    }
+    /// `v` within `[lo, hi]`, or an error naming the key and the range (numbers kept short).
+    fn check_range(&self, v: f64, lo: f64, hi: f64, k: &str) -> Result<(), ConfigError> {
+        if v >= lo && v <= hi {
+            Ok(())
+        } else {
+            Err(self.invalid(
+                k,
+                format!(
+                    "must be in [{}, {}], got {}",
+                    short_number(lo),
+                    short_number(hi),
+                    short_number(v)
+                ),
+            ))
         }
     }
     fn f64(&mut self, k: &'a str) -> Result<Option<f64>, ConfigError> {
@@ -737,7 +893,9 @@ pub fn default_config_text() -> String {
          save_pose_period_s = 5.0\n\
          start_from_state = false\n\
          state_sigma_xy_m = 0.5\n\
-         state_sigma_heading_deg = 10.0\n\n\
+         state_sigma_heading_deg = 10.0\n\
+         state_max_age_s = 120.0\n\
+         max_memory_mb = 2048\n\n\
          [laser_mount]               # required: the laser's pose on the robot\n\
          x_m = 0.0\n\
          y_m = 0.0\n\
@@ -745,11 +903,26 @@ pub fn default_config_text() -> String {
     );
     // Top-level keys must precede the tables: splice the odometry gate in before them.
     let gate = format!(
-        "max_odometry_jump_m = {:?}\nmax_odometry_jump_rad = {:?}\nmax_scans_since_seen = {:?}\n\n",
-        defaults.max_odometry_jump_m, defaults.max_odometry_jump_rad, defaults.max_scans_since_seen
+        "max_odometry_jump_m = {:?}\nmax_odometry_jump_rad = {:?}\nmax_scans_since_seen = {:?}\n\
+         prior_confirm_scans = {:?}\n\n",
+        defaults.max_odometry_jump_m,
+        defaults.max_odometry_jump_rad,
+        defaults.max_scans_since_seen,
+        defaults.prior_confirm_scans
     );
     let at = out.find("[laser_mount]").expect("template has the section");
     out.insert_str(at, &gate);
+    let c = fuzzyloc_shm::ClientCapacity::default();
+    out.push_str(&format!(
+        "[clients]                   # how many clients each service admits, each in [1, 1024]\n\
+         pose_subscribers = {}\nstatus_subscribers = {}\nlps_subscribers = {}\n\
+         belief_subscribers = {}\ncontrol_clients = {}\n\n",
+        c.pose_subscribers,
+        c.status_subscribers,
+        c.lps_subscribers,
+        c.belief_subscribers,
+        c.control_clients
+    ));
     out.push_str("[extractor]\n");
     dump_extractor(&defaults.extractor, &mut out);
     out.push_str("\n[lps]\n");
@@ -918,5 +1091,108 @@ mod tests {
         assert!(e.to_string().contains("/nonexistent/x.toml"), "{e}");
         let e = parse("map = \n").unwrap_err();
         assert!(matches!(e, ConfigError::Syntax { .. }));
+    }
+
+    /// Issue #14 items 6 and 9: out-of-range values are refused naming the key, with short
+    /// numbers; memory is estimated before anything is allocated.
+    #[test]
+    fn r14_range_and_size_checks_name_the_key() {
+        let mount = |x: &str| {
+            format!("map = \"office\"\n[laser_mount]\nx_m = {x}\ny_m = 0\nheading_rad = 0\n")
+        };
+        let e = parse(&mount("1e300")).unwrap_err();
+        assert!(
+            matches!(&e, ConfigError::Invalid { key, .. } if key == "laser_mount.x_m"),
+            "{e}"
+        );
+        assert!(
+            e.to_string().contains("1.000e300") && e.to_string().len() < 120,
+            "{e}"
+        );
+        let e = parse(&mount("nan")).unwrap_err();
+        assert!(e.to_string().contains("laser_mount.x_m"), "{e}");
+        for (text, key) in [
+            (format!("{MINIMAL}[lps]\ncapacity = 0\n"), "lps.capacity"),
+            (
+                format!("{MINIMAL}[lps]\ncapacity = 1000000000\n"),
+                "lps.capacity",
+            ),
+            (
+                format!("{MINIMAL}[grid]\nmax_cells = 4294967295\n"),
+                "grid.max_cells",
+            ),
+            (
+                format!("state_sigma_xy_m = 1e300\n{MINIMAL}"),
+                "state_sigma_xy_m",
+            ),
+            (
+                format!("state_sigma_heading_deg = 1e-300\n{MINIMAL}"),
+                "state_sigma_heading_deg",
+            ),
+            (format!("max_memory_mb = 0\n{MINIMAL}"), "max_memory_mb"),
+            (
+                format!("state_file = \"/nonexistent-dir-r14/x.pose\"\n{MINIMAL}"),
+                "state_file",
+            ),
+        ] {
+            let e = parse(&text).unwrap_err();
+            assert!(
+                matches!(&e, ConfigError::Invalid { key: k, .. } if k == key),
+                "{key}: {e}"
+            );
+            assert!(e.to_string().len() < 200, "{e}");
+        }
+        let e = parse(&format!(
+            "state_file = \"/nonexistent-dir-r14/x.pose\"\n{MINIMAL}"
+        ))
+        .unwrap_err();
+        assert!(
+            e.to_string()
+                .contains("/nonexistent-dir-r14 does not exist"),
+            "{e}"
+        );
+        // A fine grid on the basement needs more than a 64 MB budget: refused with the estimate.
+        let text = "max_memory_mb = 64\nmap = \"basement\"\n[laser_mount]\nx_m = 0\ny_m = 0\n\
+                    heading_rad = 0\n[grid]\ncell_size_m = 0.05\n";
+        let e = parse(text).unwrap_err();
+        assert!(
+            matches!(&e, ConfigError::Invalid { key, .. } if key == "max_memory_mb"),
+            "{e}"
+        );
+        assert!(e.to_string().contains("would need about"), "{e}");
+        assert!(e.to_string().contains("MB"), "{e}");
+        let c = parse(&format!("max_memory_mb = 64\n{MINIMAL}")).unwrap();
+        assert_eq!(c.max_memory_bytes, 64 << 20);
+        // [clients]: each service's client capacity, bounded.
+        let c = parse(&format!("{MINIMAL}[clients]\npose_subscribers = 256\n")).unwrap();
+        assert_eq!(c.clients.pose_subscribers, 256);
+        assert_eq!(c.clients.belief_subscribers, 8);
+        assert_eq!(parse(MINIMAL).unwrap().clients.pose_subscribers, 128);
+        let e = parse(&format!("{MINIMAL}[clients]\ncontrol_clients = 0\n")).unwrap_err();
+        assert!(
+            matches!(&e, ConfigError::Invalid { key, .. } if key == "clients.control_clients"),
+            "{e}"
+        );
+        let e = parse(&format!("{MINIMAL}[clients]\npose_subscriber = 9\n")).unwrap_err();
+        assert!(
+            e.to_string()
+                .contains("did you mean `clients.pose_subscribers`"),
+            "{e}"
+        );
+        // A map file larger than any map is refused by its size, before it is read.
+        let big = tempfile::NamedTempFile::with_suffix(".toml").unwrap();
+        big.as_file()
+            .set_len(fuzzyloc_core::map::MAX_MAP_TEXT_BYTES as u64 + 1)
+            .unwrap();
+        let text = format!(
+            "map = {:?}\n[laser_mount]\nx_m = 0\ny_m = 0\nheading_rad = 0\n",
+            big.path().display().to_string()
+        );
+        let e = parse(&text).unwrap_err();
+        assert!(matches!(e, ConfigError::Map { .. }), "{e}");
+        assert!(e.to_string().contains("more than the 64 MB"), "{e}");
+        let dir = std::env::temp_dir();
+        let ok = format!("state_file = {:?}\n{MINIMAL}", dir.join("r14.pose"));
+        assert!(parse(&ok).is_ok());
     }
 }

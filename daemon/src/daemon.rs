@@ -123,7 +123,8 @@ pub fn force_clean(root: &Root) -> Result<Vec<String>, RunError> {
 
 fn open_ports(node: &Node<Ipc>, root: &Root, engine: &Engine) -> Result<Ports, RunError> {
     // The control server first: it is the single-daemon lock (max one server per root).
-    let control = services::control(node, root)?;
+    let cap = &engine.config.clients;
+    let control = services::control_with(node, root, cap)?;
     let server = control.rpc.server_builder().create().map_err(|e| {
         let detail = format!("{e:?}");
         if detail.contains("ExceedsMaxSupportedServers") {
@@ -156,12 +157,12 @@ fn open_ports(node: &Node<Ipc>, root: &Root, engine: &Engine) -> Result<Ports, R
         .map_err(|e| port_err(&control.name, "notifier", format!("{e:?}")))?;
     let scans = services::scan(node, root)?.subscriber(Some(4))?;
     let odometry = services::odometry(node, root)?.subscriber(Some(64))?;
-    let pose = services::pose(node, root)?.publisher()?;
-    let lps = services::lps(node, root)?.publisher()?;
-    let status = services::daemon_status(node, root)?.publisher()?;
+    let pose = services::pose_with(node, root, cap)?.publisher()?;
+    let lps = services::lps_with(node, root, cap)?.publisher()?;
+    let status = services::daemon_status_with(node, root, cap)?.publisher()?;
     let belief = match belief::grid_shape(&engine.localizer) {
         Some(shape) => {
-            let p = services::belief(node, root)?.belief_publisher(shape.n_floats())?;
+            let p = services::belief_with(node, root, cap)?.belief_publisher(shape.n_floats())?;
             Some((p, shape))
         }
         None => {
@@ -206,7 +207,7 @@ pub fn run(mut engine: Engine) -> Result<(), RunError> {
     if engine.config.start_from_state {
         if let Some(path) = engine.config.state_file.clone() {
             match SavedPose::load(&path) {
-                Ok(saved) => match engine.start_from(&saved) {
+                Ok(saved) => match engine.start_from(&saved, crate::state::unix_now_s()) {
                     Ok(()) => info!(
                         "starting from the saved pose ({:.2}, {:.2}, {:.1}°) of {}",
                         saved.x_m,
@@ -233,8 +234,13 @@ pub fn run(mut engine: Engine) -> Result<(), RunError> {
         .map_err(|e| RunError::WaitSet(format!("{e:?}")))?;
     let ws_err = |e: WaitSetAttachmentError| RunError::WaitSet(format!("{e:?}"));
     let scan_timeout = Duration::from_millis(engine.config.scan_timeout_ms);
+    // Woken at least every 200 ms without scans, so that a stale pose decays in time (issue
+    // #14 item 10) whatever `scan_timeout_ms` is; the warning still waits for the timeout.
     let scan_guard = waitset
-        .attach_deadline(&ports.scans.listener, scan_timeout)
+        .attach_deadline(
+            &ports.scans.listener,
+            scan_timeout.min(Duration::from_millis(200)),
+        )
         .map_err(ws_err)?;
     let odom_guard = waitset
         .attach_notification(&ports.odometry.listener)
@@ -276,12 +282,17 @@ pub fn run(mut engine: Engine) -> Result<(), RunError> {
                     info!("scans are arriving again");
                     input_silent = false;
                 }
-            } else if id.has_missed_deadline(&scan_guard) && !input_silent {
-                warn!(
-                    "no scan for {} ms: is the hw process running?",
-                    scan_timeout.as_millis()
-                );
-                input_silent = true;
+            } else if id.has_missed_deadline(&scan_guard) {
+                let since_ns = engine.last_scan_ns.unwrap_or(engine.started_ns);
+                let silent_for = Duration::from_nanos(now_ns().saturating_sub(since_ns));
+                if !input_silent && silent_for >= scan_timeout {
+                    warn!(
+                        "no scan for {} ms: is the hw process running?",
+                        scan_timeout.as_millis()
+                    );
+                    input_silent = true;
+                }
+                publish_stale_pose(&ports, &mut engine);
             }
             if id.has_event_from(&control_guard) {
                 let _ = ports.control_listener.try_wait(|_| {});
@@ -296,6 +307,7 @@ pub fn run(mut engine: Engine) -> Result<(), RunError> {
                 }
             }
             if id.has_event_from(&tick) {
+                publish_stale_pose(&ports, &mut engine);
                 let now = now_ns();
                 let st = engine.status(now);
                 publish_result(&mut engine, ports.status.send_copy(st));
@@ -396,6 +408,16 @@ fn on_scans(ports: &Ports, engine: &mut Engine) -> Result<bool, RunError> {
     Ok(true)
 }
 
+/// While no scan arrives, publishes the last pose with its reliability decayed (see
+/// [`Engine::stale_pose`]), so that followers do not keep a confident pose.
+fn publish_stale_pose(ports: &Ports, engine: &mut Engine) {
+    if let Some(mut pose) = engine.stale_pose(now_ns()) {
+        pose.publish_stamp_ns = now_ns();
+        let sent = ports.pose.send_copy(pose);
+        publish_result(engine, sent);
+    }
+}
+
 /// A failed publish (e.g. a subscriber process died mid-connection) is logged and counted, never
 /// fatal: the next cycle publishes again and iceoryx2 reconnects. Logged at the 1st, 2nd, 4th,
 /// 8th, ... failure so a persistent problem cannot flood the log.
@@ -482,11 +504,24 @@ fn save_state(engine: &Engine, saved: &mut Option<SavedPose>) {
     let (Some(path), Some(p)) = (&engine.config.state_file, &engine.last_reliable) else {
         return;
     };
-    if saved.as_ref() == Some(p) {
+    // The time of the pose (its scan), so that a pose no longer confirmed ages in the file.
+    let age_s = now_ns().saturating_sub(engine.last_reliable_ns) as f64 * 1e-9;
+    let stamped = SavedPose {
+        saved_unix_s: crate::state::unix_now_s() - age_s,
+        ..p.clone()
+    };
+    let same = |s: &SavedPose| {
+        SavedPose {
+            saved_unix_s: 0.0,
+            ..s.clone()
+        } == *p
+            && (s.saved_unix_s - stamped.saved_unix_s).abs() < 0.5
+    };
+    if saved.as_ref().is_some_and(same) {
         return;
     }
-    match p.save(path) {
-        Ok(()) => *saved = Some(p.clone()),
+    match stamped.save(path) {
+        Ok(()) => *saved = Some(stamped),
         Err(e) => error!("cannot save the pose: {e}"),
     }
 }

@@ -8,18 +8,38 @@ use fuzzyloc_shm::{
     ControlKind, ControlRequest, ControlResponse, DaemonStatus, Hypothesis, LaserScan, LpsSegment,
     LpsSegments, OdometrySample, PoseEstimate, ReasonCode, DAEMON_STATE_NO_INPUT,
     DAEMON_STATE_RUNNING, DAEMON_STATE_WAITING, LPS_FLAG_WALL, MAX_HYPOTHESES, MAX_LPS_SEGMENTS,
-    POSE_FLAG_NO_ODOMETRY, POSE_FLAG_ODOMETRY_REJECTED, POSE_FLAG_ONLY_PREDICTED,
+    POSE_FLAG_NO_ODOMETRY, POSE_FLAG_NO_SCAN, POSE_FLAG_ODOMETRY_REJECTED,
+    POSE_FLAG_ONLY_PREDICTED,
 };
+
+use fuzzyloc_shm::short_number;
 
 use crate::config::DaemonConfig;
 use crate::histogram::Histogram;
 use crate::odometry::OdometryTracker;
-use crate::state::SavedPose;
+use crate::state::{SavedOdometry, SavedPose};
 
 const _: () = assert!(
     CORE_MAX == MAX_HYPOTHESES,
     "shm and core disagree on MAX_HYPOTHESES"
 );
+
+/// No scan for this long (since the last one was received): the published pose and status are
+/// stale, reported not localized, and their reliability starts to decay (issue #14 item 10).
+/// Twice the 5 Hz period of an LMS at 38 400 baud, so a scan that is merely late does not count.
+pub const STALE_AFTER_NS: u64 = 400_000_000;
+/// ... reaching 0 at this age: below any localized threshold within 1 s of the last scan.
+pub const STALE_ZERO_NS: u64 = 1_000_000_000;
+
+/// The reliability of a pose computed `age_ns` ago from a scan that gave `reliability`: kept
+/// up to [`STALE_AFTER_NS`], then linearly down to 0 at [`STALE_ZERO_NS`].
+pub fn decayed_reliability(reliability: f64, age_ns: u64) -> f64 {
+    if age_ns <= STALE_AFTER_NS {
+        return reliability;
+    }
+    let f = (STALE_ZERO_NS.saturating_sub(age_ns)) as f64 / (STALE_ZERO_NS - STALE_AFTER_NS) as f64;
+    reliability * f.clamp(0.0, 1.0)
+}
 
 /// Why a scan was not processed.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
@@ -64,8 +84,18 @@ pub struct Engine {
     pub started_ns: u64,
     pub last_scan_ns: Option<u64>,
     pub status_seq: u64,
-    /// The newest pose that was localized (what the state file stores).
+    /// The newest pose that was localized (what the state file stores), and when its scan was
+    /// received (monotonic ns): the file's time is that of the pose, not of the write.
     pub last_reliable: Option<SavedPose>,
+    pub last_reliable_ns: u64,
+    /// Reliability and localized flag of the last scan's pose (the published ones decay).
+    scan_reliability: f64,
+    scan_localized: u32,
+    /// A stale pose with reliability 0 was published since the last scan: nothing more to say.
+    stale_done: bool,
+    /// The saved pose started from, until the first odometry sample tells how far the robot
+    /// moved since it was saved.
+    catch_up: Option<SavedPose>,
 }
 
 impl std::fmt::Debug for Engine {
@@ -120,12 +150,20 @@ impl Engine {
             last_scan_ns: None,
             status_seq: 0,
             last_reliable: None,
+            last_reliable_ns: 0,
+            scan_reliability: 0.0,
+            scan_localized: 0,
+            stale_done: false,
+            catch_up: None,
         })
     }
 
     /// Buffers one odometry sample (bad ones are counted and dropped).
     pub fn push_odometry(&mut self, s: &OdometrySample) {
         self.stats.odometry_seen += 1;
+        if let Some(saved) = self.catch_up.take() {
+            self.catch_up_from(&saved, s);
+        }
         if self.odometry.push(s).is_err() {
             self.stats.odometry_rejected += 1;
         }
@@ -193,10 +231,13 @@ impl Engine {
         p.box_max_x_m = e.box_max_x_m;
         p.box_max_y_m = e.box_max_y_m;
         p.reliability = e.reliability;
+        self.scan_reliability = e.reliability;
+        self.stale_done = false;
         p.focus = e.focus;
         p.cycle_ns = cycle_ns;
         p.skipped_scans = std::mem::take(&mut self.skipped_since_pose);
         p.localized = u32::from(e.localized);
+        self.scan_localized = p.localized;
         p.flags = flags;
         p.n_segments_extracted = summary.n_segments_extracted;
         p.n_segments_lps = summary.n_segments_lps;
@@ -221,12 +262,20 @@ impl Engine {
             *dst = Hypothesis::default();
         }
         if e.localized {
+            self.last_reliable_ns = received_ns;
             self.last_reliable = Some(SavedPose {
                 map: self.config.map_source.clone(),
                 x_m: e.pose.x_m,
                 y_m: e.pose.y_m,
                 heading_rad: e.pose.heading_rad,
                 reliability: e.reliability,
+                saved_unix_s: 0.0,
+                odometry: self.odometry.applied().map(|o| SavedOdometry {
+                    seq: o.seq,
+                    x_m: o.x_m,
+                    y_m: o.y_m,
+                    heading_rad: o.heading_rad,
+                }),
             });
         }
 
@@ -280,11 +329,44 @@ impl Engine {
         &self.pose
     }
 
+    /// Reliability and localized flag of the last pose as of `now_ns` (see
+    /// [`decayed_reliability`]): a pose older than [`STALE_AFTER_NS`] is not localized.
+    pub fn reliability_at(&self, now_ns: u64) -> (f64, bool) {
+        match self.last_scan_ns {
+            None => (self.pose.reliability, self.pose.is_localized()),
+            Some(t) => {
+                let age = now_ns.saturating_sub(t);
+                let r = decayed_reliability(self.scan_reliability, age);
+                (r, self.scan_localized != 0 && age <= STALE_AFTER_NS)
+            }
+        }
+    }
+
+    /// While no scan arrives: the last pose again, flagged [`POSE_FLAG_NO_SCAN`], with its
+    /// reliability decayed and not localized, to publish so that followers see it fall. `None`
+    /// while scans are fresh, before the first scan, and once a pose at reliability 0 went out.
+    pub fn stale_pose(&mut self, now_ns: u64) -> Option<PoseEstimate> {
+        let t = self.last_scan_ns?;
+        if self.stale_done || now_ns.saturating_sub(t) <= STALE_AFTER_NS {
+            return None;
+        }
+        let (r, localized) = self.reliability_at(now_ns);
+        let p = &mut self.pose;
+        p.seq += 1;
+        p.reliability = r;
+        p.localized = u32::from(localized);
+        p.flags |= POSE_FLAG_NO_SCAN;
+        p.skipped_scans = 0;
+        self.stale_done = r == 0.0;
+        Some(*p)
+    }
+
     /// The status sample at `now_ns`.
     pub fn status(&mut self, now_ns: u64) -> DaemonStatus {
         self.status_seq += 1;
         let s = &self.stats;
         let timeout_ns = self.config.scan_timeout_ms * 1_000_000;
+        let (reliability, localized) = self.reliability_at(now_ns);
         let state = match self.last_scan_ns {
             None => DAEMON_STATE_WAITING,
             Some(t) if now_ns.saturating_sub(t) > timeout_ns => DAEMON_STATE_NO_INPUT,
@@ -312,19 +394,32 @@ impl Engine {
             x_m: self.pose.x_m,
             y_m: self.pose.y_m,
             heading_rad: self.pose.heading_rad,
-            reliability: self.pose.reliability,
-            localized: self.pose.localized,
+            reliability,
+            localized: u32::from(localized),
             state,
         }
     }
 
-    /// Starts from a saved pose (`start_from_state`); refuses one from another map.
-    pub fn start_from(&mut self, saved: &SavedPose) -> Result<(), String> {
+    /// Starts from a saved pose (`start_from_state`) at wall-clock time `now_unix_s`; refuses
+    /// one from another map, one without a time or older than `state_max_age_s`. The pose is a
+    /// prior (not localized until the scans confirm it), moved by the odometry of the time the
+    /// daemon was down once the first odometry sample arrives (if the hw process kept running).
+    pub fn start_from(&mut self, saved: &SavedPose, now_unix_s: f64) -> Result<(), String> {
         if saved.map != self.config.map_source {
             return Err(format!(
                 "saved pose is for map {:?}, this daemon runs {:?}",
                 saved.map, self.config.map_source
             ));
+        }
+        let max = self.config.state_max_age_s;
+        match saved.age_s(now_unix_s) {
+            None => return Err("the saved pose has no time, or one in the future".to_string()),
+            Some(age) if age > max => {
+                return Err(format!(
+                    "the saved pose is {age:.0} s old, more than state_max_age_s = {max}"
+                ))
+            }
+            Some(_) => {}
         }
         self.localizer
             .set_pose(
@@ -332,7 +427,44 @@ impl Engine {
                 self.config.state_sigma_xy_m,
                 self.config.state_sigma_heading_rad,
             )
-            .map_err(|e| e.to_string())
+            .map_err(|e| e.to_string())?;
+        self.catch_up = saved.odometry.is_some().then(|| saved.clone());
+        Ok(())
+    }
+
+    /// Moves the start pose by the odometry between the save and `s`, when `s` continues the
+    /// stream of the save (a higher sequence number: the same hw process).
+    fn catch_up_from(&mut self, saved: &SavedPose, s: &OdometrySample) {
+        let Some(o) = saved.odometry else {
+            return;
+        };
+        if s.seq <= o.seq || !s.is_finite() {
+            tracing::warn!(
+                "the odometry stream restarted since the pose was saved: the robot's motion \
+                 meanwhile is unknown (the scans must confirm the saved pose)"
+            );
+            return;
+        }
+        let d = fuzzyloc_core::Displacement::between(
+            &Pose2::new(o.x_m, o.y_m, o.heading_rad),
+            &Pose2::new(s.x_m, s.y_m, s.heading_rad),
+        );
+        let start = Pose2::new(saved.x_m, saved.y_m, saved.heading_rad).compose(&d.as_pose());
+        // Dead reckoning over the gap is uncertain too: 10 % of the distance and of the turn.
+        let sxy = self.config.state_sigma_xy_m + 0.1 * d.translation_m();
+        let sh = self.config.state_sigma_heading_rad + 0.1 * (s.heading_rad - o.heading_rad).abs();
+        match self
+            .localizer
+            .set_pose(start, sxy.min(1000.0), sh.min(std::f64::consts::PI))
+        {
+            Ok(()) => tracing::info!(
+                "the robot moved {:.2} m since the pose was saved: starting at ({:.2}, {:.2})",
+                d.translation_m(),
+                start.x_m,
+                start.y_m
+            ),
+            Err(e) => tracing::warn!("the saved pose moved by the odometry is unusable: {e}"),
+        }
     }
 
     /// Carries out a control request. Returns the response and whether a belief snapshot must
@@ -365,35 +497,21 @@ impl Engine {
     }
 
     fn set_pose(&mut self, req: &ControlRequest) -> (ReasonCode, String) {
-        let vals = [
-            req.x_m,
-            req.y_m,
-            req.heading_rad,
-            req.sigma_xy_m,
-            req.sigma_heading_rad,
-        ];
-        if vals.iter().any(|v| !v.is_finite()) {
-            return (
-                ReasonCode::InvalidValue,
-                "pose or sigma is not finite".to_string(),
-            );
-        }
-        if req.sigma_xy_m <= 0.0 || req.sigma_heading_rad <= 0.0 {
-            return (
-                ReasonCode::InvalidValue,
-                format!(
-                    "sigmas must be > 0 (got {} m, {} rad)",
-                    req.sigma_xy_m, req.sigma_heading_rad
-                ),
-            );
+        if let Err(reason) = req.check_set_pose() {
+            return (ReasonCode::InvalidValue, reason);
         }
         let b = self.localizer.map().bounds();
         if !b.contains(req.x_m, req.y_m) {
             return (
                 ReasonCode::OutsideMap,
                 format!(
-                    "pose ({:.2}, {:.2}) is outside the map [{:.2}, {:.2}]x[{:.2}, {:.2}]",
-                    req.x_m, req.y_m, b.min_x_m, b.max_x_m, b.min_y_m, b.max_y_m
+                    "pose ({}, {}) is outside the map [{:.2}, {:.2}]x[{:.2}, {:.2}]",
+                    short_number(req.x_m),
+                    short_number(req.y_m),
+                    b.min_x_m,
+                    b.max_x_m,
+                    b.min_y_m,
+                    b.max_y_m
                 ),
             );
         }
@@ -408,7 +526,11 @@ impl Engine {
             ),
             Err(SetPoseError::OutsideMap { x_m, y_m }) => (
                 ReasonCode::OutsideMap,
-                format!("pose ({x_m:.2}, {y_m:.2}) is outside the map"),
+                format!(
+                    "pose ({}, {}) is outside the map",
+                    short_number(x_m),
+                    short_number(y_m)
+                ),
             ),
             Err(e) => (ReasonCode::InvalidValue, e.to_string()),
         }
@@ -496,6 +618,43 @@ mod tests {
         assert_eq!(st.seq, 2);
     }
 
+    /// Issue #14 item 10: after the last scan, the published pose and the status lose their
+    /// confidence: not localized after 0.4 s, reliability 0 at 1 s; a new scan restores it.
+    #[test]
+    fn r14_reliability_decays_while_no_scan_arrives() {
+        let ms = 1_000_000u64;
+        let mut e = engine();
+        let t0 = 5_000 * ms;
+        e.process_scan(&scan(1, t0), t0, || t0).unwrap();
+        // As if the scan had localized the robot confidently (hw dies right after).
+        e.scan_reliability = 0.99;
+        e.scan_localized = 1;
+        let st = e.status(t0 + 300 * ms);
+        assert_eq!((st.reliability, st.localized), (0.99, 1));
+        assert_eq!(
+            e.stale_pose(t0 + 300 * ms),
+            None,
+            "a late scan is not stale yet"
+        );
+        let p = e.stale_pose(t0 + 700 * ms).expect("a stale pose");
+        assert!((p.reliability - 0.495).abs() < 1e-9, "{}", p.reliability);
+        assert!(!p.is_localized());
+        assert_ne!(p.flags & POSE_FLAG_NO_SCAN, 0);
+        assert_eq!(p.seq, 2, "a new pose message");
+        let st = e.status(t0 + 1_000 * ms);
+        assert_eq!((st.reliability, st.localized), (0.0, 0));
+        let p = e.stale_pose(t0 + 1_000 * ms).expect("the last stale pose");
+        assert_eq!(p.reliability, 0.0);
+        assert_eq!(e.stale_pose(t0 + 1_500 * ms), None, "nothing more to say");
+        // Scans again: the stale flag goes, reliability is the scan's again.
+        let t1 = t0 + 2_000 * ms;
+        let (p, _) = e.process_scan(&scan(2, t1), t1, || t1).unwrap();
+        assert_eq!(p.flags & POSE_FLAG_NO_SCAN, 0);
+        assert_eq!(e.status(t1).reliability, e.last_pose().reliability);
+        assert_eq!(decayed_reliability(0.8, 0), 0.8);
+        assert_eq!(decayed_reliability(0.8, 10 * STALE_ZERO_NS), 0.0);
+    }
+
     #[test]
     fn malformed_scans_are_counted_and_change_nothing() {
         let mut e = engine();
@@ -566,6 +725,40 @@ mod tests {
         assert!(r.is_accepted());
     }
 
+    /// Issue #14 item 9: set-pose numbers out of their documented ranges are refused, naming
+    /// the field, without 300-digit numbers; the edges of the ranges are accepted.
+    #[test]
+    fn r14_set_pose_sigmas_and_heading_are_range_checked() {
+        let mut e = engine();
+        let b = e.localizer.map().bounds();
+        let (cx, cy) = (0.5 * (b.min_x_m + b.max_x_m), 0.5 * (b.min_y_m + b.max_y_m));
+        for (i, (h, sxy, sh, field)) in [
+            (0.0, 1e300, 0.2, "sigma_xy_m"),
+            (0.0, 1e-300, 0.2, "sigma_xy_m"),
+            (1e20, 0.5, 0.2, "heading_rad"),
+            (0.0, 0.5, 1e-300, "sigma_heading_rad"),
+            (0.0, 0.5, 4.0, "sigma_heading_rad"),
+        ]
+        .into_iter()
+        .enumerate()
+        {
+            let req = ControlRequest::set_pose(i as u64, cx, cy, h, sxy, sh);
+            let (r, _) = e.handle_request(&req, 0);
+            assert_eq!(r.reason_code(), Some(ReasonCode::InvalidValue), "{field}");
+            assert!(r.reason_str().contains(field), "{}", r.reason_str());
+            assert!(r.reason_str().len() < 120, "{}", r.reason_str());
+        }
+        let (r, _) = e.handle_request(&ControlRequest::set_pose(9, 1e300, cy, 0.0, 0.5, 0.2), 0);
+        assert_eq!(r.reason_code(), Some(ReasonCode::OutsideMap));
+        assert!(r.reason_str().contains("1.000e300"), "{}", r.reason_str());
+        let pi = std::f64::consts::PI;
+        for (sxy, sh) in [(0.01, pi), (1000.0, 0.1f64.to_radians())] {
+            let req = ControlRequest::set_pose(10, cx, cy, -4.0 * pi, sxy, sh);
+            let (r, _) = e.handle_request(&req, 0);
+            assert!(r.is_accepted(), "{sxy} {sh}: {}", r.reason_str());
+        }
+    }
+
     #[test]
     fn a_saved_pose_from_another_map_is_refused() {
         let mut e = engine();
@@ -575,7 +768,74 @@ mod tests {
             y_m: 1.0,
             heading_rad: 0.0,
             reliability: 1.0,
+            saved_unix_s: 1000.0,
+            odometry: None,
         };
-        assert!(e.start_from(&saved).unwrap_err().contains("basement"));
+        assert!(e
+            .start_from(&saved, 1001.0)
+            .unwrap_err()
+            .contains("basement"));
+    }
+
+    /// Issue #14 item 3: a saved pose is used only when recent (it carries its time), is a
+    /// prior (not localized before the scans confirm it), and is moved by the odometry of the
+    /// time the daemon was down when the same hw process kept publishing.
+    #[test]
+    fn r14_a_saved_pose_is_a_recent_prior_moved_by_the_odometry_since() {
+        let saved = SavedPose {
+            map: "office".into(),
+            x_m: 2.0,
+            y_m: 4.85,
+            heading_rad: 0.0,
+            reliability: 0.99,
+            saved_unix_s: 10_000.0,
+            odometry: Some(SavedOdometry {
+                seq: 100,
+                x_m: 5.0,
+                y_m: 1.0,
+                heading_rad: 0.0,
+            }),
+        };
+        let mut e = engine();
+        let err = e.start_from(&saved, 10_000.0 + 121.0).unwrap_err();
+        assert!(
+            err.contains("121 s old") && err.contains("state_max_age_s = 120"),
+            "{err}"
+        );
+        let no_time = SavedPose {
+            saved_unix_s: 0.0,
+            ..saved.clone()
+        };
+        assert!(e
+            .start_from(&no_time, 10_000.0)
+            .unwrap_err()
+            .contains("no time"));
+        e.start_from(&saved, 10_008.0).unwrap();
+        assert!(e.localizer.prior_pending());
+        assert!(
+            !e.localizer.estimate().localized,
+            "a prior is not a measurement"
+        );
+        // The hw process kept running: 3 m forward in its odometry frame since the save.
+        let s = OdometrySample {
+            seq: 180,
+            stamp_ns: 1,
+            x_m: 8.0,
+            y_m: 1.0,
+            heading_rad: 0.0,
+            ..Default::default()
+        };
+        e.push_odometry(&s);
+        let p = e.localizer.estimate().pose;
+        assert!(
+            (p.x_m - 5.0).abs() < 0.2 && (p.y_m - 4.85).abs() < 0.2,
+            "{p:?}"
+        );
+        // A restarted hw (lower seq): the motion is unknown, the saved pose stays as it is.
+        let mut e = engine();
+        e.start_from(&saved, 10_008.0).unwrap();
+        e.push_odometry(&OdometrySample { seq: 3, ..s });
+        let p = e.localizer.estimate().pose;
+        assert!((p.x_m - 2.0).abs() < 0.2, "{p:?}");
     }
 }

@@ -65,6 +65,122 @@ fn bad_usage_exits_2() {
     assert!(stderr(&o).contains("a/b"), "{}", stderr(&o));
 }
 
+/// Issue #14 item 9: set-pose numbers beyond their documented ranges are usage errors that name
+/// the argument, with short numbers.
+#[test]
+fn r14_set_pose_out_of_range_exits_2_naming_the_argument() {
+    let root = unique_root("r14range");
+    for (args, name) in [
+        (
+            &["set-pose", "1", "2", "3", "--sigma-xy", "1e300"][..],
+            "--sigma-xy",
+        ),
+        (
+            &["set-pose", "1", "2", "3", "--sigma-xy", "1e-300"],
+            "--sigma-xy",
+        ),
+        (&["set-pose", "1", "2", "1e20"], "HEADING_DEG"),
+        (
+            &["set-pose", "1", "2", "3", "--sigma-heading-deg", "1e-300"],
+            "--sigma-heading-deg",
+        ),
+        (
+            &["set-pose", "1", "2", "3", "--sigma-heading-deg", "500"],
+            "--sigma-heading-deg",
+        ),
+    ] {
+        let o = run_cli(Some(&root), args);
+        let e = stderr(&o);
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {e}");
+        assert!(e.contains(name), "{args:?}: {e}");
+        assert!(e.len() < 400 && !e.contains("00000000000"), "{args:?}: {e}");
+    }
+}
+
+/// Issue #14 items 1 and 8: the map that `--check` used to accept and the first scan panicked
+/// on is refused at load, with exit code 2, by `fuzzylocd --check` and by `fuzzyloc eval`.
+#[test]
+fn r14_an_extreme_map_is_a_configuration_error_everywhere() {
+    let dir = Scratch::new();
+    let map = dir.write("bad.toml", "walls = [[0,0,10,0],[0,0,1e300,5]]\n");
+    let cfg = dir.write(
+        "robot.toml",
+        &format!(
+            "map = {:?}\n[laser_mount]\nx_m = 0\ny_m = 0\nheading_rad = 0\n",
+            map.display().to_string()
+        ),
+    );
+    let o = std::process::Command::new(fuzzyloc_e2e::fuzzylocd())
+        .arg("--config")
+        .arg(&cfg)
+        .arg("--check")
+        .output()
+        .unwrap();
+    let e = stderr(&o);
+    assert_eq!(o.status.code(), Some(2), "{e}");
+    assert!(e.contains("walls[1]") && e.contains("±10000 m"), "{e}");
+    let log = dir.write("one.log", "FLASER 3 1 2 3 0 0 0 0 0 0 1.0 h 1.0\n");
+    let o = run_cli(
+        None,
+        &[
+            "eval",
+            "--map",
+            map.to_str().unwrap(),
+            "--carmen",
+            log.to_str().unwrap(),
+        ],
+    );
+    let e = stderr(&o);
+    assert_eq!(o.status.code(), Some(2), "{e}");
+    assert!(e.contains("walls[1]"), "{e}");
+    assert!(!e.contains("panicked"), "{e}");
+}
+
+/// No part of an error message appears twice (issue #14 item 10: "error chains repeat").
+fn assert_no_repeats(msg: &str) {
+    let parts: Vec<&str> = msg.trim().split(": ").collect();
+    for (i, a) in parts.iter().enumerate() {
+        assert!(!parts[i + 1..].contains(a), "{a:?} repeats in {msg:?}");
+    }
+}
+
+/// Issue #14 item 10: another user gets "permission denied" naming iceoryx2's directory and its
+/// owner, not `InternalError`, and the message does not repeat itself. Needs root (to run the
+/// CLI as `nobody` with setpriv); as another user the CLI is already that other user, and the
+/// message check runs on the no-daemon error instead.
+#[test]
+fn r14_another_user_gets_permission_denied_once() {
+    let root = unique_root("perm");
+    // A service of ours exists, so that iceoryx2's directories do too.
+    let _d = FakeDaemon::start(&root);
+    let is_root = unsafe { libc::geteuid() } == 0;
+    let setpriv = std::path::Path::new("/usr/bin/setpriv");
+    if !(is_root && setpriv.exists()) {
+        let o = run_cli(Some(&unique_root("permnone")), &["status"]);
+        assert_no_repeats(&stderr(&o));
+        return;
+    }
+    let dir = tempfile::tempdir().unwrap();
+    use std::os::unix::fs::PermissionsExt;
+    std::fs::set_permissions(dir.path(), std::fs::Permissions::from_mode(0o755)).unwrap();
+    let bin = dir.path().join("fuzzyloc");
+    std::fs::copy(fuzzyloc_bin(), &bin).unwrap();
+    let mut cmd = std::process::Command::new(setpriv);
+    cmd.args(["--reuid=65534", "--regid=65534", "--clear-groups"])
+        .arg(&bin)
+        .args(["--root", &root, "status"])
+        .env_remove("FUZZYLOC_ROOT");
+    let o = run_with_watchdog(cmd);
+    let e = stderr(&o);
+    assert_eq!(o.status.code(), Some(1), "{e}");
+    assert!(
+        e.contains("permission denied") && e.contains("uid 65534"),
+        "{e}"
+    );
+    assert!(!e.contains("InternalError"), "{e}");
+    assert_no_repeats(&e);
+}
+
 #[test]
 fn help_teaches_with_examples() {
     let o = run_cli(None, &["--help"]);
@@ -269,7 +385,8 @@ fn belief_png_has_the_documented_size() {
             "no-such-map",
         ],
     );
-    assert_eq!(o.status.code(), Some(1));
+    // A usage error since issue #14 item 8 (was 1).
+    assert_eq!(o.status.code(), Some(2));
     assert!(stderr(&o).contains("no-such-map") && stderr(&o).contains("office"));
 }
 

@@ -6,7 +6,9 @@ use fuzzyloc_core::map::builtin;
 use fuzzyloc_core::Pose2;
 use fuzzyloc_e2e::synth::{Rates, Script, SynthPublisher};
 use fuzzyloc_e2e::{daemon_config, unique_root, Observer, Proc, Scratch, WATCHDOG};
-use fuzzyloc_shm::{ControlKind, ControlRequest, ReasonCode, POSE_FLAG_NO_ODOMETRY};
+use fuzzyloc_shm::{
+    ControlKind, ControlRequest, ReasonCode, POSE_FLAG_NO_ODOMETRY, POSE_FLAG_NO_SCAN,
+};
 
 #[test]
 fn the_pose_converges_on_the_synthetic_robot_and_is_saved() {
@@ -57,6 +59,22 @@ fn the_pose_converges_on_the_synthetic_robot_and_is_saved() {
         p.scan_stamp_ns
     );
     feeder.stop().expect("publisher");
+
+    // Issue #14 item 10: with the input gone, the published pose loses its confidence (flagged
+    // "no scan", not localized, reliability down to 0) and so does the status.
+    let stale = obs
+        .next_pose_where(WATCHDOG, |p| {
+            p.flags & POSE_FLAG_NO_SCAN != 0 && p.reliability == 0.0
+        })
+        .expect("a stale pose at reliability 0");
+    assert!(!stale.is_localized());
+    let mut obs_status = Observer::new(&root);
+    let r = obs_status
+        .request_until_served(ControlRequest::new(ControlKind::GetStatus, 0))
+        .expect("status");
+    assert_eq!(r.status.localized, 0, "{:?}", r.status);
+    assert_eq!(r.status.reliability, 0.0);
+    assert_eq!(r.status.state, fuzzyloc_shm::DAEMON_STATE_NO_INPUT);
 
     // SIGTERM saves the last reliable pose; it is where the robot was.
     daemon.signal(libc::SIGTERM);
@@ -222,4 +240,135 @@ fn a_burst_of_scans_is_coalesced_to_the_newest_and_counted() {
         daemon.wait_timeout(WATCHDOG).and_then(|s| s.code()),
         Some(0)
     );
+}
+
+/// Issue #14 item 3, the operator's case against the real daemon: `set-pose 4 4 0` with the
+/// robot standing at (7.95, 4.05). Before: `LOCALIZED 0.99` at 3.5–5 m error for more than
+/// 10 s. Now no pose is reported localized at an error above 1 m, and the daemon localizes the
+/// robot where it is again.
+#[test]
+fn r14_a_wrong_set_pose_is_never_reported_localized() {
+    let dir = Scratch::new();
+    let root = unique_root("wrongpose");
+    let daemon = Proc::daemon(&dir.write("d.toml", &daemon_config(&root, "")));
+    let mut obs = Observer::new(&root);
+    obs.request_until_served(ControlRequest::new(ControlKind::GetStatus, 0))
+        .unwrap_or_else(|| panic!("no reply: {}", daemon.stderr_text()));
+    let truth = Pose2::new(7.95, 4.05, 0.0);
+    let feeder = SynthPublisher::spawn(
+        &root,
+        builtin("office").unwrap(),
+        Script::still(truth),
+        Rates::default(),
+    );
+    let wrong = ControlRequest::set_pose(0, 4.0, 4.0, 0.0, 0.5, 10f64.to_radians());
+    let r = obs.request(wrong, WATCHDOG).expect("reply");
+    assert!(r.is_accepted(), "{}", r.reason_str());
+    let first_seq = r.status.last_scan_seq;
+    let (mut n, mut wrong_localized, mut back) = (0, 0, None);
+    let done = obs.next_pose_where(WATCHDOG, |p| {
+        if p.scan_seq <= first_seq || p.flags & fuzzyloc_shm::POSE_FLAG_NO_SCAN != 0 {
+            return false;
+        }
+        n += 1;
+        let err_m = (p.x_m - truth.x_m).hypot(p.y_m - truth.y_m);
+        if p.is_localized() && err_m > 1.0 {
+            wrong_localized += 1;
+        }
+        if p.is_localized() && err_m < 0.5 && back.is_none() {
+            back = Some(n);
+        }
+        n >= 40
+    });
+    assert!(
+        done.is_some(),
+        "watchdog: {n} poses; {}",
+        daemon.stderr_text()
+    );
+    assert_eq!(
+        wrong_localized, 0,
+        "scans reported localized > 1 m from the truth"
+    );
+    assert!(
+        back.is_some(),
+        "never localized at the truth again in {n} scans"
+    );
+    feeder.stop().expect("publisher");
+}
+
+/// Issue #14 item 3, the restart case: the daemon is killed (-9) while the robot drives along
+/// the corridor and is restarted with `start_from_state` 3 s later. Before: the stale pose was
+/// reported `localized` at 0.99 with the truth outside the box. Now the saved pose is moved by
+/// the odometry of the gap and is a prior: no pose is reported localized at an error above
+/// 1 m. Watchdogs only; the 3 s is the length of the outage, not an assertion.
+#[test]
+fn r14_a_restart_from_a_stale_state_file_is_never_confidently_wrong() {
+    let dir = Scratch::new();
+    let root = unique_root("restart");
+    let state = dir.path().join("pose.toml");
+    let extra = format!(
+        "state_file = {:?}\nsave_pose_period_s = 0.5\nstart_from_state = true",
+        state.display().to_string()
+    );
+    let cfg = dir.write("d.toml", &daemon_config(&root, &extra));
+    let mut first = Proc::daemon(&cfg);
+    let obs = Observer::new(&root);
+    let feeder = SynthPublisher::spawn(
+        &root,
+        builtin("office").unwrap(),
+        Script::office_corridor(),
+        Rates::default(),
+    );
+    let err_of = |p: &fuzzyloc_shm::PoseEstimate| {
+        feeder
+            .truth_for_scan(p.scan_seq)
+            .map(|t| (p.x_m - t.x_m).hypot(p.y_m - t.y_m))
+    };
+    let hit = obs.next_pose_where(WATCHDOG, |p| {
+        p.is_localized() && err_of(p).is_some_and(|e| e < 0.5)
+    });
+    assert!(hit.is_some(), "never localized: {}", first.stderr_text());
+    // Let a state file be written, then kill the daemon while the robot keeps driving.
+    let until = std::time::Instant::now() + std::time::Duration::from_secs(2);
+    while std::time::Instant::now() < until {
+        let _ = obs.next_pose_where(std::time::Duration::from_millis(200), |_| false);
+    }
+    assert!(state.exists(), "state file: {}", first.stderr_text());
+    first.kill9();
+    std::thread::sleep(std::time::Duration::from_secs(3));
+    let second = Proc::daemon(&cfg);
+    let (mut n, mut wrong_localized) = (0, 0);
+    let done = obs.next_pose_where(WATCHDOG, |p| {
+        if p.flags & fuzzyloc_shm::POSE_FLAG_NO_SCAN != 0 {
+            return false;
+        }
+        let Some(e) = err_of(p) else { return false };
+        n += 1;
+        if p.is_localized() && e > 1.0 {
+            wrong_localized += 1;
+        }
+        n >= 40
+    });
+    assert!(
+        done.is_some(),
+        "watchdog: {n} poses; {}",
+        second.stderr_text()
+    );
+    assert!(
+        second
+            .stderr_text()
+            .contains("starting from the saved pose"),
+        "{}",
+        second.stderr_text()
+    );
+    // The same hw stream kept running: the gap's odometry moved the start pose.
+    assert!(
+        second
+            .stderr_text()
+            .contains("since the pose was saved: starting at"),
+        "{}",
+        second.stderr_text()
+    );
+    assert_eq!(wrong_localized, 0, "{}", second.stderr_text());
+    feeder.stop().expect("publisher");
 }
