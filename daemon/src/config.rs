@@ -43,7 +43,7 @@
 //! [extractor]                  # fuzzyloc_core::segment::ExtractorConfig, field names as keys
 //! [lps]                        # fuzzyloc_core::lps::LpsConfig, field names as keys
 //! [grid]                       # fuzzyloc_core::grid::GridConfig (cell_size_m = 0.10, ...);
-//!                              # enums as strings: envelope = "faithful" | "tight",
+//!                              # enums as strings:
 //!                              # motion = "per_cell" | "global_shift"
 //! [grid.obs_heading]           # core_extra_rad, support_extra_rad
 //! [grid.window]                # fuzzyloc_core::grid::WindowConfig
@@ -55,9 +55,7 @@
 use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
 
-use fuzzyloc_core::grid::{
-    BeamConfig, EnvelopeMode, GridConfig, MotionModel, ObsHeading, WindowConfig,
-};
+use fuzzyloc_core::grid::{BeamConfig, GridConfig, MotionModel, ObsHeading, WindowConfig};
 use fuzzyloc_core::localizer::MAX_CELLS_LIMIT;
 use fuzzyloc_core::lps::LpsConfig;
 use fuzzyloc_core::map::{builtin, BUILTIN_MAPS};
@@ -775,17 +773,18 @@ fn check_beams(s: &Section<'_>, b: &BeamConfig) -> Result<(), ConfigError> {
     )
 }
 
-const ENVELOPES: [(&str, EnvelopeMode); 2] = [
-    ("faithful", EnvelopeMode::Faithful),
-    ("tight", EnvelopeMode::Tight),
-];
 const MOTIONS: [(&str, MotionModel); 2] = [
     ("per_cell", MotionModel::PerCell),
     ("global_shift", MotionModel::GlobalShift),
 ];
 
 /// Keys of earlier versions, refused with what replaced them.
-const REMOVED_GRID_KEYS: [(&str, &str); 2] = [
+const REMOVED_GRID_KEYS: [(&str, &str); 3] = [
+    (
+        "envelope",
+        "the product is always kept as the faithful outer envelope (the tight envelope lost \
+         its comparison; docs/decisions.md)",
+    ),
     (
         "normalisation",
         "normalisation is always additive (the divide variant lost its comparison; \
@@ -825,9 +824,6 @@ fn apply_grid(s: &mut Section<'_>, g: &mut GridConfig) -> Result<(), ConfigError
         "min_consistency",
         "must be in [0, 1]",
     )?;
-    if let Some(v) = s.choice("envelope", &ENVELOPES)? {
-        g.envelope = v;
-    }
     if let Some(v) = s.choice("motion", &MOTIONS)? {
         g.motion = v;
     }
@@ -863,10 +859,6 @@ fn name_of<T: PartialEq + Copy>(choices: &[(&'static str, T)], v: T) -> &'static
 
 fn dump_grid(g: &GridConfig, out: &mut String) {
     dump_grid_scalars(g, out);
-    out.push_str(&format!(
-        "envelope = {:?}\n",
-        name_of(&ENVELOPES, g.envelope)
-    ));
     out.push_str(&format!("motion = {:?}\n", name_of(&MOTIONS, g.motion)));
     out.push_str("\n[grid.obs_heading]\n");
     out.push_str(&format!(
@@ -987,6 +979,7 @@ mod tests {
         // Keys of earlier versions are refused with what replaced them.
         for (section, line, key) in [
             ("grid", "normalisation = \"divide\"", "grid.normalisation"),
+            ("grid", "envelope = \"tight\"", "grid.envelope"),
             ("grid", "rho_phi_coupling = true", "grid.rho_phi_coupling"),
             (
                 "grid.obs_heading",

@@ -310,7 +310,6 @@ impl PossibilityGrid {
         // heading, of height max(S, 1 − r); headings outside the sampled span
         // keep the discount floor.
         let bias = self.cfg.bias;
-        let mode = self.cfg.envelope;
         for k in 0..n {
             let i = self.beam.cells[k] as usize;
             let s = ((self.beam.best_s[k] - s_ref) * temper)
@@ -325,7 +324,7 @@ impl PossibilityGrid {
                 support: (6.0 * step).min(TAU),
                 b: floor_s.min(s),
             };
-            let t = self.front.get(i).intersect(&obs, mode, bias);
+            let t = self.front.get(i).intersect(&obs, bias);
             self.front.set(i, t);
         }
         self.row_floor.fill(f32::NAN);

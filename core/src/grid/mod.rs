@@ -20,7 +20,7 @@
 //!   gives a band with the segment's ρ trapezoid as cross-section and the heading trapezoid
 //!   `c = β − φ` (both sides of every wall, β side-dependent). The union over candidates (with
 //!   unwrapping) is intersected with the cell's trapezoid by the product, kept as its outer
-//!   envelope ([`EnvelopeMode`]); cells in no band get the floor. Then the grid is normalised
+//!   envelope ([`HeadingTrap::intersect`]); cells in no band get the floor. Then the grid is normalised
 //!   (additive by default) and reset to ignorance if the maximum collapsed.
 //! * **estimate** ([`PossibilityGrid::estimate`]): CoG of the top region (`h > 0.8`),
 //!   circular-mean heading, heading width, box, reliability `H − B`, focus, and the hypotheses
@@ -37,7 +37,8 @@
 //! Deviations from [TCS], all documented in the config: per-cell push-forward with sub-cell
 //! offsets; rate-independent blur; continuous ρ ramp with half-widths and a cell-size allowance;
 //! along-wall bounds; cells in no band (including those that see no wall) go to the floor;
-//! flat trapezoids count their height as bias in the reliability; optional tight envelope.
+//! flat trapezoids count their height as bias in the reliability; the beam observation
+//! ([`beams`]).
 
 pub mod beams;
 pub mod trapezoid;
@@ -52,7 +53,7 @@ use crate::odometry::Displacement;
 use crate::segment::FuzzySegment;
 
 pub use beams::{BeamConfig, BeamOutcome, DistanceField};
-pub use trapezoid::{EnvelopeMode, HeadingTrap};
+pub use trapezoid::HeadingTrap;
 use walls::{Layout, WallTable, SIDE_BIT, TILE};
 
 /// Heading weights in the estimate fall as `1 / (1 + core / HEADING_PRECISION_RAD)`.
@@ -132,7 +133,6 @@ pub struct GridConfig {
     pub coplanar_occluder_m: f64,
     /// Cell bias floor. [TCS] 0.01.
     pub bias: f32,
-    pub envelope: EnvelopeMode,
     /// Normalisation after each update is additive ([TCS]: `1 − H` added to every h and b, so
     /// conflict becomes uniform ignorance); the divide variant was removed (docs/decisions.md).
     pub motion: MotionModel,
@@ -223,7 +223,6 @@ impl Default for GridConfig {
             min_wall_length_m: 1.0,
             coplanar_occluder_m: 0.15,
             bias: 0.01,
-            envelope: EnvelopeMode::Faithful,
             motion: MotionModel::PerCell,
             step_translation_m: 0.005,
             step_rotation_rad: 0.25f64.to_radians(),
@@ -1333,7 +1332,6 @@ impl PossibilityGrid {
             return ObserveOutcome::NoCandidate;
         }
         // Pass 1: the product on the touched cells, into the scratch.
-        let mode = self.cfg.envelope;
         let mut hmax = bias;
         let mut bmax = bias;
         for &idx in &self.touched {
@@ -1345,7 +1343,7 @@ impl PossibilityGrid {
                 support: self.s_sup[i],
                 b: self.s_b[i],
             };
-            let r = self.front.get(i).intersect(&s, mode, bias);
+            let r = self.front.get(i).intersect(&s, bias);
             self.s_h[i] = r.h;
             self.s_c[i] = r.c;
             self.s_core[i] = r.core;

@@ -9,21 +9,6 @@ use std::f32::consts::{PI, TAU};
 /// Gap below which a height equals a bias ("flat" trapezoid, no heading information).
 const FLAT_EPS: f32 = 1e-6;
 
-/// How the product of two heading trapezoids is turned back into a trapezoid.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
-pub enum EnvelopeMode {
-    /// [TCS `intersectionEnveloped`]: core between the end of the first ascent and the start of
-    /// the last descent of the product sampled at the 8 breakpoints; support = hull of both
-    /// supports, so supports never shrink (algorithm.md §2.5, pitfall 13). The one change: the
-    /// height is the maximum over the core breakpoints (equal to TCS for unimodal products).
-    #[default]
-    Faithful,
-    /// Deviation: height = exact maximum of the product (breakpoints and the vertices of its
-    /// quadratic pieces), support edges as close as possible while the symmetric trapezoid still
-    /// dominates the product everywhere. Supports can shrink.
-    Tight,
-}
-
 /// One heading trapezoid. `μ(θ) = h` on the core, `b` outside the support, linear between.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct HeadingTrap {
@@ -187,9 +172,14 @@ impl HeadingTrap {
         ]
     }
 
-    /// Product intersection kept as a trapezoid (algorithm.md §2.5), then clamped.
+    /// Product intersection kept as its outer trapezoidal envelope ([TCS]
+    /// `intersectionEnveloped`), then clamped: core between the end of the first ascent and
+    /// the start of the last descent of the product sampled at the 8 breakpoints; support =
+    /// hull of both supports, so supports never shrink. The one change: the height is the
+    /// maximum over the core breakpoints (equal to [TCS] for unimodal products). (A tight
+    /// envelope whose supports can shrink lost its comparison: docs/decisions.md.)
     #[inline]
-    pub fn intersect(&self, o: &HeadingTrap, mode: EnvelopeMode, bias: f32) -> HeadingTrap {
+    pub fn intersect(&self, o: &HeadingTrap, bias: f32) -> HeadingTrap {
         // Fast path: a flat operand only scales the other (exact for both modes, except that
         // the faithful support is the hull of both supports).
         if self.is_flat() || o.is_flat() {
@@ -201,9 +191,7 @@ impl HeadingTrap {
                 support: other.support,
                 b: flat.h * other.b,
             };
-            if mode == EnvelopeMode::Faithful {
-                r.support = self.support.max(o.support);
-            }
+            r.support = self.support.max(o.support);
             return r.clamped(bias);
         }
         let c1 = self.c;
@@ -215,10 +203,7 @@ impl HeadingTrap {
         for i in 0..8 {
             y[i] = self.membership(x[i]) * o.membership(x[i]);
         }
-        match mode {
-            EnvelopeMode::Faithful => faithful_envelope(&x, &y, bias),
-            EnvelopeMode::Tight => tight_envelope(self, o, &x, bias),
-        }
+        faithful_envelope(&x, &y, bias)
     }
 }
 
@@ -283,162 +268,6 @@ fn faithful_envelope(x: &[f32; 8], y: &[f32; 8], bias: f32) -> HeadingTrap {
     .clamped(bias)
 }
 
-/// Number of samples per piece used to fit the tight support (the vertex is added exactly).
-const TIGHT_SAMPLES: usize = 16;
-
-fn tight_envelope(g: &HeadingTrap, s: &HeadingTrap, x: &[f32; 8], bias: f32) -> HeadingTrap {
-    let prod = |t: f32| g.membership(t) * s.membership(t);
-    let c1 = g.c;
-    // The product's pieces on the whole circle: both operands' breakpoints, also shifted by
-    // ±2π, inside [c1 − π, c1 + π]. On each piece both memberships are linear, so the product
-    // is quadratic with at most one interior extremum (its vertex).
-    let mut bp = [0.0f32; 26];
-    let mut n = 0;
-    bp[n] = c1 - PI;
-    n += 1;
-    bp[n] = c1 + PI;
-    n += 1;
-    for &xi in x {
-        for shift in [-TAU, 0.0, TAU] {
-            let t = xi + shift;
-            if t > c1 - PI && t < c1 + PI {
-                bp[n] = t;
-                n += 1;
-            }
-        }
-    }
-    let bp = &mut bp[..n];
-    bp.sort_by(f32::total_cmp);
-    // Candidates for the maximum (breakpoints and vertices).
-    let mut hmax = 0.0f32;
-    let mut tbest = c1;
-    let cand = |t: f32, hmax: &mut f32, tbest: &mut f32| {
-        let p = prod(t);
-        if p > *hmax {
-            *hmax = p;
-            *tbest = t;
-        }
-    };
-    for i in 0..n {
-        cand(bp[i], &mut hmax, &mut tbest);
-        if i + 1 < n && bp[i + 1] - bp[i] > 1e-6 {
-            if let Some(t) = vertex(&prod, bp[i], bp[i + 1]) {
-                cand(t, &mut hmax, &mut tbest);
-            }
-        }
-    }
-    // The top plateau, measured around the best point so that it never straddles the
-    // window's ends.
-    let tol = hmax * 1e-5 + 1e-8;
-    let (mut xl, mut xr) = (f32::INFINITY, f32::NEG_INFINITY);
-    for i in 0..n {
-        let mut take = |t: f32| {
-            if prod(t) >= hmax - tol {
-                let t = unwrap_near(t, tbest);
-                xl = xl.min(t);
-                xr = xr.max(t);
-            }
-        };
-        take(bp[i]);
-        if i + 1 < n && bp[i + 1] - bp[i] > 1e-6 {
-            if let Some(t) = vertex(&prod, bp[i], bp[i + 1]) {
-                take(t);
-            }
-        }
-    }
-    let centre = 0.5 * (xl + xr);
-    let half_core = 0.5 * (xr - xl);
-    // Every sample: evenly spaced on each piece plus the inner limits at its ends (where a
-    // ramp meets a support edge the worst ratio is approached from inside).
-    let samples = |f: &mut dyn FnMut(f32)| {
-        for i in 0..n - 1 {
-            let (u, v) = (bp[i], bp[i + 1]);
-            if v - u <= 1e-7 {
-                continue;
-            }
-            for k in 0..=TIGHT_SAMPLES {
-                f(u + (v - u) * k as f32 / TIGHT_SAMPLES as f32);
-            }
-            let e = 1e-4_f32.min(0.5 * (v - u));
-            f(u + e);
-            f(v - e);
-            if let Some(t) = vertex(&prod, u, v) {
-                f(t);
-            }
-        }
-    };
-    // Bias: the product at the antipode of the core.
-    let mut b = prod(centre + PI);
-    // Ramp length so that the line from (core edge, hmax) to (support edge, b) stays above.
-    let mut ramp = 0.0f32;
-    if hmax - b > FLAT_EPS {
-        samples(&mut |t| {
-            let p = prod(t);
-            let dist = circ_dist(t, centre) - half_core;
-            if p > b && dist > 0.0 {
-                ramp = ramp.max((hmax - b) * dist / (hmax - p).max(1e-6));
-            }
-        });
-    }
-    // A small margin keeps the envelope outside the product between samples.
-    let mut half_support = half_core + ramp * 1.02 + 1e-4;
-    if half_support >= PI {
-        // The ramp cannot reach far enough: the support is the whole circle and the bias must
-        // rise to dominate what the ramp leaves out.
-        half_support = PI;
-        let span = (PI - half_core).max(1e-6);
-        samples(&mut |t| {
-            let p = prod(t);
-            let dist = circ_dist(t, centre) - half_core;
-            if dist > 0.0 && p > b {
-                b = b.max(hmax - (hmax - p) * span / dist + 1e-4);
-            }
-        });
-        b = b.min(hmax);
-    }
-    // Beyond the support the envelope is flat at b: it must cover the product there too.
-    samples(&mut |t| {
-        if circ_dist(t, centre) >= half_support {
-            b = b.max(prod(t));
-        }
-    });
-    let gap = TAU - 2.0 * half_support;
-    if gap > 0.0 {
-        for k in 0..=TIGHT_SAMPLES {
-            b = b.max(prod(
-                centre + half_support + gap * k as f32 / TIGHT_SAMPLES as f32,
-            ));
-        }
-        for &t in bp.iter() {
-            if circ_dist(t, centre) >= half_support {
-                b = b.max(prod(t));
-            }
-        }
-    }
-    HeadingTrap {
-        h: hmax,
-        c: centre,
-        core: 2.0 * half_core,
-        support: 2.0 * half_support,
-        b: b.min(hmax),
-    }
-    .clamped(bias)
-}
-
-/// Interior vertex of the quadratic `f` on `[u, v]` (from three samples), if any.
-#[inline]
-fn vertex(f: &impl Fn(f32) -> f32, u: f32, v: f32) -> Option<f32> {
-    let m = 0.5 * (u + v);
-    let (fu, fm, fv) = (f(u), f(m), f(v));
-    let half = 0.5 * (v - u);
-    let curv = fu - 2.0 * fm + fv; // = 2·a·half²
-    if curv.abs() < 1e-9 {
-        return None;
-    }
-    let t = m - half * (fv - fu) / (2.0 * curv);
-    (t > u && t < v).then_some(t)
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -499,16 +328,12 @@ mod tests {
     #[test]
     fn faithful_numbers_from_the_design() {
         // ignorance × (core 20°, support 110°) → core 20°, support 360°.
-        let r = HeadingTrap::ignorance(B).intersect(
-            &trap(1.0, 30.0, 20.0, 110.0),
-            EnvelopeMode::Faithful,
-            B,
-        );
+        let r = HeadingTrap::ignorance(B).intersect(&trap(1.0, 30.0, 20.0, 110.0), B);
         assert!((r.core - deg(20.0)).abs() < 1e-4 && (r.support - TAU).abs() < 1e-5 && r.h == 1.0);
         // 110° × 110° with centres 3° apart → core 17°, support 113°.
         let a = trap(1.0, 0.0, 20.0, 110.0);
         let b = trap(1.0, 3.0, 20.0, 110.0);
-        let r = a.intersect(&b, EnvelopeMode::Faithful, B);
+        let r = a.intersect(&b, B);
         assert!((r.core - deg(17.0)).abs() < 1e-4, "{}", r.core.to_degrees());
         assert!((r.support - deg(113.0)).abs() < 1e-4);
         assert!(circ_dist(r.c, deg(1.5)) < 1e-4);
@@ -536,23 +361,9 @@ mod tests {
 
     proptest! {
         #[test]
-        fn tight_envelope_dominates_the_product(g in arb_trap(), s in arb_trap()) {
-            // Two supports over 180° can make the product bimodal (noted in TCS).
-            prop_assume!(g.support <= PI || s.support <= PI);
-            let r = g.intersect(&s, EnvelopeMode::Tight, B);
-            for k in 0..1000 {
-                let t = -PI + TAU * k as f32 / 1000.0;
-                let p = (g.membership(t) * s.membership(t)).max(B);
-                // 1e-3: f32 rounding at wrapped vertical edges, near the floor.
-                prop_assert!(r.membership(t) >= p - 1e-3,
-                    "t={} env={} prod={} r={:?}", t, r.membership(t), p, r);
-            }
-        }
-
-        #[test]
         fn faithful_envelope_dominates_in_the_core(g in arb_trap(), s in arb_trap()) {
             prop_assume!(g.support <= PI || s.support <= PI);
-            let r = g.intersect(&s, EnvelopeMode::Faithful, B);
+            let r = g.intersect(&s, B);
             // Inside the core the envelope is at its height, which is never below the product
             // at the breakpoints there.
             let c2 = unwrap_near(s.c, g.c);
@@ -568,8 +379,6 @@ mod tests {
 
         #[test]
         fn intersection_is_commutative(g in arb_trap(), s in arb_trap()) {
-            // Faithful mode only: the tight mode is a sampled fit (an outer envelope either
-            // way, tested below, but its support and bias depend slightly on the sampling).
             // The 8-breakpoint algorithm works on one unwrapped interval: supports over 180°
             // reach around the circle and the operand order then matters (TCS has the same).
             let narrow = |t: HeadingTrap| {
@@ -577,8 +386,8 @@ mod tests {
                 HeadingTrap { support, core: t.core.min(support - deg(2.0)), ..t }.clamped(B)
             };
             let (g, s) = (narrow(g), narrow(s));
-            let a = g.intersect(&s, EnvelopeMode::Faithful, B);
-            let b = s.intersect(&g, EnvelopeMode::Faithful, B);
+            let a = g.intersect(&s, B);
+            let b = s.intersect(&g, B);
             prop_assert!((a.h - b.h).abs() < 1e-5 && (a.b - b.b).abs() < 1e-5);
             if a.h - a.b >= 0.01 {
                 prop_assert!((a.core - b.core).abs() < 2e-4 && (a.support - b.support).abs() < 2e-3);
@@ -590,16 +399,11 @@ mod tests {
 
         #[test]
         fn ignorance_is_the_identity(s in arb_trap()) {
-            for mode in [EnvelopeMode::Faithful, EnvelopeMode::Tight] {
-                let r = HeadingTrap::ignorance(B).intersect(&s, mode, B);
-                prop_assert!((r.h - s.h).abs() < 1e-6);
-                prop_assert!((r.core - s.core).abs() < 1e-5);
-                if !s.is_flat() {
-                    prop_assert!(circ_dist(r.c, s.c) < 1e-5);
-                }
-                if mode == EnvelopeMode::Tight {
-                    prop_assert!((r.support - s.support).abs() < 1e-5);
-                }
+            let r = HeadingTrap::ignorance(B).intersect(&s, B);
+            prop_assert!((r.h - s.h).abs() < 1e-6);
+            prop_assert!((r.core - s.core).abs() < 1e-5);
+            if !s.is_flat() {
+                prop_assert!(circ_dist(r.c, s.c) < 1e-5);
             }
         }
 
