@@ -859,7 +859,11 @@ impl PossibilityGrid {
         self.pending = Displacement::ZERO;
         self.blur_acc_cells = 0.0;
         self.heading_ref_rad = heading_rad;
-        self.beam_travel_m = f64::INFINITY;
+        // A given pose is a prior, not a view: the beams wait for motion as after any
+        // application (a standing robot's one view collapsed the ±σ box onto whatever fitted
+        // best, 0.2 m along the office corridor; after a reset they apply at once).
+        self.beam_travel_m = 0.0;
+        self.beam_turn_rad = 0.0;
         self.beam_consistency = 1.0;
         self.force_full = true;
         self.scan_consistency = None;
