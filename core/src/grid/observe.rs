@@ -1,0 +1,331 @@
+//! Observe and update for one wall segment: the sensor model (candidate walls, bands on both
+//! sides, the along-wall test, the union without data association), the product with the
+//! outer trapezoidal envelope and the additive normalisation.
+
+use super::*;
+
+impl PossibilityGrid {
+    /// The sensor model for one wall segment (robot frame) followed by the update.
+    pub fn observe(&mut self, seg: &FuzzySegment) -> ObserveOutcome {
+        let cfg = &self.cfg;
+        let vals = [
+            seg.rho_m,
+            seg.phi_rad,
+            seg.rho_core_m,
+            seg.rho_support_m,
+            seg.phi_core_rad,
+            seg.phi_support_rad,
+        ];
+        if vals.iter().any(|v| !v.is_finite())
+            || seg.rho_m < 0.0
+            || !seg.start.x.is_finite()
+            || !seg.end.x.is_finite()
+        {
+            self.stats.observations_unmatched += 1;
+            return ObserveOutcome::NoCandidate;
+        }
+        let g = self.g;
+        let bias = cfg.bias;
+        let k = 0.5 * cfg.rho_width_scale;
+        // The map's own uncertainty widens core and support alike: a wall anywhere within
+        // ±u of its line is fully possible (observation ⊕ crisp map interval).
+        let u = self.map_uncertainty_m;
+        let hc = (k * seg.rho_core_m.max(0.0) + 0.5 * g + u) as f32;
+        let hs = ((k * seg.rho_support_m.max(seg.rho_core_m).max(0.0)
+            + g * std::f64::consts::FRAC_1_SQRT_2
+            + u) as f32)
+            .max(hc + 1e-3);
+        let (core_o, sup_o) = (
+            seg.phi_core_rad + cfg.obs_heading.core_extra_rad,
+            seg.phi_support_rad.max(seg.phi_core_rad) + cfg.obs_heading.support_extra_rad,
+        );
+        let (core_o, sup_o) = ((core_o as f32).min(TAU), (sup_o as f32).min(TAU));
+        let (sp, cp) = seg.phi_rad.sin_cos();
+        let s1 = -sp * seg.start.x + cp * seg.start.y;
+        let s2 = -sp * seg.end.x + cp * seg.end.y;
+        let (lo_p, hi_p) = (s1.min(s2) as f32, s1.max(s2) as f32);
+        let seg_len = hi_p - lo_p;
+        // Along-wall test: this much of the segment must lie on the wall's visible extent.
+        let min_on_wall = cfg.along_min_fraction.clamp(0.0, 1.0) * seg_len;
+        let tol = cfg.along_tolerance_m as f32;
+        let rho = seg.rho_m as f32;
+        let phi = seg.phi_rad;
+        let inv_g = (1.0 / g) as f32;
+        let floor_is_bias = self.floor_h <= bias + 1e-7;
+        let bias_floor = bias + 1e-7;
+        let mut skipped_floor = 0usize;
+        let snap_offsets = self.cfg.snap_offsets;
+
+        self.epoch = self.epoch.wrapping_add(1);
+        if self.epoch == 0 {
+            self.stamp.fill(0);
+            self.epoch = 1;
+        }
+        let epoch = self.epoch;
+        self.touched.clear();
+        let win = self.window;
+        let t = &self.walls;
+        let tx0 = win.c0 / TILE;
+        let tx1 = (win.c1 - 1) / TILE;
+        let ty0 = win.r0 / TILE;
+        let ty1 = (win.r1 - 1) / TILE;
+        for ty in ty0..=ty1 {
+            for tx in tx0..=tx1 {
+                let tile = ty * t.tiles_x + tx;
+                let inside = tx * TILE >= win.c0
+                    && (tx + 1) * TILE <= win.c1
+                    && ty * TILE >= win.r0
+                    && (ty + 1) * TILE <= win.r1;
+                for grp in &t.groups[t.tile_start[tile] as usize..t.tile_start[tile + 1] as usize] {
+                    let ow = &t.walls[grp.wall as usize];
+                    if min_on_wall > ow.length_m + 2.0 * tol {
+                        continue;
+                    }
+                    // The map's uncertainty may turn the wall: the candidate heading is that
+                    // much less certain.
+                    let turn = self.wall_turn_rad[grp.wall as usize];
+                    let (core_w, sup_w) = ((core_o + turn).min(TAU), (sup_o + turn).min(TAU));
+                    let ds = &t.dist_m[grp.start as usize..grp.end as usize];
+                    let lo = ds.partition_point(|&d| d < rho - hs);
+                    let hi = ds.partition_point(|&d| d <= rho + hs);
+                    if lo >= hi {
+                        continue;
+                    }
+                    // β = θ on the negative side (the wall lies along +n), θ + π on the positive.
+                    let c_neg = trapezoid::wrap_positive((ow.theta_rad - phi) as f32);
+                    let c_pos = trapezoid::wrap_positive(
+                        (ow.theta_rad + std::f64::consts::PI - phi) as f32,
+                    );
+                    let sig_neg = ow.u_dot_t;
+                    let beta_neg = ow.theta_rad as f32;
+                    let beta_pos = beta_neg + std::f32::consts::PI;
+                    for k in grp.start as usize + lo..grp.start as usize + hi {
+                        let col = t.col[k] as usize;
+                        let rs = t.row_side[k];
+                        let row = (rs & !SIDE_BIT) as usize;
+                        if !inside && !win.contains(col, row) {
+                            continue;
+                        }
+                        let pos = rs & SIDE_BIT != 0;
+                        let cand_c = if pos { c_pos } else { c_neg };
+                        let idx = row * self.width + col;
+                        let delta = (t.dist_m[k] - rho).abs();
+                        let mu = if delta <= hc {
+                            1.0
+                        } else {
+                            1.0 - (1.0 - bias) * (delta - hc) / (hs - hc)
+                        };
+                        if mu <= bias {
+                            continue;
+                        }
+                        let sig = if pos { -sig_neg } else { sig_neg };
+                        let (a, b) = if sig > 0.0 {
+                            (lo_p, hi_p)
+                        } else {
+                            (-hi_p, -lo_p)
+                        };
+                        let foot = t.foot_m[k];
+                        let (v0, v1) = (t.vis_min_m[k], t.vis_max_m[k]);
+                        let on_wall = (foot + b).min(v1 + tol) - (foot + a).max(v0 - tol);
+                        if on_wall < min_on_wall - 1e-4 {
+                            continue;
+                        }
+                        let cand = HeadingTrap {
+                            h: mu,
+                            c: cand_c,
+                            core: core_w,
+                            support: sup_w,
+                            b: bias,
+                        };
+                        // A floor cell stays at the floor whatever the candidate (bias · μ ≤
+                        // bias, then clamped): skip it while the floor is the bias itself.
+                        if floor_is_bias && self.front.h[idx] <= bias_floor {
+                            skipped_floor += 1;
+                            continue;
+                        }
+                        let beta = if pos { beta_pos } else { beta_neg };
+                        let snap = (t.dist_m[k] - rho) * inv_g;
+                        if self.stamp[idx] != epoch {
+                            self.stamp[idx] = epoch;
+                            self.touched.push(idx as u32);
+                            self.s_mu[idx] = mu;
+                            self.s_beta[idx] = beta;
+                            self.s_snap[idx] = snap;
+                            self.s_h[idx] = cand.h;
+                            self.s_c[idx] = cand.c;
+                            self.s_core[idx] = cand.core;
+                            self.s_sup[idx] = cand.support;
+                            self.s_b[idx] = cand.b;
+                        } else {
+                            let s = HeadingTrap {
+                                h: self.s_h[idx],
+                                c: self.s_c[idx],
+                                core: self.s_core[idx],
+                                support: self.s_sup[idx],
+                                b: self.s_b[idx],
+                            };
+                            // Candidates from different walls (typically perpendicular ones at
+                            // the same distance) whose heading supports do not overlap are
+                            // alternatives, not one fuzzy heading: their hull would be a wide
+                            // trapezoid centred between them (45° off for perpendicular
+                            // walls), and the product would drag the cell's heading there.
+                            // One trapezoid per cell cannot hold both, so keep the one the
+                            // cell's belief supports best (μ × prior possibility at its
+                            // centre); overlapping candidates are united as before.
+                            let apart = trapezoid::circ_dist(s.c, cand.c)
+                                > 0.5 * (s.support + cand.support);
+                            if apart && self.cfg.disjoint_candidates_pick_best {
+                                let prior = self.front.get(idx);
+                                let score_s = s.h * prior.membership(s.c);
+                                let score_c = cand.h * prior.membership(cand.c);
+                                if score_c > score_s {
+                                    self.s_mu[idx] = mu;
+                                    self.s_beta[idx] = beta;
+                                    self.s_snap[idx] = snap;
+                                    self.s_h[idx] = cand.h;
+                                    self.s_c[idx] = cand.c;
+                                    self.s_core[idx] = cand.core;
+                                    self.s_sup[idx] = cand.support;
+                                    self.s_b[idx] = cand.b;
+                                }
+                                continue;
+                            }
+                            if mu > self.s_mu[idx] {
+                                self.s_mu[idx] = mu;
+                                self.s_beta[idx] = beta;
+                                self.s_snap[idx] = snap;
+                            }
+                            let u = s.union(&cand, bias);
+                            self.s_h[idx] = u.h;
+                            self.s_c[idx] = u.c;
+                            self.s_core[idx] = u.core;
+                            self.s_sup[idx] = u.support;
+                            self.s_b[idx] = u.b;
+                        }
+                    }
+                }
+            }
+        }
+        self.scan_attempted += 1;
+        if self.touched.is_empty() && skipped_floor > 0 {
+            // Only cells at the floor could explain it: a total conflict (H = bias).
+            if bias < self.cfg.min_consistency {
+                self.stats.observations_rejected += 1;
+                self.scan_rejected += 1;
+                self.scan_rejected_best = self.scan_rejected_best.max(bias);
+                return ObserveOutcome::Rejected { consistency: bias };
+            }
+            self.stats.observations_applied += 1;
+            self.scan_applied += 1;
+            self.stats.resets_on_collapse += 1;
+            self.reset_ignorance();
+            return ObserveOutcome::Applied {
+                consistency: bias,
+                n_cells: 0,
+            };
+        }
+        if self.touched.is_empty() {
+            self.stats.observations_unmatched += 1;
+            return ObserveOutcome::NoCandidate;
+        }
+        // Pass 1: the product on the touched cells, into the scratch.
+        let mut hmax = bias;
+        let mut bmax = bias;
+        for &idx in &self.touched {
+            let i = idx as usize;
+            let s = HeadingTrap {
+                h: self.s_h[i],
+                c: self.s_c[i],
+                core: self.s_core[i],
+                support: self.s_sup[i],
+                b: self.s_b[i],
+            };
+            let r = self.front.get(i).intersect(&s, bias);
+            self.s_h[i] = r.h;
+            self.s_c[i] = r.c;
+            self.s_core[i] = r.core;
+            self.s_sup[i] = r.support;
+            self.s_b[i] = r.b;
+            hmax = hmax.max(r.h);
+            bmax = bmax.max(r.b);
+        }
+        if hmax < self.cfg.min_consistency {
+            self.stats.observations_rejected += 1;
+            self.scan_rejected += 1;
+            self.scan_rejected_best = self.scan_rejected_best.max(hmax);
+            return ObserveOutcome::Rejected { consistency: hmax };
+        }
+        self.stats.observations_applied += 1;
+        self.scan_applied += 1;
+        let consistency = hmax - bmax;
+        self.scan_consistency = Some(
+            self.scan_consistency
+                .map_or(consistency, |c| c.min(consistency)),
+        );
+        if hmax <= bias + 1e-4 {
+            // Every cell at the floor: the belief collapsed.
+            self.stats.resets_on_collapse += 1;
+            self.reset_ignorance();
+            return ObserveOutcome::Applied {
+                consistency: hmax,
+                n_cells: 0,
+            };
+        }
+        // Pass 2: write the window, normalised.
+        let shift = 1.0 - hmax;
+        self.last_shift = shift;
+        let floor = (bias + shift).min(1.0);
+        // The offsets of the touched cells, before the window is overwritten.
+        for &idx in &self.touched {
+            let i = idx as usize;
+            self.s_ox[i] = self.front.ox[i];
+            self.s_oy[i] = self.front.oy[i];
+        }
+        // Rows already flat at the new floor (the usual case once converged: H = 1, so the
+        // floor does not move) are skipped; the others are filled once.
+        let flat = HeadingTrap::flat(floor);
+        for r in win.r0..win.r1 {
+            if self.row_floor[r] != floor {
+                let row = Rect {
+                    r0: r,
+                    r1: r + 1,
+                    ..win
+                };
+                self.front.fill_rect(&row, self.width, flat);
+                self.row_floor[r] = floor;
+            }
+        }
+        for &idx in &self.touched {
+            let i = idx as usize;
+            let h = (self.s_h[i] + shift).min(1.0);
+            let b = (self.s_b[i] + shift).min(h);
+            let t = HeadingTrap {
+                h,
+                c: self.s_c[i],
+                core: self.s_core[i],
+                support: self.s_sup[i],
+                b,
+            };
+            self.front.set(i, t.clamped(bias));
+            self.row_floor[i / self.width] = f32::NAN;
+            let (ox, oy) = (self.s_ox[i], self.s_oy[i]);
+            if snap_offsets {
+                // Move the sub-cell position along the best wall's normal onto the observed
+                // distance (the observation measures exactly that component).
+                let (sb, cb) = self.s_beta[i].sin_cos();
+                let corr = self.s_snap[i] - (ox * cb + oy * sb);
+                self.front.ox[i] = (ox + corr * cb).clamp(-0.5, 0.5);
+                self.front.oy[i] = (oy + corr * sb).clamp(-0.5, 0.5);
+            } else {
+                self.front.ox[i] = ox;
+                self.front.oy[i] = oy;
+            }
+        }
+        self.floor_h = floor;
+        let n = self.touched.len() as u32;
+        ObserveOutcome::Applied {
+            consistency: hmax,
+            n_cells: n,
+        }
+    }
+}
