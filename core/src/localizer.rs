@@ -351,7 +351,16 @@ impl Localizer {
             })
             .sum();
         let wall_records = to_u64(wall_records_f);
-        let grid_bytes = n_cells.saturating_mul(GRID_BYTES_PER_CELL);
+        // The beam observation's distance field (one byte a lattice point, over the map + 2.55 m)
+        // and its per-scan buffers.
+        let field_res = crate::grid::DistanceField::resolution_for(g);
+        let field_points_f = ((b.width_m() + 5.1) / field_res + 1.0).ceil()
+            * ((b.height_m() + 5.1) / field_res + 1.0).ceil();
+        let beam_bytes = to_u64(field_points_f)
+            .saturating_add((config.grid.beams.max_poses as u64 / 5 + 1).saturating_mul(20));
+        let grid_bytes = n_cells
+            .saturating_mul(GRID_BYTES_PER_CELL)
+            .saturating_add(beam_bytes);
         let wall_table_bytes = wall_records
             .saturating_mul(WALL_RECORD_BYTES)
             .saturating_add((map.walls.len() as u64).saturating_mul(64));

@@ -745,6 +745,13 @@ fn check_beams(s: &Section<'_>, b: &BeamConfig) -> Result<(), ConfigError> {
         "must be in [0, 1]",
     )?;
     s.check(
+        b.independent_beams > 0.0 && b.independent_beams <= 1081.0,
+        "independent_beams",
+        "must be in (0, 1081]",
+    )?;
+    s.check(b.min_travel_m >= 0.0, "min_travel_m", "must be >= 0")?;
+    s.check(b.min_turn_rad >= 0.0, "min_turn_rad", "must be >= 0")?;
+    s.check(
         b.full_share > 0.0 && b.full_share <= 1.0,
         "full_share",
         "must be in (0, 1]",

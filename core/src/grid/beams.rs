@@ -68,19 +68,38 @@ pub struct DistanceField {
 /// up to 3.5 cm at 5 cm spacing).
 const CROSS_M: f32 = 0.03;
 
+/// Most lattice points of a [`DistanceField`] (one byte each): 64 Mi, a 400 × 400 m floor at
+/// 5 cm.
+pub const MAX_FIELD_POINTS: usize = 1 << 26;
+
+/// Most steps of one free-space trace (steps are at least one lattice spacing, and 2.55 m where
+/// no wall is near: a bound, not a limit any building reaches).
+const MAX_TRACE_STEPS: usize = 4096;
+
 /// The cap of a [`DistanceField`], centimetres.
 const FIELD_CAP_CM: u8 = 255;
 
 impl DistanceField {
+    /// The lattice size `(nx, ny)` for `map` at `res_m`, or `None` when it would hold more than
+    /// [`MAX_FIELD_POINTS`] points (checked in floating point before any cast).
+    pub fn size_for(map: &Map, res_m: f64) -> Option<(usize, usize)> {
+        let cap_m = FIELD_CAP_CM as f64 / 100.0;
+        let b = map.bounds();
+        let nx = ((b.width_m() + 2.0 * cap_m) / res_m).ceil() + 1.0;
+        let ny = ((b.height_m() + 2.0 * cap_m) / res_m).ceil() + 1.0;
+        (nx.is_finite() && ny.is_finite() && nx * ny <= MAX_FIELD_POINTS as f64)
+            .then_some((nx as usize, ny as usize))
+    }
+
     /// Builds the field over the map's bounds grown by the cap, at `res_m` (exact point–segment
     /// distances at the lattice points; each wall only visits the lattice within the cap).
-    pub fn build(map: &Map, res_m: f64) -> Self {
+    /// `None` when the lattice would be too large ([`DistanceField::size_for`]).
+    pub fn build(map: &Map, res_m: f64) -> Option<Self> {
         let cap_m = FIELD_CAP_CM as f64 / 100.0;
         let b = map.bounds();
         let x0 = b.min_x_m - cap_m;
         let y0 = b.min_y_m - cap_m;
-        let nx = ((b.width_m() + 2.0 * cap_m) / res_m).ceil() as usize + 1;
-        let ny = ((b.height_m() + 2.0 * cap_m) / res_m).ceil() as usize + 1;
+        let (nx, ny) = Self::size_for(map, res_m)?;
         let mut cm = vec![FIELD_CAP_CM; nx * ny];
         for w in &map.walls {
             let (ax, ay, bx, by) = (w.a.x, w.a.y, w.b.x, w.b.y);
@@ -105,7 +124,7 @@ impl DistanceField {
                 }
             }
         }
-        Self {
+        Some(Self {
             x0_m: x0 as f32,
             y0_m: y0 as f32,
             inv_res: (1.0 / res_m) as f32,
@@ -113,7 +132,13 @@ impl DistanceField {
             nx,
             ny,
             cm,
-        }
+        })
+    }
+
+    /// The lattice spacing used for a grid of `cell_size_m` cells: half a cell, at least
+    /// 2.5 cm (finer buys nothing against the map's scatter and costs memory).
+    pub fn resolution_for(cell_size_m: f64) -> f64 {
+        (0.5 * cell_size_m).max(0.025)
     }
 
     /// Distance to the nearest wall at the lattice point nearest `(x, y)`, centimetres (the cap
@@ -209,7 +234,8 @@ impl Default for BeamConfig {
 pub struct BeamOutcome {
     /// Cells evaluated.
     pub n_cells: u32,
-    /// Skipped: the candidate cells would have cost more than `max_poses`.
+    /// Skipped: the candidate cells would have cost more than `max_poses` (a skipped scan
+    /// keeps the last applied beam consistency).
     pub over_budget: bool,
     /// Skipped: the robot has not moved enough since the last application.
     pub standing: bool,
@@ -367,7 +393,12 @@ impl PossibilityGrid {
         let eps = (1.0 - cfg.endpoint_reliability).clamp(1e-3, 1.0);
         let fall_cm = (((cfg.fall_m + 2.0 * self.map_uncertainty_m) * 100.0) as f32).max(1.0);
         for (d, v) in sc.score_cm.iter_mut().enumerate() {
-            let mu = (1.0 - d as f32 / fall_cm).max(0.0);
+            // At the cap the distance is unknown (2.55 m or more): a miss whatever `fall_m`.
+            let mu = if d >= FIELD_CAP_CM as usize {
+                0.0
+            } else {
+                (1.0 - d as f32 / fall_cm).max(0.0)
+            };
             *v = (eps + (1.0 - eps) * mu).ln();
         }
         sc.miss = (1.0 - cfg.crossing_reliability).clamp(1e-3, 1.0).ln();
@@ -414,7 +445,10 @@ impl PossibilityGrid {
         let (dx, dy) = (c * sc.ux[k] - s * sc.uy[k], s * sc.ux[k] + c * sc.uy[k]);
         let min_step = f.resolution_m();
         let mut t = 0.0f32;
-        while t < len {
+        for _ in 0..MAX_TRACE_STEPS {
+            if t >= len {
+                break;
+            }
             let d = f.cm_at(px + t * dx, py + t * dy) as f32 * 0.01;
             if d <= CROSS_M {
                 return true;
@@ -431,7 +465,8 @@ impl PossibilityGrid {
         let half = (0.5 * t.core + cfg.extra_half_span_rad as f32)
             .min(cfg.max_half_span_rad as f32)
             .min(0.5 * t.support.max(t.core));
-        let n = ((2.0 * half / cfg.heading_step_rad as f32).ceil() as usize + 1).clamp(3, 13);
+        let steps = (2.0 * half / cfg.heading_step_rad.max(1e-3) as f32).ceil();
+        let n = (steps.clamp(0.0, 12.0) as usize + 1).clamp(3, 13);
         (half, (2.0 * half / (n - 1) as f32).max(1e-4), n)
     }
 
@@ -627,7 +662,7 @@ mod tests {
     #[test]
     fn the_field_holds_the_distance_to_the_nearest_wall() {
         let map = room();
-        let f = DistanceField::build(&map, 0.05);
+        let f = DistanceField::build(&map, 0.05).unwrap();
         // Lattice rounding moves the query by at most res/√2, the value by 0.5 cm.
         let tol_cm = 100.0 * 0.05 * std::f64::consts::FRAC_1_SQRT_2 + 0.51;
         for i in 0..200 {
@@ -710,5 +745,34 @@ mod tests {
         let out = g.observe_beams(&pts, Point2::new(0.0, 0.0));
         assert_eq!(out, BeamOutcome::default());
         assert_eq!(g.front.h, before);
+    }
+
+    #[test]
+    fn the_field_size_is_bounded_before_anything_is_allocated() {
+        // 300 × 300 m: 37 M points at 5 cm, 148 M at 2.5 cm (over the 64 Mi bound).
+        let big = Map::new("floor", vec![Wall::new(0.0, 0.0, 300.0, 300.0)]);
+        assert!(DistanceField::size_for(&big, 0.05).is_some());
+        assert_eq!(DistanceField::size_for(&big, 0.025), None);
+        assert!(DistanceField::build(&big, 0.025).is_none());
+        // Never finer than 2.5 cm, whatever the grid's cells.
+        assert_eq!(DistanceField::resolution_for(0.001), 0.025);
+        assert_eq!(DistanceField::resolution_for(0.10), 0.05);
+    }
+
+    #[test]
+    fn an_absurd_range_is_traced_in_bounded_steps_and_explains_nothing() {
+        let map = room();
+        let mut g = PossibilityGrid::new(&map, &GridConfig::default()).unwrap();
+        let t = trap(0.3, 20.0, 60.0);
+        paint(&mut g, &[((2.0, 1.5), t)]);
+        let mut pts = scan_points(&map, 2.0, 1.5, 0.3);
+        let n = pts.len();
+        // Every beam 10 000 km long: far outside the field, where steps are 2.55 m.
+        for p in pts.iter_mut() {
+            *p = Point2::new(p.x * 1e7, p.y * 1e7);
+        }
+        let out = g.observe_beams(&pts, Point2::new(0.0, 0.0));
+        assert_eq!(out.n_cells, 1);
+        assert_eq!(out.best_share, 0.0, "{out:?} ({n} beams)");
     }
 }

@@ -629,6 +629,18 @@ impl PossibilityGrid {
                 }
             })
             .collect();
+        let field_res = DistanceField::resolution_for(g);
+        let field = DistanceField::build(map, field_res).ok_or_else(|| {
+            bad(
+                "cell_size_m",
+                &format!(
+                    "the beam observation's distance field ({} m lattice over the map + 2.55 m) \
+                     would hold more than {} points",
+                    field_res,
+                    beams::MAX_FIELD_POINTS
+                ),
+            )
+        })?;
         let flat = HeadingTrap::flat(cfg.bias);
         let mut grid = PossibilityGrid {
             cfg: cfg.clone(),
@@ -663,7 +675,7 @@ impl PossibilityGrid {
             stack: Vec::with_capacity(n),
             comps: Vec::with_capacity(4096),
             walls,
-            field: DistanceField::build(map, 0.5 * g),
+            field,
             beam: beams::BeamScratch::new(&cfg.beams),
             beam_travel_m: f64::INFINITY,
             beam_turn_rad: f64::INFINITY,
