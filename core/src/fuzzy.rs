@@ -1,5 +1,4 @@
 //! Trapezoidal fuzzy numbers: membership, α-cuts, fuzzy addition, similarity.
-//! (Owner: core-perception issue #2.)
 //!
 //! A [`Trapezoid`] is the general fuzzy number `(a, b, c, d)` with `a ≤ b ≤ c ≤ d`: membership 0
 //! outside `[a, d]`, 1 on the core `[b, c]`, linear on the flanks. Fuzzy segments store their ρ

@@ -1,6 +1,6 @@
 //! The `Localizer` facade: one owner of the perception state and the grid, one call per input.
-//! (Owner: core-localization issue #3. The public signatures below are the contract that the
-//! daemon, the bench and the offline evaluation are written against: keep them.)
+//! The public signatures below are the contract that the daemon, the bench and the offline
+//! evaluation are written against: keep them.
 
 use crate::geometry::{Point2, Pose2};
 use crate::grid::{GridBuildError, GridConfig, GridStats, ObserveOutcome, PossibilityGrid};

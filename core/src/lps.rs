@@ -1,5 +1,4 @@
 //! The local perceptual state: fuzzy segments kept coherent over time with odometry.
-//! (Owner: core-perception issue #2.)
 //!
 //! The LPS is a bounded set of fuzzy segments in the **current robot frame** (algorithm.md
 //! §1.7–§1.9). Each scan cycle is:

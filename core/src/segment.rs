@@ -1,5 +1,4 @@
 //! Fuzzy segments: breakpoints + IEPF, orthogonal fit in normal form, trapezoidal ρ/φ uncertainty.
-//! (Owner: core-perception issue #2.)
 //!
 //! One scan becomes fuzzy segments in five steps (algorithm.md §1.1–§1.5):
 //! 1. **Points.** Usable beams (valid, finite, `0 < r < max_range`) become points in the robot

@@ -1,23 +1,23 @@
 //! fuzzyloc-hw: the device side. Sans-IO protocol codecs (no I/O, no clock: bytes and time are
 //! passed in), serial adapters, the simulated world and the device emulators.
 
-/// ros_arduino_bridge text protocol (owner: issue #4).
+/// ros_arduino_bridge text protocol.
 pub mod arduino;
-/// CARMEN log reader (owner: issue #8).
+/// CARMEN log reader.
 pub mod carmen;
-/// Serial device emulators on pseudo-terminals (owner: issue #5).
+/// Serial device emulators on pseudo-terminals.
 pub mod emu;
-/// The odometry-source trait shared by both encoder bridges (owner: issue #4).
+/// The odometry-source trait shared by both encoder bridges.
 pub mod odometry;
-/// iceoryx2 publishers shared by `fuzzyloc-hw`, replay and the emulator (owner: issue #4).
+/// iceoryx2 publishers shared by `fuzzyloc-hw`, replay and the emulator.
 pub mod publish;
-/// iRobot rFLEX protocol (owner: issue #4).
+/// iRobot rFLEX protocol.
 pub mod rflex;
-/// Serial port I/O, reconnect with backoff (owner: issue #4).
+/// Serial port I/O, reconnect with backoff.
 pub mod serial;
-/// SICK LMS 2xx telegrams, deframer, session state machine (owner: issue #4).
+/// SICK LMS 2xx telegrams, deframer, session state machine.
 pub mod sick;
-/// The simulated world: robot kinematics, encoders, laser model (owner: issue #5).
+/// The simulated world: robot kinematics, encoders, laser model.
 pub mod sim;
 /// Exit codes of the binaries: usage and configuration errors exit 2 (issue #14).
 pub mod usage;

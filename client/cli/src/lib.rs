@@ -1,9 +1,9 @@
 //! Library part of the `fuzzyloc` command: PNG rendering shared with the bench, and the offline
 //! tools (map building, evaluation on CARMEN logs) that go straight through `core`.
 
-/// Offline tools: `fuzzyloc map build|render`, `fuzzyloc eval` (owner: issue #8).
+/// Offline tools: `fuzzyloc map build|render`, `fuzzyloc eval`.
 pub mod offline;
-/// Drawing maps, beliefs, trajectories into PNG files (owner: issue #6).
+/// Drawing maps, beliefs, trajectories into PNG files.
 pub mod render;
 /// Medians and percentiles shared by the offline evaluation and the bench.
 pub mod stats;

@@ -1,4 +1,4 @@
-//! Offline tools on recorded robot logs (owner: issue #8). The `fuzzyloc` binary's `main.rs`
+//! Offline tools on recorded robot logs. The `fuzzyloc` binary's `main.rs`
 //! dispatches `fuzzyloc map ...` to [`run_map`] and `fuzzyloc eval ...` to [`run_eval`].
 //!
 //! * `fuzzyloc map build --carmen LOG --subset even --out MAP.toml`: a line map of walls from

@@ -1,4 +1,4 @@
-//! `fuzzyloc-hw replay --carmen LOG` (owner: issue #8): publishes a CARMEN log's scans,
+//! `fuzzyloc-hw replay --carmen LOG`: publishes a CARMEN log's scans,
 //! odometry and ground truth over iceoryx2 with the same publishers, services and stamps
 //! (`fuzzyloc_shm::now_ns` at publication) as the live `fuzzyloc-hw run`, so `fuzzylocd` and
 //! the clients run unchanged on recorded data.
