@@ -243,8 +243,6 @@ pub struct Localizer {
     grid: PossibilityGrid,
     segments: Vec<FuzzySegment>,
     observe_buf: Vec<FuzzySegment>,
-    /// The scan's usable beams in the robot frame (beam observation).
-    beam_points: Vec<Point2<f64>>,
     /// Odometry accumulated since the last scan (robot frame at the last scan).
     since_scan: Displacement,
     stats: LocalizerStats,
@@ -317,7 +315,6 @@ impl Localizer {
             lps: LocalPerceptualState::new(config.lps),
             segments: Vec::with_capacity(256),
             observe_buf: Vec::with_capacity(256),
-            beam_points: Vec::with_capacity(1024),
             map,
             config,
             estimate,
@@ -473,10 +470,10 @@ impl Localizer {
                 ObserveOutcome::Rejected { .. } | ObserveOutcome::NoCandidate => rejected += 1,
             }
         }
-        // The beams: endpoints and free space of a subsample, against the map.
-        scan.points_in_robot_frame(&mount, &mut self.beam_points);
+        // The beams: endpoints and free space of a subsample of the points the extractor
+        // made, against the map.
         let laser = Point2::new(mount.x_m, mount.y_m);
-        let beams = self.grid.observe_beams(&self.beam_points, laser);
+        let beams = self.grid.observe_beams(self.extractor.last_points(), laser);
         self.grid.estimate(&mut self.estimate);
         self.check_prior(observed, rejected);
         let only_predicted = observed == 0;

@@ -259,22 +259,36 @@ pub(super) struct BeamScratch {
     /// The laser's position (robot frame).
     lx: f32,
     ly: f32,
-    /// Log-score of an endpoint at a given distance (cm) from the map, and the same for a
-    /// miss.
+    /// Log-score of an endpoint at a given distance (cm) from the map, of an endpoint that
+    /// explains nothing, and of a beam across a map wall (fixed by the config and the map).
     score_cm: Vec<f32>,
-    miss: f32,
     endpoint_miss: f32,
-    /// Evaluated cells and their best `(s, θ, spread)`.
+    miss: f32,
+    /// Evaluated cells and, for each, its chosen heading and that pose's log-score.
     cells: Vec<u32>,
     best_s: Vec<f32>,
     best_theta: Vec<f32>,
-    best_hits: Vec<f32>,
     /// Heading resolution of each cell's final sampling (the narrow core), radians.
     step: Vec<f32>,
 }
 
 impl BeamScratch {
-    pub(super) fn new(cfg: &BeamConfig) -> Self {
+    /// Buffers for `cfg`, and the score table for a map of declared uncertainty
+    /// `map_uncertainty_m`.
+    pub(super) fn new(cfg: &BeamConfig, map_uncertainty_m: f64) -> Self {
+        let eps = (1.0 - cfg.endpoint_reliability).clamp(1e-3, 1.0);
+        let fall_cm = (((cfg.fall_m + 2.0 * map_uncertainty_m) * 100.0) as f32).max(1.0);
+        let score_cm = (0..=FIELD_CAP_CM as usize)
+            .map(|d| {
+                // At the cap the distance is unknown (2.55 m or more): a miss whatever `fall_m`.
+                let mu = if d >= FIELD_CAP_CM as usize {
+                    0.0
+                } else {
+                    (1.0 - d as f32 / fall_cm).max(0.0)
+                };
+                (eps + (1.0 - eps) * mu).ln()
+            })
+            .collect();
         Self {
             ex: Vec::with_capacity(cfg.beams),
             ey: Vec::with_capacity(cfg.beams),
@@ -283,15 +297,14 @@ impl BeamScratch {
             free_m: Vec::with_capacity(cfg.beams),
             lx: 0.0,
             ly: 0.0,
-            score_cm: vec![0.0; FIELD_CAP_CM as usize + 1],
-            miss: 0.0,
-            endpoint_miss: 0.0,
+            score_cm,
+            endpoint_miss: eps.ln(),
+            miss: (1.0 - cfg.crossing_reliability).clamp(1e-3, 1.0).ln(),
             // Each evaluated cell costs at least 3 + 2 poses, and a scan over `max_poses` is
             // skipped: this bounds the buffers (no allocation per scan).
             cells: Vec::with_capacity(cfg.max_poses / 5 + 1),
             best_s: Vec::with_capacity(cfg.max_poses / 5 + 1),
             best_theta: Vec::with_capacity(cfg.max_poses / 5 + 1),
-            best_hits: Vec::with_capacity(cfg.max_poses / 5 + 1),
             step: Vec::with_capacity(cfg.max_poses / 5 + 1),
         }
     }
@@ -364,8 +377,7 @@ impl PossibilityGrid {
         }
     }
 
-    /// Fills the beam buffers: a subsample of the endpoints, the free-space samples and the
-    /// score table.
+    /// Fills the beam buffers: a subsample of the endpoints and their free-space traces.
     fn prepare_beams(&mut self, points: &[Point2<f64>], laser: Point2<f64>) {
         let cfg = self.cfg.beams;
         let sc = &mut self.beam;
@@ -390,19 +402,6 @@ impl PossibilityGrid {
             sc.free_m
                 .push((range - cfg.fall_m - 2.0 * self.map_uncertainty_m).max(0.0) as f32);
         }
-        let eps = (1.0 - cfg.endpoint_reliability).clamp(1e-3, 1.0);
-        let fall_cm = (((cfg.fall_m + 2.0 * self.map_uncertainty_m) * 100.0) as f32).max(1.0);
-        for (d, v) in sc.score_cm.iter_mut().enumerate() {
-            // At the cap the distance is unknown (2.55 m or more): a miss whatever `fall_m`.
-            let mu = if d >= FIELD_CAP_CM as usize {
-                0.0
-            } else {
-                (1.0 - d as f32 / fall_cm).max(0.0)
-            };
-            *v = (eps + (1.0 - eps) * mu).ln();
-        }
-        sc.miss = (1.0 - cfg.crossing_reliability).clamp(1e-3, 1.0).ln();
-        sc.endpoint_miss = eps.ln();
     }
 
     /// Endpoint log-score and number of explained endpoints of pose `(x, y, θ)`; with
@@ -496,13 +495,10 @@ impl PossibilityGrid {
         }
         let g = self.g as f32;
         let (ox0, oy0) = (self.origin_x_m as f32, self.origin_y_m as f32);
-        let mut sc = std::mem::take(&mut self.beam);
-        sc.cells.clear();
-        sc.best_s.clear();
-        sc.best_theta.clear();
-        sc.best_hits.clear();
-        sc.step.clear();
-        self.beam = sc;
+        self.beam.cells.clear();
+        self.beam.best_s.clear();
+        self.beam.best_theta.clear();
+        self.beam.step.clear();
         // The reference: the pose of the best posterior, `ln G + τ·s`.
         let mut v_ref = f32::NEG_INFINITY;
         let mut s_ref = 0.0;
@@ -517,8 +513,10 @@ impl PossibilityGrid {
                 let x = ox0 + (c as f32 + self.front.ox[i]) * g;
                 let y = oy0 + (r as f32 + self.front.oy[i]) * g;
                 let (half, step, n) = self.heading_sweep(&t);
-                // Coarse sweep, then one refinement around the best sample. The cell's own
-                // possibility of the heading joins the choice (the product's maximum).
+                // Coarse sweep, then one refinement a third of a step either side of the best
+                // sample (the second refinement is taken from the first's result, hence 2·fine).
+                // The cell's own possibility of the heading joins the choice (the product's
+                // maximum).
                 let mut best = (f32::NEG_INFINITY, t.c, 0.0f32, f32::NEG_INFINITY);
                 let fine = step / 3.0;
                 for j in 0..n + 2 {
@@ -552,7 +550,6 @@ impl PossibilityGrid {
                 sc.cells.push(i as u32);
                 sc.best_s.push(best.0);
                 sc.best_theta.push(best.1);
-                sc.best_hits.push(best.2);
                 sc.step.push(fine.max(0.5f32.to_radians()));
             }
         }

@@ -464,19 +464,14 @@ pub struct PossibilityGrid {
     wall_turn_rad: Vec<f32>,
     front: Cells,
     back: Cells,
-    // Observation scratch (the per-cell union S, then the product result).
-    s_h: Vec<f32>,
-    s_c: Vec<f32>,
-    s_core: Vec<f32>,
-    s_sup: Vec<f32>,
-    s_b: Vec<f32>,
+    /// Observation scratch: the per-cell union S, then the product result, and the cells'
+    /// sub-cell offsets before the window is overwritten.
+    scratch: Cells,
     /// Best candidate of the union: its μ, the normal direction β towards its wall and the
     /// sub-cell offset along β (cells) that puts the cell's belief at the observed distance.
     s_mu: Vec<f32>,
     s_beta: Vec<f32>,
     s_snap: Vec<f32>,
-    s_ox: Vec<f32>,
-    s_oy: Vec<f32>,
     /// Per row: some cell above the floor (dilation skips floor rows).
     row_active: Vec<bool>,
     /// Per row: the value at which the front buffer's window part of that row is entirely
@@ -655,16 +650,10 @@ impl PossibilityGrid {
             wall_turn_rad,
             front: Cells::new(n, flat),
             back: Cells::new(n, flat),
-            s_h: vec![0.0; n],
-            s_c: vec![0.0; n],
-            s_core: vec![0.0; n],
-            s_sup: vec![0.0; n],
-            s_b: vec![0.0; n],
+            scratch: Cells::new(n, flat),
             s_mu: vec![0.0; n],
             s_beta: vec![0.0; n],
             s_snap: vec![0.0; n],
-            s_ox: vec![0.0; n],
-            s_oy: vec![0.0; n],
             row_active: vec![false; height],
             row_floor: vec![f32::NAN; height],
             stamp: vec![0; n],
@@ -676,7 +665,7 @@ impl PossibilityGrid {
             comps: Vec::with_capacity(4096),
             walls,
             field,
-            beam: beams::BeamScratch::new(&cfg.beams),
+            beam: beams::BeamScratch::new(&cfg.beams, map_uncertainty_m),
             beam_travel_m: f64::INFINITY,
             beam_turn_rad: f64::INFINITY,
             beam_consistency: 1.0,

@@ -151,19 +151,9 @@ impl PossibilityGrid {
                             self.s_mu[idx] = mu;
                             self.s_beta[idx] = beta;
                             self.s_snap[idx] = snap;
-                            self.s_h[idx] = cand.h;
-                            self.s_c[idx] = cand.c;
-                            self.s_core[idx] = cand.core;
-                            self.s_sup[idx] = cand.support;
-                            self.s_b[idx] = cand.b;
+                            self.scratch.set(idx, cand);
                         } else {
-                            let s = HeadingTrap {
-                                h: self.s_h[idx],
-                                c: self.s_c[idx],
-                                core: self.s_core[idx],
-                                support: self.s_sup[idx],
-                                b: self.s_b[idx],
-                            };
+                            let s = self.scratch.get(idx);
                             // Candidates from different walls (typically perpendicular ones at
                             // the same distance) whose heading supports do not overlap are
                             // alternatives, not one fuzzy heading: their hull would be a wide
@@ -182,11 +172,7 @@ impl PossibilityGrid {
                                     self.s_mu[idx] = mu;
                                     self.s_beta[idx] = beta;
                                     self.s_snap[idx] = snap;
-                                    self.s_h[idx] = cand.h;
-                                    self.s_c[idx] = cand.c;
-                                    self.s_core[idx] = cand.core;
-                                    self.s_sup[idx] = cand.support;
-                                    self.s_b[idx] = cand.b;
+                                    self.scratch.set(idx, cand);
                                 }
                                 continue;
                             }
@@ -196,11 +182,7 @@ impl PossibilityGrid {
                                 self.s_snap[idx] = snap;
                             }
                             let u = s.union(&cand, bias);
-                            self.s_h[idx] = u.h;
-                            self.s_c[idx] = u.c;
-                            self.s_core[idx] = u.core;
-                            self.s_sup[idx] = u.support;
-                            self.s_b[idx] = u.b;
+                            self.scratch.set(idx, u);
                         }
                     }
                 }
@@ -233,19 +215,8 @@ impl PossibilityGrid {
         let mut bmax = bias;
         for &idx in &self.touched {
             let i = idx as usize;
-            let s = HeadingTrap {
-                h: self.s_h[i],
-                c: self.s_c[i],
-                core: self.s_core[i],
-                support: self.s_sup[i],
-                b: self.s_b[i],
-            };
-            let r = self.front.get(i).intersect(&s, bias);
-            self.s_h[i] = r.h;
-            self.s_c[i] = r.c;
-            self.s_core[i] = r.core;
-            self.s_sup[i] = r.support;
-            self.s_b[i] = r.b;
+            let r = self.front.get(i).intersect(&self.scratch.get(i), bias);
+            self.scratch.set(i, r);
             hmax = hmax.max(r.h);
             bmax = bmax.max(r.b);
         }
@@ -278,8 +249,8 @@ impl PossibilityGrid {
         // The offsets of the touched cells, before the window is overwritten.
         for &idx in &self.touched {
             let i = idx as usize;
-            self.s_ox[i] = self.front.ox[i];
-            self.s_oy[i] = self.front.oy[i];
+            self.scratch.ox[i] = self.front.ox[i];
+            self.scratch.oy[i] = self.front.oy[i];
         }
         // Rows already flat at the new floor (the usual case once converged: H = 1, so the
         // floor does not move) are skipped; the others are filled once.
@@ -297,18 +268,18 @@ impl PossibilityGrid {
         }
         for &idx in &self.touched {
             let i = idx as usize;
-            let h = (self.s_h[i] + shift).min(1.0);
-            let b = (self.s_b[i] + shift).min(h);
+            let h = (self.scratch.h[i] + shift).min(1.0);
+            let b = (self.scratch.b[i] + shift).min(h);
             let t = HeadingTrap {
                 h,
-                c: self.s_c[i],
-                core: self.s_core[i],
-                support: self.s_sup[i],
+                c: self.scratch.c[i],
+                core: self.scratch.core[i],
+                support: self.scratch.sup[i],
                 b,
             };
             self.front.set(i, t.clamped(bias));
             self.row_floor[i / self.width] = f32::NAN;
-            let (ox, oy) = (self.s_ox[i], self.s_oy[i]);
+            let (ox, oy) = (self.scratch.ox[i], self.scratch.oy[i]);
             if snap_offsets {
                 // Move the sub-cell position along the best wall's normal onto the observed
                 // distance (the observation measures exactly that component).
