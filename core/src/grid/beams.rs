@@ -772,4 +772,32 @@ mod tests {
         assert_eq!(out.n_cells, 1);
         assert_eq!(out.best_share, 0.0, "{out:?} ({n} beams)");
     }
+
+    #[test]
+    fn a_pose_that_explains_few_beams_is_not_reported_reliable() {
+        use crate::localizer::{Estimate, MAX_HYPOTHESES};
+        let map = room();
+        let mut g = PossibilityGrid::new(&map, &GridConfig::default()).unwrap();
+        let mut e = Estimate {
+            hypotheses: Vec::with_capacity(MAX_HYPOTHESES),
+            ..Default::default()
+        };
+        let t = trap(0.3, 20.0, 60.0);
+        paint(&mut g, &[((2.0, 1.5), t)]);
+        g.estimate(&mut e);
+        assert!(e.localized && e.reliability > 0.9, "one sharp cell: {e:?}");
+        // The same cell, but the scan was taken elsewhere: it explains few of the beams.
+        paint(&mut g, &[((2.0, 1.5), t)]);
+        let out = g.observe_beams(&scan_points(&map, 5.2, 3.4, 2.5), Point2::new(0.0, 0.0));
+        assert!(out.best_share < 0.5, "{out:?}");
+        g.estimate(&mut e);
+        let bound = (out.best_share / g.cfg.beams.full_share) as f64;
+        assert!(e.reliability <= bound + 1e-6, "{} > {bound}", e.reliability);
+        assert!(!e.localized, "{e:?}");
+        // A reset forgets it.
+        g.reset_ignorance();
+        paint(&mut g, &[((2.0, 1.5), t)]);
+        g.estimate(&mut e);
+        assert!(e.localized, "{e:?}");
+    }
 }
