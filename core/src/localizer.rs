@@ -350,10 +350,11 @@ impl Localizer {
         let wall_records = to_u64(wall_records_f);
         // The beam observation's distance field (one byte a lattice point, over the map + 2.55 m)
         // and its per-scan buffers.
-        let field_res = crate::grid::DistanceField::resolution_for(g);
-        let field_points_f = ((b.width_m() + 5.1) / field_res + 1.0).ceil()
-            * ((b.height_m() + 5.1) / field_res + 1.0).ceil();
-        let beam_bytes = to_u64(field_points_f)
+        // A field too large for the grid to build counts as unbounded.
+        use crate::grid::DistanceField;
+        let field_bytes = DistanceField::size_for(map, DistanceField::resolution_for(g))
+            .map_or(u64::MAX, |(nx, ny)| (nx * ny) as u64);
+        let beam_bytes = field_bytes
             .saturating_add((config.grid.beams.max_poses as u64 / 5 + 1).saturating_mul(20));
         let grid_bytes = n_cells
             .saturating_mul(GRID_BYTES_PER_CELL)
