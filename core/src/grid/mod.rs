@@ -141,8 +141,8 @@ pub struct GridConfig {
     pub coplanar_occluder_m: f64,
     /// Cell bias floor. [TCS] 0.01.
     pub bias: f32,
-    /// Normalisation after each update is additive ([TCS]: `1 − H` added to every h and b, so
-    /// conflict becomes uniform ignorance); the divide variant was removed (docs/decisions.md).
+    /// How predict moves the belief (normalisation after each update is always additive,
+    /// [TCS]: `1 − H` added to every h and b, so conflict becomes uniform ignorance).
     pub motion: MotionModel,
     /// Odometry is accumulated until its translation reaches this or its rotation
     /// `step_rotation_rad` (then applied in full, never dropped).
