@@ -47,6 +47,17 @@ enum Command {
 
 /// Exit codes: 0 ok, 1 runtime failure, 2 usage or configuration error (clap's own usage
 /// errors exit 2 too).
+/// Logs to stderr through `tracing` (`RUST_LOG`, default `info`); a second call is a no-op.
+fn init_logging() {
+    let _ = tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
+        )
+        .with_writer(std::io::stderr)
+        .try_init();
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let r = match &cli.command {

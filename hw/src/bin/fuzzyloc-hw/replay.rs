@@ -181,13 +181,7 @@ pub fn plan(log: &CarmenLog, a: &ReplayArgs) -> Vec<(usize, Pose2)> {
 
 pub fn run(a: &ReplayArgs) -> Result<()> {
     // Without a subscriber the warnings below (bad lines, time jumps) went nowhere.
-    let _ = tracing_subscriber::fmt()
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env()
-                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
-        )
-        .with_writer(std::io::stderr)
-        .try_init();
+    crate::init_logging();
     let rate_ok = a.rate.is_finite() && a.rate > 0.0 && a.rate <= 1e6;
     if !a.max && !rate_ok {
         usage_bail!("--rate must be a number in (0, 1e6], got {}", num(a.rate));
