@@ -259,7 +259,12 @@ mod tests {
         let dir = tempfile::tempdir().unwrap();
         let pidfile = dir.path().join("grandchild.pid");
         let log = dir.path().join("sh.log");
-        let script = format!("sleep 30 & echo $! > {}; wait", pidfile.display());
+        // Written then renamed: the file appears only with its whole content (the shell's
+        // redirect creates it empty first, and the test would race that).
+        let script = format!(
+            "sleep 30 & echo $! > {p}.tmp; mv {p}.tmp {p}; wait",
+            p = pidfile.display()
+        );
         let leader;
         {
             let mut s = Supervisor::new();
