@@ -96,6 +96,49 @@ fn positive_part(a: f64, b: f64, lo: f64, hi: f64) -> (f64, f64) {
     }
 }
 
+/// A wall as an occluder, with its line's normal form computed once (the table tests every
+/// occluder against every cell, and computing the line per test was most of the build).
+#[derive(Debug, Clone, Copy)]
+struct Occluder {
+    a: Point2<f64>,
+    b: Point2<f64>,
+    /// Unit normal `(cos φ, sin φ)` and distance ρ of the wall's line.
+    nx: f64,
+    ny: f64,
+    rho_m: f64,
+    /// Bounding box `(x0, y0, x1, y1)`.
+    bbox: (f64, f64, f64, f64),
+}
+
+impl Occluder {
+    fn new(k: &Wall) -> Self {
+        let line = NormalLine::through(k.a, k.b);
+        let n = line.normal();
+        Self {
+            a: k.a,
+            b: k.b,
+            nx: n.x,
+            ny: n.y,
+            rho_m: line.rho_m,
+            bbox: bbox(k),
+        }
+    }
+}
+
+fn bbox(w: &Wall) -> (f64, f64, f64, f64) {
+    (
+        w.a.x.min(w.b.x),
+        w.a.y.min(w.b.y),
+        w.a.x.max(w.b.x),
+        w.a.y.max(w.b.y),
+    )
+}
+
+/// Whether two boxes `(x0, y0, x1, y1)` overlap once `b` is grown by `margin`.
+fn boxes_meet(a: (f64, f64, f64, f64), b: (f64, f64, f64, f64), margin: f64) -> bool {
+    a.2 >= b.0 - margin && a.0 <= b.2 + margin && a.3 >= b.1 - margin && a.1 <= b.3 + margin
+}
+
 /// Part of wall `j` (as `A + t·u`, `t ∈ [lo, hi]`) hidden from `p` by wall `k`, if any.
 fn occluded(
     p: Point2<f64>,
@@ -103,7 +146,7 @@ fn occluded(
     u: (f64, f64),
     lo: f64,
     hi: f64,
-    k: &Wall,
+    k: &Occluder,
 ) -> Option<(f64, f64)> {
     let (e1x, e1y) = (k.a.x - p.x, k.a.y - p.y);
     let (e2x, e2y) = (k.b.x - p.x, k.b.y - p.y);
@@ -129,14 +172,12 @@ fn occluded(
     l = l.max(l2);
     h = h.min(h2);
     // Beyond k's line (on the other side from p).
-    let line = NormalLine::through(k.a, k.b);
-    let side_p = line.signed_distance(p);
+    let side_p = p.x * k.nx + p.y * k.ny - k.rho_m;
     if side_p.abs() < 1e-9 {
         return None;
     }
-    let n = line.normal();
-    let base = n.x * a.x + n.y * a.y - line.rho_m;
-    let slope = n.x * u.0 + n.y * u.1;
+    let base = k.nx * a.x + k.ny * a.y - k.rho_m;
+    let slope = k.nx * u.0 + k.ny * u.1;
     let (l3, h3) = positive_part(-side_p.signum() * base, -side_p.signum() * slope, lo, hi);
     l = l.max(l3);
     h = h.min(h3);
@@ -208,15 +249,8 @@ impl WallTable {
                 length_m: w.length_m() as f32,
             });
         }
+        let all_occluders: Vec<Occluder> = map.walls.iter().map(Occluder::new).collect();
         // Occluders worth testing per observable wall: those near the wall's range box.
-        let bbox = |w: &Wall| {
-            (
-                w.a.x.min(w.b.x),
-                w.a.y.min(w.b.y),
-                w.a.x.max(w.b.x),
-                w.a.y.max(w.b.y),
-            )
-        };
         let occluders: Vec<Vec<usize>> = t
             .walls
             .iter()
@@ -239,6 +273,7 @@ impl WallTable {
             .collect();
         let (c0, c1, r0, r1) = layout.inner;
         let mut occ: Vec<(f64, f64)> = Vec::new();
+        let mut tile_occluders: Vec<usize> = Vec::new();
         let mut tmp: Vec<(f32, u16, u16, f32, f32, f32)> = Vec::new();
         t.tile_start.push(0);
         for ty in 0..t.tiles_y {
@@ -260,6 +295,17 @@ impl WallTable {
                     if x1 < bx0 - r || x0 > bx1 + r || y1 < by0 - r || y0 > by1 + r {
                         continue;
                     }
+                    // Only an occluder that meets the hull of the tile and the wall can hide a
+                    // part of the wall from a cell of the tile (the hidden part lies in the
+                    // triangle cell–wall); the boxes' margin keeps the cull conservative.
+                    let hull = (x0.min(bx0), y0.min(by0), x1.max(bx1), y1.max(by1));
+                    tile_occluders.clear();
+                    tile_occluders.extend(
+                        occluders[wi]
+                            .iter()
+                            .copied()
+                            .filter(|&k| boxes_meet(all_occluders[k].bbox, hull, g)),
+                    );
                     let len = w.length_m();
                     let u = ((w.b.x - w.a.x) / len, (w.b.y - w.a.y) / len);
                     let (st, ct) = ow.theta_rad.sin_cos();
@@ -282,8 +328,8 @@ impl WallTable {
                             }
                             let p = Point2::new(x, y);
                             occ.clear();
-                            for &k in &occluders[wi] {
-                                if let Some(iv) = occluded(p, w.a, u, lo, hi, &map.walls[k]) {
+                            for &k in &tile_occluders {
+                                if let Some(iv) = occluded(p, w.a, u, lo, hi, &all_occluders[k]) {
                                     occ.push(iv);
                                 }
                             }
@@ -387,7 +433,7 @@ mod tests {
     fn occlusion_interval_is_exact() {
         // Wall j along y = 4 from x = 0 to 10; an occluder along y = 2 from x = 4 to 6.
         // Seen from (5, 0) the occluder hides x ∈ [3, 7] of wall j.
-        let k = Wall::new(4.0, 2.0, 6.0, 2.0);
+        let k = Occluder::new(&Wall::new(4.0, 2.0, 6.0, 2.0));
         let iv = occluded(
             Point2::new(5.0, 0.0),
             Point2::new(0.0, 4.0),
