@@ -468,11 +468,20 @@ pub fn run_eval(a: &EvalArgs) -> Result<()> {
         ..Default::default()
     };
     let n_walls = map.walls.len();
+    let t_build = std::time::Instant::now();
     let mut loc = Localizer::new(
         map.clone(),
         localizer_config(&log, a.config.as_deref()).usage()?,
     )
     .map_err(|e| UsageError::new(format!("{}: cannot build the localizer: {e}", a.map)))?;
+    tracing::info!(
+        "{}: localizer built in {:.2} s ({} × {} cells, {} wall records)",
+        a.map,
+        t_build.elapsed().as_secs_f64(),
+        loc.grid().width(),
+        loc.grid().height(),
+        loc.grid().wall_table().dist_m.len()
+    );
     let expected = match a.mode {
         Mode::Tracking => idx.len() as u64,
         // Each run covers about window_m of path; the bar's length is an estimate.
