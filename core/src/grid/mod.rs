@@ -480,6 +480,8 @@ pub struct PossibilityGrid {
     stamp: Vec<u32>,
     epoch: u32,
     touched: Vec<u32>,
+    /// Per tile of the wall table: some cell of the window above the floor (observe).
+    tile_live: Vec<bool>,
     // Connected components.
     comp_stamp: Vec<u32>,
     comp_epoch: u32,
@@ -659,6 +661,7 @@ impl PossibilityGrid {
             stamp: vec![0; n],
             epoch: 0,
             touched: Vec::with_capacity(n),
+            tile_live: vec![false; walls.tiles_x * walls.tiles_y],
             comp_stamp: vec![0; n],
             comp_epoch: 0,
             stack: Vec::with_capacity(n),

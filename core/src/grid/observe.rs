@@ -39,156 +39,67 @@ impl PossibilityGrid {
             seg.phi_core_rad + cfg.obs_heading.core_extra_rad,
             seg.phi_support_rad.max(seg.phi_core_rad) + cfg.obs_heading.support_extra_rad,
         );
-        let (core_o, sup_o) = ((core_o as f32).min(TAU), (sup_o as f32).min(TAU));
         let (sp, cp) = seg.phi_rad.sin_cos();
         let s1 = -sp * seg.start.x + cp * seg.start.y;
         let s2 = -sp * seg.end.x + cp * seg.end.y;
         let (lo_p, hi_p) = (s1.min(s2) as f32, s1.max(s2) as f32);
-        let seg_len = hi_p - lo_p;
-        // Along-wall test: this much of the segment must lie on the wall's visible extent.
-        let min_on_wall = cfg.along_min_fraction.clamp(0.0, 1.0) * seg_len;
-        let tol = cfg.along_tolerance_m as f32;
-        let rho = seg.rho_m as f32;
-        let phi = seg.phi_rad;
-        let inv_g = (1.0 / g) as f32;
-        let floor_is_bias = self.floor_h <= bias + 1e-7;
-        let bias_floor = bias + 1e-7;
-        let mut skipped_floor = 0usize;
-        let snap_offsets = self.cfg.snap_offsets;
+        let p = BandParams {
+            hc,
+            hs,
+            core_o: (core_o as f32).min(TAU),
+            sup_o: (sup_o as f32).min(TAU),
+            lo_p,
+            hi_p,
+            // Along-wall test: this much of the segment must lie on the wall's visible extent.
+            min_on_wall: cfg.along_min_fraction.clamp(0.0, 1.0) * (hi_p - lo_p),
+            tol: cfg.along_tolerance_m as f32,
+            rho: seg.rho_m as f32,
+            phi: seg.phi_rad,
+            inv_g: (1.0 / g) as f32,
+            bias,
+            floor_is_bias: self.floor_h <= bias + 1e-7,
+            bias_floor: bias + 1e-7,
+        };
 
         self.epoch = self.epoch.wrapping_add(1);
         if self.epoch == 0 {
             self.stamp.fill(0);
             self.epoch = 1;
         }
-        let epoch = self.epoch;
         self.touched.clear();
         let win = self.window;
-        let t = &self.walls;
-        let tx0 = win.c0 / TILE;
-        let tx1 = (win.c1 - 1) / TILE;
-        let ty0 = win.r0 / TILE;
-        let ty1 = (win.r1 - 1) / TILE;
+        let (tx0, tx1) = (win.c0 / TILE, (win.c1 - 1) / TILE);
+        let (ty0, ty1) = (win.r0 / TILE, (win.r1 - 1) / TILE);
+        // While the floor is the bias, a cell at the floor stays there whatever the candidate:
+        // a tile whose cells all are at the floor is skipped whole (most of a full pass).
+        if p.floor_is_bias {
+            self.mark_live_tiles(p.bias_floor);
+        }
+        let mut skipped_floor = 0usize;
+        let mut dead_tiles = false;
         for ty in ty0..=ty1 {
             for tx in tx0..=tx1 {
-                let tile = ty * t.tiles_x + tx;
-                let inside = tx * TILE >= win.c0
-                    && (tx + 1) * TILE <= win.c1
-                    && ty * TILE >= win.r0
-                    && (ty + 1) * TILE <= win.r1;
-                for grp in &t.groups[t.tile_start[tile] as usize..t.tile_start[tile + 1] as usize] {
-                    let ow = &t.walls[grp.wall as usize];
-                    if min_on_wall > ow.length_m + 2.0 * tol {
-                        continue;
-                    }
-                    // The map's uncertainty may turn the wall: the candidate heading is that
-                    // much less certain.
-                    let turn = self.wall_turn_rad[grp.wall as usize];
-                    let (core_w, sup_w) = ((core_o + turn).min(TAU), (sup_o + turn).min(TAU));
-                    let ds = &t.dist_m[grp.start as usize..grp.end as usize];
-                    let lo = ds.partition_point(|&d| d < rho - hs);
-                    let hi = ds.partition_point(|&d| d <= rho + hs);
-                    if lo >= hi {
-                        continue;
-                    }
-                    // β = θ on the negative side (the wall lies along +n), θ + π on the positive.
-                    let c_neg = trapezoid::wrap_positive((ow.theta_rad - phi) as f32);
-                    let c_pos = trapezoid::wrap_positive(
-                        (ow.theta_rad + std::f64::consts::PI - phi) as f32,
-                    );
-                    let sig_neg = ow.u_dot_t;
-                    let beta_neg = ow.theta_rad as f32;
-                    let beta_pos = beta_neg + std::f32::consts::PI;
-                    for k in grp.start as usize + lo..grp.start as usize + hi {
-                        let col = t.col[k] as usize;
-                        let rs = t.row_side[k];
-                        let row = (rs & !SIDE_BIT) as usize;
-                        if !inside && !win.contains(col, row) {
-                            continue;
-                        }
-                        let pos = rs & SIDE_BIT != 0;
-                        let cand_c = if pos { c_pos } else { c_neg };
-                        let idx = row * self.width + col;
-                        let delta = (t.dist_m[k] - rho).abs();
-                        let mu = if delta <= hc {
-                            1.0
-                        } else {
-                            1.0 - (1.0 - bias) * (delta - hc) / (hs - hc)
-                        };
-                        if mu <= bias {
-                            continue;
-                        }
-                        let sig = if pos { -sig_neg } else { sig_neg };
-                        let (a, b) = if sig > 0.0 {
-                            (lo_p, hi_p)
-                        } else {
-                            (-hi_p, -lo_p)
-                        };
-                        let foot = t.foot_m[k];
-                        let (v0, v1) = (t.vis_min_m[k], t.vis_max_m[k]);
-                        let on_wall = (foot + b).min(v1 + tol) - (foot + a).max(v0 - tol);
-                        if on_wall < min_on_wall - 1e-4 {
-                            continue;
-                        }
-                        let cand = HeadingTrap {
-                            h: mu,
-                            c: cand_c,
-                            core: core_w,
-                            support: sup_w,
-                            b: bias,
-                        };
-                        // A floor cell stays at the floor whatever the candidate (bias · μ ≤
-                        // bias, then clamped): skip it while the floor is the bias itself.
-                        if floor_is_bias && self.front.h[idx] <= bias_floor {
-                            skipped_floor += 1;
-                            continue;
-                        }
-                        let beta = if pos { beta_pos } else { beta_neg };
-                        let snap = (t.dist_m[k] - rho) * inv_g;
-                        if self.stamp[idx] != epoch {
-                            self.stamp[idx] = epoch;
-                            self.touched.push(idx as u32);
-                            self.s_mu[idx] = mu;
-                            self.s_beta[idx] = beta;
-                            self.s_snap[idx] = snap;
-                            self.scratch.set(idx, cand);
-                        } else {
-                            let s = self.scratch.get(idx);
-                            // Candidates from different walls (typically perpendicular ones at
-                            // the same distance) whose heading supports do not overlap are
-                            // alternatives, not one fuzzy heading: their hull would be a wide
-                            // trapezoid centred between them (45° off for perpendicular
-                            // walls), and the product would drag the cell's heading there.
-                            // One trapezoid per cell cannot hold both, so keep the one the
-                            // cell's belief supports best (μ × prior possibility at its
-                            // centre); overlapping candidates are united as before.
-                            let apart = trapezoid::circ_dist(s.c, cand.c)
-                                > 0.5 * (s.support + cand.support);
-                            if apart && self.cfg.disjoint_candidates_pick_best {
-                                let prior = self.front.get(idx);
-                                let score_s = s.h * prior.membership(s.c);
-                                let score_c = cand.h * prior.membership(cand.c);
-                                if score_c > score_s {
-                                    self.s_mu[idx] = mu;
-                                    self.s_beta[idx] = beta;
-                                    self.s_snap[idx] = snap;
-                                    self.scratch.set(idx, cand);
-                                }
-                                continue;
-                            }
-                            if mu > self.s_mu[idx] {
-                                self.s_mu[idx] = mu;
-                                self.s_beta[idx] = beta;
-                                self.s_snap[idx] = snap;
-                            }
-                            let u = s.union(&cand, bias);
-                            self.scratch.set(idx, u);
-                        }
+                let tile = ty * self.walls.tiles_x + tx;
+                if p.floor_is_bias && !self.tile_live[tile] {
+                    dead_tiles = true;
+                    continue;
+                }
+                skipped_floor += self.observe_tile(&p, tx, ty, false);
+            }
+        }
+        if self.touched.is_empty() && skipped_floor == 0 && dead_tiles {
+            // Whether only floor cells could explain it decides between a total conflict and
+            // no candidate at all: ask the skipped tiles (rare: nothing else matched).
+            for ty in ty0..=ty1 {
+                for tx in tx0..=tx1 {
+                    if !self.tile_live[ty * self.walls.tiles_x + tx] {
+                        skipped_floor += self.observe_tile(&p, tx, ty, true);
                     }
                 }
             }
         }
         self.scan_attempted += 1;
+        let snap_offsets = self.cfg.snap_offsets;
         if self.touched.is_empty() && skipped_floor > 0 {
             // Only cells at the floor could explain it: a total conflict (H = bias).
             if bias < self.cfg.min_consistency {
@@ -299,4 +210,175 @@ impl PossibilityGrid {
             n_cells: n,
         }
     }
+
+    /// Marks the tiles of the window holding a cell above `floor` in `tile_live`.
+    fn mark_live_tiles(&mut self, floor: f32) {
+        let win = self.window;
+        let tx = self.walls.tiles_x;
+        for ty in win.r0 / TILE..=(win.r1 - 1) / TILE {
+            self.tile_live[ty * tx + win.c0 / TILE..=ty * tx + (win.c1 - 1) / TILE].fill(false);
+        }
+        for r in win.r0..win.r1 {
+            let row = &self.front.h[r * self.width..(r + 1) * self.width];
+            let base = (r / TILE) * tx;
+            let mut c = win.c0;
+            while c < win.c1 {
+                let end = ((c / TILE + 1) * TILE).min(win.c1);
+                let t = base + c / TILE;
+                if !self.tile_live[t] && row[c..end].iter().any(|&h| h > floor) {
+                    self.tile_live[t] = true;
+                }
+                c = end;
+            }
+        }
+    }
+
+    /// The candidates of one tile of the window: each cell in a band of a wall that passes
+    /// the along-wall test gets the union of its candidates in the scratch, and is touched.
+    /// Returns how many candidates fell on floor cells (skipped). `count_only`: only count
+    /// them, touching nothing.
+    fn observe_tile(&mut self, p: &BandParams, tx: usize, ty: usize, count_only: bool) -> usize {
+        let win = self.window;
+        let t = &self.walls;
+        let tile = ty * t.tiles_x + tx;
+        let inside = tx * TILE >= win.c0
+            && (tx + 1) * TILE <= win.c1
+            && ty * TILE >= win.r0
+            && (ty + 1) * TILE <= win.r1;
+        let bias = p.bias;
+        let epoch = self.epoch;
+        let mut skipped_floor = 0usize;
+        for grp in &t.groups[t.tile_start[tile] as usize..t.tile_start[tile + 1] as usize] {
+            let ow = &t.walls[grp.wall as usize];
+            if p.min_on_wall > ow.length_m + 2.0 * p.tol {
+                continue;
+            }
+            // The map's uncertainty may turn the wall: the candidate heading is that much
+            // less certain.
+            let turn = self.wall_turn_rad[grp.wall as usize];
+            let (core_w, sup_w) = ((p.core_o + turn).min(TAU), (p.sup_o + turn).min(TAU));
+            let ds = &t.dist_m[grp.start as usize..grp.end as usize];
+            let lo = ds.partition_point(|&d| d < p.rho - p.hs);
+            let hi = ds.partition_point(|&d| d <= p.rho + p.hs);
+            if lo >= hi {
+                continue;
+            }
+            // β = θ on the negative side (the wall lies along +n), θ + π on the positive.
+            let c_neg = trapezoid::wrap_positive((ow.theta_rad - p.phi) as f32);
+            let c_pos =
+                trapezoid::wrap_positive((ow.theta_rad + std::f64::consts::PI - p.phi) as f32);
+            let sig_neg = ow.u_dot_t;
+            let beta_neg = ow.theta_rad as f32;
+            let beta_pos = beta_neg + std::f32::consts::PI;
+            for k in grp.start as usize + lo..grp.start as usize + hi {
+                let col = t.col[k] as usize;
+                let rs = t.row_side[k];
+                let row = (rs & !SIDE_BIT) as usize;
+                if !inside && !win.contains(col, row) {
+                    continue;
+                }
+                let pos = rs & SIDE_BIT != 0;
+                let cand_c = if pos { c_pos } else { c_neg };
+                let idx = row * self.width + col;
+                let delta = (t.dist_m[k] - p.rho).abs();
+                let mu = if delta <= p.hc {
+                    1.0
+                } else {
+                    1.0 - (1.0 - bias) * (delta - p.hc) / (p.hs - p.hc)
+                };
+                if mu <= bias {
+                    continue;
+                }
+                let sig = if pos { -sig_neg } else { sig_neg };
+                let (a, b) = if sig > 0.0 {
+                    (p.lo_p, p.hi_p)
+                } else {
+                    (-p.hi_p, -p.lo_p)
+                };
+                let foot = t.foot_m[k];
+                let (v0, v1) = (t.vis_min_m[k], t.vis_max_m[k]);
+                let on_wall = (foot + b).min(v1 + p.tol) - (foot + a).max(v0 - p.tol);
+                if on_wall < p.min_on_wall - 1e-4 {
+                    continue;
+                }
+                // A floor cell stays at the floor whatever the candidate (bias · μ ≤ bias,
+                // then clamped): skip it while the floor is the bias itself.
+                if p.floor_is_bias && self.front.h[idx] <= p.bias_floor {
+                    skipped_floor += 1;
+                    continue;
+                }
+                if count_only {
+                    continue;
+                }
+                let cand = HeadingTrap {
+                    h: mu,
+                    c: cand_c,
+                    core: core_w,
+                    support: sup_w,
+                    b: bias,
+                };
+                let beta = if pos { beta_pos } else { beta_neg };
+                let snap = (t.dist_m[k] - p.rho) * p.inv_g;
+                if self.stamp[idx] != epoch {
+                    self.stamp[idx] = epoch;
+                    self.touched.push(idx as u32);
+                    self.s_mu[idx] = mu;
+                    self.s_beta[idx] = beta;
+                    self.s_snap[idx] = snap;
+                    self.scratch.set(idx, cand);
+                    continue;
+                }
+                let s = self.scratch.get(idx);
+                // Candidates from different walls (typically perpendicular ones at the same
+                // distance) whose heading supports do not overlap are alternatives, not one
+                // fuzzy heading: their hull would be a wide trapezoid centred between them
+                // (45° off for perpendicular walls), and the product would drag the cell's
+                // heading there. One trapezoid per cell cannot hold both, so keep the one the
+                // cell's belief supports best (μ × prior possibility at its centre);
+                // overlapping candidates are united as before.
+                let apart = trapezoid::circ_dist(s.c, cand.c) > 0.5 * (s.support + cand.support);
+                if apart && self.cfg.disjoint_candidates_pick_best {
+                    let prior = self.front.get(idx);
+                    let score_s = s.h * prior.membership(s.c);
+                    let score_c = cand.h * prior.membership(cand.c);
+                    if score_c > score_s {
+                        self.s_mu[idx] = mu;
+                        self.s_beta[idx] = beta;
+                        self.s_snap[idx] = snap;
+                        self.scratch.set(idx, cand);
+                    }
+                    continue;
+                }
+                if mu > self.s_mu[idx] {
+                    self.s_mu[idx] = mu;
+                    self.s_beta[idx] = beta;
+                    self.s_snap[idx] = snap;
+                }
+                let u = s.union(&cand, bias);
+                self.scratch.set(idx, u);
+            }
+        }
+        skipped_floor
+    }
+}
+
+/// The constants of one observation's sensor model (see [`PossibilityGrid::observe`]).
+pub(super) struct BandParams {
+    /// Half-widths of the distance band's core and support, metres.
+    hc: f32,
+    hs: f32,
+    /// Heading core and support of the candidates, radians.
+    core_o: f32,
+    sup_o: f32,
+    /// The segment's extent along its line, metres.
+    lo_p: f32,
+    hi_p: f32,
+    min_on_wall: f32,
+    tol: f32,
+    rho: f32,
+    phi: f64,
+    inv_g: f32,
+    bias: f32,
+    floor_is_bias: bool,
+    bias_floor: f32,
 }
