@@ -17,6 +17,7 @@ pub mod localizer;
 pub mod lps;
 pub mod map;
 pub mod odometry;
+pub mod pool;
 pub mod scan;
 pub mod segment;
 

@@ -45,8 +45,19 @@ static GLOBAL: Counting = Counting;
 
 #[test]
 fn handle_scan_does_not_allocate_after_warm_up() {
+    // Both tests share the counter: run them in one test, one after the other.
+    count_allocations(LocalizerConfig::new(mount()));
+    // 5 cm cells on two threads: every pass large enough to run on the worker pool.
+    let mut cfg = LocalizerConfig::new(mount());
+    cfg.grid.cell_size_m = 0.05;
+    cfg.grid.threads = 2;
+    count_allocations(cfg);
+}
+
+fn count_allocations(cfg: LocalizerConfig) {
+    ALLOCS.store(0, Ordering::Relaxed);
     let map = fuzzyloc_core::map::builtin("office").unwrap();
-    let mut loc = Localizer::new(map.clone(), LocalizerConfig::new(mount())).unwrap();
+    let mut loc = Localizer::new(map.clone(), cfg).unwrap();
     let truth = trajectory(
         Pose2::new(1.2, 6.2, 0.0),
         &[(4.75, 6.2), (4.75, 4.4), (8.0, 4.4)],

@@ -57,6 +57,9 @@ use std::path::{Path, PathBuf};
 
 use fuzzyloc_core::grid::{BeamConfig, GridConfig, MotionModel, ObsHeading, WindowConfig};
 use fuzzyloc_core::localizer::MAX_CELLS_LIMIT;
+
+/// Most grid worker threads a config may ask for.
+const MAX_GRID_THREADS: usize = 64;
 use fuzzyloc_core::lps::LpsConfig;
 use fuzzyloc_core::map::{builtin, BUILTIN_MAPS};
 use fuzzyloc_core::segment::ExtractorConfig;
@@ -341,6 +344,15 @@ impl DaemonConfig {
                 format!(
                     "must be at most {MAX_CELLS_LIMIT}, got {}",
                     localizer.grid.max_cells
+                ),
+            ));
+        }
+        if localizer.grid.threads > MAX_GRID_THREADS {
+            return Err(invalid(
+                "grid.threads",
+                format!(
+                    "must be at most {MAX_GRID_THREADS} (0 = the machine's cores), got {}",
+                    localizer.grid.threads
                 ),
             ));
         }
@@ -692,6 +704,7 @@ section_fields!(apply_grid_scalars, dump_grid_scalars, GridConfig {
     f32 box_margin_cells,
     f64 localized_quality,
     bool pose_from_best_hypothesis,
+    usize threads,
 });
 
 section_fields!(apply_window, dump_window, WindowConfig {

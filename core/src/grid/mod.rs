@@ -58,6 +58,7 @@ use crate::geometry::wrap_angle;
 use crate::localizer::{Estimate, Hypothesis, MAX_HYPOTHESES};
 use crate::map::Map;
 use crate::odometry::Displacement;
+use crate::pool::{SharedMut, Workers};
 use crate::segment::FuzzySegment;
 
 pub use beams::{BeamConfig, BeamOutcome, DistanceField};
@@ -216,6 +217,10 @@ pub struct GridConfig {
     /// every hypothesis, and `localized` stays false. On by default.
     pub pose_from_best_hypothesis: bool,
     pub window: WindowConfig,
+    /// Threads of the data-parallel passes (the caller's included); 0 = the machine's
+    /// available parallelism. The result is the same, bit for bit, for any count: work is
+    /// split into bands of a fixed size and combined in band order.
+    pub threads: usize,
     /// The beam observation ([`beams`]): endpoints and free space of a subsample of each
     /// scan's beams against the map.
     pub beams: BeamConfig,
@@ -257,6 +262,7 @@ impl Default for GridConfig {
             localized_quality: 0.5,
             pose_from_best_hypothesis: true,
             window: WindowConfig::default(),
+            threads: 0,
             beams: BeamConfig::default(),
         }
     }
@@ -406,25 +412,138 @@ impl Cells {
             self.oy[a..b].fill(0.0);
         }
     }
-    /// Copies the cells `[a, b)` from `src`.
-    fn copy_range(&mut self, src: &Cells, a: usize, b: usize) {
-        self.h[a..b].copy_from_slice(&src.h[a..b]);
-        self.c[a..b].copy_from_slice(&src.c[a..b]);
-        self.core[a..b].copy_from_slice(&src.core[a..b]);
-        self.sup[a..b].copy_from_slice(&src.sup[a..b]);
-        self.b[a..b].copy_from_slice(&src.b[a..b]);
-        self.ox[a..b].copy_from_slice(&src.ox[a..b]);
-        self.oy[a..b].copy_from_slice(&src.oy[a..b]);
+}
+
+/// Rows per band of the data-parallel passes: a tile's height, so that a band of the
+/// observation's candidate pass owns whole tiles. Fixed, whatever the thread count, so the
+/// result does not depend on it.
+const BAND_ROWS: usize = TILE;
+
+/// Below this many cells a pass runs on the calling thread alone: waking the workers costs
+/// more than they save (the bands are the same, so is the result).
+const PARALLEL_MIN_CELLS: usize = 16 * 1024;
+
+/// Runs `f` on every band `0..n_bands` of a pass over `n_cells` cells: on the pool when the
+/// pass is large, on the calling thread otherwise.
+fn run_bands(pool: &Workers, n_cells: usize, n_bands: usize, f: &(dyn Fn(usize) + Sync)) {
+    if n_cells < PARALLEL_MIN_CELLS {
+        (0..n_bands).for_each(f);
+    } else {
+        pool.run(n_bands, f);
+    }
+}
+
+/// [`Cells`] shared by the bands of one [`Workers::run`], each writing its own range.
+struct CellsShared {
+    h: SharedMut<f32>,
+    c: SharedMut<f32>,
+    core: SharedMut<f32>,
+    sup: SharedMut<f32>,
+    b: SharedMut<f32>,
+    ox: SharedMut<f32>,
+    oy: SharedMut<f32>,
+}
+
+impl CellsShared {
+    fn new(cells: &mut Cells) -> Self {
+        Self {
+            h: SharedMut::new(&mut cells.h),
+            c: SharedMut::new(&mut cells.c),
+            core: SharedMut::new(&mut cells.core),
+            sup: SharedMut::new(&mut cells.sup),
+            b: SharedMut::new(&mut cells.b),
+            ox: SharedMut::new(&mut cells.ox),
+            oy: SharedMut::new(&mut cells.oy),
+        }
+    }
+    /// The cells `[a, b)`.
+    ///
+    /// # Safety
+    /// As [`SharedMut::range`]: ranges in use at the same time do not overlap.
+    unsafe fn range(&self, a: usize, b: usize) -> CellsMut<'_> {
+        CellsMut {
+            base: a,
+            h: self.h.range(a, b),
+            c: self.c.range(a, b),
+            core: self.core.range(a, b),
+            sup: self.sup.range(a, b),
+            b: self.b.range(a, b),
+            ox: self.ox.range(a, b),
+            oy: self.oy.range(a, b),
+        }
+    }
+}
+
+/// A mutable band of [`Cells`], indexed by global cell index.
+struct CellsMut<'a> {
+    base: usize,
+    h: &'a mut [f32],
+    c: &'a mut [f32],
+    core: &'a mut [f32],
+    sup: &'a mut [f32],
+    b: &'a mut [f32],
+    ox: &'a mut [f32],
+    oy: &'a mut [f32],
+}
+
+impl CellsMut<'_> {
+    #[inline]
+    fn get(&self, i: usize) -> HeadingTrap {
+        let k = i - self.base;
+        HeadingTrap {
+            h: self.h[k],
+            c: self.c[k],
+            core: self.core[k],
+            support: self.sup[k],
+            b: self.b[k],
+        }
+    }
+    #[inline]
+    fn set(&mut self, i: usize, t: HeadingTrap) {
+        let k = i - self.base;
+        self.h[k] = t.h;
+        self.c[k] = t.c;
+        self.core[k] = t.core;
+        self.sup[k] = t.support;
+        self.b[k] = t.b;
     }
     #[inline]
     fn copy_from(&mut self, src: &Cells, i: usize, j: usize) {
-        self.h[i] = src.h[j];
-        self.c[i] = src.c[j];
-        self.core[i] = src.core[j];
-        self.sup[i] = src.sup[j];
-        self.b[i] = src.b[j];
-        self.ox[i] = src.ox[j];
-        self.oy[i] = src.oy[j];
+        let k = i - self.base;
+        self.h[k] = src.h[j];
+        self.c[k] = src.c[j];
+        self.core[k] = src.core[j];
+        self.sup[k] = src.sup[j];
+        self.b[k] = src.b[j];
+        self.ox[k] = src.ox[j];
+        self.oy[k] = src.oy[j];
+    }
+    /// Copies the cells `[a, b)` from `src`.
+    fn copy_range(&mut self, src: &Cells, a: usize, b: usize) {
+        let (ka, kb) = (a - self.base, b - self.base);
+        self.h[ka..kb].copy_from_slice(&src.h[a..b]);
+        self.c[ka..kb].copy_from_slice(&src.c[a..b]);
+        self.core[ka..kb].copy_from_slice(&src.core[a..b]);
+        self.sup[ka..kb].copy_from_slice(&src.sup[a..b]);
+        self.b[ka..kb].copy_from_slice(&src.b[a..b]);
+        self.ox[ka..kb].copy_from_slice(&src.ox[a..b]);
+        self.oy[ka..kb].copy_from_slice(&src.oy[a..b]);
+    }
+    #[inline]
+    fn set_hb(&mut self, i: usize, h: f32, b: f32) {
+        let k = i - self.base;
+        self.h[k] = h;
+        self.b[k] = b;
+    }
+    /// Height `h` with no heading information (offsets kept).
+    #[inline]
+    fn flatten_at(&mut self, i: usize, h: f32) {
+        let k = i - self.base;
+        self.h[k] = h;
+        self.b[k] = h;
+        self.core[k] = TAU;
+        self.sup[k] = TAU;
+        self.c[k] = 0.0;
     }
 }
 
@@ -482,6 +601,10 @@ pub struct PossibilityGrid {
     touched: Vec<u32>,
     /// Per tile of the wall table: some cell of the window above the floor (observe).
     tile_live: Vec<bool>,
+    /// Per band of tile rows: the cells the band touched (capacity: the band's cells) and its
+    /// floor candidates and dead tiles (observe's parallel candidate pass).
+    band_touched: Vec<Vec<u32>>,
+    band_results: Vec<(usize, bool)>,
     // Connected components.
     comp_stamp: Vec<u32>,
     comp_epoch: u32,
@@ -518,6 +641,8 @@ pub struct PossibilityGrid {
     /// Consecutive scans whose observations were all rejected or unmatched.
     scans_all_rejected: u32,
     stats: GridStats,
+    /// The threads of the data-parallel passes ([`GridConfig::threads`]).
+    pool: Workers,
 }
 
 impl PossibilityGrid {
@@ -662,6 +787,10 @@ impl PossibilityGrid {
             epoch: 0,
             touched: Vec::with_capacity(n),
             tile_live: vec![false; walls.tiles_x * walls.tiles_y],
+            band_touched: (0..walls.tiles_y)
+                .map(|_| Vec::with_capacity(TILE * width))
+                .collect(),
+            band_results: vec![(0, false); walls.tiles_y],
             comp_stamp: vec![0; n],
             comp_epoch: 0,
             stack: Vec::with_capacity(n),
@@ -689,6 +818,7 @@ impl PossibilityGrid {
             scan_rejected_best: 0.0,
             scans_all_rejected: 0,
             stats: GridStats::default(),
+            pool: Workers::new(cfg.threads).map_err(|e| bad("threads", &e.to_string()))?,
         };
         grid.reset_ignorance();
         Ok(grid)

@@ -66,37 +66,17 @@ impl PossibilityGrid {
             self.stamp.fill(0);
             self.epoch = 1;
         }
-        self.touched.clear();
-        let win = self.window;
-        let (tx0, tx1) = (win.c0 / TILE, (win.c1 - 1) / TILE);
-        let (ty0, ty1) = (win.r0 / TILE, (win.r1 - 1) / TILE);
         // While the floor is the bias, a cell at the floor stays there whatever the candidate:
         // a tile whose cells all are at the floor is skipped whole (most of a full pass).
         if p.floor_is_bias {
             self.mark_live_tiles(p.bias_floor);
         }
-        let mut skipped_floor = 0usize;
-        let mut dead_tiles = false;
-        for ty in ty0..=ty1 {
-            for tx in tx0..=tx1 {
-                let tile = ty * self.walls.tiles_x + tx;
-                if p.floor_is_bias && !self.tile_live[tile] {
-                    dead_tiles = true;
-                    continue;
-                }
-                skipped_floor += self.observe_tile(&p, tx, ty, false);
-            }
-        }
+        let (skipped_floor, dead_tiles) = self.candidates(&p, false);
+        let mut skipped_floor = skipped_floor;
         if self.touched.is_empty() && skipped_floor == 0 && dead_tiles {
             // Whether only floor cells could explain it decides between a total conflict and
             // no candidate at all: ask the skipped tiles (rare: nothing else matched).
-            for ty in ty0..=ty1 {
-                for tx in tx0..=tx1 {
-                    if !self.tile_live[ty * self.walls.tiles_x + tx] {
-                        skipped_floor += self.observe_tile(&p, tx, ty, true);
-                    }
-                }
-            }
+            skipped_floor = self.candidates(&p, true).0;
         }
         self.scan_attempted += 1;
         let snap_offsets = self.cfg.snap_offsets;
@@ -166,6 +146,7 @@ impl PossibilityGrid {
         // Rows already flat at the new floor (the usual case once converged: H = 1, so the
         // floor does not move) are skipped; the others are filled once.
         let flat = HeadingTrap::flat(floor);
+        let win = self.window;
         for r in win.r0..win.r1 {
             if self.row_floor[r] != floor {
                 let row = Rect {
@@ -233,133 +214,236 @@ impl PossibilityGrid {
         }
     }
 
-    /// The candidates of one tile of the window: each cell in a band of a wall that passes
-    /// the along-wall test gets the union of its candidates in the scratch, and is touched.
-    /// Returns how many candidates fell on floor cells (skipped). `count_only`: only count
-    /// them, touching nothing.
-    fn observe_tile(&mut self, p: &BandParams, tx: usize, ty: usize, count_only: bool) -> usize {
+    /// The candidate pass over the window's tiles, in bands of tile rows on the pool (each
+    /// band writes only its own cells, and a cell's candidates come in the same order as in
+    /// one pass, so the result does not depend on the threads). Fills `touched` in band order.
+    /// Returns the candidates that fell on floor cells and whether dead tiles were skipped.
+    /// `dead_only`: count the floor candidates of the dead tiles only, touching nothing.
+    fn candidates(&mut self, p: &BandParams, dead_only: bool) -> (usize, bool) {
         let win = self.window;
-        let t = &self.walls;
-        let tile = ty * t.tiles_x + tx;
-        let inside = tx * TILE >= win.c0
-            && (tx + 1) * TILE <= win.c1
-            && ty * TILE >= win.r0
-            && (ty + 1) * TILE <= win.r1;
-        let bias = p.bias;
-        let epoch = self.epoch;
-        let mut skipped_floor = 0usize;
-        for grp in &t.groups[t.tile_start[tile] as usize..t.tile_start[tile + 1] as usize] {
-            let ow = &t.walls[grp.wall as usize];
-            if p.min_on_wall > ow.length_m + 2.0 * p.tol {
-                continue;
+        let w = self.width;
+        let (tx0, tx1) = (win.c0 / TILE, (win.c1 - 1) / TILE);
+        let (ty0, ty1) = (win.r0 / TILE, (win.r1 - 1) / TILE);
+        let ctx = TileCtx {
+            walls: &self.walls,
+            wall_turn_rad: &self.wall_turn_rad,
+            front: &self.front,
+            win,
+            width: w,
+            epoch: self.epoch,
+            pick_best: self.cfg.disjoint_candidates_pick_best,
+        };
+        let tile_live = &self.tile_live;
+        let n = self.width * self.height;
+        let stamp = SharedMut::new(&mut self.stamp);
+        let s_mu = SharedMut::new(&mut self.s_mu);
+        let s_beta = SharedMut::new(&mut self.s_beta);
+        let s_snap = SharedMut::new(&mut self.s_snap);
+        let scratch = CellsShared::new(&mut self.scratch);
+        let touched = SharedMut::new(&mut self.band_touched);
+        let results = SharedMut::new(&mut self.band_results);
+        let band = |k: usize| {
+            let ty = ty0 + k;
+            let (a, b) = (ty * TILE * w, ((ty + 1) * TILE * w).min(n));
+            // SAFETY: band k writes the cells of tile row ty only ([a, b)), its own touched
+            // list and result; the arrays are not used otherwise during the run.
+            let mut out = unsafe {
+                BandOut {
+                    base: a,
+                    stamp: stamp.range(a, b),
+                    s_mu: s_mu.range(a, b),
+                    s_beta: s_beta.range(a, b),
+                    s_snap: s_snap.range(a, b),
+                    scratch: scratch.range(a, b),
+                    touched: &mut touched.range(k, k + 1)[0],
+                }
+            };
+            out.touched.clear();
+            let (mut skipped, mut dead) = (0usize, false);
+            for tx in tx0..=tx1 {
+                let live = !p.floor_is_bias || tile_live[ty * ctx.walls.tiles_x + tx];
+                dead |= !live;
+                if live != dead_only {
+                    skipped += observe_tile(&ctx, p, &mut out, tx, ty, dead_only);
+                }
             }
-            // The map's uncertainty may turn the wall: the candidate heading is that much
-            // less certain.
-            let turn = self.wall_turn_rad[grp.wall as usize];
-            let (core_w, sup_w) = ((p.core_o + turn).min(TAU), (p.sup_o + turn).min(TAU));
-            let ds = &t.dist_m[grp.start as usize..grp.end as usize];
-            let lo = ds.partition_point(|&d| d < p.rho - p.hs);
-            let hi = ds.partition_point(|&d| d <= p.rho + p.hs);
-            if lo >= hi {
-                continue;
-            }
-            // β = θ on the negative side (the wall lies along +n), θ + π on the positive.
-            let c_neg = trapezoid::wrap_positive((ow.theta_rad - p.phi) as f32);
-            let c_pos =
-                trapezoid::wrap_positive((ow.theta_rad + std::f64::consts::PI - p.phi) as f32);
-            let sig_neg = ow.u_dot_t;
-            let beta_neg = ow.theta_rad as f32;
-            let beta_pos = beta_neg + std::f32::consts::PI;
-            for k in grp.start as usize + lo..grp.start as usize + hi {
-                let col = t.col[k] as usize;
-                let rs = t.row_side[k];
-                let row = (rs & !SIDE_BIT) as usize;
-                if !inside && !win.contains(col, row) {
-                    continue;
-                }
-                let pos = rs & SIDE_BIT != 0;
-                let cand_c = if pos { c_pos } else { c_neg };
-                let idx = row * self.width + col;
-                let delta = (t.dist_m[k] - p.rho).abs();
-                let mu = if delta <= p.hc {
-                    1.0
-                } else {
-                    1.0 - (1.0 - bias) * (delta - p.hc) / (p.hs - p.hc)
-                };
-                if mu <= bias {
-                    continue;
-                }
-                let sig = if pos { -sig_neg } else { sig_neg };
-                let (a, b) = if sig > 0.0 {
-                    (p.lo_p, p.hi_p)
-                } else {
-                    (-p.hi_p, -p.lo_p)
-                };
-                let foot = t.foot_m[k];
-                let (v0, v1) = (t.vis_min_m[k], t.vis_max_m[k]);
-                let on_wall = (foot + b).min(v1 + p.tol) - (foot + a).max(v0 - p.tol);
-                if on_wall < p.min_on_wall - 1e-4 {
-                    continue;
-                }
-                // A floor cell stays at the floor whatever the candidate (bias · μ ≤ bias,
-                // then clamped): skip it while the floor is the bias itself.
-                if p.floor_is_bias && self.front.h[idx] <= p.bias_floor {
-                    skipped_floor += 1;
-                    continue;
-                }
-                if count_only {
-                    continue;
-                }
-                let cand = HeadingTrap {
-                    h: mu,
-                    c: cand_c,
-                    core: core_w,
-                    support: sup_w,
-                    b: bias,
-                };
-                let beta = if pos { beta_pos } else { beta_neg };
-                let snap = (t.dist_m[k] - p.rho) * p.inv_g;
-                if self.stamp[idx] != epoch {
-                    self.stamp[idx] = epoch;
-                    self.touched.push(idx as u32);
-                    self.s_mu[idx] = mu;
-                    self.s_beta[idx] = beta;
-                    self.s_snap[idx] = snap;
-                    self.scratch.set(idx, cand);
-                    continue;
-                }
-                let s = self.scratch.get(idx);
-                // Candidates from different walls (typically perpendicular ones at the same
-                // distance) whose heading supports do not overlap are alternatives, not one
-                // fuzzy heading: their hull would be a wide trapezoid centred between them
-                // (45° off for perpendicular walls), and the product would drag the cell's
-                // heading there. One trapezoid per cell cannot hold both, so keep the one the
-                // cell's belief supports best (μ × prior possibility at its centre);
-                // overlapping candidates are united as before.
-                let apart = trapezoid::circ_dist(s.c, cand.c) > 0.5 * (s.support + cand.support);
-                if apart && self.cfg.disjoint_candidates_pick_best {
-                    let prior = self.front.get(idx);
-                    let score_s = s.h * prior.membership(s.c);
-                    let score_c = cand.h * prior.membership(cand.c);
-                    if score_c > score_s {
-                        self.s_mu[idx] = mu;
-                        self.s_beta[idx] = beta;
-                        self.s_snap[idx] = snap;
-                        self.scratch.set(idx, cand);
-                    }
-                    continue;
-                }
-                if mu > self.s_mu[idx] {
-                    self.s_mu[idx] = mu;
-                    self.s_beta[idx] = beta;
-                    self.s_snap[idx] = snap;
-                }
-                let u = s.union(&cand, bias);
-                self.scratch.set(idx, u);
-            }
+            // SAFETY: result k belongs to band k.
+            unsafe { results.range(k, k + 1)[0] = (skipped, dead) };
+        };
+        let n_bands = ty1 - ty0 + 1;
+        if dead_only {
+            (0..n_bands).for_each(band);
+        } else {
+            run_bands(&self.pool, win.n_cells(), n_bands, &band);
         }
-        skipped_floor
+        self.touched.clear();
+        let (mut skipped, mut dead) = (0, false);
+        for k in 0..n_bands {
+            self.touched.extend_from_slice(&self.band_touched[k]);
+            skipped += self.band_results[k].0;
+            dead |= self.band_results[k].1;
+        }
+        (skipped, dead)
     }
+}
+
+/// What the tiles of one observation read.
+struct TileCtx<'a> {
+    walls: &'a WallTable,
+    wall_turn_rad: &'a [f32],
+    front: &'a Cells,
+    win: Rect,
+    width: usize,
+    epoch: u32,
+    pick_best: bool,
+}
+
+/// What a band of tile rows writes: its cells' stamps, best candidates and union, and the
+/// cells it touched.
+struct BandOut<'a> {
+    /// Global index of the band's first cell.
+    base: usize,
+    stamp: &'a mut [u32],
+    s_mu: &'a mut [f32],
+    s_beta: &'a mut [f32],
+    s_snap: &'a mut [f32],
+    scratch: CellsMut<'a>,
+    touched: &'a mut Vec<u32>,
+}
+
+/// The candidates of one tile of the window: each cell in a band of a wall that passes
+/// the along-wall test gets the union of its candidates in the scratch, and is touched.
+/// Returns how many candidates fell on floor cells (skipped). `count_only`: only count
+/// them, touching nothing.
+fn observe_tile(
+    ctx: &TileCtx<'_>,
+    p: &BandParams,
+    out: &mut BandOut<'_>,
+    tx: usize,
+    ty: usize,
+    count_only: bool,
+) -> usize {
+    let win = ctx.win;
+    let t = ctx.walls;
+    let tile = ty * t.tiles_x + tx;
+    let inside = tx * TILE >= win.c0
+        && (tx + 1) * TILE <= win.c1
+        && ty * TILE >= win.r0
+        && (ty + 1) * TILE <= win.r1;
+    let bias = p.bias;
+    let epoch = ctx.epoch;
+    let mut skipped_floor = 0usize;
+    for grp in &t.groups[t.tile_start[tile] as usize..t.tile_start[tile + 1] as usize] {
+        let ow = &t.walls[grp.wall as usize];
+        if p.min_on_wall > ow.length_m + 2.0 * p.tol {
+            continue;
+        }
+        // The map's uncertainty may turn the wall: the candidate heading is that much
+        // less certain.
+        let turn = ctx.wall_turn_rad[grp.wall as usize];
+        let (core_w, sup_w) = ((p.core_o + turn).min(TAU), (p.sup_o + turn).min(TAU));
+        let ds = &t.dist_m[grp.start as usize..grp.end as usize];
+        let lo = ds.partition_point(|&d| d < p.rho - p.hs);
+        let hi = ds.partition_point(|&d| d <= p.rho + p.hs);
+        if lo >= hi {
+            continue;
+        }
+        // β = θ on the negative side (the wall lies along +n), θ + π on the positive.
+        let c_neg = trapezoid::wrap_positive((ow.theta_rad - p.phi) as f32);
+        let c_pos = trapezoid::wrap_positive((ow.theta_rad + std::f64::consts::PI - p.phi) as f32);
+        let sig_neg = ow.u_dot_t;
+        let beta_neg = ow.theta_rad as f32;
+        let beta_pos = beta_neg + std::f32::consts::PI;
+        for k in grp.start as usize + lo..grp.start as usize + hi {
+            let col = t.col[k] as usize;
+            let rs = t.row_side[k];
+            let row = (rs & !SIDE_BIT) as usize;
+            if !inside && !win.contains(col, row) {
+                continue;
+            }
+            let pos = rs & SIDE_BIT != 0;
+            let cand_c = if pos { c_pos } else { c_neg };
+            let idx = row * ctx.width + col;
+            let o = idx - out.base;
+            let delta = (t.dist_m[k] - p.rho).abs();
+            let mu = if delta <= p.hc {
+                1.0
+            } else {
+                1.0 - (1.0 - bias) * (delta - p.hc) / (p.hs - p.hc)
+            };
+            if mu <= bias {
+                continue;
+            }
+            let sig = if pos { -sig_neg } else { sig_neg };
+            let (a, b) = if sig > 0.0 {
+                (p.lo_p, p.hi_p)
+            } else {
+                (-p.hi_p, -p.lo_p)
+            };
+            let foot = t.foot_m[k];
+            let (v0, v1) = (t.vis_min_m[k], t.vis_max_m[k]);
+            let on_wall = (foot + b).min(v1 + p.tol) - (foot + a).max(v0 - p.tol);
+            if on_wall < p.min_on_wall - 1e-4 {
+                continue;
+            }
+            // A floor cell stays at the floor whatever the candidate (bias · μ ≤ bias,
+            // then clamped): skip it while the floor is the bias itself.
+            if p.floor_is_bias && ctx.front.h[idx] <= p.bias_floor {
+                skipped_floor += 1;
+                continue;
+            }
+            if count_only {
+                continue;
+            }
+            let cand = HeadingTrap {
+                h: mu,
+                c: cand_c,
+                core: core_w,
+                support: sup_w,
+                b: bias,
+            };
+            let beta = if pos { beta_pos } else { beta_neg };
+            let snap = (t.dist_m[k] - p.rho) * p.inv_g;
+            if out.stamp[o] != epoch {
+                out.stamp[o] = epoch;
+                out.touched.push(idx as u32);
+                out.s_mu[o] = mu;
+                out.s_beta[o] = beta;
+                out.s_snap[o] = snap;
+                out.scratch.set(idx, cand);
+                continue;
+            }
+            let s = out.scratch.get(idx);
+            // Candidates from different walls (typically perpendicular ones at the same
+            // distance) whose heading supports do not overlap are alternatives, not one
+            // fuzzy heading: their hull would be a wide trapezoid centred between them
+            // (45° off for perpendicular walls), and the product would drag the cell's
+            // heading there. One trapezoid per cell cannot hold both, so keep the one the
+            // cell's belief supports best (μ × prior possibility at its centre);
+            // overlapping candidates are united as before.
+            let apart = trapezoid::circ_dist(s.c, cand.c) > 0.5 * (s.support + cand.support);
+            if apart && ctx.pick_best {
+                let prior = ctx.front.get(idx);
+                let score_s = s.h * prior.membership(s.c);
+                let score_c = cand.h * prior.membership(cand.c);
+                if score_c > score_s {
+                    out.s_mu[o] = mu;
+                    out.s_beta[o] = beta;
+                    out.s_snap[o] = snap;
+                    out.scratch.set(idx, cand);
+                }
+                continue;
+            }
+            if mu > out.s_mu[o] {
+                out.s_mu[o] = mu;
+                out.s_beta[o] = beta;
+                out.s_snap[o] = snap;
+            }
+            let u = s.union(&cand, bias);
+            out.scratch.set(idx, u);
+        }
+    }
+    skipped_floor
 }
 
 /// The constants of one observation's sensor model (see [`PossibilityGrid::observe`]).

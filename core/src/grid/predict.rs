@@ -133,60 +133,84 @@ impl PossibilityGrid {
     }
 
     /// Separable max–product dilation of the window with SE weight `e` at one cell (e² at
-    /// the diagonals). Monotone: `h' ≥ h`.
+    /// the diagonals). Monotone: `h' ≥ h`. Each pass writes every row from the rows around it
+    /// in the source buffer, so bands of rows run on the pool (any band split gives the same
+    /// bits).
     fn dilate(&mut self, e: f32) {
         let win = self.window;
         let w = self.width;
         let thr = self.floor_h + 1e-6;
         for pass in 0..2 {
-            let (src, dst) = (&self.front, &mut self.back);
             for r in win.r0..win.r1 {
-                let row = &src.h[r * w + win.c0..r * w + win.c1];
+                let row = &self.front.h[r * w + win.c0..r * w + win.c1];
                 self.row_active[r] = row.iter().any(|&h| h > thr);
             }
-            for r in win.r0..win.r1 {
-                let busy = if pass == 0 {
-                    self.row_active[r]
-                } else {
-                    self.row_active[r]
-                        || (r > win.r0 && self.row_active[r - 1])
-                        || (r + 1 < win.r1 && self.row_active[r + 1])
-                };
-                if !busy {
-                    // Floor in, floor out.
-                    dst.copy_range(src, r * w + win.c0, r * w + win.c1);
-                    continue;
+            let src = &self.front;
+            let dst = CellsShared::new(&mut self.back);
+            let row_active = &self.row_active;
+            let n_bands = (win.r1 - win.r0).div_ceil(BAND_ROWS);
+            run_bands(&self.pool, win.n_cells(), n_bands, &|band| {
+                let r0 = win.r0 + band * BAND_ROWS;
+                let r1 = (r0 + BAND_ROWS).min(win.r1);
+                // SAFETY: band `band` writes the rows [r0, r1) only; bands do not overlap,
+                // and `back` is not touched otherwise during the run.
+                let mut out = unsafe { dst.range(r0 * w, r1 * w) };
+                for r in r0..r1 {
+                    dilate_row(src, &mut out, row_active, &win, w, r, e, pass);
                 }
-                for c in win.c0..win.c1 {
-                    let i = r * w + c;
-                    let mut best = i;
-                    let mut hb = src.h[i];
-                    let mut bb = src.b[i];
-                    let neighbours: [Option<usize>; 2] = if pass == 0 {
-                        [(c > win.c0).then(|| i - 1), (c + 1 < win.c1).then(|| i + 1)]
-                    } else {
-                        [(r > win.r0).then(|| i - w), (r + 1 < win.r1).then(|| i + w)]
-                    };
-                    for j in neighbours.into_iter().flatten() {
-                        let v = e * src.h[j];
-                        if v > hb {
-                            hb = v;
-                            best = j;
-                        }
-                        bb = bb.max(e * src.b[j]);
-                    }
-                    dst.copy_from(src, i, best);
-                    dst.h[i] = hb;
-                    dst.b[i] = bb.min(hb);
-                    if dst.h[i] - dst.b[i] <= 1e-6 {
-                        dst.b[i] = dst.h[i];
-                        dst.core[i] = TAU;
-                        dst.sup[i] = TAU;
-                        dst.c[i] = 0.0;
-                    }
-                }
-            }
+            });
             std::mem::swap(&mut self.front, &mut self.back);
+        }
+    }
+}
+
+/// One row of one dilation pass (`pass` 0: along the row, 1: across rows), from `src` into
+/// `dst` (the band of rows holding `r`).
+#[allow(clippy::too_many_arguments)]
+fn dilate_row(
+    src: &Cells,
+    dst: &mut CellsMut<'_>,
+    row_active: &[bool],
+    win: &Rect,
+    w: usize,
+    r: usize,
+    e: f32,
+    pass: usize,
+) {
+    let busy = if pass == 0 {
+        row_active[r]
+    } else {
+        row_active[r] || (r > win.r0 && row_active[r - 1]) || (r + 1 < win.r1 && row_active[r + 1])
+    };
+    if !busy {
+        // Floor in, floor out.
+        dst.copy_range(src, r * w + win.c0, r * w + win.c1);
+        return;
+    }
+    for c in win.c0..win.c1 {
+        let i = r * w + c;
+        let mut best = i;
+        let mut hb = src.h[i];
+        let mut bb = src.b[i];
+        let neighbours: [Option<usize>; 2] = if pass == 0 {
+            [(c > win.c0).then(|| i - 1), (c + 1 < win.c1).then(|| i + 1)]
+        } else {
+            [(r > win.r0).then(|| i - w), (r + 1 < win.r1).then(|| i + w)]
+        };
+        for j in neighbours.into_iter().flatten() {
+            let v = e * src.h[j];
+            if v > hb {
+                hb = v;
+                best = j;
+            }
+            bb = bb.max(e * src.b[j]);
+        }
+        dst.copy_from(src, i, best);
+        let b = bb.min(hb);
+        if hb - b <= 1e-6 {
+            dst.flatten_at(i, hb);
+        } else {
+            dst.set_hb(i, hb, b);
         }
     }
 }
