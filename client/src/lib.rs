@@ -9,7 +9,12 @@
 //! let mut client = ClientBuilder::new("robot1").create()?;
 //! // The newest pose the daemon has published (None until the first one arrives).
 //! if let Some(p) = client.latest_pose()? {
-//!     println!("at ({:.2}, {:.2}) m, localized: {}", p.x_m, p.y_m, p.is_localized());
+//!     let (sx, sy, syaw) = p.sigmas(); // 1 σ from the covariance (m, m, rad)
+//!     println!("at ({:.2}, {:.2}) m ± ({sx:.2}, {sy:.2}), localized: {}", p.x_m, p.y_m, p.is_localized());
+//! }
+//! // map→odom for a TF tree (REP-105): None until a pose computed with odometry arrived.
+//! if let Some(t) = client.map_to_odom()? {
+//!     println!("map→odom ({:.3}, {:.3}, {:.2}°)", t.transform.x_m, t.transform.y_m, t.transform.heading_rad.to_degrees());
 //! }
 //! // Block (no polling: an iceoryx2 event wakes us) until the next pose, at most 1 s.
 //! let p = client.wait_pose(Duration::from_secs(1))?;
@@ -31,6 +36,12 @@
 //! numbers restart with a new daemon, so "new" means "received since the last call", never
 //! "a larger `seq`".
 //!
+//! # Pose versions
+//! The client reads `PoseEstimate.v2` ([`PoseEstimateV2`]: the v1 fields plus the covariance
+//! and the odometry pose; it dereferences to the v1 [`PoseEstimate`]). Against a daemon that
+//! publishes only v1 (older than this client), [`Client::wait_pose`] fails with
+//! [`ReceiveError::OldDaemon`] instead of timing out silently.
+//!
 //! # Threads and signals
 //! Ports of the `ipc` service are single-threaded: a [`Client`] is `!Send`, keep it on one
 //! thread (make one client per thread if needed). By default iceoryx2 turns SIGINT/SIGTERM into
@@ -51,7 +62,8 @@ use iceoryx2::prelude::{IceoryxSend, Node, PortFactory, SignalHandlingMode, Zero
 pub use fuzzyloc_shm as shm;
 pub use fuzzyloc_shm::{
     BeliefHeader, ControlKind, ControlRequest, ControlResponse, DaemonStatus, Hypothesis,
-    LpsSegment, LpsSegments, PoseEstimate, ReasonCode, Root, ServiceError,
+    LpsSegment, LpsSegments, PoseEstimate, PoseEstimateV2, ReasonCode, Root, ServiceError,
+    Transform2,
 };
 
 /// Shortest pause between two attempts to rebuild broken ports.
@@ -82,6 +94,13 @@ pub enum ReceiveError {
     },
     #[error("interrupted by a signal (SIGINT/SIGTERM) while waiting for {what}")]
     Interrupted { what: &'static str },
+    /// The daemon publishes poses only as `PoseEstimate.v1` (it is older than this client).
+    #[error(
+        "the daemon of root '{root}' publishes only fuzzyloc.PoseEstimate.v1 on fuzzyloc/{root}/pose \
+         (a fuzzylocd older than this client); this client reads fuzzyloc.PoseEstimate.v2 on \
+         fuzzyloc/{root}/pose_v2: upgrade fuzzylocd"
+    )]
+    OldDaemon { root: String },
     #[error("iceoryx2 failure on {service}: {detail} (the client will rebuild its ports)")]
     Ipc { service: String, detail: String },
 }
@@ -327,7 +346,7 @@ struct Rpc {
 /// are made on first use, so a pose follower takes no belief, LPS or request slot (issue #14:
 /// eight followers used to fill the belief service and lock everyone out).
 struct Ports {
-    pose: Option<Sub<PoseEstimate>>,
+    pose: Option<Sub<PoseEstimateV2>>,
     lps: Option<Sub<LpsSegments>>,
     status: Option<Sub<DaemonStatus>>,
     belief: Option<Sub<[f32], BeliefHeader>>,
@@ -344,6 +363,7 @@ fn ipc_failure(e: ServiceError) -> IpcFailure {
         ServiceError::Node { name, .. } => name.clone(),
         ServiceError::InvalidRoot { root, .. } => root.clone(),
         ServiceError::PermissionDenied { name, .. } => name.clone(),
+        ServiceError::IncompatibleVersion { name, .. } => name.clone(),
     };
     IpcFailure {
         service,
@@ -376,9 +396,9 @@ impl Ports {
         Ok(p)
     }
 
-    fn pose(&mut self, root: &Root) -> Result<&TopicSubscriber<PoseEstimate>, IpcFailure> {
+    fn pose(&mut self, root: &Root) -> Result<&TopicSubscriber<PoseEstimateV2>, IpcFailure> {
         if self.pose.is_none() {
-            let topic = services::pose(&self.node, root).map_err(ipc_failure)?;
+            let topic = services::pose_v2(&self.node, root).map_err(ipc_failure)?;
             let port = topic.subscriber(None).map_err(ipc_failure)?;
             self.pose = Some(Sub {
                 port,
@@ -456,6 +476,16 @@ impl Ports {
     }
 }
 
+/// map→odom at one time, for a TF broadcaster ([`Client::map_to_odom`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MapToOdom {
+    pub transform: Transform2,
+    /// The scan's stamp (monotonic ns): the time at which the relation holds.
+    pub stamp_ns: u64,
+    /// `seq` of the pose it comes from.
+    pub pose_seq: u64,
+}
+
 /// A connection to the daemon of one root. See the crate documentation.
 pub struct Client {
     root: Root,
@@ -466,7 +496,7 @@ pub struct Client {
     last_attempt: Instant,
     last_cleanup: Instant,
     reconnects: u64,
-    pose: Option<PoseEstimate>,
+    pose: Option<PoseEstimateV2>,
     /// `now_ns()` when the newest pose was taken out of shared memory (0 = never).
     pose_received_ns: u64,
     pose_unread: bool,
@@ -667,7 +697,7 @@ impl Client {
 
     /// The newest pose received so far (from this or an earlier daemon), without waiting.
     /// `None` until the first pose arrives.
-    pub fn latest_pose(&mut self) -> Result<Option<PoseEstimate>, ReceiveError> {
+    pub fn latest_pose(&mut self) -> Result<Option<PoseEstimateV2>, ReceiveError> {
         self.drain_pose()?;
         self.pose_unread = false;
         Ok(self.pose)
@@ -675,7 +705,7 @@ impl Client {
 
     /// Waits for a pose that this client has not returned yet (from [`Client::latest_pose`] or
     /// an earlier `wait_pose`), at most `timeout`. Sleeps in an iceoryx2 listener: no polling.
-    pub fn wait_pose(&mut self, timeout: Duration) -> Result<PoseEstimate, ReceiveError> {
+    pub fn wait_pose(&mut self, timeout: Duration) -> Result<PoseEstimateV2, ReceiveError> {
         let deadline = Instant::now() + timeout;
         loop {
             self.drain_pose()?;
@@ -685,6 +715,11 @@ impl Client {
             }
             let now = Instant::now();
             if now >= deadline {
+                if self.only_v1_poses() {
+                    return Err(ReceiveError::OldDaemon {
+                        root: self.root.to_string(),
+                    });
+                }
                 return Err(ReceiveError::Timeout {
                     what: "pose",
                     root: self.root.to_string(),
@@ -714,6 +749,34 @@ impl Client {
                 }
             }
         }
+    }
+
+    /// True when someone publishes v1 poses on this root and nobody v2 ones: an older daemon.
+    fn only_v1_poses(&mut self) -> bool {
+        let root = self.root.clone();
+        let Ok(p) = self.ports_mut() else {
+            return false;
+        };
+        let v2 = p
+            .pose
+            .as_ref()
+            .map_or(0, |s| s._topic.data.dynamic_config().number_of_publishers());
+        v2 == 0 && services::pose_v1_publishers(&p.node, &root).unwrap_or(0) > 0
+    }
+
+    /// map→odom (REP-105) of the newest pose, without waiting: the odometry frame in the map
+    /// frame, `pose ∘ odom⁻¹`, so that `map_to_odom ∘ odom = pose` for the odometry pose the
+    /// estimate was computed against. `None` before the first pose and while the daemon has
+    /// no odometry. Broadcast it stamped with [`MapToOdom::stamp_ns`] (the scan's time).
+    pub fn map_to_odom(&mut self) -> Result<Option<MapToOdom>, ReceiveError> {
+        self.drain_pose()?;
+        Ok(self.pose.as_ref().and_then(|p| {
+            p.map_to_odom().map(|transform| MapToOdom {
+                transform,
+                stamp_ns: p.scan_stamp_ns,
+                pose_seq: p.seq,
+            })
+        }))
     }
 
     /// The newest local perceptual state (segments for viewers), without waiting. The LPS is
@@ -983,7 +1046,7 @@ mod tests {
         let r = Root::new(&root).unwrap();
         let belief = services::belief(&node, &r).unwrap();
         let lps = services::lps(&node, &r).unwrap();
-        let pose = services::pose(&node, &r).unwrap();
+        let pose = services::pose_v2(&node, &r).unwrap();
         let control = services::control(&node, &r).unwrap();
         assert_eq!(belief.data.dynamic_config().number_of_subscribers(), 0);
         assert_eq!(lps.data.dynamic_config().number_of_subscribers(), 0);
@@ -1038,7 +1101,7 @@ mod tests {
     /// A stand-in daemon in the same process (iceoryx2 works the same within one process):
     /// publishes poses and answers requests, so the client's logic is tested without fuzzylocd.
     struct FakeDaemon {
-        pose: services::TopicPublisher<PoseEstimate>,
+        pose: services::TopicPublisher<PoseEstimateV2>,
         belief: services::TopicPublisher<[f32], BeliefHeader>,
         server: iceoryx2::port::server::Server<Ipc, ControlRequest, (), ControlResponse, ()>,
         reply: Notifier<Ipc>,
@@ -1050,7 +1113,7 @@ mod tests {
         fn new(root: &str) -> Self {
             let node = services::create_node("fake-daemon").unwrap();
             let root = Root::new(root).unwrap();
-            let pose = services::pose(&node, &root).unwrap().publisher().unwrap();
+            let pose = services::pose_v2(&node, &root).unwrap().publisher().unwrap();
             let belief = services::belief(&node, &root)
                 .unwrap()
                 .belief_publisher(2 * 3 * 5)
@@ -1068,13 +1131,9 @@ mod tests {
             }
         }
         fn publish_pose(&self, seq: u64, x_m: f64) {
-            self.pose
-                .send_copy(PoseEstimate {
-                    seq,
-                    x_m,
-                    ..Default::default()
-                })
-                .unwrap();
+            let mut p = PoseEstimateV2::default();
+            (p.seq, p.x_m) = (seq, x_m);
+            self.pose.send_copy(p).unwrap();
         }
         /// Answers every pending request: set-pose outside x < 0 is refused.
         fn serve(&self) -> usize {
@@ -1168,6 +1227,46 @@ mod tests {
         assert_eq!(c.latest_pose().unwrap().map(|p| p.x_m), Some(3.0));
         // latest_pose marked it read.
         assert!(c.wait_pose(Duration::from_millis(20)).is_err());
+    }
+
+    /// Issue #15 item 2: map→odom from the newest pose composes with its odometry pose back to
+    /// the pose (within 1e-9); no odometry, no map→odom.
+    #[test]
+    fn r15_map_to_odom_of_the_newest_pose() {
+        let root = unique_root("m2o");
+        let daemon = FakeDaemon::new(&root);
+        let mut c = ClientBuilder::new(&root).create().unwrap();
+        assert_eq!(c.map_to_odom().unwrap(), None, "no pose yet");
+        daemon.publish_pose(1, 1.0);
+        c.wait_pose(Duration::from_secs(5)).unwrap();
+        assert_eq!(c.map_to_odom().unwrap(), None, "a pose without odometry");
+        let mut p = PoseEstimateV2::default();
+        (p.seq, p.scan_stamp_ns) = (2, 777);
+        (p.x_m, p.y_m, p.heading_rad) = (4.0, -2.5, 2.8);
+        (p.odom_x_m, p.odom_y_m, p.odom_heading_rad, p.odom_valid) = (12.0, 3.0, -7.5, 1);
+        daemon.pose.send_copy(p).unwrap();
+        let got = c.wait_pose(Duration::from_secs(5)).unwrap();
+        let m = c.map_to_odom().unwrap().expect("map→odom");
+        assert_eq!((m.stamp_ns, m.pose_seq), (777, 2));
+        let back = m.transform.compose(&got.odom_pose().unwrap());
+        assert!((back.x_m - 4.0).abs() < 1e-9 && (back.y_m + 2.5).abs() < 1e-9, "{back:?}");
+        assert!(shm::wrap_angle_rad(back.heading_rad - 2.8).abs() < 1e-9);
+    }
+
+    /// Issue #15 item 2: a daemon that publishes only v1 poses is named as too old, rather
+    /// than the client timing out as if no daemon were there.
+    #[test]
+    fn r15_an_old_daemon_with_v1_poses_only_is_a_version_error() {
+        let root = unique_root("v1only");
+        let node = services::create_node("old-daemon").unwrap();
+        let r = Root::new(&root).unwrap();
+        let v1 = services::pose(&node, &r).unwrap().publisher().unwrap();
+        v1.send_copy(PoseEstimate::default()).unwrap();
+        let mut c = ClientBuilder::new(&root).create().unwrap();
+        let e = c.wait_pose(Duration::from_millis(50)).unwrap_err();
+        assert!(matches!(e, ReceiveError::OldDaemon { .. }), "{e}");
+        let msg = e.to_string();
+        assert!(msg.contains("PoseEstimate.v1") && msg.contains("upgrade fuzzylocd"), "{msg}");
     }
 
     #[test]

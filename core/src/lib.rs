@@ -10,6 +10,7 @@
 //! → observe (per segment, union over candidate walls) → update (product, outer envelope,
 //! normalise) → estimate (CoG, heading, box, reliability, hypotheses).
 
+pub mod covariance;
 pub mod fuzzy;
 pub mod geometry;
 pub mod grid;

@@ -6,7 +6,7 @@ use fuzzyloc_shm::iceoryx2;
 use fuzzyloc_shm::services::{self, Control};
 use fuzzyloc_shm::{
     now_ns, BeliefHeader, ControlRequest, ControlResponse, DaemonStatus, Ipc, LaserScan,
-    LpsSegments, OdometrySample, PoseEstimate, Root, ServiceError, TopicPublisher, TopicSubscriber,
+    LpsSegments, OdometrySample, PoseEstimate, PoseEstimateV2, Root, ServiceError, TopicPublisher, TopicSubscriber,
 };
 use iceoryx2::node::NodeView;
 use iceoryx2::port::listener::Listener;
@@ -38,7 +38,9 @@ pub enum RunError {
 struct Ports {
     scans: TopicSubscriber<LaserScan>,
     odometry: TopicSubscriber<OdometrySample>,
+    /// v1 (`pose`) for readers built before v2, and v2 (`pose_v2`): the same estimates.
     pose: TopicPublisher<PoseEstimate>,
+    pose_v2: TopicPublisher<PoseEstimateV2>,
     lps: TopicPublisher<LpsSegments>,
     status: TopicPublisher<DaemonStatus>,
     belief: Option<(TopicPublisher<[f32], BeliefHeader>, GridShape)>,
@@ -87,8 +89,9 @@ pub fn force_clean(root: &Root) -> Result<Vec<String>, RunError> {
         });
     }
     use MessagingPattern::{Event, PublishSubscribe, RequestResponse};
-    let own: [(&str, &[MessagingPattern]); 6] = [
+    let own: [(&str, &[MessagingPattern]); 7] = [
         ("pose", &[PublishSubscribe, Event]),
+        ("pose_v2", &[PublishSubscribe, Event]),
         ("lps", &[PublishSubscribe, Event]),
         ("belief", &[PublishSubscribe, Event]),
         ("daemon_status", &[PublishSubscribe, Event]),
@@ -158,6 +161,7 @@ fn open_ports(node: &Node<Ipc>, root: &Root, engine: &Engine) -> Result<Ports, R
     let scans = services::scan(node, root)?.subscriber(Some(4))?;
     let odometry = services::odometry(node, root)?.subscriber(Some(64))?;
     let pose = services::pose_with(node, root, cap)?.publisher()?;
+    let pose_v2 = services::pose_v2_with(node, root, cap)?.publisher()?;
     let lps = services::lps_with(node, root, cap)?.publisher()?;
     let status = services::daemon_status_with(node, root, cap)?.publisher()?;
     let belief = match belief::grid_shape(&engine.localizer) {
@@ -174,6 +178,7 @@ fn open_ports(node: &Node<Ipc>, root: &Root, engine: &Engine) -> Result<Ports, R
         scans,
         odometry,
         pose,
+        pose_v2,
         lps,
         status,
         belief,
@@ -395,8 +400,9 @@ fn on_scans(ports: &Ports, engine: &mut Engine) -> Result<bool, RunError> {
             // Stamped at the last moment so clients can split latency into daemon and transport.
             let mut pose = *pose;
             pose.publish_stamp_ns = now_ns();
-            let (pose_sent, lps_sent) = (ports.pose.send_copy(pose), ports.lps.send_copy(*lps));
-            publish_result(engine, pose_sent);
+            let lps = *lps;
+            publish_pose(ports, engine, &pose);
+            let lps_sent = ports.lps.send_copy(lps);
             publish_result(engine, lps_sent);
         }
         Err(e) => {
@@ -413,9 +419,17 @@ fn on_scans(ports: &Ports, engine: &mut Engine) -> Result<bool, RunError> {
 fn publish_stale_pose(ports: &Ports, engine: &mut Engine) {
     if let Some(mut pose) = engine.stale_pose(now_ns()) {
         pose.publish_stamp_ns = now_ns();
-        let sent = ports.pose.send_copy(pose);
-        publish_result(engine, sent);
+        publish_pose(ports, engine, &pose);
     }
+}
+
+/// One estimate on both pose services: v2 first (what current readers wait on), then its v1
+/// part, so that v1 readers keep working.
+fn publish_pose(ports: &Ports, engine: &mut Engine, pose: &PoseEstimateV2) {
+    let v2_sent = ports.pose_v2.send_copy(*pose);
+    publish_result(engine, v2_sent);
+    let v1_sent = ports.pose.send_copy(pose.estimate);
+    publish_result(engine, v1_sent);
 }
 
 /// A failed publish (e.g. a subscriber process died mid-connection) is logged and counted, never

@@ -6,7 +6,7 @@ use fuzzyloc_core::localizer::{LocalizerBuildError, SetPoseError, MAX_HYPOTHESES
 use fuzzyloc_core::{Localizer, Pose2, Scan};
 use fuzzyloc_shm::{
     ControlKind, ControlRequest, ControlResponse, DaemonStatus, Hypothesis, LaserScan, LpsSegment,
-    LpsSegments, OdometrySample, PoseEstimate, ReasonCode, DAEMON_STATE_NO_INPUT,
+    LpsSegments, OdometrySample, PoseEstimateV2, ReasonCode, DAEMON_STATE_NO_INPUT,
     DAEMON_STATE_RUNNING, DAEMON_STATE_WAITING, LPS_FLAG_WALL, MAX_HYPOTHESES, MAX_LPS_SEGMENTS,
     POSE_FLAG_NO_ODOMETRY, POSE_FLAG_NO_SCAN, POSE_FLAG_ODOMETRY_REJECTED,
     POSE_FLAG_ONLY_PREDICTED,
@@ -77,7 +77,7 @@ pub struct Engine {
     pub stats: Stats,
     /// The scan in core form, reused (no allocation per scan once warmed up).
     scan: Scan,
-    pose: PoseEstimate,
+    pose: PoseEstimateV2,
     lps: Box<LpsSegments>,
     last_scan_seq: Option<u64>,
     skipped_since_pose: u32,
@@ -142,7 +142,7 @@ impl Engine {
                 valid: Vec::with_capacity(fuzzyloc_shm::MAX_BEAMS),
                 ..Default::default()
             },
-            pose: PoseEstimate::default(),
+            pose: PoseEstimateV2::default(),
             lps: Box::default(),
             last_scan_seq: None,
             skipped_since_pose: 0,
@@ -192,7 +192,7 @@ impl Engine {
         s: &LaserScan,
         received_ns: u64,
         clock: impl Fn() -> u64,
-    ) -> Result<(&PoseEstimate, &LpsSegments), ScanRejected> {
+    ) -> Result<(&PoseEstimateV2, &LpsSegments), ScanRejected> {
         if let Err(e) = scan_from_shm(s, &mut self.scan) {
             self.stats.scans_rejected += 1;
             return Err(e);
@@ -261,6 +261,19 @@ impl Engine {
         for dst in p.hypotheses.iter_mut().skip(n) {
             *dst = Hypothesis::default();
         }
+        let bounds = self.localizer.map().bounds();
+        p.covariance = fuzzyloc_core::covariance::pose_covariance(e, &bounds).to_row_major();
+        // The odometry pose this estimate moved with: interpolated to the scan's stamp.
+        match self.odometry.applied() {
+            Some(o) => {
+                (p.odom_x_m, p.odom_y_m, p.odom_heading_rad) = (o.x_m, o.y_m, o.heading_rad);
+                p.odom_valid = 1;
+            }
+            None => {
+                (p.odom_x_m, p.odom_y_m, p.odom_heading_rad) = (0.0, 0.0, 0.0);
+                p.odom_valid = 0;
+            }
+        }
         if e.localized {
             self.last_reliable_ns = received_ns;
             self.last_reliable = Some(SavedPose {
@@ -325,7 +338,7 @@ impl Engine {
         }
     }
 
-    pub fn last_pose(&self) -> &PoseEstimate {
+    pub fn last_pose(&self) -> &PoseEstimateV2 {
         &self.pose
     }
 
@@ -345,7 +358,7 @@ impl Engine {
     /// While no scan arrives: the last pose again, flagged [`POSE_FLAG_NO_SCAN`], with its
     /// reliability decayed and not localized, to publish so that followers see it fall. `None`
     /// while scans are fresh, before the first scan, and once a pose at reliability 0 went out.
-    pub fn stale_pose(&mut self, now_ns: u64) -> Option<PoseEstimate> {
+    pub fn stale_pose(&mut self, now_ns: u64) -> Option<PoseEstimateV2> {
         let t = self.last_scan_ns?;
         if self.stale_done || now_ns.saturating_sub(t) <= STALE_AFTER_NS {
             return None;
@@ -685,6 +698,46 @@ mod tests {
         let (p, _) = e.process_scan(&scan(1, 50_000_000), 0, || 0).unwrap();
         assert_eq!(p.odometry_seq, 2);
         assert_eq!(p.flags & POSE_FLAG_NO_ODOMETRY, 0);
+    }
+
+    /// Issue #15 item 2: the v2 message carries the odometry pose at the scan's stamp (so
+    /// that map→odom ∘ odom = pose) and a symmetric covariance with a positive diagonal; its
+    /// v1 part is what v1 readers get.
+    #[test]
+    fn r15_pose_v2_carries_covariance_and_the_odometry_pose() {
+        let mut e = engine();
+        let (p, _) = e.process_scan(&scan(1, 1_000), 0, || 0).unwrap();
+        assert_eq!(p.odom_valid, 0, "no odometry yet");
+        assert_eq!(p.map_to_odom(), None);
+        for (seq, t_ms, x, h) in [(1u64, 0u64, 2.0, 0.0), (2, 100, 3.0, 0.4)] {
+            e.push_odometry(&OdometrySample {
+                seq,
+                stamp_ns: t_ms * 1_000_000,
+                x_m: x,
+                heading_rad: h,
+                ..Default::default()
+            });
+        }
+        let (p, _) = e.process_scan(&scan(2, 50_000_000), 0, || 0).unwrap();
+        assert_eq!(p.odom_valid, 1);
+        assert!((p.odom_heading_rad - 0.2).abs() < 1e-9, "{}", p.odom_heading_rad);
+        assert!(p.odom_x_m > 2.4 && p.odom_x_m < 2.6, "{}", p.odom_x_m);
+        let c = p.cov();
+        for (i, row) in c.iter().enumerate() {
+            assert!(row[i] > 0.0, "{c:?}");
+            for (j, v) in row.iter().enumerate() {
+                assert_eq!(*v, c[j][i], "symmetric");
+            }
+        }
+        let back = p.map_to_odom().unwrap().compose(&p.odom_pose().unwrap());
+        assert!((back.x_m - p.x_m).abs() < 1e-9 && (back.y_m - p.y_m).abs() < 1e-9);
+        let expected = fuzzyloc_core::covariance::pose_covariance(
+            e.localizer.estimate(),
+            &e.localizer.map().bounds(),
+        );
+        assert_eq!(p.covariance, expected.to_row_major());
+        let stale = e.stale_pose(10_000_000_000).expect("stale");
+        assert_eq!(stale.odom_valid, 1, "a stale pose keeps its odometry pose");
     }
 
     #[test]

@@ -229,7 +229,9 @@ pub const POSE_FLAG_NO_ODOMETRY: u32 = 4;
 /// stale delay): the last scan's pose with its reliability decayed, never localized.
 pub const POSE_FLAG_NO_SCAN: u32 = 8;
 
-/// The localizer's output after one scan (`fuzzyloc/<root>/pose`), world frame.
+/// The localizer's output after one scan (`fuzzyloc/<root>/pose`), world frame. Version 1,
+/// still published for v1 readers; [`PoseEstimateV2`] (`pose_v2`) embeds it and adds the
+/// covariance and the odometry pose.
 #[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
 #[repr(C)]
 #[type_name("fuzzyloc.PoseEstimate.v1")]
@@ -282,6 +284,150 @@ impl PoseEstimate {
     /// The valid hypotheses (count clamped to the array).
     pub fn hypotheses(&self) -> &[Hypothesis] {
         &self.hypotheses[..(self.n_hypotheses as usize).min(MAX_HYPOTHESES)]
+    }
+}
+
+/// A planar rigid transform or pose (x, y, yaw): what a TF tree carries in 2-D. Plain Rust, not
+/// a shared-memory payload (this crate does not depend on the core's `Pose2`).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Transform2 {
+    pub x_m: f64,
+    pub y_m: f64,
+    pub heading_rad: f64,
+}
+
+impl Transform2 {
+    pub const IDENTITY: Transform2 = Transform2 {
+        x_m: 0.0,
+        y_m: 0.0,
+        heading_rad: 0.0,
+    };
+
+    pub fn new(x_m: f64, y_m: f64, heading_rad: f64) -> Self {
+        Self {
+            x_m,
+            y_m,
+            heading_rad,
+        }
+    }
+
+    /// `self ∘ other`: `other` expressed in this transform's frame (heading wrapped to (−π, π]).
+    pub fn compose(&self, other: &Transform2) -> Transform2 {
+        let (s, c) = self.heading_rad.sin_cos();
+        Transform2 {
+            x_m: self.x_m + c * other.x_m - s * other.y_m,
+            y_m: self.y_m + s * other.x_m + c * other.y_m,
+            heading_rad: wrap_angle_rad(self.heading_rad + other.heading_rad),
+        }
+    }
+
+    /// The inverse: the parent frame expressed in this frame.
+    pub fn inverse(&self) -> Transform2 {
+        let (s, c) = self.heading_rad.sin_cos();
+        Transform2 {
+            x_m: -(c * self.x_m + s * self.y_m),
+            y_m: s * self.x_m - c * self.y_m,
+            heading_rad: wrap_angle_rad(-self.heading_rad),
+        }
+    }
+}
+
+/// Wraps an angle to (−π, π].
+pub fn wrap_angle_rad(a_rad: f64) -> f64 {
+    use std::f64::consts::{PI, TAU};
+    let mut a = a_rad % TAU;
+    if a <= -PI {
+        a += TAU;
+    } else if a > PI {
+        a -= TAU;
+    }
+    a
+}
+
+/// The localizer's output with what a planner and a TF tree need besides the v1 fields
+/// (`fuzzyloc/<root>/pose_v2`; the daemon still publishes the v1 part alone on `pose`, so v1
+/// readers keep working).
+///
+/// * `covariance`: 3 × 3 over (x_m, y_m, heading_rad), row-major, m², m·rad, rad², **1 σ**
+///   semantics, mapped from the box, heading width and hypotheses by
+///   `fuzzyloc_core::covariance` (documented there and in docs/decisions.md). The position's
+///   2σ ellipse is the set with `eᵀ Σxy⁻¹ e ≤ 4` ([`PoseEstimateV2::within_sigmas`]).
+/// * `odom_*`: the odometry pose (odometry frame, as the `odometry` topic reports it: heading
+///   cumulative, not wrapped), interpolated to `scan_stamp_ns`, that the estimate was computed
+///   against. With it `map→odom = pose ∘ odom⁻¹` (REP-105), [`PoseEstimateV2::map_to_odom`].
+///   Only meaningful when `odom_valid` is 1 (no odometry sample had arrived otherwise).
+///
+/// It dereferences to the v1 [`PoseEstimate`] it embeds, so `p.x_m` or `p.is_localized()` read
+/// as before (a v2 message *is* a v1 message plus fields: the layout nests it unchanged).
+#[derive(Debug, Clone, Copy, Default, PartialEq, ZeroCopySend)]
+#[repr(C)]
+#[type_name("fuzzyloc.PoseEstimate.v2")]
+pub struct PoseEstimateV2 {
+    /// Every v1 field, unchanged.
+    pub estimate: PoseEstimate,
+    pub covariance: [f64; 9],
+    pub odom_x_m: f64,
+    pub odom_y_m: f64,
+    pub odom_heading_rad: f64,
+    /// 1 when the `odom_*` fields hold the odometry pose, 0 when no odometry had arrived.
+    pub odom_valid: u32,
+    pub _pad: u32,
+}
+const _: () = assert!(
+    core::mem::size_of::<PoseEstimateV2>() == core::mem::size_of::<PoseEstimate>() + 72 + 24 + 8
+);
+
+impl core::ops::Deref for PoseEstimateV2 {
+    type Target = PoseEstimate;
+    fn deref(&self) -> &PoseEstimate {
+        &self.estimate
+    }
+}
+
+impl core::ops::DerefMut for PoseEstimateV2 {
+    fn deref_mut(&mut self) -> &mut PoseEstimate {
+        &mut self.estimate
+    }
+}
+
+impl PoseEstimateV2 {
+    /// The covariance as rows: `cov()[i][j]` over (x, y, yaw).
+    pub fn cov(&self) -> [[f64; 3]; 3] {
+        let c = &self.covariance;
+        [[c[0], c[1], c[2]], [c[3], c[4], c[5]], [c[6], c[7], c[8]]]
+    }
+    /// σ of x, y (metres) and yaw (radians): square roots of the diagonal.
+    pub fn sigmas(&self) -> (f64, f64, f64) {
+        let s = |v: f64| v.max(0.0).sqrt();
+        (
+            s(self.covariance[0]),
+            s(self.covariance[4]),
+            s(self.covariance[8]),
+        )
+    }
+    /// Whether the position (x_m, y_m) lies inside the `k`-σ ellipse of the covariance.
+    pub fn within_sigmas(&self, x_m: f64, y_m: f64, k: f64) -> bool {
+        let (a, b, d) = (self.covariance[0], self.covariance[1], self.covariance[4]);
+        let det = a * d - b * b;
+        let (dx, dy) = (x_m - self.x_m, y_m - self.y_m);
+        det > 0.0 && (d * dx * dx - 2.0 * b * dx * dy + a * dy * dy) <= k * k * det
+    }
+    /// The estimate as a transform (robot in the map frame).
+    pub fn map_pose(&self) -> Transform2 {
+        Transform2::new(self.x_m, self.y_m, self.heading_rad)
+    }
+    /// The odometry pose the estimate was computed against (robot in the odometry frame),
+    /// `None` when no odometry had arrived.
+    pub fn odom_pose(&self) -> Option<Transform2> {
+        (self.odom_valid != 0).then(|| {
+            Transform2::new(self.odom_x_m, self.odom_y_m, self.odom_heading_rad)
+        })
+    }
+    /// map→odom (REP-105): the odometry frame expressed in the map frame,
+    /// `pose ∘ odom⁻¹`, so that `map_to_odom ∘ odom = pose`. `None` without odometry.
+    pub fn map_to_odom(&self) -> Option<Transform2> {
+        self.odom_pose()
+            .map(|odom| self.map_pose().compose(&odom.inverse()))
     }
 }
 
@@ -522,6 +668,7 @@ mod tests {
                 LaserScan::type_name(),
                 OdometrySample::type_name(),
                 PoseEstimate::type_name(),
+                PoseEstimateV2::type_name(),
                 BeliefHeader::type_name(),
                 LpsSegments::type_name(),
                 Truth::type_name(),
@@ -532,9 +679,11 @@ mod tests {
             ]
         };
         for n in names {
-            assert!(n.starts_with("fuzzyloc.") && n.ends_with(".v1"), "{n}");
+            assert!(n.starts_with("fuzzyloc.") && n.contains(".v"), "{n}");
         }
         assert_eq!(names[0], "fuzzyloc.LaserScan.v1");
+        assert_eq!(names[2], "fuzzyloc.PoseEstimate.v1");
+        assert_eq!(names[3], "fuzzyloc.PoseEstimate.v2");
     }
 
     #[test]
@@ -581,6 +730,59 @@ mod tests {
         }
         assert_eq!(OdometrySource::from_code(0), None);
         assert_eq!(OdometrySource::from_code(77), None);
+    }
+
+    fn v2(x: f64, y: f64, h: f64, odom: Option<(f64, f64, f64)>) -> PoseEstimateV2 {
+        let mut p = PoseEstimateV2::default();
+        p.x_m = x;
+        p.y_m = y;
+        p.heading_rad = h;
+        if let Some((ox, oy, oh)) = odom {
+            (p.odom_x_m, p.odom_y_m, p.odom_heading_rad, p.odom_valid) = (ox, oy, oh, 1);
+        }
+        p
+    }
+
+    /// Issue #15 item 2: `map_to_odom ∘ odom = pose` (REP-105), within 1e-9, for poses all
+    /// round the circle and cumulative (unwrapped) odometry headings.
+    #[test]
+    fn r15_map_to_odom_composes_back_to_the_pose() {
+        let cases = [
+            ((3.0, 4.5, 0.3), (0.0, 0.0, 0.0)),
+            ((-2.0, 7.25, 3.1), (10.0, -3.0, -2.9)),
+            ((12.5, -1.0, -3.14), (-4.0, 2.0, 4.0 * std::f64::consts::PI + 0.2)),
+            ((0.1, 0.2, 1.5), (100.0, 250.0, -17.0)),
+        ];
+        for ((x, y, h), odom) in cases {
+            let p = v2(x, y, h, Some(odom));
+            let m2o = p.map_to_odom().unwrap();
+            let back = m2o.compose(&p.odom_pose().unwrap());
+            assert!((back.x_m - x).abs() < 1e-9 && (back.y_m - y).abs() < 1e-9, "{back:?}");
+            assert!(wrap_angle_rad(back.heading_rad - h).abs() < 1e-9, "{back:?}");
+            let id = m2o.compose(&m2o.inverse());
+            assert!(id.x_m.abs() < 1e-9 && id.y_m.abs() < 1e-9 && id.heading_rad.abs() < 1e-9);
+        }
+        // Identity odometry: map→odom is the pose itself.
+        let p = v2(1.0, 2.0, 0.5, Some((0.0, 0.0, 0.0)));
+        assert_eq!(p.map_to_odom(), Some(Transform2::new(1.0, 2.0, 0.5)));
+        assert_eq!(v2(1.0, 2.0, 0.5, None).map_to_odom(), None);
+    }
+
+    #[test]
+    fn r15_v2_embeds_v1_and_reads_its_covariance() {
+        let mut p = v2(1.0, 2.0, 0.0, None);
+        p.estimate.seq = 7;
+        p.covariance = [0.04, 0.0, 0.0, 0.0, 0.09, 0.0, 0.0, 0.0, 0.01];
+        assert_eq!(p.seq, 7, "v1 fields read through the v2 message");
+        let (sx, sy, sh) = p.sigmas();
+        assert!((sx - 0.2).abs() < 1e-12 && (sy - 0.3).abs() < 1e-12 && (sh - 0.1).abs() < 1e-12);
+        assert!(p.within_sigmas(1.399, 2.0, 2.0), "just inside 2σ along x");
+        assert!(!p.within_sigmas(1.41, 2.0, 2.0));
+        assert!(p.within_sigmas(1.0, 2.59, 2.0) && !p.within_sigmas(1.3, 2.45, 2.0));
+        assert_eq!(p.cov()[1][1], 0.09);
+        assert!(!PoseEstimateV2::default().within_sigmas(0.0, 0.0, 2.0), "no covariance");
+        // The embedded v1 part is the first bytes: a v1 message is the v2 prefix.
+        assert_eq!(core::mem::offset_of!(PoseEstimateV2, estimate), 0);
     }
 
     #[test]

@@ -11,7 +11,8 @@
 //! |---|---|---|---|---|---|
 //! | `scan` | [`LaserScan`] | 0 | 4 (overflow drops the oldest) | 4 | 16 |
 //! | `odometry` | [`OdometrySample`] | 1 | 64 | 4 | 16 |
-//! | `pose` | [`PoseEstimate`] | 1 | 16 | 2 | [`ClientCapacity`] (default 128) |
+//! | `pose` | [`PoseEstimate`] (v1, kept for v1 readers) | 1 | 16 | 2 | [`ClientCapacity`] (default 128) |
+//! | `pose_v2` | [`PoseEstimateV2`] | 1 | 16 | 2 | [`ClientCapacity`] (default 128) |
 //! | `lps` | [`LpsSegments`] | 1 | 2 | 2 | [`ClientCapacity`] (default 16) |
 //! | `belief` | `[f32]` + [`BeliefHeader`] | 1 | 1 | 2 | [`ClientCapacity`] (default 8) |
 //! | `truth` | [`Truth`] | 1 | 64 | 4 | 16 |
@@ -24,7 +25,14 @@
 //! Requests wake the daemon through the `control` event service; the daemon's answers are
 //! announced on the `control_reply` event service.
 //!
-//! **Client-facing services** (`pose`, `lps`, `belief`, `daemon_status`, `control`) admit as
+//! **Versions.** A payload's layout change bumps its type name (`fuzzyloc.X.vN`) and gets a
+//! service of its own (`pose_v2`), published beside the old one while readers of the old one
+//! may exist: an old reader keeps working. Opening a service with another version of its
+//! payload is refused by iceoryx2; that is reported as [`ServiceError::IncompatibleVersion`],
+//! and a reader that finds only the old service's publishers (an older daemon) can tell so
+//! with [`pose_v1_publishers`].
+//!
+//! **Client-facing services** (`pose`, `pose_v2`, `lps`, `belief`, `daemon_status`, `control`) admit as
 //! many clients as their creator's [`ClientCapacity`] says (the daemon's `[clients]` config
 //! keys). Their plain functions ([`pose`], …) *join*: they open the existing service without
 //! asking for any QoS, so a client fits whatever capacity the daemon chose, and create it with
@@ -49,7 +57,7 @@ use iceoryx2::service::port_factory::{event, publish_subscribe, request_response
 
 use crate::{
     BeliefHeader, ControlRequest, ControlResponse, DaemonStatus, HwStatus, LaserScan, LpsSegments,
-    OdometrySample, PoseEstimate, Truth,
+    OdometrySample, PoseEstimate, PoseEstimateV2, Truth,
 };
 
 /// The iceoryx2 service variant used by every fuzzyloc process (inter-process, single-threaded
@@ -165,6 +173,15 @@ pub enum ServiceError {
     },
     #[error("cannot create the iceoryx2 node {name:?}: {detail}")]
     Node { name: String, detail: String },
+    /// The service exists with another version (type name, size or alignment) of its payload.
+    #[error(
+        "{name} carries another version of its payload than this program's {type_name}: \
+         the publisher and this reader were built from different fuzzyloc releases"
+    )]
+    IncompatibleVersion {
+        name: String,
+        type_name: &'static str,
+    },
     /// iceoryx2's files belong to another user (they are private to the user that made them).
     #[error("cannot use {name}: permission denied: {reason}")]
     PermissionDenied { name: String, reason: String },
@@ -604,9 +621,22 @@ fn client_topic<T: Debug + ZeroCopySend + 'static>(
             .max_nodes(nodes)
             .enable_safe_overflow(true)
             .open_or_create()
-    })?;
+    })
+    .map_err(|e| version_error::<T>(e))?;
     let event = event_service_sized(node, &name, size, Open::Require)?;
     Ok(Topic { name, data, event })
+}
+
+/// iceoryx2's "IncompatibleTypes" as the typed [`ServiceError::IncompatibleVersion`].
+fn version_error<T: ZeroCopySend>(e: ServiceError) -> ServiceError {
+    match e {
+        ServiceError::OpenOrCreate { name, detail, .. } if detail.contains("IncompatibleTypes") => {
+            // SAFETY: type_name() is unsafe only for implementors; reading it is harmless.
+            let type_name = unsafe { <T as ZeroCopySend>::type_name() };
+            ServiceError::IncompatibleVersion { name, type_name }
+        }
+        e => e,
+    }
 }
 
 /// `fuzzyloc/<root>/scan`: laser scans (hw, replay, emulator → daemon). No history: a daemon
@@ -664,6 +694,51 @@ fn pose_sized(
         subscribers: cap.pose_subscribers,
     };
     client_topic(node, root, "pose", q, how)
+}
+
+/// `fuzzyloc/<root>/pose_v2`: the daemon's estimates with covariance and odometry pose
+/// ([`PoseEstimateV2`]); QoS as [`pose`], which carries the v1 part of the same messages.
+/// Joins the existing service.
+pub fn pose_v2(node: &Node<Ipc>, root: &Root) -> Result<Topic<PoseEstimateV2>, ServiceError> {
+    pose_v2_sized(node, root, &ClientCapacity::default(), Open::Join)
+}
+
+/// [`pose_v2`] opened or created with `cap.pose_subscribers` (the daemon).
+pub fn pose_v2_with(
+    node: &Node<Ipc>,
+    root: &Root,
+    cap: &ClientCapacity,
+) -> Result<Topic<PoseEstimateV2>, ServiceError> {
+    pose_v2_sized(node, root, cap, Open::Require)
+}
+
+fn pose_v2_sized(
+    node: &Node<Ipc>,
+    root: &Root,
+    cap: &ClientCapacity,
+    how: Open,
+) -> Result<Topic<PoseEstimateV2>, ServiceError> {
+    let q = Qos {
+        history: 1,
+        buffer: 16,
+        borrowed: 2,
+        publishers: 2,
+        subscribers: cap.pose_subscribers,
+    };
+    client_topic(node, root, "pose_v2", q, how)
+}
+
+/// Publishers on the v1 `pose` service, without creating it (0 when it does not exist). A v2
+/// reader that gets no pose while this is positive and `pose_v2` has no publisher talks to a
+/// daemon older than itself.
+pub fn pose_v1_publishers(node: &Node<Ipc>, root: &Root) -> Result<usize, ServiceError> {
+    let name = root.service_name("pose");
+    let sn = service_name(&name)?;
+    Ok(node
+        .service_builder(&sn)
+        .publish_subscribe::<PoseEstimate>()
+        .open()
+        .map_or(0, |f| f.dynamic_config().number_of_publishers()))
 }
 
 /// `fuzzyloc/<root>/lps`: the local perceptual state for viewers (joins, see [`pose`]).
@@ -1033,6 +1108,48 @@ mod tests {
         assert_eq!(bad.validate(), Err(("lps_subscribers", 0)));
     }
 
+    /// Issue #15 item 2: v1 and v2 poses live on their own services, side by side; opening a
+    /// service with the other version is a typed version error naming both, not a hang.
+    #[test]
+    fn r15_pose_versions_are_separate_services_and_mismatch_is_named() {
+        let node = create_node("shm-test").unwrap();
+        let root = unique_root("ver");
+        assert_eq!(pose_v1_publishers(&node, &root).unwrap(), 0, "not created by the probe");
+        let v1 = pose_with(&node, &root, &ClientCapacity::default()).unwrap();
+        let v2 = pose_v2_with(&node, &root, &ClientCapacity::default()).unwrap();
+        let (p1, p2) = (v1.publisher().unwrap(), v2.publisher().unwrap());
+        let (s1, s2) = (
+            pose(&node, &root).unwrap().subscriber(None).unwrap(),
+            pose_v2(&node, &root).unwrap().subscriber(None).unwrap(),
+        );
+        let mut m = PoseEstimateV2::default();
+        m.estimate.seq = 5;
+        m.covariance[0] = 0.25;
+        p2.send_copy(m).unwrap();
+        p1.send_copy(m.estimate).unwrap();
+        assert_eq!(s1.subscriber.receive().unwrap().unwrap().seq, 5);
+        let got = *s2.subscriber.receive().unwrap().unwrap().payload();
+        assert_eq!((got.seq, got.covariance[0]), (5, 0.25));
+        assert_eq!(pose_v1_publishers(&node, &root).unwrap(), 1);
+        // A reader built for the other layout on the v2 service: refused, and said so.
+        let q = Qos {
+            history: 1,
+            buffer: 16,
+            borrowed: 2,
+            publishers: 2,
+            subscribers: 128,
+        };
+        let e = client_topic::<PoseEstimate>(&node, &root, "pose_v2", q, Open::Join).unwrap_err();
+        match &e {
+            ServiceError::IncompatibleVersion { name, type_name } => {
+                assert!(name.ends_with("/pose_v2"), "{name}");
+                assert_eq!(*type_name, "fuzzyloc.PoseEstimate.v1");
+            }
+            other => panic!("expected a version error, got {other:?}"),
+        }
+        assert!(e.to_string().contains("another version"), "{e}");
+    }
+
     #[test]
     fn every_service_opens_twice_with_the_same_qos() {
         let node = create_node("shm-test").unwrap();
@@ -1040,6 +1157,7 @@ mod tests {
         for _ in 0..2 {
             odometry(&node, &root).unwrap();
             pose(&node, &root).unwrap();
+            pose_v2(&node, &root).unwrap();
             lps(&node, &root).unwrap();
             truth(&node, &root).unwrap();
             hw_status(&node, &root).unwrap();

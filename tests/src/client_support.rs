@@ -15,8 +15,8 @@ use std::time::{Duration, Instant};
 
 use fuzzyloc_shm::services::{self, Ipc};
 use fuzzyloc_shm::{
-    now_ns, BeliefHeader, ControlKind, ControlRequest, ControlResponse, PoseEstimate, ReasonCode,
-    Root,
+    now_ns, BeliefHeader, ControlKind, ControlRequest, ControlResponse, PoseEstimate,
+    PoseEstimateV2, ReasonCode, Root,
 };
 
 use crate::WATCHDOG;
@@ -121,6 +121,17 @@ impl Drop for FakeDaemon {
     }
 }
 
+/// map→odom of the fake daemon's poses (x_m, y_m, heading_rad).
+pub const FAKE_MAP_TO_ODOM: (f64, f64, f64) = (1.5, -0.5, 0.25);
+
+/// The odometry pose that goes with the map pose (x, y, θ): `FAKE_MAP_TO_ODOM⁻¹ ∘ pose`.
+pub fn fake_odom_pose(x_m: f64, y_m: f64, heading_rad: f64) -> (f64, f64, f64) {
+    let (tx, ty, th) = FAKE_MAP_TO_ODOM;
+    let (s, c) = th.sin_cos();
+    let (dx, dy) = (x_m - tx, y_m - ty);
+    (c * dx + s * dy, -s * dx + c * dy, heading_rad - th)
+}
+
 fn fake_daemon_main(
     root: &str,
     stop: &AtomicBool,
@@ -129,7 +140,7 @@ fn fake_daemon_main(
 ) {
     let node = services::create_node("fake-daemon").expect("node");
     let r = Root::new(root).expect("root");
-    let pose_pub = services::pose(&node, &r)
+    let pose_pub = services::pose_v2(&node, &r)
         .expect("pose")
         .publisher()
         .expect("pub");
@@ -176,7 +187,20 @@ fn fake_daemon_main(
             localized: u32::from(box_half < 1.0),
             ..Default::default()
         };
-        pose_pub.send_copy(p).expect("send pose");
+        // v2: σ = half the box and 0.1 rad; the odometry frame is the map frame moved by
+        // FAKE_MAP_TO_ODOM.
+        let (s_xy, s_h) = (0.5 * box_half, 0.1);
+        let odom = fake_odom_pose(x, y, th);
+        let v2 = PoseEstimateV2 {
+            estimate: p,
+            covariance: [s_xy * s_xy, 0.0, 0.0, 0.0, s_xy * s_xy, 0.0, 0.0, 0.0, s_h * s_h],
+            odom_x_m: odom.0,
+            odom_y_m: odom.1,
+            odom_heading_rad: odom.2,
+            odom_valid: 1,
+            _pad: 0,
+        };
+        pose_pub.send_copy(v2).expect("send pose");
         // Sleep in the request listener (20 ms), then answer whatever came.
         let _ = requests.timed_wait(|_| {}, Duration::from_millis(20));
         while let Ok(Some(active)) = server.receive() {

@@ -4,7 +4,7 @@
 
 use std::time::{Duration, Instant};
 
-use fuzzyloc_client::{Client, ClientBuilder, PoseEstimate, ReceiveError, SetPose};
+use fuzzyloc_client::{Client, ClientBuilder, PoseEstimateV2, ReceiveError, SetPose};
 use fuzzyloc_core::map::builtin;
 use fuzzyloc_core::Pose2;
 use fuzzyloc_e2e::client_support::{expected_belief_png_size, png_size, run_cli};
@@ -29,7 +29,7 @@ fn client(root: &str) -> Client {
 }
 
 /// Waits (watchdog) until the daemon answers requests and publishes poses.
-fn wait_serving(c: &mut Client, d: &mut Proc) -> PoseEstimate {
+fn wait_serving(c: &mut Client, d: &mut Proc) -> PoseEstimateV2 {
     wait_for("the daemon to serve the root", || {
         assert!(
             d.try_status().is_none(),
@@ -42,7 +42,7 @@ fn wait_serving(c: &mut Client, d: &mut Proc) -> PoseEstimate {
 }
 
 /// The next pose not seen yet (watchdog; tolerates the gaps of a restarting daemon).
-fn next_pose(c: &mut Client, d: &mut Proc) -> PoseEstimate {
+fn next_pose(c: &mut Client, d: &mut Proc) -> PoseEstimateV2 {
     let start = Instant::now();
     loop {
         match c.wait_pose(Duration::from_millis(500)) {
@@ -65,12 +65,12 @@ fn next_pose(c: &mut Client, d: &mut Proc) -> PoseEstimate {
 
 /// The first pose computed after a request was answered: everything already buffered at the
 /// answer predates it, so drain, then take the next one.
-fn first_pose_after_reply(c: &mut Client, d: &mut Proc) -> PoseEstimate {
+fn first_pose_after_reply(c: &mut Client, d: &mut Proc) -> PoseEstimateV2 {
     let _ = c.latest_pose().expect("drain");
     next_pose(c, d)
 }
 
-fn box_area_m2(p: &PoseEstimate) -> f64 {
+fn box_area_m2(p: &PoseEstimateV2) -> f64 {
     (p.box_max_x_m - p.box_min_x_m).max(0.0) * (p.box_max_y_m - p.box_min_y_m).max(0.0)
 }
 

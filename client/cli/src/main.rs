@@ -16,7 +16,7 @@ use fuzzyloc_cli::render::{
     nice_scale_length_m, Canvas, Color, ColorMap, GridView, HeatMapStyle, WorldRect,
 };
 use fuzzyloc_client::{
-    BeliefSnapshot, Client, ClientBuilder, DaemonStatus, LpsSegments, PoseEstimate, ReceiveError,
+    BeliefSnapshot, Client, ClientBuilder, DaemonStatus, LpsSegments, PoseEstimateV2, ReceiveError,
     SetPose,
 };
 use fuzzyloc_core::map::{builtin, Map, BUILTIN_MAPS};
@@ -365,7 +365,7 @@ fn non_empty<'a>(s: &'a str, fallback: &'a str) -> &'a str {
 }
 
 fn cmd_pose(client: &mut Client, a: &PoseArgs, t: Duration) -> Result<()> {
-    let print = |p: &PoseEstimate, received_ns: Option<u64>| -> Result<()> {
+    let print = |p: &PoseEstimateV2, received_ns: Option<u64>| -> Result<()> {
         let mut out = std::io::stdout().lock();
         if a.json {
             writeln!(out, "{}", pose_json(p, received_ns))?;
@@ -415,15 +415,19 @@ fn no_pose(e: ReceiveError, t: Duration) -> anyhow::Error {
     }
 }
 
-fn pose_line(p: &PoseEstimate) -> String {
+fn pose_line(p: &PoseEstimateV2) -> String {
+    let (sx, sy, sh) = p.sigmas();
     format!(
-        "seq {} x {:.3} m  y {:.3} m  heading {:.1}° (±{:.1}°)  box {:.2}×{:.2} m  \
-         reliability {:.3}  {}  cycle {:.2} ms",
+        "seq {} x {:.3} m  y {:.3} m  heading {:.1}° (±{:.1}°)  1σ {:.2}/{:.2} m {:.1}°  \
+         box {:.2}×{:.2} m  reliability {:.3}  {}  cycle {:.2} ms",
         p.seq,
         p.x_m,
         p.y_m,
         p.heading_rad.to_degrees(),
         0.5 * p.heading_width_rad.to_degrees(),
+        sx,
+        sy,
+        sh.to_degrees(),
         p.box_max_x_m - p.box_min_x_m,
         p.box_max_y_m - p.box_min_y_m,
         p.reliability,
@@ -445,12 +449,12 @@ fn num(v: f64) -> serde_json::Value {
 
 /// `received_ns − scan_stamp_ns` in microseconds: the scan-to-client latency (both stamps are
 /// CLOCK_MONOTONIC of this machine). `None` when unknown.
-fn latency_us(p: &PoseEstimate, received_ns: Option<u64>) -> Option<f64> {
+fn latency_us(p: &PoseEstimateV2, received_ns: Option<u64>) -> Option<f64> {
     let r = received_ns?;
     (p.scan_stamp_ns != 0 && r >= p.scan_stamp_ns).then(|| (r - p.scan_stamp_ns) as f64 * 1e-3)
 }
 
-fn pose_json(p: &PoseEstimate, received_ns: Option<u64>) -> serde_json::Value {
+fn pose_json(p: &PoseEstimateV2, received_ns: Option<u64>) -> serde_json::Value {
     let hyps: Vec<_> = p
         .hypotheses()
         .iter()
@@ -491,6 +495,19 @@ fn pose_json(p: &PoseEstimate, received_ns: Option<u64>) -> serde_json::Value {
         "received_stamp_ns": received_ns,
         "latency_us": latency_us(p, received_ns).map(num),
         "hypotheses": hyps,
+        "covariance": p.cov().iter().map(|r| r.iter().map(|&v| num(v)).collect::<Vec<_>>())
+            .collect::<Vec<_>>(),
+        "sigma_x_m": num(p.sigmas().0),
+        "sigma_y_m": num(p.sigmas().1),
+        "sigma_heading_rad": num(p.sigmas().2),
+        "odom": p.odom_pose().map(transform_json),
+        "map_to_odom": p.map_to_odom().map(transform_json),
+    })
+}
+
+fn transform_json(t: fuzzyloc_client::Transform2) -> serde_json::Value {
+    serde_json::json!({
+        "x_m": num(t.x_m), "y_m": num(t.y_m), "heading_rad": num(t.heading_rad),
     })
 }
 
@@ -616,7 +633,7 @@ fn load_map_inner(spec: &str) -> Result<Map> {
 /// Everything drawn in a belief picture, gathered from the daemon (and the optional map).
 struct BeliefScene<'a> {
     belief: &'a BeliefSnapshot,
-    pose: Option<&'a PoseEstimate>,
+    pose: Option<&'a PoseEstimateV2>,
     lps: Option<&'a LpsSegments>,
     map: Option<&'a Map>,
 }
@@ -818,7 +835,7 @@ const WATCH_FRAME: Duration = Duration::from_millis(200);
 
 fn cmd_watch(client: &mut Client, root: &str, a: &WatchArgs) -> Result<()> {
     let mut out = std::io::stdout();
-    let mut last_pose: Option<PoseEstimate> = None;
+    let mut last_pose: Option<PoseEstimateV2> = None;
     let mut last_status: Option<DaemonStatus> = None;
     let mut last_pose_at: Option<Instant> = None;
     let mut redraws = 0u64;

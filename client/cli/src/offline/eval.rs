@@ -7,7 +7,10 @@
 //! - convergence = the first estimate that is `localized` with a position error below
 //!   `converged_error_m`; `converged_after_scans` counts estimates from the first one (1 = the
 //!   first scan already converged); `converged_after_m` is the true path length until then;
-//! - position/heading errors and the truth-in-box ratio are taken from the convergence on;
+//! - position/heading errors, the truth-in-box ratio and the 2σ shares are taken from the
+//!   convergence on; the 2σ share is the share of those scans whose true position lies in
+//!   the 2σ ellipse of the published covariance (`fuzzyloc_core::covariance`), the heading 2σ
+//!   share the share whose heading error is at most 2σ of the yaw variance;
 //! - cycle times are the wall-clock time of `handle_odometry` + `handle_scan`, over all scans;
 //! - quantiles interpolate between closest ranks (numpy's default).
 //!
@@ -19,6 +22,7 @@
 
 use std::time::Instant;
 
+use fuzzyloc_core::covariance::{pose_covariance, PoseCovariance};
 use fuzzyloc_core::geometry::{angle_diff, Pose2};
 use fuzzyloc_core::localizer::{Estimate, Localizer};
 use fuzzyloc_core::odometry::Displacement;
@@ -90,6 +94,10 @@ pub struct Scored {
     pub position_error_m: f64,
     pub heading_error_deg: f64,
     pub truth_in_box: bool,
+    /// The true position lies in the 2σ ellipse of the estimate's covariance.
+    pub truth_in_2sigma: bool,
+    /// The heading error is at most 2σ of the estimate's yaw variance.
+    pub heading_in_2sigma: bool,
     pub localized: bool,
     pub cycle_ms: f64,
     /// True path length from the run's first scan, metres.
@@ -122,6 +130,9 @@ pub struct Evaluation {
     pub position_error_m: Option<MedianP95Max>,
     pub heading_error_deg: Option<MedianP95Max>,
     pub truth_in_box_ratio: Option<f64>,
+    /// Shares of the converged scans inside the 2σ ellipse / the heading's 2σ.
+    pub truth_in_2sigma_ratio: Option<f64>,
+    pub heading_in_2sigma_ratio: Option<f64>,
     pub cycle_ms: Option<MedianP99Max>,
     pub global_success_ratio: Option<f64>,
     pub starts: usize,
@@ -181,19 +192,32 @@ impl Driver<'_> {
         rejected
     }
 
-    fn score(&self, k: usize, e: &Estimate, cycle_ms: f64, path_m: f64, n_segments: u32) -> Scored {
+    fn score(
+        &self,
+        k: usize,
+        e: &Estimate,
+        cov: &PoseCovariance,
+        cycle_ms: f64,
+        path_m: f64,
+        n_segments: u32,
+    ) -> Scored {
         let truth = self.log.scans[k]
             .truth
             .expect("evaluated scans have a truth");
         let p = e.pose;
+        let heading_error_rad = angle_diff(p.heading_rad, truth.heading_rad).abs();
         Scored {
             scan: k,
             truth,
             estimate: p,
             position_error_m: (p.x_m - truth.x_m).hypot(p.y_m - truth.y_m),
-            heading_error_deg: angle_diff(p.heading_rad, truth.heading_rad)
-                .abs()
-                .to_degrees(),
+            heading_error_deg: heading_error_rad.to_degrees(),
+            truth_in_2sigma: cov.position_within_sigmas(
+                truth.x_m - p.x_m,
+                truth.y_m - p.y_m,
+                2.0,
+            ),
+            heading_in_2sigma: heading_error_rad <= 2.0 * cov.sigma_heading_rad(),
             truth_in_box: e.box_min_x_m <= truth.x_m
                 && truth.x_m <= e.box_max_x_m
                 && e.box_min_y_m <= truth.y_m
@@ -238,9 +262,11 @@ impl Driver<'_> {
             }
             let summary = loc.handle_scan(&self.log.scans[k].scan);
             let cycle_ms = t0.elapsed().as_secs_f64() * 1e3;
+            let cov = pose_covariance(loc.estimate(), &loc.map().bounds());
             let s = self.score(
                 k,
                 loc.estimate(),
+                &cov,
                 cycle_ms,
                 path_m,
                 summary.n_segments_extracted,
@@ -390,6 +416,7 @@ pub fn summarise(runs: Vec<Run>, cfg: &EvalConfig) -> Evaluation {
     let mut pos = Vec::new();
     let mut head = Vec::new();
     let mut in_box = 0usize;
+    let (mut in_2sigma, mut heading_in_2sigma) = (0usize, 0usize);
     let mut cycle = Vec::new();
     let mut conv_scans = Vec::new();
     let mut conv_m = Vec::new();
@@ -412,6 +439,8 @@ pub fn summarise(runs: Vec<Run>, cfg: &EvalConfig) -> Evaluation {
                 pos.push(s.position_error_m);
                 head.push(s.heading_error_deg);
                 in_box += s.truth_in_box as usize;
+                in_2sigma += s.truth_in_2sigma as usize;
+                heading_in_2sigma += s.heading_in_2sigma as usize;
             }
         }
     }
@@ -421,7 +450,10 @@ pub fn summarise(runs: Vec<Run>, cfg: &EvalConfig) -> Evaluation {
     ev.converged_after_m = median_p95_max(&conv_m).map(|m| m.median);
     ev.position_error_m = median_p95_max(&pos);
     ev.heading_error_deg = median_p95_max(&head);
-    ev.truth_in_box_ratio = (!pos.is_empty()).then(|| in_box as f64 / pos.len() as f64);
+    let share = |n: usize| (!pos.is_empty()).then(|| n as f64 / pos.len() as f64);
+    ev.truth_in_box_ratio = share(in_box);
+    ev.truth_in_2sigma_ratio = share(in_2sigma);
+    ev.heading_in_2sigma_ratio = share(heading_in_2sigma);
     ev.cycle_ms = median_p99_max(&cycle);
     ev.starts = runs.len();
     if cfg.mode == Mode::Global && !runs.is_empty() {
@@ -447,6 +479,8 @@ impl Evaluation {
             "position_error_m": m95(&self.position_error_m),
             "heading_error_deg": m95(&self.heading_error_deg),
             "truth_in_box_ratio": self.truth_in_box_ratio,
+            "truth_in_2sigma_ratio": self.truth_in_2sigma_ratio,
+            "heading_in_2sigma_ratio": self.heading_in_2sigma_ratio,
             "cycle_ms": self.cycle_ms.map(|m| json!({"median": m.median, "p99": m.p99, "max": m.max})),
             "global_success_ratio": self.global_success_ratio,
             "starts": self.starts,
@@ -522,6 +556,8 @@ mod tests {
             position_error_m: err,
             heading_error_deg: 1.0,
             truth_in_box: err < 0.5,
+            truth_in_2sigma: err < 0.4,
+            heading_in_2sigma: true,
             localized,
             cycle_ms: 1.0,
             path_m: 0.0,

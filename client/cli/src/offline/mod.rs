@@ -610,6 +610,11 @@ fn print_human(ev: &eval::Evaluation, a: &EvalArgs, elapsed: f64) {
         );
     }
     println!("  truth in box         {}", opt(ev.truth_in_box_ratio, ""));
+    println!(
+        "  truth in 2σ ellipse  {} (heading within 2σ {}; target ≥ 0.90)",
+        opt(ev.truth_in_2sigma_ratio, ""),
+        opt(ev.heading_in_2sigma_ratio, "")
+    );
     if let Some(c) = ev.cycle_ms {
         println!(
             "  cycle                median {:.3} ms, p99 {:.3} ms, max {:.3} ms",
