@@ -1113,7 +1113,10 @@ mod tests {
         fn new(root: &str) -> Self {
             let node = services::create_node("fake-daemon").unwrap();
             let root = Root::new(root).unwrap();
-            let pose = services::pose_v2(&node, &root).unwrap().publisher().unwrap();
+            let pose = services::pose_v2(&node, &root)
+                .unwrap()
+                .publisher()
+                .unwrap();
             let belief = services::belief(&node, &root)
                 .unwrap()
                 .belief_publisher(2 * 3 * 5)
@@ -1249,7 +1252,10 @@ mod tests {
         let m = c.map_to_odom().unwrap().expect("map→odom");
         assert_eq!((m.stamp_ns, m.pose_seq), (777, 2));
         let back = m.transform.compose(&got.odom_pose().unwrap());
-        assert!((back.x_m - 4.0).abs() < 1e-9 && (back.y_m + 2.5).abs() < 1e-9, "{back:?}");
+        assert!(
+            (back.x_m - 4.0).abs() < 1e-9 && (back.y_m + 2.5).abs() < 1e-9,
+            "{back:?}"
+        );
         assert!(shm::wrap_angle_rad(back.heading_rad - 2.8).abs() < 1e-9);
     }
 
@@ -1266,7 +1272,10 @@ mod tests {
         let e = c.wait_pose(Duration::from_millis(50)).unwrap_err();
         assert!(matches!(e, ReceiveError::OldDaemon { .. }), "{e}");
         let msg = e.to_string();
-        assert!(msg.contains("PoseEstimate.v1") && msg.contains("upgrade fuzzylocd"), "{msg}");
+        assert!(
+            msg.contains("PoseEstimate.v1") && msg.contains("upgrade fuzzylocd"),
+            "{msg}"
+        );
     }
 
     #[test]

@@ -52,6 +52,13 @@ impl PoseCovariance {
         Self { m }
     }
 
+    /// From row-major (the shared-memory message's layout).
+    pub fn from_row_major(c: &[f64; 9]) -> Self {
+        Self {
+            m: [[c[0], c[1], c[2]], [c[3], c[4], c[5]], [c[6], c[7], c[8]]],
+        }
+    }
+
     /// Row-major, as the shared-memory message carries it.
     pub fn to_row_major(&self) -> [f64; 9] {
         let m = &self.m;
@@ -65,7 +72,7 @@ impl PoseCovariance {
     pub fn position_mahalanobis_sq(&self, dx_m: f64, dy_m: f64) -> Option<f64> {
         let (a, b, d) = (self.m[0][0], self.m[0][1], self.m[1][1]);
         let det = a * d - b * b;
-        if !(det > 0.0) || !det.is_finite() {
+        if det.is_nan() || det <= 0.0 || det.is_infinite() {
             return None;
         }
         Some((d * dx_m * dx_m - 2.0 * b * dx_m * dy_m + a * dy_m * dy_m) / det)
@@ -240,7 +247,11 @@ mod tests {
         assert!((c.m[1][1] - 0.64 / 12.0).abs() < 1e-12);
         let expected_h = UNIFORM_HEADING_SIGMA_RAD * (73.0f64 / 360.0).powi(2);
         assert!((c.sigma_heading_rad() - expected_h).abs() < 1e-12);
-        assert!((expected_h.to_degrees() - 4.3).abs() < 0.05, "{}", expected_h.to_degrees());
+        assert!(
+            (expected_h.to_degrees() - 4.3).abs() < 0.05,
+            "{}",
+            expected_h.to_degrees()
+        );
         assert_eq!(c.m[0][1], 0.0);
         assert!(is_symmetric_psd(&c));
     }
@@ -272,7 +283,11 @@ mod tests {
         h.box_max_x_m += 0.6; // box centre 0.3 m ahead of the pose
         let c = pose_covariance(&estimate(vec![h], 0.2), &bounds());
         // Box [2.6, 4.0]: variance 1.4² / 12, plus the 0.3 m offset of its centre.
-        assert!((c.m[0][0] - (1.96 / 12.0 + 0.09)).abs() < 1e-12, "{:?}", c.m);
+        assert!(
+            (c.m[0][0] - (1.96 / 12.0 + 0.09)).abs() < 1e-12,
+            "{:?}",
+            c.m
+        );
     }
 
     #[test]
@@ -296,10 +311,7 @@ mod tests {
         assert!(!two.position_within_sigmas(2.0, -2.0, 2.0));
         // A weaker second mode raises it less.
         let weak = pose_covariance(
-            &estimate(
-                vec![hyp(3.0, 2.0, 0.3, 1.0), hyp(5.0, 4.0, 0.3, 0.1)],
-                0.2,
-            ),
+            &estimate(vec![hyp(3.0, 2.0, 0.3, 1.0), hyp(5.0, 4.0, 0.3, 0.1)], 0.2),
             &bounds(),
         );
         assert!(weak.m[0][0] < two.m[0][0] && weak.m[0][0] > one.m[0][0]);
@@ -327,5 +339,6 @@ mod tests {
         );
         let r = c.to_row_major();
         assert_eq!((r[0], r[4], r[8]), (c.m[0][0], c.m[1][1], c.m[2][2]));
+        assert_eq!(PoseCovariance::from_row_major(&r), c);
     }
 }

@@ -6,7 +6,8 @@ use fuzzyloc_shm::iceoryx2;
 use fuzzyloc_shm::services::{self, Control};
 use fuzzyloc_shm::{
     now_ns, BeliefHeader, ControlRequest, ControlResponse, DaemonStatus, Ipc, LaserScan,
-    LpsSegments, OdometrySample, PoseEstimate, PoseEstimateV2, Root, ServiceError, TopicPublisher, TopicSubscriber,
+    LpsSegments, OdometrySample, PoseEstimate, PoseEstimateV2, Root, ServiceError, TopicPublisher,
+    TopicSubscriber,
 };
 use iceoryx2::node::NodeView;
 use iceoryx2::port::listener::Listener;

@@ -718,9 +718,13 @@ mod tests {
                 ..Default::default()
             });
         }
-        let (p, _) = e.process_scan(&scan(2, 50_000_000), 0, || 0).unwrap();
+        let p = *e.process_scan(&scan(2, 50_000_000), 0, || 0).unwrap().0;
         assert_eq!(p.odom_valid, 1);
-        assert!((p.odom_heading_rad - 0.2).abs() < 1e-9, "{}", p.odom_heading_rad);
+        assert!(
+            (p.odom_heading_rad - 0.2).abs() < 1e-9,
+            "{}",
+            p.odom_heading_rad
+        );
         assert!(p.odom_x_m > 2.4 && p.odom_x_m < 2.6, "{}", p.odom_x_m);
         let c = p.cov();
         for (i, row) in c.iter().enumerate() {

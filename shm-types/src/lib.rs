@@ -419,9 +419,8 @@ impl PoseEstimateV2 {
     /// The odometry pose the estimate was computed against (robot in the odometry frame),
     /// `None` when no odometry had arrived.
     pub fn odom_pose(&self) -> Option<Transform2> {
-        (self.odom_valid != 0).then(|| {
-            Transform2::new(self.odom_x_m, self.odom_y_m, self.odom_heading_rad)
-        })
+        (self.odom_valid != 0)
+            .then(|| Transform2::new(self.odom_x_m, self.odom_y_m, self.odom_heading_rad))
     }
     /// map→odom (REP-105): the odometry frame expressed in the map frame,
     /// `pose ∘ odom⁻¹`, so that `map_to_odom ∘ odom = pose`. `None` without odometry.
@@ -733,10 +732,15 @@ mod tests {
     }
 
     fn v2(x: f64, y: f64, h: f64, odom: Option<(f64, f64, f64)>) -> PoseEstimateV2 {
-        let mut p = PoseEstimateV2::default();
-        p.x_m = x;
-        p.y_m = y;
-        p.heading_rad = h;
+        let mut p = PoseEstimateV2 {
+            estimate: PoseEstimate {
+                x_m: x,
+                y_m: y,
+                heading_rad: h,
+                ..Default::default()
+            },
+            ..Default::default()
+        };
         if let Some((ox, oy, oh)) = odom {
             (p.odom_x_m, p.odom_y_m, p.odom_heading_rad, p.odom_valid) = (ox, oy, oh, 1);
         }
@@ -750,15 +754,24 @@ mod tests {
         let cases = [
             ((3.0, 4.5, 0.3), (0.0, 0.0, 0.0)),
             ((-2.0, 7.25, 3.1), (10.0, -3.0, -2.9)),
-            ((12.5, -1.0, -3.14), (-4.0, 2.0, 4.0 * std::f64::consts::PI + 0.2)),
+            (
+                (12.5, -1.0, -3.1),
+                (-4.0, 2.0, 4.0 * std::f64::consts::PI + 0.2),
+            ),
             ((0.1, 0.2, 1.5), (100.0, 250.0, -17.0)),
         ];
         for ((x, y, h), odom) in cases {
             let p = v2(x, y, h, Some(odom));
             let m2o = p.map_to_odom().unwrap();
             let back = m2o.compose(&p.odom_pose().unwrap());
-            assert!((back.x_m - x).abs() < 1e-9 && (back.y_m - y).abs() < 1e-9, "{back:?}");
-            assert!(wrap_angle_rad(back.heading_rad - h).abs() < 1e-9, "{back:?}");
+            assert!(
+                (back.x_m - x).abs() < 1e-9 && (back.y_m - y).abs() < 1e-9,
+                "{back:?}"
+            );
+            assert!(
+                wrap_angle_rad(back.heading_rad - h).abs() < 1e-9,
+                "{back:?}"
+            );
             let id = m2o.compose(&m2o.inverse());
             assert!(id.x_m.abs() < 1e-9 && id.y_m.abs() < 1e-9 && id.heading_rad.abs() < 1e-9);
         }
@@ -780,7 +793,10 @@ mod tests {
         assert!(!p.within_sigmas(1.41, 2.0, 2.0));
         assert!(p.within_sigmas(1.0, 2.59, 2.0) && !p.within_sigmas(1.3, 2.45, 2.0));
         assert_eq!(p.cov()[1][1], 0.09);
-        assert!(!PoseEstimateV2::default().within_sigmas(0.0, 0.0, 2.0), "no covariance");
+        assert!(
+            !PoseEstimateV2::default().within_sigmas(0.0, 0.0, 2.0),
+            "no covariance"
+        );
         // The embedded v1 part is the first bytes: a v1 message is the v2 prefix.
         assert_eq!(core::mem::offset_of!(PoseEstimateV2, estimate), 0);
     }

@@ -1114,7 +1114,11 @@ mod tests {
     fn r15_pose_versions_are_separate_services_and_mismatch_is_named() {
         let node = create_node("shm-test").unwrap();
         let root = unique_root("ver");
-        assert_eq!(pose_v1_publishers(&node, &root).unwrap(), 0, "not created by the probe");
+        assert_eq!(
+            pose_v1_publishers(&node, &root).unwrap(),
+            0,
+            "not created by the probe"
+        );
         let v1 = pose_with(&node, &root, &ClientCapacity::default()).unwrap();
         let v2 = pose_v2_with(&node, &root, &ClientCapacity::default()).unwrap();
         let (p1, p2) = (v1.publisher().unwrap(), v2.publisher().unwrap());

@@ -193,7 +193,17 @@ fn fake_daemon_main(
         let odom = fake_odom_pose(x, y, th);
         let v2 = PoseEstimateV2 {
             estimate: p,
-            covariance: [s_xy * s_xy, 0.0, 0.0, 0.0, s_xy * s_xy, 0.0, 0.0, 0.0, s_h * s_h],
+            covariance: [
+                s_xy * s_xy,
+                0.0,
+                0.0,
+                0.0,
+                s_xy * s_xy,
+                0.0,
+                0.0,
+                0.0,
+                s_h * s_h,
+            ],
             odom_x_m: odom.0,
             odom_y_m: odom.1,
             odom_heading_rad: odom.2,

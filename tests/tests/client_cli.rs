@@ -241,12 +241,19 @@ fn pose_json_parses_and_carries_the_estimate() {
     assert_eq!(cov[0][1].as_f64(), Some(0.0));
     assert_eq!(v["sigma_x_m"].as_f64(), Some(3.0));
     let odom = fuzzyloc_e2e::client_support::fake_odom_pose(2.0, 3.0, 0.5);
-    assert!((v["odom"]["x_m"].as_f64().unwrap() - odom.0).abs() < 1e-12, "{}", v["odom"]);
+    assert!(
+        (v["odom"]["x_m"].as_f64().unwrap() - odom.0).abs() < 1e-12,
+        "{}",
+        v["odom"]
+    );
     let (tx, ty, th) = fuzzyloc_e2e::client_support::FAKE_MAP_TO_ODOM;
     let m2o = &v["map_to_odom"];
     assert!((m2o["x_m"].as_f64().unwrap() - tx).abs() < 1e-9, "{m2o}");
     assert!((m2o["y_m"].as_f64().unwrap() - ty).abs() < 1e-9, "{m2o}");
-    assert!((m2o["heading_rad"].as_f64().unwrap() - th).abs() < 1e-9, "{m2o}");
+    assert!(
+        (m2o["heading_rad"].as_f64().unwrap() - th).abs() < 1e-9,
+        "{m2o}"
+    );
     // Text form: one line with the numbers.
     let o = run_cli(Some(&root), &["pose"]);
     assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));

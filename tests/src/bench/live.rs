@@ -12,8 +12,8 @@ use fuzzyloc_core::geometry::Pose2;
 use fuzzyloc_shm::iceoryx2::prelude::*;
 use fuzzyloc_shm::services::{self, TopicSubscriber};
 use fuzzyloc_shm::{
-    now_ns, BeliefHeader, DaemonStatus, HwStatus, LpsSegments, OdometrySample, PoseEstimate, Root,
-    Truth, BELIEF_LAYER_HEIGHT, LPS_FLAG_WALL,
+    now_ns, BeliefHeader, DaemonStatus, HwStatus, LpsSegments, OdometrySample, PoseEstimateV2,
+    Root, Truth, BELIEF_LAYER_HEIGHT, LPS_FLAG_WALL,
 };
 
 use super::figures::BeliefSnapshot;
@@ -21,7 +21,7 @@ use super::report::{DaemonCounters, HwCounters};
 use super::scorer::{EstimateRecord, Scorer, TruthRecord};
 
 /// Converts a published pose to the scorer's record.
-pub fn estimate_record(p: &PoseEstimate, recv_ns: u64) -> EstimateRecord {
+pub fn estimate_record(p: &PoseEstimateV2, recv_ns: u64) -> EstimateRecord {
     EstimateRecord {
         seq: p.seq,
         scan_stamp_ns: p.scan_stamp_ns,
@@ -42,6 +42,7 @@ pub fn estimate_record(p: &PoseEstimate, recv_ns: u64) -> EstimateRecord {
             p.n_segments_observed,
         ],
         flags: p.flags,
+        covariance: p.covariance,
     }
 }
 
@@ -101,7 +102,7 @@ pub struct SnapshotPlan {
 pub struct Live {
     pub node: Node<services::Ipc>,
     truth: TopicSubscriber<Truth>,
-    pose: TopicSubscriber<PoseEstimate>,
+    pose: TopicSubscriber<PoseEstimateV2>,
     lps: TopicSubscriber<LpsSegments>,
     belief: TopicSubscriber<[f32], BeliefHeader>,
     hw: TopicSubscriber<HwStatus>,
@@ -125,7 +126,7 @@ impl Live {
         let node = services::create_node_with("fuzzyloc-bench", SignalHandlingMode::Disabled)
             .context("creating the bench's iceoryx2 node")?;
         let truth = services::truth(&node, root)?.subscriber(Some(64))?;
-        let pose = services::pose(&node, root)?.subscriber(Some(16))?;
+        let pose = services::pose_v2(&node, root)?.subscriber(Some(16))?;
         let lps = services::lps(&node, root)?.subscriber(Some(2))?;
         let belief = services::belief(&node, root)?.subscriber(Some(1))?;
         let hw = services::hw_status(&node, root)?.subscriber(Some(4))?;

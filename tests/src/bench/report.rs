@@ -62,6 +62,10 @@ pub struct Report {
     pub position_error_m: Option<MedianP95Max>,
     pub heading_error_deg: Option<MedianP95Max>,
     pub truth_in_box_ratio: Option<f64>,
+    /// Share of the scored scans whose truth is inside the 2σ ellipse of the published
+    /// covariance (issue #15: at least 0.90), and whose heading error is within 2σ.
+    pub truth_in_2sigma_ratio: Option<f64>,
+    pub heading_in_2sigma_ratio: Option<f64>,
     pub cycle_ms: Option<MedianP99Max>,
     /// Scan acquisition (stamp) → pose taken by the scorer (a client), ms.
     pub end_to_end_ms: Option<MedianP99>,
@@ -114,6 +118,8 @@ pub fn build(
         position_error_m: ev.position_error_m,
         heading_error_deg: ev.heading_error_deg,
         truth_in_box_ratio: ev.truth_in_box_ratio,
+        truth_in_2sigma_ratio: ev.truth_in_2sigma_ratio,
+        heading_in_2sigma_ratio: ev.heading_in_2sigma_ratio,
         cycle_ms: ev.cycle_ms,
         end_to_end_ms: ev.end_to_end_ms,
         overruns: daemon.overruns,
@@ -190,6 +196,16 @@ pub fn targets(kind: &str, r: &Report) -> Vec<TargetCheck> {
             "",
         ));
     };
+    // Issue #15 item 2: the published covariance is calibrated where the robot is tracked.
+    let two_sigma = |v: &mut Vec<TargetCheck>| {
+        v.push(check(
+            "truth in 2σ ellipse",
+            ">= 0.90",
+            r.truth_in_2sigma_ratio,
+            |x| x >= 0.90,
+            "",
+        ));
+    };
     match kind {
         "basement" => {
             v.push(check(
@@ -213,6 +229,7 @@ pub fn targets(kind: &str, r: &Report) -> Vec<TargetCheck> {
                 |x| x <= 0.35,
                 " m",
             ));
+            two_sigma(&mut v);
             common_tail(&mut v);
         }
         "kidnap" => {
@@ -299,6 +316,7 @@ pub fn targets(kind: &str, r: &Report) -> Vec<TargetCheck> {
                 |x| x >= 0.99,
                 "",
             ));
+            two_sigma(&mut v);
             common_tail(&mut v);
         }
     }
@@ -359,6 +377,7 @@ mod tests {
         let mut keys: Vec<&str> = obj.keys().map(|k| k.as_str()).collect();
         keys.sort_unstable();
         let mut want: Vec<&str> = KEYS[..12].to_vec();
+        want.extend(["truth_in_2sigma_ratio", "heading_in_2sigma_ratio"]);
         want.push("localized_dropped_after_kidnap_scans");
         want.retain(|k| !k.contains("kidnap"));
         want.sort_unstable();
@@ -397,6 +416,7 @@ mod tests {
         assert!(get("converged after"));
         assert!(get("position p95"));
         assert!(get("truth in box"));
+        assert!(get("truth in 2σ ellipse"));
         assert!(get("scans lost uncounted"));
         let mut bad = r.clone();
         bad.position_error_m.as_mut().unwrap().max = 0.25;

@@ -12,11 +12,13 @@
 //!   [`ScoreConfig::converged_error_m`]; `converged_after_scans` counts estimates from the first
 //!   one (1 = the first scan already converged), `converged_after_m` is the true path length
 //!   travelled until that scan;
-//! - errors, heading errors and the truth-in-box ratio are taken over the estimates from the
-//!   convergence on, except the recovery windows after a kidnap (teleport → recovery, or the rest
+//! - errors, heading errors, the truth-in-box ratio and the 2σ shares (issue #15: the truth
+//!   inside the 2σ ellipse of the published covariance; the heading error within 2σ of its
+//!   yaw variance) are taken over the estimates from the convergence on, except the recovery windows after a kidnap (teleport → recovery, or the rest
 //!   of the run when it never recovers) which are reported separately;
 //! - cycle times and end-to-end latencies are taken over all estimates.
 
+use fuzzyloc_core::covariance::PoseCovariance;
 use fuzzyloc_core::geometry::{angle_diff, Pose2};
 
 use super::stats::{self, MedianP95Max, MedianP99, MedianP99Max};
@@ -56,9 +58,20 @@ pub struct EstimateRecord {
     /// Diagnostics of the cycle: segments extracted / in the LPS / observed, `POSE_FLAG_*`.
     pub n_segments: [u32; 3],
     pub flags: u32,
+    /// The published covariance over (x, y, yaw), row-major (`PoseEstimateV2::covariance`).
+    pub covariance: [f64; 9],
 }
 
 impl EstimateRecord {
+    /// Whether the true pose `t` is inside the 2σ ellipse (position) and within 2σ (heading).
+    pub fn within_2sigma(&self, t: &Pose2) -> (bool, bool) {
+        let c = PoseCovariance::from_row_major(&self.covariance);
+        let pos = c.position_within_sigmas(t.x_m - self.pose.x_m, t.y_m - self.pose.y_m, 2.0);
+        let head =
+            angle_diff(self.pose.heading_rad, t.heading_rad).abs() <= 2.0 * c.sigma_heading_rad();
+        (pos, head)
+    }
+
     pub fn box_contains(&self, x_m: f64, y_m: f64) -> bool {
         self.box_min_x_m <= x_m
             && x_m <= self.box_max_x_m
@@ -129,6 +142,9 @@ pub struct ScoredEstimate {
     pub position_error_m: f64,
     pub heading_error_deg: f64,
     pub truth_in_box: bool,
+    /// The truth inside the 2σ ellipse / the heading within 2σ.
+    pub truth_in_2sigma: bool,
+    pub heading_in_2sigma: bool,
     pub phase: Phase,
     /// Inside (or within the settle time after) a fault window.
     pub in_fault: bool,
@@ -168,6 +184,9 @@ pub struct Evaluation {
     pub position_error_m: Option<MedianP95Max>,
     pub heading_error_deg: Option<MedianP95Max>,
     pub truth_in_box_ratio: Option<f64>,
+    /// Shares of the scored estimates inside the 2σ ellipse / within the heading's 2σ.
+    pub truth_in_2sigma_ratio: Option<f64>,
+    pub heading_in_2sigma_ratio: Option<f64>,
     pub cycle_ms: Option<MedianP99Max>,
     pub end_to_end_ms: Option<MedianP99>,
     pub kidnaps: Vec<KidnapOutcome>,
@@ -256,15 +275,16 @@ impl Scorer {
             .iter()
             .map(|e| {
                 let truth_pose = truth_at(&truth, e.scan_stamp_ns, cfg);
-                let (pos, head, in_box) = match truth_pose {
+                let (pos, head, in_box, in_2sigma) = match truth_pose {
                     Some(t) => (
                         position_error(&e.pose, &t),
                         angle_diff(e.pose.heading_rad, t.heading_rad)
                             .abs()
                             .to_degrees(),
                         e.box_contains(t.x_m, t.y_m),
+                        e.within_2sigma(&t),
                     ),
-                    None => (f64::NAN, f64::NAN, false),
+                    None => (f64::NAN, f64::NAN, false, (false, false)),
                 };
                 let in_fault = faults.iter().any(|w| {
                     e.scan_stamp_ns >= w.start_ns
@@ -277,6 +297,8 @@ impl Scorer {
                     position_error_m: pos,
                     heading_error_deg: head,
                     truth_in_box: in_box,
+                    truth_in_2sigma: in_2sigma.0,
+                    heading_in_2sigma: in_2sigma.1,
                     phase: Phase::Converging,
                     in_fault,
                 }
@@ -333,6 +355,9 @@ impl Scorer {
         let pos: Vec<f64> = tracked.iter().map(|s| s.position_error_m).collect();
         let head: Vec<f64> = tracked.iter().map(|s| s.heading_error_deg).collect();
         let in_box = tracked.iter().filter(|s| s.truth_in_box).count();
+        let share = |n: usize| (!tracked.is_empty()).then(|| n as f64 / tracked.len() as f64);
+        let in_2sigma = share(tracked.iter().filter(|s| s.truth_in_2sigma).count());
+        let heading_in_2sigma = share(tracked.iter().filter(|s| s.heading_in_2sigma).count());
         let cycle: Vec<f64> = series.iter().map(|s| s.estimate.cycle_ms).collect();
         let e2e: Vec<f64> = series
             .iter()
@@ -410,7 +435,9 @@ impl Scorer {
             converged_after_m,
             position_error_m: stats::median_p95_max(&pos),
             heading_error_deg: stats::median_p95_max(&head),
-            truth_in_box_ratio: (!tracked.is_empty()).then(|| in_box as f64 / tracked.len() as f64),
+            truth_in_box_ratio: share(in_box),
+            truth_in_2sigma_ratio: in_2sigma,
+            heading_in_2sigma_ratio: heading_in_2sigma,
             cycle_ms: stats::median_p99_max(&cycle),
             end_to_end_ms: stats::median_p99(&e2e),
             kidnaps,
@@ -549,6 +576,18 @@ pub(crate) mod synthetic {
             processing_ms: 0.6,
             n_segments: [5, 7, 4],
             flags: 0,
+            // 1σ of half the box along x and y (the 2σ ellipse touches the box), 0.05 rad.
+            covariance: [
+                0.25 * half_box * half_box,
+                0.0,
+                0.0,
+                0.0,
+                0.25 * half_box * half_box,
+                0.0,
+                0.0,
+                0.0,
+                0.0025,
+            ],
         }
     }
 }
@@ -573,6 +612,35 @@ mod tests {
             s.push_estimate(estimate(i as u64, stamp, p, loc, 0.15));
         }
         s.evaluate(&ScoreConfig::default(), &[])
+    }
+
+    /// Issue #15 item 2: the 2σ shares count the scored estimates (from convergence on) whose
+    /// truth lies inside the ellipse, with the boundary cases on either side.
+    #[test]
+    fn r15_two_sigma_shares_count_the_converged_scans_inside_the_ellipse() {
+        // Box half 0.15 m → σ 0.075 m, 2σ 0.15 m; heading σ 0.05 rad, 2σ 0.1 rad. Errors are
+        // applied to y and to the heading (run_line): 0.05 is inside both, 0.12 inside the
+        // ellipse and outside the heading's 2σ, 0.2 outside both.
+        let ev = run_line(|i| match i {
+            0..=9 => (3.0, false), // not converged: not counted
+            10..=69 => (0.05, true),
+            70..=84 => (0.12, true),
+            _ => (0.2, true),
+        });
+        assert_eq!(ev.converged_after_scans, Some(11));
+        // 90 scored: 75 inside the ellipse, 60 inside the heading's 2σ.
+        assert!((ev.truth_in_2sigma_ratio.unwrap() - 75.0 / 90.0).abs() < 1e-12);
+        assert!((ev.heading_in_2sigma_ratio.unwrap() - 60.0 / 90.0).abs() < 1e-12);
+        let s = &ev.series[80];
+        assert!(s.truth_in_2sigma && !s.heading_in_2sigma);
+        // A covariance along a diagonal: the same error is in or out depending on direction.
+        let mut e = estimate(0, 0, Pose2::IDENTITY, true, 0.1);
+        e.covariance = [1.0, 0.99, 0.0, 0.99, 1.0, 0.0, 0.0, 0.0, 0.01];
+        assert!(e.within_2sigma(&Pose2::new(1.0, 1.0, 0.0)).0);
+        assert!(!e.within_2sigma(&Pose2::new(1.0, -1.0, 0.0)).0);
+        // Not converged at all: no share.
+        let ev = run_line(|_| (3.0, false));
+        assert_eq!(ev.truth_in_2sigma_ratio, None);
     }
 
     #[test]

@@ -212,11 +212,7 @@ impl Driver<'_> {
             estimate: p,
             position_error_m: (p.x_m - truth.x_m).hypot(p.y_m - truth.y_m),
             heading_error_deg: heading_error_rad.to_degrees(),
-            truth_in_2sigma: cov.position_within_sigmas(
-                truth.x_m - p.x_m,
-                truth.y_m - p.y_m,
-                2.0,
-            ),
+            truth_in_2sigma: cov.position_within_sigmas(truth.x_m - p.x_m, truth.y_m - p.y_m, 2.0),
             heading_in_2sigma: heading_error_rad <= 2.0 * cov.sigma_heading_rad(),
             truth_in_box: e.box_min_x_m <= truth.x_m
                 && truth.x_m <= e.box_max_x_m
