@@ -36,6 +36,43 @@
 //! numbers restart with a new daemon, so "new" means "received since the last call", never
 //! "a larger `seq`".
 //!
+//! # A planner: covariance and map→odom (the worked example of client/README.md)
+//! ```no_run
+//! use std::time::Duration;
+//! use fuzzyloc_client::{ClientBuilder, ReceiveError, Transform2};
+//!
+//! let mut client = ClientBuilder::new("robot1").create()?;
+//! loop {
+//!     let p = match client.wait_pose(Duration::from_millis(500)) {
+//!         Ok(p) => p,
+//!         Err(ReceiveError::Timeout { .. }) => continue,     // no scan: keep the last transform
+//!         Err(e) => return Err(e.into()),                    // OldDaemon: upgrade fuzzylocd
+//!     };
+//!     let (sx, sy, syaw) = p.sigmas();
+//!     // A planner that needs 0.3 m: trust the pose when localized and its 2σ is within that.
+//!     let usable = p.is_localized() && 2.0 * sx.max(sy) <= 0.3 && 2.0 * syaw <= 5f64.to_radians();
+//!     // The covariance as ROS wants it (6 × 6 row-major over x, y, z, roll, pitch, yaw):
+//!     let c = p.cov();
+//!     let mut ros = [0.0f64; 36];
+//!     for (i, r) in [0usize, 1, 5].into_iter().enumerate() {
+//!         for (j, k) in [0usize, 1, 5].into_iter().enumerate() {
+//!             ros[r * 6 + k] = c[i][j];
+//!         }
+//!     }
+//!     // map→odom for TF, stamped with the scan's time (monotonic ns).
+//!     if let Some(m) = client.map_to_odom()? {
+//!         let t: Transform2 = m.transform;
+//!         println!("map→odom at {} ns: ({:.3}, {:.3}, {:.2}°), usable {usable}",
+//!                  m.stamp_ns, t.x_m, t.y_m, t.heading_rad.to_degrees());
+//!         // Between poses, the robot in the map is map_to_odom ∘ (the latest odometry pose).
+//!         let odom_now = Transform2::new(p.odom_x_m, p.odom_y_m, p.odom_heading_rad);
+//!         let robot_in_map = t.compose(&odom_now);
+//!         let _ = (robot_in_map, ros);
+//!     }
+//! }
+//! # Ok::<(), Box<dyn std::error::Error>>(())
+//! ```
+//!
 //! # Pose versions
 //! The client reads `PoseEstimate.v2` ([`PoseEstimateV2`]: the v1 fields plus the covariance
 //! and the odometry pose; it dereferences to the v1 [`PoseEstimate`]). Against a daemon that

@@ -648,6 +648,48 @@ mod tests {
         );
     }
 
+    /// Issue #15 item 2: the 2σ shares are over the converged scans only (from the first
+    /// localized one within 0.3 m), pooled over the runs that converged.
+    #[test]
+    fn r15_two_sigma_shares_pool_the_converged_scans() {
+        let cfg = EvalConfig::default();
+        let with = |err: f64, loc: bool, pos: bool, head: bool| Scored {
+            truth_in_2sigma: pos,
+            heading_in_2sigma: head,
+            ..scored(err, loc)
+        };
+        // Run a: 2 scans before convergence (outside 2σ, not counted), then 8 converged of
+        // which 6 inside the ellipse and 7 within the heading's 2σ.
+        let mut series = vec![with(4.0, false, false, false), with(0.2, false, false, false)];
+        series.extend((0..6).map(|_| with(0.1, true, true, true)));
+        series.push(with(0.25, true, false, true));
+        series.push(with(0.5, true, false, false));
+        let mut a = Run {
+            series,
+            ..Default::default()
+        };
+        // Run b: 2 converged, both inside; run c never converges (not counted).
+        let mut b = Run {
+            series: vec![with(0.1, true, true, true); 2],
+            ..Default::default()
+        };
+        let mut c = Run {
+            series: vec![with(3.0, false, false, false); 5],
+            ..Default::default()
+        };
+        for r in [&mut a, &mut b, &mut c] {
+            finish_run(r, &cfg);
+        }
+        let ev = summarise(vec![a, b, c], &cfg);
+        assert!((ev.truth_in_2sigma_ratio.unwrap() - 8.0 / 10.0).abs() < 1e-12);
+        assert!((ev.heading_in_2sigma_ratio.unwrap() - 9.0 / 10.0).abs() < 1e-12);
+        let j = ev.to_json();
+        assert!((j["truth_in_2sigma_ratio"].as_f64().unwrap() - 0.8).abs() < 1e-12);
+        assert!(j["heading_in_2sigma_ratio"].is_number());
+        let none = summarise(Vec::new(), &cfg);
+        assert_eq!(none.truth_in_2sigma_ratio, None);
+    }
+
     #[test]
     fn global_windows_are_spread_and_full() {
         let path: Vec<f64> = (0..101).map(|i| i as f64).collect(); // 100 m, 1 m per scan
