@@ -660,7 +660,10 @@ mod tests {
         };
         // Run a: 2 scans before convergence (outside 2σ, not counted), then 8 converged of
         // which 6 inside the ellipse and 7 within the heading's 2σ.
-        let mut series = vec![with(4.0, false, false, false), with(0.2, false, false, false)];
+        let mut series = vec![
+            with(4.0, false, false, false),
+            with(0.2, false, false, false),
+        ];
         series.extend((0..6).map(|_| with(0.1, true, true, true)));
         series.push(with(0.25, true, false, true));
         series.push(with(0.5, true, false, false));
