@@ -1,8 +1,10 @@
 //! The bench end to end in CI: one shortened office run (20 s) through the real processes
-//! (fuzzyloc-emu → fuzzyloc-hw → fuzzylocd → the bench's scorer), checked twice: that every scan
-//! is accounted for and the report and figures are complete, and that the accuracy part of
-//! issue #7's office targets holds with margins (the full run reports the exact numbers). Also:
-//! the built-in scenarios are valid for the emulator's parser.
+//! (fuzzyloc-emu → fuzzyloc-hw → fuzzylocd → the bench's scorer). Only what needs the real
+//! processes is checked here: the plumbing (every scan the emulator sent is localized, skipped
+//! or counted as dropped; every pose reaches the scorer or is counted as missed), the report's
+//! shape and its files. How accurate the localizer is depends, in a run paced by the wall clock,
+//! on the machine's load; its guard runs in virtual time (accuracy_virtual_time.rs). Also: the
+//! built-in scenarios are valid for the emulator's parser.
 
 use std::path::Path;
 use std::process::Command;
@@ -88,25 +90,105 @@ fn num(report: &serde_json::Value, path: &[&str]) -> f64 {
         .unwrap_or_else(|| panic!("{} is not a number: {report:#}", path.join(".")))
 }
 
+/// The report's `run.json` (the run's details beside the report).
+fn run_json(run: &Run) -> serde_json::Value {
+    let text = std::fs::read_to_string(run.dir.join("run.json")).expect("run.json written");
+    serde_json::from_str(&text).expect("run.json is JSON")
+}
+
+/// Data rows of a CSV file the bench wrote, after checking its header.
+fn csv_rows(run: &Run, name: &str, header: &str) -> usize {
+    let text =
+        std::fs::read_to_string(run.dir.join(name)).unwrap_or_else(|e| panic!("{name}: {e}"));
+    let mut lines = text.lines();
+    assert_eq!(lines.next(), Some(header), "{name}");
+    lines.count()
+}
+
+/// Counts, not rates: how many scans a 20 s run gets depends on the machine (the LMS's
+/// initialisation and the emulator's pacing run on the wall clock), but every one of them must
+/// be accounted for, whatever the load.
 #[test]
-fn shortened_office_run_reports_every_scan_and_the_figures() {
+fn shortened_office_run_accounts_for_every_scan_and_pose() {
+    let run = office_run();
+    let report = &run.report;
+    let details = run_json(run);
+    let emitted = num(&details, &["scans_emitted"]);
+    let hw_published = num(report, &["hw_status", "scans_published"]);
+    let hw_dropped = num(report, &["hw_status", "dropped"]);
+    let scans = num(report, &["scans"]);
+    let missed = num(&details, &["poses_missed_by_scorer"]);
+    assert!(emitted > 0.0 && scans > 0.0, "{report:#}");
+    // Every scan the emulator put on the wire is localized, skipped or dropped with a count.
+    assert_eq!(num(report, &["scans_lost_uncounted"]), 0.0, "{report:#}");
+    // The daemon accounted for every scan the hw process published (the bench waits for the
+    // counters to settle after the run).
+    let daemon = |k: &str| num(&details, &["daemon_status", k]);
+    let processed = daemon("scans_processed");
+    assert_eq!(num(report, &["scans_skipped"]), daemon("scans_skipped"));
+    assert_eq!(
+        processed + daemon("scans_skipped") + daemon("scans_rejected"),
+        hw_published,
+        "{report:#}\n{details:#}"
+    );
+    // A pose per processed scan, scored by the bench or missing from its subscription: gaps in
+    // the sequence are counted as missed, and only a bench descheduled for longer than its
+    // buffer (16 poses) misses any. A tenth missing would be broken plumbing, not load.
+    assert!(scans + missed <= processed, "{details:#}");
+    assert!(10.0 * (processed - scans) <= processed, "{details:#}");
+    // Counted drops are telegrams cut on a descheduled line; a quarter of them would be a
+    // broken link, not load.
+    assert!(4.0 * hw_dropped <= emitted, "{report:#}");
+    // Each pose the scorer got is paired with the emulator's truth and written to errors.csv.
+    assert_eq!(
+        num(&details, &["estimates_without_truth"]),
+        0.0,
+        "{details:#}"
+    );
+    let header = "t_s,scan_stamp_ns,x_m,y_m,heading_rad,truth_x_m,truth_y_m,truth_heading_rad,\
+                  position_error_m,heading_error_deg,localized,truth_in_box,cycle_ms,phase,\
+                  reliability,segments_extracted,segments_lps,segments_observed,flags";
+    assert_eq!(csv_rows(run, "errors.csv", header) as f64, scans);
+    // One truth sample per scan sent (the emitted ones and those after the cut-off).
+    let truth_rows = csv_rows(run, "truth.csv", "stamp_ns,scan_seq,x_m,y_m,heading_rad");
+    assert!(
+        truth_rows as f64 >= emitted,
+        "{truth_rows} truth rows, {emitted} emitted"
+    );
+    let odometry_rows = csv_rows(run, "odometry.csv", "stamp_ns,x_m,y_m,heading_rad");
+    assert!(odometry_rows > 0 && num(report, &["hw_status", "odometry_published"]) > 0.0);
+}
+
+#[test]
+fn shortened_office_run_writes_the_report_its_details_and_the_figures() {
     let run = office_run();
     let report = &run.report;
     let on_disk: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(run.dir.join("report.json")).unwrap())
             .unwrap();
     assert_eq!(report, &on_disk, "--json prints report.json");
-    // 20 s of 361-value scans at 500000 baud (~37 Hz) after the LMS initialisation.
-    assert!(num(report, &["scans"]) >= 200.0, "{report:#}");
-    // Every scan the emulator put on the wire is localized, skipped or dropped with a count.
-    assert_eq!(num(report, &["scans_lost_uncounted"]), 0.0, "{report:#}");
-    let hw_published = num(report, &["hw_status", "scans_published"]);
-    assert_eq!(
-        num(report, &["scans"]) + num(report, &["scans_skipped"]),
-        hw_published,
-        "every scan the hw process published is localized or counted as skipped"
+    let details = run_json(run);
+    assert_eq!(details["scenario"], "office");
+    assert_eq!(details["kind"], "office");
+    assert_eq!(num(&details, &["duration_s"]), 20.0);
+    assert!(
+        details.get("report").is_none(),
+        "the report is report.json, not repeated"
     );
-    // Every key of issue #7 is there, with its shape.
+    for k in ["targets", "figures", "latency_ms", "daemon_status"] {
+        assert!(!details[k].is_null(), "run.json: {k}");
+    }
+    // The run's inputs are kept beside the report and still parse.
+    Scenario::load(&run.dir.join("scenario.toml")).expect("scenario.toml");
+    let daemon: toml::Table = std::fs::read_to_string(run.dir.join("fuzzylocd.toml"))
+        .unwrap()
+        .parse()
+        .expect("fuzzylocd.toml");
+    assert_eq!(daemon["map"].as_str(), Some("office"));
+    for log in ["fuzzyloc-emu.log", "fuzzyloc-hw.log", "fuzzylocd.log"] {
+        assert!(run.dir.join("logs").join(log).is_file(), "logs/{log}");
+    }
+    // Every key of issue #7 is there, with its shape (the values are the virtual-time guard's).
     for k in ["median", "p99", "max"] {
         assert!(report["cycle_ms"][k].is_number(), "cycle_ms.{k}");
     }
@@ -126,6 +208,7 @@ fn shortened_office_run_reports_every_scan_and_the_figures() {
     for k in [
         "overruns",
         "scans_skipped",
+        "converged_after_scans",
         "converged_after_m",
         "truth_in_box_ratio",
     ] {
@@ -154,50 +237,4 @@ fn shortened_office_run_reports_every_scan_and_the_figures() {
         "says where the report is: {}",
         run.stderr
     );
-}
-
-/// The accuracy the localizer reaches today on the shortened office run, as a regression guard.
-///
-/// FIXME(issue #7): the issue's office targets are converged within 3 scans, position p95
-/// 0.10 m / max 0.20 m, heading p95 3° / max 6°, truth in box 0.99. Full 70 s run (release,
-/// `along_min_fraction` 0.7, 2-cell box margin): converged in 2 scans, position median
-/// 0.008 m, p95 0.069 m, max 0.219 m, heading p95 1.6°, max 3.5°, truth in box 0.999; only the
-/// max is missed (by 0.019 m: the corridor's x is fixed only by walls seen through doors). This
-/// shortened run (release): p95 0.166 m, max 0.220 m, box 0.996; before the relaxed along-wall
-/// test p95 0.18–0.19 m, max 0.22–1.47 m, box 0.64–0.89. Asserted with a margin for slower
-/// (debug, loaded) runs; the bounds catch the tracking loss fixed in 2a76bfe (p95 4.1 m,
-/// heading p95 92°, box 0.57) and the strict along-wall test's losses (max 1.47 m).
-#[test]
-fn shortened_office_run_tracks_within_the_measured_bounds() {
-    let report = &office_run().report;
-    // In the test log, to follow the numbers from run to run.
-    println!(
-        "shortened office run: position {} heading {} truth in box {} converged after {}",
-        report["position_error_m"],
-        report["heading_error_deg"],
-        report["truth_in_box_ratio"],
-        report["converged_after_scans"]
-    );
-    assert!(num(report, &["converged_after_scans"]) <= 5.0, "{report:#}");
-    assert!(
-        num(report, &["position_error_m", "median"]) <= 0.05,
-        "{report:#}"
-    );
-    assert!(
-        num(report, &["position_error_m", "p95"]) <= 0.30,
-        "{report:#}"
-    );
-    assert!(
-        num(report, &["position_error_m", "max"]) <= 0.60,
-        "{report:#}"
-    );
-    assert!(
-        num(report, &["heading_error_deg", "p95"]) <= 4.5,
-        "{report:#}"
-    );
-    assert!(
-        num(report, &["heading_error_deg", "max"]) <= 9.0,
-        "{report:#}"
-    );
-    assert!(num(report, &["truth_in_box_ratio"]) >= 0.90, "{report:#}");
 }

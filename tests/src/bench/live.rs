@@ -112,6 +112,9 @@ pub struct Live {
     pub scorer: Scorer,
     pub last_hw: Option<HwStatus>,
     pub last_daemon: Option<DaemonStatus>,
+    /// Sequence number of the newest pose received, stale ones included (the drain after the
+    /// run waits for the daemon's last).
+    pub last_pose_seq: u64,
     last_lps: Option<Box<LpsSegments>>,
     /// Kept snapshots with the pose sequence number they belong to.
     snapshots: Vec<(u64, BeliefSnapshot)>,
@@ -144,6 +147,7 @@ impl Live {
             scorer: Scorer::new(),
             last_hw: None,
             last_daemon: None,
+            last_pose_seq: 0,
             last_lps: None,
             snapshots: Vec::new(),
             plan,
@@ -177,6 +181,7 @@ impl Live {
             self.scorer.push_truth(truth_record(s.payload()));
         }
         while let Some(s) = self.pose.subscriber.receive().context("receiving a pose")? {
+            self.last_pose_seq = self.last_pose_seq.max(s.payload().seq);
             // The bench scores one estimate per scan: poses republished while no scan arrives
             // (reliability decaying, never localized) are not estimates of a scan.
             if s.payload().flags & fuzzyloc_shm::POSE_FLAG_NO_SCAN != 0 {

@@ -394,17 +394,13 @@ pub fn run(opts: &RunOptions, stop: Arc<AtomicBool>) -> Result<RunOutcome> {
     }
     progress.finish();
 
-    // Stop the source first, let the pipeline drain, and wait for status samples taken after
-    // the last scan, so that the counters add up (scans in flight are not "lost").
+    // Stop the source first, let the pipeline drain, and wait until its counters have settled
+    // (scans in flight are not "lost"); the time limit is a watchdog only.
     let stop_ns = now_ns();
     sup.stop("fuzzyloc-emu", Duration::from_secs(3));
-    let drain_until = Instant::now() + Duration::from_millis(2500);
-    while Instant::now() < drain_until {
+    let drain_until = Instant::now() + Duration::from_secs(20);
+    while Instant::now() < drain_until && !drained(&live, stop_ns) {
         live.wait_and_drain(Duration::from_millis(100))?;
-        let fresh = |s: Option<u64>| s.is_some_and(|t| t > stop_ns + 300_000_000);
-        if fresh(live.last_daemon.map(|d| d.stamp_ns)) && fresh(live.last_hw.map(|h| h.stamp_ns)) {
-            break;
-        }
     }
     sup.stop_all(Duration::from_secs(3));
     live.drain()?;
@@ -503,6 +499,24 @@ pub fn run(opts: &RunOptions, stop: Arc<AtomicBool>) -> Result<RunOutcome> {
         bail!("{f}\n(partial report in {})", report_dir.display());
     }
     Ok(outcome)
+}
+
+/// Whether the pipeline has drained after the source stopped at `stop_ns`: status samples of
+/// both processes taken well after the last scan, a daemon that has accounted for every scan the
+/// hw process published, and the daemon's pose of its last scan or a later one received (pose
+/// sequence numbers count processed scans, plus the stale poses published once scans stop).
+/// On a loaded machine the daemon can be seconds behind the source: a fixed wait then counted
+/// its last scans as lost.
+fn drained(live: &Live, stop_ns: u64) -> bool {
+    let fresh = |stamp_ns: u64| stamp_ns > stop_ns + 300_000_000;
+    let (Some(d), Some(h)) = (live.last_daemon, live.last_hw) else {
+        return false;
+    };
+    let accounted = d.scans_processed + d.scans_skipped + d.scans_rejected;
+    fresh(d.stamp_ns)
+        && fresh(h.stamp_ns)
+        && accounted >= h.scans_published
+        && live.last_pose_seq >= d.scans_processed
 }
 
 /// A stamp as f64, NaN when it was never set.
