@@ -1,5 +1,6 @@
 //! The `fuzzyloc-emu` process: ready line, links at the given paths, an rFLEX bridge that
-//! reports at the requested period, a ros_arduino_bridge that answers, and a clean exit on
+//! reports at the requested period (checked on the emulator's own timestamps; the wall-clock
+//! limits are watchdogs for hangs), a ros_arduino_bridge that answers, and a clean exit on
 //! SIGTERM that removes its links and prints the summary.
 
 use std::io::{BufRead, BufReader, Read};
@@ -7,7 +8,7 @@ use std::path::Path;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-use fuzzyloc_hw::rflex::{self, Message, PacketDeframer, PacketEvent};
+use fuzzyloc_hw::rflex::{self, Message, MotReport, PacketDeframer, PacketEvent};
 use fuzzyloc_hw::serial::{Link, SerialLink, SerialOptions};
 
 fn emu() -> Command {
@@ -85,11 +86,19 @@ fn rflex_process_reports_at_the_requested_period_and_cleans_up_on_sigterm() {
         &mut req,
     );
     link.write_all(&req).unwrap();
+    // Read a second's worth of reports; the time limit is a watchdog for a hang only. The
+    // period is checked on the emulator's own clock: each report's timestamp (µs of simulation
+    // time, the rFLEX `timestamp` field).
     let mut d = PacketDeframer::new();
     let mut buf = [0u8; 512];
     let mut reports = Vec::new();
-    let t0 = Instant::now();
-    while t0.elapsed() < Duration::from_millis(1200) {
+    let watchdog = Instant::now() + Duration::from_secs(30);
+    while reports.iter().filter(|r: &&MotReport| r.axis == 0).count() < 21 {
+        assert!(
+            Instant::now() < watchdog,
+            "{} reports in 30 s",
+            reports.len()
+        );
         let n = link
             .read_timeout(&mut buf, Duration::from_millis(20))
             .unwrap();
@@ -102,23 +111,36 @@ fn rflex_process_reports_at_the_requested_period_and_cleans_up_on_sigterm() {
             }
         }
     }
-    let pairs = reports.iter().filter(|r| r.axis == 0).count();
-    assert!(
-        (18..=25).contains(&pairs),
-        "{pairs} axis-0 reports in 1.2 s at 20 Hz"
-    );
     assert!(reports.iter().any(|r| r.axis == 1));
-    let ax0: Vec<i32> = reports
-        .iter()
-        .filter(|r| r.axis == 0)
-        .map(|r| r.position)
-        .collect();
+    let ax0: Vec<&MotReport> = reports.iter().filter(|r| r.axis == 0).collect();
+    // Both axes of a pair are stamped alike.
+    for r in reports.iter().filter(|r| r.axis == 1) {
+        assert!(ax0.iter().any(|a| a.timestamp == r.timestamp), "{r:?}");
+    }
     assert!(
-        ax0.windows(2).all(|w| w[1] >= w[0]),
+        ax0.windows(2).all(|w| w[1].position >= w[0].position),
         "the robot drives forward first: {ax0:?}"
     );
     drop(link);
     let summary = term(&mut child);
+    // A report is sent at the first iteration of the emulator's loop at or after its slot
+    // (slots 50 ms apart, a slot missed only when a loop gap spans it, and no backlog): on the
+    // emulator's clock each gap is a whole number of periods, late by at most the longest gap
+    // between two of its iterations, which the emulator reports.
+    let late_us = summary["max_loop_gap_ms"].as_f64().unwrap() * 1e3 + 1.0;
+    for w in ax0.windows(2) {
+        let gap_us = f64::from(w[1].timestamp.wrapping_sub(w[0].timestamp));
+        let periods = (gap_us / 50_000.0).round();
+        assert!(
+            periods >= 1.0 && (gap_us - periods * 50_000.0).abs() <= late_us,
+            "report gap {gap_us} µs at a 50000 µs period (loop gaps up to {late_us} µs)"
+        );
+        assert!(
+            periods == 1.0 || late_us >= 50_000.0,
+            "a slot skipped without a loop gap of a period: {gap_us} µs"
+        );
+    }
+    let pairs = ax0.len();
     assert!(summary["bridge"]["reports_sent"].as_u64().unwrap() >= 2 * pairs as u64);
     assert!(
         std::fs::symlink_metadata(&lms).is_err() && std::fs::symlink_metadata(&enc).is_err(),

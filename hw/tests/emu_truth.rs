@@ -40,6 +40,7 @@ pose = [6.0, 2.5, 90.0]
     let s = Scenario::from_toml_str(text, "truth test").unwrap();
     let stop = Arc::new(AtomicBool::new(false));
     let (tx, records) = channel();
+    let (origin_tx, origin) = channel();
     let st = stop.clone();
     let rn = root_name.clone();
     let emu = std::thread::spawn(move || {
@@ -47,11 +48,23 @@ pose = [6.0, 2.5, 90.0]
             .unwrap()
             .with_truth(Box::new(ShmTruth::new(&rn).unwrap()))
             .with_recorder(tx);
+        origin_tx.send(emu.origin_mono_ns()).unwrap();
         emu.run(&st).unwrap()
     });
-    let mut got = Vec::new();
-    let t0 = Instant::now();
-    while t0.elapsed() < Duration::from_millis(1600) {
+    let origin = origin
+        .recv_timeout(Duration::from_secs(10))
+        .expect("emulator built");
+    // Until the emulator's own clock has passed 1.6 s (0.8 s after the kidnap); the time limit
+    // is a watchdog for a hang only.
+    let end_ns = origin + 1_600_000_000;
+    let mut got: Vec<fuzzyloc_shm::Truth> = Vec::new();
+    let watchdog = Instant::now() + Duration::from_secs(30);
+    while got.last().is_none_or(|t| t.stamp_ns < end_ns) {
+        assert!(
+            Instant::now() < watchdog,
+            "{} truth samples in 30 s",
+            got.len()
+        );
         while let Some(sample) = sub.subscriber.receive().unwrap() {
             got.push(*sample.payload());
         }
@@ -62,11 +75,6 @@ pose = [6.0, 2.5, 90.0]
     while let Some(sample) = sub.subscriber.receive().unwrap() {
         got.push(*sample.payload());
     }
-    assert!(
-        got.len() >= 25,
-        "{} truth samples in 1.6 s at 20 Hz",
-        got.len()
-    );
     assert_eq!(summary.truth_errors, 0);
     assert!(got
         .windows(2)
@@ -81,6 +89,34 @@ pose = [6.0, 2.5, 90.0]
             }
         })
         .expect("kidnap applied");
+    // `[truth] rate_hz = 20`, on the emulator's clock: a sample at the first iteration of its
+    // loop at least 50 ms after the previous one, so each gap is 50 ms, late by at most the
+    // longest gap between two iterations (which the emulator reports). The kidnap publishes a
+    // sample of its own first (the lowest sequence number at its stamp), left out here; samples
+    // the subscription missed (other sequence gaps) are not compared.
+    let late_ns = (summary.max_loop_gap_ms * 1e6) as u64 + 1;
+    let kidnap_seq = got
+        .iter()
+        .filter(|t| t.stamp_ns == kidnap_mono)
+        .map(|t| t.seq)
+        .min()
+        .expect("the kidnap's own truth sample");
+    let periodic: Vec<&fuzzyloc_shm::Truth> = got.iter().filter(|t| t.seq != kidnap_seq).collect();
+    let mut compared = 0;
+    for w in periodic.windows(2) {
+        let next = w[0].seq + 1 + u64::from(w[0].seq + 1 == kidnap_seq);
+        if w[1].seq != next {
+            continue;
+        }
+        let gap = w[1].stamp_ns - w[0].stamp_ns;
+        assert!(
+            (50_000_000..=50_000_000 + late_ns).contains(&gap),
+            "truth gap {gap} ns at 20 Hz (loop gaps up to {late_ns} ns)"
+        );
+        compared += 1;
+    }
+    // 1.6 s at 20 Hz.
+    assert!(compared >= 25, "{compared} gaps compared of {}", got.len());
     for t in &got {
         if t.stamp_ns < kidnap_mono {
             // Driving east along y = 4 at 0.5 m/s from x = 1 (no turn needed).
@@ -88,7 +124,12 @@ pose = [6.0, 2.5, 90.0]
                 (t.y_m - 4.0).abs() < 1e-9 && t.heading_rad.abs() < 1e-9,
                 "{t:?}"
             );
-            assert!(t.x_m >= 1.0 && t.x_m < 1.0 + 0.5 * 0.9, "{t:?}");
+            // At 0.5 m/s from the start, on the emulator's clock (to its 1 ms step).
+            let sim_s = (t.stamp_ns - origin) as f64 * 1e-9;
+            assert!(
+                (t.x_m - (1.0 + 0.5 * sim_s)).abs() <= 0.5 * 1e-3 + 1e-9,
+                "{t:?} at {sim_s} s"
+            );
         } else {
             // At (6, 2.5) facing north, then turning towards (7.95, 4.0) in place or driving.
             assert!(
