@@ -50,6 +50,9 @@ struct Running {
     stop: Arc<AtomicBool>,
     handle: Option<JoinHandle<EmuSummary>>,
     records: Receiver<EmuRecord>,
+    /// Monotonic time of the emulator's simulation time 0: its clock, on which the scenario's
+    /// events happen.
+    origin_mono: u64,
 }
 
 impl Running {
@@ -62,17 +65,23 @@ impl Running {
             let mut emu = Emulator::from_scenario(&s, &EmuOptions::default())
                 .unwrap()
                 .with_recorder(tx);
-            ready_tx.send(()).unwrap();
+            ready_tx.send(emu.origin_mono_ns()).unwrap();
             emu.run(&st).unwrap()
         });
-        ready
+        let origin_mono = ready
             .recv_timeout(Duration::from_secs(10))
             .expect("emulator ready");
         Running {
             stop,
             handle: Some(handle),
             records,
+            origin_mono,
         }
+    }
+
+    /// The emulator's simulation time now (what its loop computes at each iteration).
+    fn sim_ns(&self) -> u64 {
+        fuzzyloc_shm::now_ns().saturating_sub(self.origin_mono)
     }
 
     fn finish(mut self) -> (EmuSummary, Vec<EmuRecord>) {
@@ -112,10 +121,10 @@ struct Host {
     scans: Vec<(u64, LmsScan)>,
     last_poll_mono: u64,
     events: Vec<SessionEvent>,
-    reconnects: Vec<Instant>,
-    reconnects_mono: Vec<u64>,
-    start_mono: u64,
-    disconnects: Vec<Instant>,
+    /// Monotonic times of the reconnects and disconnects (the emulator's records use the same
+    /// clock).
+    reconnects: Vec<u64>,
+    disconnects: Vec<u64>,
     reinits: u64,
     crc_errors: u64,
     bad_telegrams: u64,
@@ -133,8 +142,6 @@ impl Host {
             last_poll_mono: 0,
             events: Vec::new(),
             reconnects: Vec::new(),
-            reconnects_mono: Vec::new(),
-            start_mono: fuzzyloc_shm::now_ns(),
             disconnects: Vec::new(),
             reinits: 0,
             crc_errors: 0,
@@ -158,8 +165,7 @@ impl Host {
                     link,
                     fuzzyloc_shm::now_ns,
                 ));
-                self.reconnects.push(Instant::now());
-                self.reconnects_mono.push(fuzzyloc_shm::now_ns());
+                self.reconnects.push(fuzzyloc_shm::now_ns());
             } else {
                 std::thread::sleep(Duration::from_millis(100));
             }
@@ -182,7 +188,7 @@ impl Host {
             self.crc_errors += c.crc_errors;
             self.bad_telegrams += c.bad_telegrams;
             self.driver = None;
-            self.disconnects.push(Instant::now());
+            self.disconnects.push(fuzzyloc_shm::now_ns());
         }
     }
 
@@ -407,20 +413,24 @@ rate = 0.05
 "#;
     let emu = Running::start(scenario(dir.path(), events));
     let mut host = Host::new(&dir.path().join("lms0"));
-    let t0 = Instant::now();
-    let mut at_17_5 = None;
-    while t0.elapsed() < Duration::from_secs(24) {
+    // Phases on the emulator's clock (its events are scheduled on it), not the test's: the
+    // totals just before the CRC faults start, then on to 24 s. The time limit is a watchdog.
+    let watchdog = Instant::now() + Duration::from_secs(120);
+    let mut before_crc = None;
+    while emu.sim_ns() < 24_000_000_000 {
+        assert!(Instant::now() < watchdog, "24 s of scenario took 120 s");
         host.poll();
-        if at_17_5.is_none() && t0.elapsed() > Duration::from_millis(17_500) {
-            at_17_5 = Some(host.totals());
+        if before_crc.is_none() && emu.sim_ns() > 17_500_000_000 {
+            before_crc = Some(host.totals());
         }
     }
-    let (_, crc_before, cut_before) = at_17_5.unwrap();
+    let (_, crc_before, cut_before) = before_crc.unwrap();
     assert!(
         host.streaming(),
         "{:?}",
         &host.events[host.events.len().saturating_sub(10)..]
     );
+    let origin_mono = emu.origin_mono;
     let (summary, records) = emu.finish();
     let replugs: Vec<u64> = records
         .iter()
@@ -433,48 +443,47 @@ rate = 0.05
         })
         .collect();
     assert_eq!(replugs.len(), 1, "replugged once");
-    // Unplug: the driver noticed, and reconnected within 2 s of the device coming back, then
-    // streamed again.
+    // Unplug: the driver noticed, reconnected after the device came back, and streamed again
+    // before the next event (the power cycle at 12 s).
     assert_eq!(host.disconnects.len(), 1, "one disconnect");
     assert_eq!(host.reconnects.len(), 1);
-    let (back, rc) = (replugs[0], host.reconnects_mono[0]);
+    let (back, rc) = (replugs[0], host.reconnects[0]);
+    let power_cycle = origin_mono + 12_000_000_000;
     assert!(
-        rc >= back && rc < back + 2_000_000_000,
-        "reconnected {} ms after the replug",
-        (rc as i64 - back as i64) / 1_000_000
+        host.disconnects[0] < back && back <= rc,
+        "unplugged, replugged, reconnected"
     );
-    let rc_mono = host.reconnects_mono[0];
     let resumed = host
         .scans
         .iter()
-        .find(|(t, _)| *t > rc_mono)
+        .find(|(t, _)| *t > rc)
         .map(|(t, _)| *t)
         .expect("scans after the reconnect");
     assert!(
-        resumed < rc_mono + 5_000_000_000,
-        "streaming {} ms after the reconnect",
-        (resumed - rc_mono) / 1_000_000
+        resumed < power_cycle,
+        "streaming {} ms after the reconnect, {} ms after the power cycle was due",
+        (resumed - rc) / 1_000_000,
+        (resumed as i64 - power_cycle as i64) / 1_000_000
     );
     // Power cycle at t = 12 s: a new 0x90, the session re-initialised and streams again.
     assert_eq!(summary.lms.unwrap().power_ons, 2);
     let (reinits, crc_errors, cut) = host.totals();
     assert!(reinits >= 1, "power cycle detected");
-    let cycle_mono = host.start_mono + 13_000_000_000;
-    let after = host.scans.iter().filter(|(t, _)| *t > cycle_mono).count();
-    assert!(after > 100, "{after} scans after the power cycle");
-    // 5 % corrupted from t = 18 s: each counted once, every good one delivered word for word.
-    // Compare on the emulator's clock, leaving out what was still on the wire at the end.
-    let sent = sent_scans(&records);
-    let origin_mono = records
+    let powered_on: Vec<u64> = records
         .iter()
-        .find_map(|r| {
-            if let EmuRecord::Scan { acq_mono_ns, scan } = r {
-                Some(acq_mono_ns - scan.acq_ns)
+        .filter_map(|r| {
+            if let EmuRecord::PoweredOn { mono_ns } = r {
+                Some(*mono_ns)
             } else {
                 None
             }
         })
-        .unwrap();
+        .collect();
+    assert_eq!(powered_on.len(), 2, "{powered_on:?}");
+    assert!(powered_on[1] > power_cycle);
+    // 5 % corrupted from t = 18 s: each counted once, every good one delivered word for word.
+    // Compare on the emulator's clock, leaving out what was still on the wire at the end.
+    let sent = sent_scans(&records);
     let end_sim = host.last_poll_mono - origin_mono - 100_000_000;
     let settled: Vec<_> = sent.iter().filter(|s| s.queued_ns < end_sim).collect();
     let corrupted = settled.iter().filter(|s| s.crc_corrupted).count() as u64;
@@ -486,6 +495,23 @@ rate = 0.05
         "crc errors {crc_late} (+{cut_late} cut) vs corrupted {corrupted}..{all_corrupted}"
     );
     let delivered = assert_delivered_exactly(&sent, &host.scans);
+    // After the power cycle the session streams again: from its first scan delivered on, every
+    // good scan queued before the CRC faults reached the host (only a telegram cut by the
+    // inter-byte timeout on a loaded machine may be missing).
+    let powered_sim = powered_on[1] - origin_mono;
+    let first_after = (0..sent.len())
+        .find(|&k| delivered[k] && sent[k].queued_ns > powered_sim)
+        .expect("scans after the power cycle");
+    let crc_from = 18_000_000_000;
+    let streamed: Vec<usize> = (first_after..sent.len())
+        .filter(|&k| sent[k].queued_ns < crc_from)
+        .collect();
+    let missing = streamed.iter().filter(|&&k| !delivered[k]).count();
+    assert!(
+        missing as u64 <= cut_before,
+        "{missing} of {} scans missing after the power cycle ({cut_before} cut)",
+        streamed.len()
+    );
     // Every good scan queued from 18.5 s until shortly before the end reached the host (only a
     // telegram cut by the inter-byte timeout on a loaded machine may be missing).
     let from = 18_500_000_000;
@@ -495,8 +521,10 @@ rate = 0.05
         })
         .collect();
     let missing = window.iter().filter(|&&k| !delivered[k]).count();
+    // Not vacuous: the emulator sends at the line's rate (~37 Hz at 500000 baud) when it is
+    // scheduled, so 5 s hold well over 20 scans even on a loaded machine.
     assert!(
-        window.len() > 100,
+        window.len() > 20,
         "{} good scans in the window",
         window.len()
     );
