@@ -113,7 +113,16 @@ fn driver_initialises_from_power_up_to_500k_continuous_and_delivers_the_peer_sca
             write_fd(&master, &b);
             let mut buf = [0u8; 2048];
             let mut next_scan = Instant::now();
-            while !stop.load(Ordering::Relaxed) {
+            let mut stopping_since = None;
+            loop {
+                if stop.load(Ordering::Relaxed) {
+                    // Serve until the host's last command (leave continuous mode) is read, not
+                    // for a fixed moment: the test asserts it arrived. A watchdog bounds it.
+                    let since = *stopping_since.get_or_insert_with(Instant::now);
+                    if !lms.streaming || since.elapsed() > Duration::from_secs(10) {
+                        break;
+                    }
+                }
                 let n = read_fd(&master, 2, &mut buf);
                 let host = master_speed(&master);
                 if n > 0 && host == lms.baud.bits_per_s() {
@@ -191,8 +200,6 @@ fn driver_initialises_from_power_up_to_500k_continuous_and_delivers_the_peer_sca
         .unwrap();
     }
     drv.stop().unwrap();
-    // Give the peer a moment to read the final request-mode switch.
-    std::thread::sleep(Duration::from_millis(50));
     stop.store(true, Ordering::Relaxed);
     let lms = peer.join().unwrap();
 

@@ -114,7 +114,16 @@ fn hw_process_publishes_peer_scans_and_odometry_and_stops_on_sigterm() {
             lms.variant = Variant::A180_R100;
             let mut buf = [0u8; 2048];
             let mut next = Instant::now();
-            while !stop.load(Ordering::Relaxed) {
+            let mut stopping_since = None;
+            loop {
+                if stop.load(Ordering::Relaxed) {
+                    // Serve until the process's last command (leave continuous mode) is read,
+                    // not for a fixed moment: the test asserts it arrived. A watchdog bounds it.
+                    let since = *stopping_since.get_or_insert_with(Instant::now);
+                    if !lms.streaming || since.elapsed() > Duration::from_secs(10) {
+                        break;
+                    }
+                }
                 let n = read_fd(&lms_master, 2, &mut buf);
                 let host = speed(&lms_master);
                 if n > 0 && host == lms.baud.bits_per_s() {
@@ -250,7 +259,6 @@ fn hw_process_publishes_peer_scans_and_odometry_and_stops_on_sigterm() {
         .unwrap()
         .read_to_string(&mut stdout)
         .unwrap();
-    std::thread::sleep(Duration::from_millis(50));
     stop.store(true, Ordering::Relaxed);
     let lms = lms_peer.join().unwrap();
     let polls = enc_peer.join().unwrap();

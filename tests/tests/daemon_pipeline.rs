@@ -328,12 +328,17 @@ fn r14_a_restart_from_a_stale_state_file_is_never_confidently_wrong() {
         p.is_localized() && err_of(p).is_some_and(|e| e < 0.5)
     });
     assert!(hit.is_some(), "never localized: {}", first.stderr_text());
-    // Let a state file be written, then kill the daemon while the robot keeps driving.
-    let until = std::time::Instant::now() + std::time::Duration::from_secs(2);
-    while std::time::Instant::now() < until {
+    // Wait for a state file to be written (the daemon renames a complete one into place), then
+    // kill the daemon while the robot keeps driving. A fixed wait raced with a slow daemon.
+    let until = std::time::Instant::now() + WATCHDOG;
+    while !state.exists() {
+        assert!(
+            std::time::Instant::now() < until,
+            "watchdog: no state file: {}",
+            first.stderr_text()
+        );
         let _ = obs.next_pose_where(std::time::Duration::from_millis(200), |_| false);
     }
-    assert!(state.exists(), "state file: {}", first.stderr_text());
     first.kill9();
     std::thread::sleep(std::time::Duration::from_secs(3));
     let second = Proc::daemon(&cfg);
