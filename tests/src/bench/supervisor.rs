@@ -308,7 +308,10 @@ mod tests {
             if let Some(x) = s.exited() {
                 break x;
             }
-            assert!(t0.elapsed() < Duration::from_secs(60), "watchdog: sh never exited");
+            assert!(
+                t0.elapsed() < Duration::from_secs(60),
+                "watchdog: sh never exited"
+            );
             std::thread::sleep(Duration::from_millis(10));
         };
         assert_eq!(got.0, "failing");
