@@ -727,6 +727,7 @@ impl PossibilityGrid {
             origin_y_m,
             inner: (c0, c1, r0, r1),
         };
+        let pool = Workers::new(cfg.threads).map_err(|e| bad("threads", &e.to_string()))?;
         let walls = WallTable::build(
             map,
             &layout,
@@ -734,6 +735,7 @@ impl PossibilityGrid {
             cfg.max_range_m,
             0.5 * g,
             cfg.coplanar_occluder_m,
+            &pool,
         );
         let map_uncertainty_m = if map.uncertainty_m.is_finite() {
             map.uncertainty_m.max(0.0)
@@ -818,7 +820,7 @@ impl PossibilityGrid {
             scan_rejected_best: 0.0,
             scans_all_rejected: 0,
             stats: GridStats::default(),
-            pool: Workers::new(cfg.threads).map_err(|e| bad("threads", &e.to_string()))?,
+            pool,
         };
         grid.reset_ignorance();
         Ok(grid)

@@ -10,6 +10,7 @@
 
 use crate::geometry::{NormalLine, Point2};
 use crate::map::{Map, Wall};
+use crate::pool::{SharedMut, Workers};
 
 /// Side length of a tile, cells.
 pub const TILE: usize = 32;
@@ -227,8 +228,8 @@ impl WallTable {
         max_range_m: f64,
         min_visible_m: f64,
         coplanar_m: f64,
+        pool: &Workers,
     ) -> WallTable {
-        let g = layout.cell_m;
         let mut t = WallTable {
             tiles_x: layout.width.div_ceil(TILE),
             tiles_y: layout.height.div_ceil(TILE),
@@ -271,106 +272,46 @@ impl WallTable {
                     .collect()
             })
             .collect();
-        let (c0, c1, r0, r1) = layout.inner;
-        let mut occ: Vec<(f64, f64)> = Vec::new();
-        let mut tile_occluders: Vec<usize> = Vec::new();
-        let mut tmp: Vec<(f32, u16, u16, f32, f32, f32)> = Vec::new();
-        t.tile_start.push(0);
-        for ty in 0..t.tiles_y {
-            for tx in 0..t.tiles_x {
-                let (tc0, tc1) = ((tx * TILE).max(c0), ((tx + 1) * TILE).min(c1));
-                let (tr0, tr1) = ((ty * TILE).max(r0), ((ty + 1) * TILE).min(r1));
-                // Tile centre box for a quick range cull.
-                let bx0 = layout.origin_x_m + tc0 as f64 * g;
-                let bx1 = layout.origin_x_m + tc1 as f64 * g;
-                let by0 = layout.origin_y_m + tr0 as f64 * g;
-                let by1 = layout.origin_y_m + tr1 as f64 * g;
-                for (wi, ow) in t.walls.iter().enumerate() {
-                    if tc0 >= tc1 || tr0 >= tr1 {
-                        break;
-                    }
-                    let w = &map.walls[ow.map_index as usize];
-                    let (x0, y0, x1, y1) = bbox(w);
-                    let r = max_range_m + g;
-                    if x1 < bx0 - r || x0 > bx1 + r || y1 < by0 - r || y0 > by1 + r {
-                        continue;
-                    }
-                    // Only an occluder that meets the hull of the tile and the wall can hide a
-                    // part of the wall from a cell of the tile (the hidden part lies in the
-                    // triangle cell–wall); the boxes' margin keeps the cull conservative.
-                    let hull = (x0.min(bx0), y0.min(by0), x1.max(bx1), y1.max(by1));
-                    tile_occluders.clear();
-                    tile_occluders.extend(
-                        occluders[wi]
-                            .iter()
-                            .copied()
-                            .filter(|&k| boxes_meet(all_occluders[k].bbox, hull, g)),
-                    );
-                    let len = w.length_m();
-                    let u = ((w.b.x - w.a.x) / len, (w.b.y - w.a.y) / len);
-                    let (st, ct) = ow.theta_rad.sin_cos();
-                    tmp.clear();
-                    for row in tr0..tr1 {
-                        let y = layout.origin_y_m + row as f64 * g;
-                        for col in tc0..tc1 {
-                            let x = layout.origin_x_m + col as f64 * g;
-                            let s = x * ct + y * st - ow.rho_m;
-                            let d = s.abs();
-                            if d < 1e-6 || d > max_range_m {
-                                continue;
-                            }
-                            let foot = (x - w.a.x) * u.0 + (y - w.a.y) * u.1;
-                            let half = (max_range_m * max_range_m - d * d).sqrt();
-                            let lo = (foot - half).max(0.0);
-                            let hi = (foot + half).min(len);
-                            if hi - lo < min_visible_m {
-                                continue;
-                            }
-                            let p = Point2::new(x, y);
-                            occ.clear();
-                            for &k in &tile_occluders {
-                                if let Some(iv) = occluded(p, w.a, u, lo, hi, &all_occluders[k]) {
-                                    occ.push(iv);
-                                }
-                            }
-                            let Some((vmin, vmax)) = visible_hull(lo, hi, &mut occ) else {
-                                continue;
-                            };
-                            if vmax - vmin < min_visible_m {
-                                continue;
-                            }
-                            let side = if s > 0.0 { SIDE_BIT } else { 0 };
-                            tmp.push((
-                                d as f32,
-                                col as u16,
-                                row as u16 | side,
-                                foot as f32,
-                                vmin as f32,
-                                vmax as f32,
-                            ));
-                        }
-                    }
-                    if tmp.is_empty() {
-                        continue;
-                    }
-                    tmp.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.2.cmp(&b.2)).then(a.1.cmp(&b.1)));
-                    let start = t.dist_m.len() as u32;
-                    for &(d, col, rs, foot, vmin, vmax) in &tmp {
-                        t.dist_m.push(d);
-                        t.col.push(col);
-                        t.row_side.push(rs);
-                        t.foot_m.push(foot);
-                        t.vis_min_m.push(vmin);
-                        t.vis_max_m.push(vmax);
-                    }
-                    t.groups.push(Group {
-                        wall: wi as u32,
-                        start,
-                        end: t.dist_m.len() as u32,
-                    });
-                }
-                t.tile_start.push(t.groups.len() as u32);
+        let ctx = BuildCtx {
+            map,
+            layout,
+            walls: &t.walls,
+            occluders: &occluders,
+            all_occluders: &all_occluders,
+            max_range_m,
+            min_visible_m,
+        };
+        // Tile rows are built independently on the pool and joined in row order: the table
+        // is the same whatever the thread count.
+        let mut rows: Vec<WallTable> = vec![WallTable::default(); t.tiles_y];
+        let shared = SharedMut::new(&mut rows);
+        let tiles_x = t.tiles_x;
+        pool.run(t.tiles_y, &|ty| {
+            // SAFETY: row ty writes only its own slot.
+            let out = unsafe { &mut shared.range(ty, ty + 1)[0] };
+            out.tile_start.push(0);
+            let mut scratch = TileScratch::default();
+            for tx in 0..tiles_x {
+                ctx.build_tile(tx, ty, out, &mut scratch);
+                out.tile_start.push(out.groups.len() as u32);
             }
+        });
+        t.tile_start.push(0);
+        for row in rows {
+            let (g0, r0) = (t.groups.len() as u32, t.dist_m.len() as u32);
+            t.tile_start
+                .extend(row.tile_start[1..].iter().map(|&k| g0 + k));
+            t.groups.extend(row.groups.iter().map(|g| Group {
+                wall: g.wall,
+                start: r0 + g.start,
+                end: r0 + g.end,
+            }));
+            t.dist_m.extend_from_slice(&row.dist_m);
+            t.col.extend_from_slice(&row.col);
+            t.row_side.extend_from_slice(&row.row_side);
+            t.foot_m.extend_from_slice(&row.foot_m);
+            t.vis_min_m.extend_from_slice(&row.vis_min_m);
+            t.vis_max_m.extend_from_slice(&row.vis_max_m);
         }
         t
     }
@@ -408,6 +349,128 @@ impl WallTable {
                     self.vis_max_m[i],
                 )
             })
+    }
+}
+
+/// Buffers reused across the tiles of one row.
+#[derive(Default)]
+struct TileScratch {
+    occ: Vec<(f64, f64)>,
+    tile_occluders: Vec<usize>,
+    records: Vec<(f32, u16, u16, f32, f32, f32)>,
+}
+
+/// What every tile of the build reads.
+struct BuildCtx<'a> {
+    map: &'a Map,
+    layout: &'a Layout,
+    walls: &'a [ObsWall],
+    /// Per observable wall, the walls near enough to occlude it.
+    occluders: &'a [Vec<usize>],
+    all_occluders: &'a [Occluder],
+    max_range_m: f64,
+    min_visible_m: f64,
+}
+
+impl BuildCtx<'_> {
+    /// Appends the groups and records of tile (tx, ty) to `t`.
+    fn build_tile(&self, tx: usize, ty: usize, t: &mut WallTable, s: &mut TileScratch) {
+        let layout = self.layout;
+        let (max_range_m, min_visible_m) = (self.max_range_m, self.min_visible_m);
+        let g = layout.cell_m;
+        let (c0, c1, r0, r1) = layout.inner;
+        let (tc0, tc1) = ((tx * TILE).max(c0), ((tx + 1) * TILE).min(c1));
+        let (tr0, tr1) = ((ty * TILE).max(r0), ((ty + 1) * TILE).min(r1));
+        if tc0 >= tc1 || tr0 >= tr1 {
+            return;
+        }
+        // Tile centre box for a quick range cull.
+        let bx0 = layout.origin_x_m + tc0 as f64 * g;
+        let bx1 = layout.origin_x_m + tc1 as f64 * g;
+        let by0 = layout.origin_y_m + tr0 as f64 * g;
+        let by1 = layout.origin_y_m + tr1 as f64 * g;
+        for (wi, ow) in self.walls.iter().enumerate() {
+            let w = &self.map.walls[ow.map_index as usize];
+            let (x0, y0, x1, y1) = bbox(w);
+            let r = max_range_m + g;
+            if x1 < bx0 - r || x0 > bx1 + r || y1 < by0 - r || y0 > by1 + r {
+                continue;
+            }
+            // Only an occluder that meets the hull of the tile and the wall can hide a part of
+            // the wall from a cell of the tile (the hidden part lies in the triangle
+            // cell–wall); the boxes' margin keeps the cull conservative.
+            let hull = (x0.min(bx0), y0.min(by0), x1.max(bx1), y1.max(by1));
+            s.tile_occluders.clear();
+            s.tile_occluders.extend(
+                self.occluders[wi]
+                    .iter()
+                    .copied()
+                    .filter(|&k| boxes_meet(self.all_occluders[k].bbox, hull, g)),
+            );
+            let len = w.length_m();
+            let u = ((w.b.x - w.a.x) / len, (w.b.y - w.a.y) / len);
+            let (st, ct) = ow.theta_rad.sin_cos();
+            s.records.clear();
+            for row in tr0..tr1 {
+                let y = layout.origin_y_m + row as f64 * g;
+                for col in tc0..tc1 {
+                    let x = layout.origin_x_m + col as f64 * g;
+                    let sd = x * ct + y * st - ow.rho_m;
+                    let d = sd.abs();
+                    if d < 1e-6 || d > max_range_m {
+                        continue;
+                    }
+                    let foot = (x - w.a.x) * u.0 + (y - w.a.y) * u.1;
+                    let half = (max_range_m * max_range_m - d * d).sqrt();
+                    let lo = (foot - half).max(0.0);
+                    let hi = (foot + half).min(len);
+                    if hi - lo < min_visible_m {
+                        continue;
+                    }
+                    let p = Point2::new(x, y);
+                    s.occ.clear();
+                    for &k in &s.tile_occluders {
+                        if let Some(iv) = occluded(p, w.a, u, lo, hi, &self.all_occluders[k]) {
+                            s.occ.push(iv);
+                        }
+                    }
+                    let Some((vmin, vmax)) = visible_hull(lo, hi, &mut s.occ) else {
+                        continue;
+                    };
+                    if vmax - vmin < min_visible_m {
+                        continue;
+                    }
+                    let side = if sd > 0.0 { SIDE_BIT } else { 0 };
+                    s.records.push((
+                        d as f32,
+                        col as u16,
+                        row as u16 | side,
+                        foot as f32,
+                        vmin as f32,
+                        vmax as f32,
+                    ));
+                }
+            }
+            if s.records.is_empty() {
+                continue;
+            }
+            s.records
+                .sort_by(|a, b| a.0.total_cmp(&b.0).then(a.2.cmp(&b.2)).then(a.1.cmp(&b.1)));
+            let start = t.dist_m.len() as u32;
+            for &(d, col, rs, foot, vmin, vmax) in &s.records {
+                t.dist_m.push(d);
+                t.col.push(col);
+                t.row_side.push(rs);
+                t.foot_m.push(foot);
+                t.vis_min_m.push(vmin);
+                t.vis_max_m.push(vmax);
+            }
+            t.groups.push(Group {
+                wall: wi as u32,
+                start,
+                end: t.dist_m.len() as u32,
+            });
+        }
     }
 }
 
@@ -475,14 +538,14 @@ mod tests {
         let lay = layout_for(&map, 0.1);
         // From the cell at (2.0, 1.0), with exact occlusion B hides A beyond x ≈ 4.05.
         let (col, row) = (20, 10);
-        let t = WallTable::build(&map, &lay, 2.0, 8.0, 0.05, 0.0);
+        let t = WallTable::build(&map, &lay, 2.0, 8.0, 0.05, 0.0, &Workers::new(2).unwrap());
         let (_, _, _, vmin, vmax) = t.lookup(col, row, 0).unwrap();
         assert!(
             vmin.abs() < 1e-4 && (vmax - 4.05).abs() < 0.01,
             "{vmin} {vmax}"
         );
         // One surface: A is visible over its whole length, and so is B.
-        let t = WallTable::build(&map, &lay, 2.0, 8.0, 0.05, 0.15);
+        let t = WallTable::build(&map, &lay, 2.0, 8.0, 0.05, 0.15, &Workers::new(2).unwrap());
         let (_, _, _, vmin, vmax) = t.lookup(col, row, 0).unwrap();
         assert!(
             vmin.abs() < 1e-4 && (vmax - 8.0).abs() < 1e-4,
@@ -493,7 +556,7 @@ mod tests {
         let mut front = walls;
         front.push(Wall::new(3.0, 2.0, 9.0, 2.0));
         let map = Map::new("front", front);
-        let t = WallTable::build(&map, &lay, 2.0, 8.0, 0.05, 0.15);
+        let t = WallTable::build(&map, &lay, 2.0, 8.0, 0.05, 0.15, &Workers::new(2).unwrap());
         let (_, _, _, vmin, vmax) = t.lookup(col, row, 0).unwrap();
         assert!(
             vmin.abs() < 1e-4 && (vmax - 4.0).abs() < 1e-3,
@@ -523,7 +586,7 @@ mod tests {
             ],
         );
         let lay = layout_for(&map, 0.1);
-        let t = WallTable::build(&map, &lay, 2.0, 8.0, 0.05, 0.0);
+        let t = WallTable::build(&map, &lay, 2.0, 8.0, 0.05, 0.0, &Workers::new(2).unwrap());
         // Cell (2.0, 1.5): wall 1 (x = 8) is hidden by the shared wall; wall 3 (x = 0) is seen.
         let (col, row) = (20, 15);
         assert!(t.lookup(col, row, 1).is_none());
@@ -556,7 +619,7 @@ mod tests {
             ],
         );
         let lay = layout_for(&map, 0.1);
-        let t = WallTable::build(&map, &lay, 2.0, 5.0, 0.05, 0.0);
+        let t = WallTable::build(&map, &lay, 2.0, 5.0, 0.05, 0.0, &Workers::new(2).unwrap());
         // From (10, 3) the range circle of 5 m cuts y = 0 at x = 10 ± 4.
         let (d, _, _, vmin, vmax) = t.lookup(100, 30, 0).unwrap();
         assert!((d - 3.0).abs() < 1e-5 && (vmin - 6.0).abs() < 1e-4 && (vmax - 14.0).abs() < 1e-4);
