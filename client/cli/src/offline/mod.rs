@@ -5,6 +5,8 @@
 //!   the log's scans at their ground-truth poses ([`mapbuild`]).
 //! * `fuzzyloc map render MAP.toml --png FILE [--carmen LOG]`: draws a map, optionally over
 //!   the log's scan points and its true path.
+//! * `fuzzyloc map import MAP.yaml --out MAP.toml` / `fuzzyloc map export MAP.toml --yaml
+//!   OUT.yaml`: ROS occupancy maps in and out ([`rosmap`], on `fuzzyloc_mapio`).
 //! * `fuzzyloc eval --map MAP.toml --carmen LOG --subset odd ...`: runs the log through the
 //!   localizer, no IPC, and scores it ([`eval`]).
 //!
@@ -15,6 +17,8 @@ pub mod eval;
 pub mod figures;
 pub mod mapbuild;
 pub mod profile;
+pub mod rosmap;
+mod rosmap_raycast;
 #[cfg(test)]
 mod sim_tests;
 
@@ -99,6 +103,12 @@ pub enum MapCommand {
     /// Draw a map (TOML file or built-in name) as a PNG, optionally over a log's scan points.
     #[command(after_help = MAP_AFTER_HELP)]
     Render(MapRenderArgs),
+    /// Import a ROS map_server / nav2 occupancy map (YAML + PGM/PNG) as a line map.
+    #[command(after_help = rosmap::IMPORT_AFTER_HELP)]
+    Import(rosmap::MapImportArgs),
+    /// Export a line map as a ROS occupancy map (YAML + PGM), e.g. to view it in RViz.
+    #[command(after_help = rosmap::IMPORT_AFTER_HELP)]
+    Export(rosmap::MapExportArgs),
 }
 
 /// `fuzzyloc map build`.
@@ -311,6 +321,8 @@ pub fn run_map(cmd: &MapCommand) -> Result<()> {
     match cmd {
         MapCommand::Build(a) => build_map(a),
         MapCommand::Render(a) => render_map(a),
+        MapCommand::Import(a) => rosmap::import(a),
+        MapCommand::Export(a) => rosmap::export(a),
     }
 }
 
