@@ -77,12 +77,17 @@ fn check(cfg: &ExportConfig) -> Result<(), ExportError> {
 
 /// Draws the walls of `map` into a grid: free everywhere within the bounds plus margin (a line
 /// map says nothing of unknown space), walls occupied. Yaw 0; the origin is the lower-left
-/// corner of the bounds less the margin.
+/// corner of the bounds less the margin and half a cell.
 pub fn rasterize(map: &Map, cfg: &ExportConfig) -> Result<OccupancyGrid, ExportError> {
     check(cfg)?;
     let b = map.bounds();
     let res = cfg.resolution_m;
-    let (x0, y0) = (b.min_x_m - cfg.margin_m, b.min_y_m - cfg.margin_m);
+    // Shifted by half a cell so that walls on round coordinates run through cell centres
+    // (the import then finds them where they were, not half a cell off).
+    let (x0, y0) = (
+        b.min_x_m - cfg.margin_m - 0.5 * res,
+        b.min_y_m - cfg.margin_m - 0.5 * res,
+    );
     let w = ((b.width_m() + 2.0 * cfg.margin_m) / res).ceil().max(1.0) + 1.0;
     let h = ((b.height_m() + 2.0 * cfg.margin_m) / res).ceil().max(1.0) + 1.0;
     if !(w * h <= MAX_PIXELS as f64) {

@@ -18,7 +18,7 @@ pub struct ExtractConfig {
     pub min_points: usize,
     /// 8-connected occupied regions of fewer cells are specks and dropped. Default 3.
     pub min_region_cells: usize,
-    /// Shortest wall kept, metres. Default 0.15 m.
+    /// Shortest wall kept, metres. Default 0.1 m (the sides of a 0.3 m pillar are ~0.15 m).
     pub min_wall_length_m: f64,
     /// Fusing collinear pieces: largest direction difference, radians. Default 5°.
     pub fuse_max_angle_rad: f64,
@@ -37,7 +37,7 @@ impl Default for ExtractConfig {
             split_tolerance_m: 0.05,
             min_points: 3,
             min_region_cells: 3,
-            min_wall_length_m: 0.15,
+            min_wall_length_m: 0.1,
             fuse_max_angle_rad: 5f64.to_radians(),
             fuse_max_gap_m: 0.15,
             fuse_max_offset_cells: 1.5,
@@ -59,20 +59,43 @@ pub struct Extraction {
     pub residual_p90_m: f64,
 }
 
-/// A wall being built: its boundary points and their fit.
+/// A wall being built: the boundary points its line is fitted to, the line, and its extent
+/// (the wall is the extent's two points projected on the line).
 struct Piece {
     points: Vec<Point2<f64>>,
     fit: LineFit,
+    ends: [Point2<f64>; 2],
 }
 
 impl Piece {
-    fn new(points: Vec<Point2<f64>>) -> Option<Piece> {
-        let fit = fit_line(&points)?;
-        Some(Piece { points, fit })
+    /// The piece of one IEPF group. IEPF shares each split point between both groups, so a
+    /// group starts and ends on the corner edges of its neighbours, half a cell off its own
+    /// line: up to two such end points on each side are left out of the fit (on a short face
+    /// they tilt it by degrees) but still bound its extent.
+    fn from_group(group: &[Point2<f64>], resolution_m: f64) -> Option<Piece> {
+        let n = group.len();
+        // The ends are judged against the line of the group's inner points.
+        let k = if n >= 9 { 2 } else { usize::from(n >= 5) };
+        let inner = fit_line(&group[k..n - k]).or_else(|| fit_line(group))?;
+        let off = |p: &Point2<f64>| inner.line.signed_distance(*p).abs() > 0.35 * resolution_m;
+        let lo = group[..k].iter().take_while(|p| off(p)).count();
+        let hi = n - group[n - k..].iter().rev().take_while(|p| off(p)).count();
+        let fit = fit_line(&group[lo..hi])?;
+        let ends = extremes(&fit, group.iter().copied());
+        Some(Piece {
+            points: group[lo..hi].to_vec(),
+            fit,
+            ends,
+        })
     }
 
     fn length_m(&self) -> f64 {
-        (self.fit.end - self.fit.start).norm()
+        (self.ends[1] - self.ends[0]).dot(&self.fit.line.direction()).abs()
+    }
+
+    fn wall(&self) -> Wall {
+        let (a, b) = (self.fit.line.project(self.ends[0]), self.fit.line.project(self.ends[1]));
+        Wall::new(a.x, a.y, b.x, b.y)
     }
 
     fn max_residual_m(&self) -> f64 {
@@ -81,6 +104,22 @@ impl Piece {
             .map(|p| self.fit.line.signed_distance(*p).abs())
             .fold(0.0, f64::max)
     }
+}
+
+/// The first and last of `points` along the direction of `fit`.
+fn extremes(fit: &LineFit, points: impl Iterator<Item = Point2<f64>>) -> [Point2<f64>; 2] {
+    let d = fit.line.direction();
+    let (mut lo, mut hi) = ((f64::INFINITY, fit.start), (f64::NEG_INFINITY, fit.end));
+    for p in points {
+        let t = p.coords.dot(&d);
+        if t < lo.0 {
+            lo = (t, p);
+        }
+        if t > hi.0 {
+            hi = (t, p);
+        }
+    }
+    [lo.1, hi.1]
 }
 
 /// Extracts the walls of `grid` (see the module docs), longest first.
@@ -97,14 +136,16 @@ pub fn extract_walls(grid: &OccupancyGrid, cfg: &ExtractConfig) -> Extraction {
     };
     let mut pieces = Vec::new();
     for run in &runs {
-        split_run(run, &iepf, &mut pieces);
+        split_run(run, &iepf, grid.resolution_m, &mut pieces);
     }
     let n_pieces = pieces.len();
     let fuse = Fuse {
         max_sin: cfg.fuse_max_angle_rad.sin(),
         max_gap_m: cfg.fuse_max_gap_m,
         max_offset_m: cfg.fuse_max_offset_cells * grid.resolution_m,
-        max_residual_m: tol_m,
+        // The faces of a one-cell wall lie half a cell off their joint line, plus the
+        // staircase of a sloped one.
+        max_residual_m: tol_m.max(0.75 * grid.resolution_m),
     };
     let mut walls = fuse.all(pieces);
     walls.retain(|p| p.length_m() >= cfg.min_wall_length_m);
@@ -126,7 +167,7 @@ pub fn extract_walls(grid: &OccupancyGrid, cfg: &ExtractConfig) -> Extraction {
     Extraction {
         walls: walls
             .iter()
-            .map(|w| Wall::new(w.fit.start.x, w.fit.start.y, w.fit.end.x, w.fit.end.y))
+            .map(Piece::wall)
             .collect(),
         runs: runs.len(),
         pieces: n_pieces,
@@ -136,7 +177,7 @@ pub fn extract_walls(grid: &OccupancyGrid, cfg: &ExtractConfig) -> Extraction {
 }
 
 /// IEPF on one run; each group becomes a fitted piece.
-fn split_run(run: &Run, iepf: &ExtractorConfig, out: &mut Vec<Piece>) {
+fn split_run(run: &Run, iepf: &ExtractorConfig, resolution_m: f64, out: &mut Vec<Piece>) {
     let mut pts = run.points.clone();
     if run.closed && pts.len() > 2 {
         // A closed loop starts at its point farthest from the centroid (a corner, on a
@@ -169,7 +210,7 @@ fn split_run(run: &Run, iepf: &ExtractorConfig, out: &mut Vec<Piece>) {
         &mut groups,
     );
     for (i, j) in groups {
-        if let Some(p) = Piece::new(pts[i..=j].to_vec()) {
+        if let Some(p) = Piece::from_group(&pts[i..=j], resolution_m) {
             out.push(p);
         }
     }
@@ -190,15 +231,16 @@ impl Fuse {
         if (da.x * db.y - da.y * db.x).abs() > self.max_sin {
             return false;
         }
+        let (wa, wb) = (a.wall(), b.wall());
         let line = a.fit.line;
-        if line.signed_distance(b.fit.start).abs() > self.max_offset_m
-            || line.signed_distance(b.fit.end).abs() > self.max_offset_m
+        if line.signed_distance(wb.a).abs() > self.max_offset_m
+            || line.signed_distance(wb.b).abs() > self.max_offset_m
         {
             return false;
         }
         let t = |p: Point2<f64>| p.coords.dot(&da);
-        let (a0, a1) = minmax(t(a.fit.start), t(a.fit.end));
-        let (b0, b1) = minmax(t(b.fit.start), t(b.fit.end));
+        let (a0, a1) = minmax(t(wa.a), t(wa.b));
+        let (b0, b1) = minmax(t(wb.a), t(wb.b));
         (b0 - a1).max(a0 - b1) <= self.max_gap_m
     }
 
@@ -207,7 +249,9 @@ impl Fuse {
         let mut points = Vec::with_capacity(a.points.len() + b.points.len());
         points.extend_from_slice(&a.points);
         points.extend_from_slice(&b.points);
-        let p = Piece::new(points)?;
+        let fit = fit_line(&points)?;
+        let ends = extremes(&fit, a.ends.iter().chain(&b.ends).copied());
+        let p = Piece { points, fit, ends };
         (p.max_residual_m() <= self.max_residual_m).then_some(p)
     }
 

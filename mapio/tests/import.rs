@@ -84,7 +84,7 @@ fn write_map(
 
 /// A 6 × 4 m room (walls 0.2 m thick, unknown beyond) with a 1.2 × 0.3 m pillar at 30°, on a
 /// grid rotated by 0.35 rad: the walls recovered in the map frame are the room's inner faces
-/// and the pillar's four faces, within 5 cm and 2°.
+/// and the pillar's four faces, within 5 cm (both ends) and, for the walls of 1 m and more, 2°.
 #[test]
 fn known_walls_come_back_in_the_map_frame_within_5_cm_and_2_degrees() {
     let dir = tempfile::tempdir().unwrap();
@@ -125,9 +125,16 @@ fn known_walls_come_back_in_the_map_frame_within_5_cm_and_2_degrees() {
     let mut known = faces(&room);
     known.extend(faces(&pillar));
     for k in &known {
+        // A 0.3 m face is six cells: its direction is only known to about two cells over its
+        // length (18°); the walls of 1 m and more must hold 2°.
+        let max_angle_deg = if k.length_m() >= 1.0 {
+            2.0
+        } else {
+            (2.0 * res / k.length_m()).atan().to_degrees()
+        };
         let best = walls
             .iter()
-            .filter(|w| angle_between_deg(w, k) <= 2.0)
+            .filter(|w| angle_between_deg(w, k) <= max_angle_deg)
             .map(|w| {
                 dist_to_segment(k.a, w)
                     .max(dist_to_segment(k.b, w))

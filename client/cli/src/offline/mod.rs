@@ -18,7 +18,6 @@ pub mod figures;
 pub mod mapbuild;
 pub mod profile;
 pub mod rosmap;
-mod rosmap_raycast;
 #[cfg(test)]
 mod sim_tests;
 

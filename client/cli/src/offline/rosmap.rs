@@ -44,7 +44,7 @@ pub struct MapImportArgs {
     #[arg(long, default_value_t = 0.05, value_name = "M")]
     pub split_tolerance_m: f64,
     /// Shortest wall kept, metres.
-    #[arg(long, default_value_t = 0.15, value_name = "M")]
+    #[arg(long, default_value_t = 0.1, value_name = "M")]
     pub min_wall_length_m: f64,
     /// Occupied regions (8-connected) of fewer cells are specks and give no wall.
     #[arg(long, default_value_t = 3, value_name = "N")]
@@ -52,17 +52,6 @@ pub struct MapImportArgs {
     /// Print the summary as JSON.
     #[arg(long)]
     pub json: bool,
-    /// Extraction method (measurement only).
-    #[arg(long, default_value = "contour", hide = true)]
-    pub method: String,
-    /// Ray-cast method: scan spacing, metres.
-    #[arg(long, default_value_t = 0.5, hide = true)]
-    pub raycast_spacing_m: f64,
-    /// Ray-cast method: min scans / min length.
-    #[arg(long, default_value_t = 3, hide = true)]
-    pub raycast_min_scans: u32,
-    #[arg(long, default_value_t = 1.0, hide = true)]
-    pub raycast_min_length_m: f64,
 }
 
 /// `fuzzyloc map export`.
@@ -117,21 +106,7 @@ pub fn import(a: &MapImportArgs) -> Result<()> {
         ..ExtractConfig::default()
     };
     // Every import error is about the input files: a usage/configuration error (exit 2).
-    let mut imported = fuzzyloc_mapio::import(&a.yaml, &cfg).usage()?;
-    if a.method == "raycast" {
-        let t0 = std::time::Instant::now();
-        let walls = super::rosmap_raycast::walls_by_raycast(
-            &imported.grid,
-            a.raycast_spacing_m,
-            super::mapbuild::MapBuildConfig {
-                min_scans: a.raycast_min_scans,
-                min_length_m: a.raycast_min_length_m,
-                ..Default::default()
-            },
-        );
-        eprintln!("raycast: {:.1} s", t0.elapsed().as_secs_f64());
-        imported.map.walls = walls;
-    }
+    let imported = fuzzyloc_mapio::import(&a.yaml, &cfg).usage()?;
     let q = imported.quality();
     let m = &imported.metadata;
     let header = format!(
