@@ -90,11 +90,16 @@ impl Piece {
     }
 
     fn length_m(&self) -> f64 {
-        (self.ends[1] - self.ends[0]).dot(&self.fit.line.direction()).abs()
+        (self.ends[1] - self.ends[0])
+            .dot(&self.fit.line.direction())
+            .abs()
     }
 
     fn wall(&self) -> Wall {
-        let (a, b) = (self.fit.line.project(self.ends[0]), self.fit.line.project(self.ends[1]));
+        let (a, b) = (
+            self.fit.line.project(self.ends[0]),
+            self.fit.line.project(self.ends[1]),
+        );
         Wall::new(a.x, a.y, b.x, b.y)
     }
 
@@ -165,10 +170,7 @@ pub fn extract_walls(grid: &OccupancyGrid, cfg: &ExtractConfig) -> Extraction {
         .copied()
         .unwrap_or(0.0);
     Extraction {
-        walls: walls
-            .iter()
-            .map(Piece::wall)
-            .collect(),
+        walls: walls.iter().map(Piece::wall).collect(),
         runs: runs.len(),
         pieces: n_pieces,
         speck_cells,
