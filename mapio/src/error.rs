@@ -70,6 +70,8 @@ pub enum ExportError {
         value: f64,
         reason: String,
     },
+    #[error("the map has no walls: nothing to draw")]
+    NoWalls,
     #[error("the raster would be {width_px} x {height_px} pixels, more than {max_cells} cells; use a coarser resolution")]
     TooLarge {
         width_px: usize,

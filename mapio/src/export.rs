@@ -80,6 +80,9 @@ fn check(cfg: &ExportConfig) -> Result<(), ExportError> {
 /// corner of the bounds less the margin and half a cell.
 pub fn rasterize(map: &Map, cfg: &ExportConfig) -> Result<OccupancyGrid, ExportError> {
     check(cfg)?;
+    if map.walls.is_empty() {
+        return Err(ExportError::NoWalls);
+    }
     let b = map.bounds();
     let res = cfg.resolution_m;
     // Shifted by half a cell so that walls on round coordinates run through cell centres
@@ -90,7 +93,7 @@ pub fn rasterize(map: &Map, cfg: &ExportConfig) -> Result<OccupancyGrid, ExportE
     );
     let w = ((b.width_m() + 2.0 * cfg.margin_m) / res).ceil().max(1.0) + 1.0;
     let h = ((b.height_m() + 2.0 * cfg.margin_m) / res).ceil().max(1.0) + 1.0;
-    if !(w * h <= MAX_PIXELS as f64) {
+    if !(w * h).is_finite() || w * h > MAX_PIXELS as f64 {
         return Err(ExportError::TooLarge {
             width_px: w.min(usize::MAX as f64) as usize,
             height_px: h.min(usize::MAX as f64) as usize,
@@ -200,4 +203,88 @@ pub fn export(
         occupied_cells: grid.counts().1,
         metadata,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use fuzzyloc_core::map::Wall;
+
+    #[test]
+    fn walls_are_drawn_one_cell_thick_on_cell_centres_inside_a_free_margin() {
+        let map = Map::new(
+            "t",
+            vec![Wall::new(0.0, 0.0, 1.0, 0.0), Wall::new(0.0, 0.0, 0.0, 0.5)],
+        );
+        let cfg = ExportConfig {
+            resolution_m: 0.1,
+            margin_m: 0.3,
+            wall_thickness_m: 0.0,
+        };
+        let g = rasterize(&map, &cfg).unwrap();
+        assert!((g.origin.x_m + 0.35).abs() < 1e-12 && (g.origin.y_m + 0.35).abs() < 1e-12);
+        // 1.0 m + 2 × 0.3 m margin → 16 cells + 1 for the half-cell shift.
+        assert_eq!((g.width, g.height), (17, 12));
+        // The x-axis wall: row 3 (centre y = 0), columns 3..=13 (centres 0 … 1.0 m).
+        let occupied: Vec<(usize, usize)> = (0..g.height)
+            .flat_map(|r| (0..g.width).map(move |c| (c, r)))
+            .filter(|&(c, r)| g.get(c, r) == Cell::Occupied)
+            .collect();
+        assert_eq!(occupied.len(), 11 + 5, "{occupied:?}");
+        assert!((3..=13).all(|c| g.get(c, 3) == Cell::Occupied));
+        assert!((3..=8).all(|r| g.get(3, r) == Cell::Occupied));
+        let thick = rasterize(
+            &map,
+            &ExportConfig {
+                wall_thickness_m: 0.3,
+                ..cfg
+            },
+        )
+        .unwrap();
+        assert!(thick.counts().1 > 2 * occupied.len());
+        let pgm = pgm_bytes(&g);
+        assert!(pgm.starts_with(b"P5\n"));
+        assert_eq!(
+            pgm.len() - pgm.windows(4).position(|w| w == b"255\n").unwrap() - 4,
+            17 * 12
+        );
+    }
+
+    #[test]
+    fn bad_options_and_empty_or_huge_maps_are_refused() {
+        let map = Map::new("t", vec![Wall::new(0.0, 0.0, 1.0, 0.0)]);
+        for cfg in [
+            ExportConfig {
+                resolution_m: 0.0,
+                ..Default::default()
+            },
+            ExportConfig {
+                margin_m: f64::NAN,
+                ..Default::default()
+            },
+            ExportConfig {
+                wall_thickness_m: -1.0,
+                ..Default::default()
+            },
+        ] {
+            assert!(
+                matches!(rasterize(&map, &cfg), Err(ExportError::Option { .. })),
+                "{cfg:?}"
+            );
+        }
+        assert!(matches!(
+            rasterize(&Map::default(), &ExportConfig::default()),
+            Err(ExportError::NoWalls)
+        ));
+        let huge = Map::new("h", vec![Wall::new(-9000.0, -9000.0, 9000.0, 9000.0)]);
+        let e = rasterize(
+            &huge,
+            &ExportConfig {
+                resolution_m: 0.001,
+                ..Default::default()
+            },
+        )
+        .unwrap_err();
+        assert!(matches!(e, ExportError::TooLarge { .. }), "{e}");
+    }
 }

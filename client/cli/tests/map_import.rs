@@ -42,7 +42,14 @@ fn import_writes_a_line_map_and_reports_its_quality() {
     let dir = tempfile::tempdir().unwrap();
     let yaml = write_room(dir.path());
     let out = dir.path().join("room.toml");
-    let o = fuzzyloc(&["map", "import", yaml.to_str().unwrap(), "--out", out.to_str().unwrap(), "--json"]);
+    let o = fuzzyloc(&[
+        "map",
+        "import",
+        yaml.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--json",
+    ]);
     assert!(o.status.success(), "{}", text(&o.stderr));
     let j: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert_eq!(j["walls"], 4);
@@ -56,12 +63,24 @@ fn import_writes_a_line_map_and_reports_its_quality() {
     let map = Map::from_toml_str(&std::fs::read_to_string(&out).unwrap(), "room.toml").unwrap();
     assert_eq!(map.name, "room");
     let b = map.bounds();
-    assert!((b.min_x_m + 1.95).abs() < 0.051 && (b.max_y_m - 1.45).abs() < 0.051, "in the map frame: {b:?}");
+    assert!(
+        (b.min_x_m + 1.95).abs() < 0.051 && (b.max_y_m - 1.45).abs() < 0.051,
+        "in the map frame: {b:?}"
+    );
     // The human summary notes the ignored key.
-    let o = fuzzyloc(&["map", "import", yaml.to_str().unwrap(), "--out", out.to_str().unwrap()]);
+    let o = fuzzyloc(&[
+        "map",
+        "import",
+        yaml.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ]);
     assert!(o.status.success());
     let s = text(&o.stdout);
-    assert!(s.contains("key `map_type` ignored") && s.contains("4 walls"), "{s}");
+    assert!(
+        s.contains("key `map_type` ignored") && s.contains("4 walls"),
+        "{s}"
+    );
 }
 
 #[test]
@@ -72,31 +91,79 @@ fn bad_input_exits_2_naming_the_file_and_a_failed_write_exits_1() {
     let o = out.to_str().unwrap();
     // A YAML naming an image that is not there (the real-world `empty.pgm` case).
     let broken = dir.path().join("empty_room.yaml");
-    std::fs::write(&broken, std::fs::read_to_string(&yaml).unwrap().replace("room.pgm", "empty.pgm")).unwrap();
-    std::fs::copy(dir.path().join("room.pgm"), dir.path().join("empty_room.pgm")).unwrap();
+    std::fs::write(
+        &broken,
+        std::fs::read_to_string(&yaml)
+            .unwrap()
+            .replace("room.pgm", "empty.pgm"),
+    )
+    .unwrap();
+    std::fs::copy(
+        dir.path().join("room.pgm"),
+        dir.path().join("empty_room.pgm"),
+    )
+    .unwrap();
     let r = fuzzyloc(&["map", "import", broken.to_str().unwrap(), "--out", o]);
     assert_eq!(r.status.code(), Some(2));
     let e = text(&r.stderr);
-    assert!(e.contains("empty_room.yaml: `image: empty.pgm` names") && e.contains("image files beside it: empty_room.pgm"), "{e}");
+    assert!(
+        e.contains("empty_room.yaml: `image: empty.pgm` names")
+            && e.contains("image files beside it: empty_room.pgm"),
+        "{e}"
+    );
     // Bad thresholds.
     let bad = dir.path().join("bad.yaml");
-    std::fs::write(&bad, std::fs::read_to_string(&yaml).unwrap().replace("free_thresh: 0.196", "free_thresh: 0.8")).unwrap();
+    std::fs::write(
+        &bad,
+        std::fs::read_to_string(&yaml)
+            .unwrap()
+            .replace("free_thresh: 0.196", "free_thresh: 0.8"),
+    )
+    .unwrap();
     let r = fuzzyloc(&["map", "import", bad.to_str().unwrap(), "--out", o]);
     assert_eq!(r.status.code(), Some(2));
-    assert!(text(&r.stderr).contains("bad.yaml: free_thresh 0.8 must be below occupied_thresh 0.65"), "{}", text(&r.stderr));
+    assert!(
+        text(&r.stderr).contains("bad.yaml: free_thresh 0.8 must be below occupied_thresh 0.65"),
+        "{}",
+        text(&r.stderr)
+    );
     // Unsupported depth.
     std::fs::write(dir.path().join("deep.pgm"), b"P5 1 1 65535\n\0\0").unwrap();
     let deep = dir.path().join("deep.yaml");
-    std::fs::write(&deep, std::fs::read_to_string(&yaml).unwrap().replace("room.pgm", "deep.pgm")).unwrap();
+    std::fs::write(
+        &deep,
+        std::fs::read_to_string(&yaml)
+            .unwrap()
+            .replace("room.pgm", "deep.pgm"),
+    )
+    .unwrap();
     let r = fuzzyloc(&["map", "import", deep.to_str().unwrap(), "--out", o]);
     assert_eq!(r.status.code(), Some(2));
-    assert!(text(&r.stderr).contains("deep.pgm: unsupported depth"), "{}", text(&r.stderr));
+    assert!(
+        text(&r.stderr).contains("deep.pgm: unsupported depth"),
+        "{}",
+        text(&r.stderr)
+    );
     // Bad option.
-    let r = fuzzyloc(&["map", "import", yaml.to_str().unwrap(), "--out", o, "--split-tolerance-m", "-1"]);
+    let r = fuzzyloc(&[
+        "map",
+        "import",
+        yaml.to_str().unwrap(),
+        "--out",
+        o,
+        "--split-tolerance-m",
+        "-1",
+    ]);
     assert_eq!(r.status.code(), Some(2));
     // A good map whose output cannot be written: a runtime failure.
     let nowhere = dir.path().join("no/such/dir/o.toml");
-    let r = fuzzyloc(&["map", "import", yaml.to_str().unwrap(), "--out", nowhere.to_str().unwrap()]);
+    let r = fuzzyloc(&[
+        "map",
+        "import",
+        yaml.to_str().unwrap(),
+        "--out",
+        nowhere.to_str().unwrap(),
+    ]);
     assert_eq!(r.status.code(), Some(1), "{}", text(&r.stderr));
     assert!(text(&r.stderr).contains("writing"), "{}", text(&r.stderr));
 }
@@ -105,25 +172,68 @@ fn bad_input_exits_2_naming_the_file_and_a_failed_write_exits_1() {
 fn export_writes_yaml_and_pgm_that_import_back() {
     let dir = tempfile::tempdir().unwrap();
     let yaml = dir.path().join("office-lines.yaml");
-    let r = fuzzyloc(&["map", "export", "office", "--yaml", yaml.to_str().unwrap(), "--json"]);
+    let r = fuzzyloc(&[
+        "map",
+        "export",
+        "office",
+        "--yaml",
+        yaml.to_str().unwrap(),
+        "--json",
+    ]);
     assert!(r.status.success(), "{}", text(&r.stderr));
     let j: serde_json::Value = serde_json::from_slice(&r.stdout).unwrap();
     assert_eq!(j["resolution_m"], 0.05);
     let pgm = std::fs::read(dir.path().join("office-lines.pgm")).unwrap();
     assert!(pgm.starts_with(b"P5\n"));
     let meta = std::fs::read_to_string(&yaml).unwrap();
-    assert!(meta.contains("image: office-lines.pgm\n") && meta.contains("mode: trinary\n"), "{meta}");
+    assert!(
+        meta.contains("image: office-lines.pgm\n") && meta.contains("mode: trinary\n"),
+        "{meta}"
+    );
     let out = dir.path().join("back.toml");
-    let r = fuzzyloc(&["map", "import", yaml.to_str().unwrap(), "--out", out.to_str().unwrap(), "--json"]);
+    let r = fuzzyloc(&[
+        "map",
+        "import",
+        yaml.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--json",
+    ]);
     assert!(r.status.success(), "{}", text(&r.stderr));
     let j: serde_json::Value = serde_json::from_slice(&r.stdout).unwrap();
-    assert!(j["boundary_share"].as_f64().unwrap() >= 0.99 && j["worst_wall_share"].as_f64().unwrap() >= 0.9, "{j}");
+    assert!(
+        j["boundary_share"].as_f64().unwrap() >= 0.99
+            && j["worst_wall_share"].as_f64().unwrap() >= 0.9,
+        "{j}"
+    );
     // A bad resolution is a usage error; an unwritable place a runtime one.
-    let r = fuzzyloc(&["map", "export", "office", "--yaml", yaml.to_str().unwrap(), "--resolution-m", "0"]);
+    let r = fuzzyloc(&[
+        "map",
+        "export",
+        "office",
+        "--yaml",
+        yaml.to_str().unwrap(),
+        "--resolution-m",
+        "0",
+    ]);
     assert_eq!(r.status.code(), Some(2));
-    assert!(text(&r.stderr).contains("resolution_m 0"), "{}", text(&r.stderr));
+    assert!(
+        text(&r.stderr).contains("resolution_m 0"),
+        "{}",
+        text(&r.stderr)
+    );
     let nowhere = dir.path().join("no/such/x.yaml");
-    let r = fuzzyloc(&["map", "export", "office", "--yaml", nowhere.to_str().unwrap()]);
+    let r = fuzzyloc(&[
+        "map",
+        "export",
+        "office",
+        "--yaml",
+        nowhere.to_str().unwrap(),
+    ]);
     assert_eq!(r.status.code(), Some(1));
-    assert!(text(&r.stderr).contains("cannot write"), "{}", text(&r.stderr));
+    assert!(
+        text(&r.stderr).contains("cannot write"),
+        "{}",
+        text(&r.stderr)
+    );
 }
