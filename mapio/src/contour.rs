@@ -289,3 +289,80 @@ mod tests {
         assert_eq!(r[0].points.len(), 8, "the hole's 3 + 3 + 1 + 1 sides");
     }
 }
+
+/// The occupied region's outline as walls, exactly: every side of an occupied cell whose
+/// neighbour is not occupied (free, unknown or outside), consecutive sides along one grid line
+/// joined. Grid frame, metres. A simulated world drawn this way is the raster itself, as the
+/// laser of the simulator sees walls (`fuzzyloc map import --world-out`).
+pub fn outline_walls(grid: &OccupancyGrid) -> Vec<fuzzyloc_core::map::Wall> {
+    let (w, h) = (grid.width as i64, grid.height as i64);
+    let occ = |c: i64, r: i64| {
+        c >= 0 && r >= 0 && c < w && r < h && grid.get(c as usize, r as usize) == Cell::Occupied
+    };
+    let res = grid.resolution_m;
+    let mut walls = Vec::new();
+    // Horizontal sides on grid line y = r (between rows r − 1 and r), joined along x.
+    for r in 0..=h {
+        let mut start: Option<i64> = None;
+        for c in 0..=w {
+            let side = c < w && occ(c, r) != occ(c, r - 1);
+            match (side, start) {
+                (true, None) => start = Some(c),
+                (false, Some(s)) => {
+                    walls.push(fuzzyloc_core::map::Wall::new(
+                        s as f64 * res,
+                        r as f64 * res,
+                        c as f64 * res,
+                        r as f64 * res,
+                    ));
+                    start = None;
+                }
+                _ => {}
+            }
+        }
+    }
+    // Vertical sides on grid line x = c, joined along y.
+    for c in 0..=w {
+        let mut start: Option<i64> = None;
+        for r in 0..=h {
+            let side = r < h && occ(c, r) != occ(c - 1, r);
+            match (side, start) {
+                (true, None) => start = Some(r),
+                (false, Some(s)) => {
+                    walls.push(fuzzyloc_core::map::Wall::new(
+                        c as f64 * res,
+                        s as f64 * res,
+                        c as f64 * res,
+                        r as f64 * res,
+                    ));
+                    start = None;
+                }
+                _ => {}
+            }
+        }
+    }
+    walls
+}
+
+#[cfg(test)]
+mod outline_tests {
+    use super::tests::grid_from;
+    use super::*;
+
+    #[test]
+    fn the_outline_is_every_occupied_side_joined_along_grid_lines() {
+        // An L of three cells and a lone cell touching it diagonally.
+        let g = grid_from(&["#...", "##.#", "...."]);
+        let walls = outline_walls(&g);
+        let total: f64 = walls.iter().map(|w| w.length_m()).sum();
+        assert_eq!(total, 8.0 + 4.0, "L perimeter 8, lone cell 4");
+        // The L's bottom side is one wall of two cells: y = 1, x from 0 to 2.
+        assert!(
+            walls
+                .iter()
+                .any(|w| w.a.y == 1.0 && w.b.y == 1.0 && w.a.x == 0.0 && w.b.x == 2.0),
+            "{walls:?}"
+        );
+        assert_eq!(walls.len(), 6 + 4);
+    }
+}

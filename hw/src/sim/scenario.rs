@@ -19,6 +19,9 @@
 //! map = "office"            # a built-in map: "office" or "basement" (fuzzyloc_core::map::builtin)
 //! # map_file = "lab.toml"   # ...or a map file (core's map format), relative to this file.
 //! #                         # Exactly one of map / map_file. Default: map = "office".
+//! # localizer_map_file = "lines.toml"  # the daemon's map when it is not the world's walls
+//! #                         # (e.g. lines imported from the raster the world is drawn from);
+//! #                         # the bench gives it to the daemon, the simulator ignores it.
 //! # Extra static clutter only the world has (same syntax as the map format's clutter),
 //! # on top of the map's own clutter (which the localizer never sees either):
 //! clutter = [ { box = [6.0, 4.4, 0.5, 0.5], angle_deg = 30.0 }, { circle = [3.0, 4.0, 0.2] } ]
@@ -194,6 +197,8 @@ fn default_burst() -> usize {
 pub struct WorldSpec {
     pub map: Option<String>,
     pub map_file: Option<PathBuf>,
+    /// The localizer's map when it differs from the world's walls (read by the bench only).
+    pub localizer_map_file: Option<PathBuf>,
     /// Extra clutter tables, in the map format's syntax (parsed by core's map parser).
     #[serde(default)]
     pub clutter: Vec<toml::Table>,

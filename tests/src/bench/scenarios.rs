@@ -171,6 +171,19 @@ impl BenchScenario {
                 (map, m.to_string())
             }
         };
+        // A localizer map of its own (lines imported from the raster the world is drawn from).
+        let map_for_daemon =
+            match get(&table, &["world", "localizer_map_file"]).and_then(Value::as_str) {
+                None => map_for_daemon,
+                Some(f) => {
+                    let p = base_dir.map_or_else(|| PathBuf::from(f), |b| b.join(f));
+                    let text = std::fs::read_to_string(&p).with_context(|| {
+                        format!("{origin}: world.localizer_map_file {}", p.display())
+                    })?;
+                    Map::from_toml_str(&text, &p.display().to_string())?;
+                    p.canonicalize().unwrap_or(p).display().to_string()
+                }
+            };
         let mount = match get(&table, &["laser", "mount"]) {
             None => Pose2::new(0.2, 0.0, 0.0),
             Some(Value::Array(a)) if a.len() == 3 => {

@@ -49,6 +49,10 @@ pub struct MapImportArgs {
     /// Occupied regions (8-connected) of fewer cells are specks and give no wall.
     #[arg(long, default_value_t = 3, value_name = "N")]
     pub min_region_cells: usize,
+    /// Also write the raster itself as a simulator world: every side of an occupied cell
+    /// that borders a non-occupied one, as walls (for a bench scenario's `world.map_file`).
+    #[arg(long, value_name = "WORLD.toml")]
+    pub world_out: Option<PathBuf>,
     /// Print the summary as JSON.
     #[arg(long)]
     pub json: bool,
@@ -129,6 +133,10 @@ pub fn import(a: &MapImportArgs) -> Result<()> {
     );
     std::fs::write(&a.out, header + &imported.map.to_toml_string())
         .with_context(|| format!("writing {}", a.out.display()))?;
+    let world_walls = match &a.world_out {
+        None => None,
+        Some(path) => Some(write_world(&imported, path)?),
+    };
     let (free, occupied, unknown) = imported.grid.counts();
     if a.json {
         let j = serde_json::json!({
@@ -153,6 +161,8 @@ pub fn import(a: &MapImportArgs) -> Result<()> {
             "wall_share": q.wall_share,
             "worst_wall_share": q.worst_wall_share,
             "walls_below_90": q.walls_below_90,
+            "world_out": a.world_out.as_ref().map(|p| p.display().to_string()),
+            "world_walls": world_walls,
         });
         println!("{}", serde_json::to_string_pretty(&j)?);
     } else {
@@ -179,6 +189,31 @@ pub fn import(a: &MapImportArgs) -> Result<()> {
         );
     }
     Ok(())
+}
+
+/// Writes the raster's outline (map frame) as a line map for the simulator; its wall count.
+fn write_world(imported: &fuzzyloc_mapio::Imported, path: &std::path::Path) -> Result<usize> {
+    let g = &imported.grid;
+    let walls = fuzzyloc_mapio::contour::outline_walls(g)
+        .iter()
+        .map(|w| {
+            let (a, b) = (g.to_map(w.a), g.to_map(w.b));
+            fuzzyloc_core::map::Wall::new(a.x, a.y, b.x, b.y)
+        })
+        .collect();
+    let world = fuzzyloc_core::map::Map::new(format!("{}-world", imported.map.name), walls);
+    world
+        .validate(&path.display().to_string())
+        .map_err(anyhow::Error::from)
+        .usage()?;
+    let image = imported.metadata.image_path.file_name().unwrap_or_default();
+    let header = format!(
+        "# The outline of the occupied cells of {}, for the simulator (fuzzyloc map import --world-out)\n",
+        image.to_string_lossy()
+    );
+    std::fs::write(path, header + &world.to_toml_string())
+        .with_context(|| format!("writing {}", path.display()))?;
+    Ok(world.walls.len())
 }
 
 pub fn export(a: &MapExportArgs) -> Result<()> {
