@@ -103,12 +103,14 @@ pub fn rasterize(map: &Map, cfg: &ExportConfig) -> Result<OccupancyGrid, ExportE
     let (w, h) = (w as usize, h as usize);
     let mut g = OccupancyGrid::new(w, h, res, Pose2::new(x0, y0, 0.0), Cell::Free);
     let half_t = 0.5 * cfg.wall_thickness_m;
-    let reach = (half_t / res).ceil() as isize;
+    // Samples a quarter cell apart: consecutive samples fall in the same or adjacent cells, so
+    // the drawn line is 8-connected. A thick wall needs them only a quarter thickness apart:
+    // the cells within reach of the samples cover the band either way.
+    let step_m = (0.25 * res).max(0.25 * cfg.wall_thickness_m);
+    let reach = ((half_t + step_m) / res).ceil() as isize;
     for wall in &map.walls {
         let (a, bb) = (g.to_grid(wall.a), g.to_grid(wall.b));
-        // Samples a quarter cell apart: consecutive samples fall in the same or adjacent
-        // cells, so the drawn line is 8-connected.
-        let n = (((bb - a).norm() / (0.25 * res)).ceil() as usize).max(1);
+        let n = (((bb - a).norm() / step_m).ceil() as usize).max(1);
         for k in 0..=n {
             let p = a + (bb - a) * (k as f64 / n as f64);
             let (c0, r0) = ((p.x / res).floor() as isize, (p.y / res).floor() as isize);

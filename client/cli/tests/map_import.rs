@@ -67,6 +67,27 @@ fn import_writes_a_line_map_and_reports_its_quality() {
         (b.min_x_m + 1.95).abs() < 0.051 && (b.max_y_m - 1.45).abs() < 0.051,
         "in the map frame: {b:?}"
     );
+    // The raster itself as a simulator world: the ring's outer and inner outlines.
+    let world = dir.path().join("world.toml");
+    let o = fuzzyloc(&[
+        "map",
+        "import",
+        yaml.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+        "--world-out",
+        world.to_str().unwrap(),
+        "--json",
+    ]);
+    assert!(o.status.success(), "{}", text(&o.stderr));
+    let j: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(j["world_walls"], 8);
+    let w = Map::from_toml_str(&std::fs::read_to_string(&world).unwrap(), "world.toml").unwrap();
+    let b = w.bounds();
+    assert!(
+        (b.min_x_m + 2.0).abs() < 1e-9 && (b.max_x_m - 2.0).abs() < 1e-9,
+        "the raster's edge: {b:?}"
+    );
     // The human summary notes the ignored key.
     let o = fuzzyloc(&[
         "map",
