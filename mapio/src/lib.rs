@@ -104,7 +104,8 @@ pub fn load_grid(yaml_path: &Path) -> Result<(MapMetadata, OccupancyGrid), Impor
         reason: "not UTF-8 text".into(),
     })?;
     let meta = MapMetadata::parse(&text, yaml_path)?;
-    if !meta.image_path.is_file() {
+    // A directory or an unreadable file is a read error, with the system's reason.
+    if !meta.image_path.exists() {
         return Err(ImportError::MissingImage {
             yaml: yaml_path.to_path_buf(),
             image: meta.image.clone(),
