@@ -14,9 +14,10 @@ use crate::segment::{ExtractorConfig, FuzzySegment, SegmentExtractor};
 /// state at [`GRID_BYTES_PER_CELL`]).
 pub const MAX_CELLS_LIMIT: usize = 1 << 24;
 
-/// Bytes of grid state per cell: two belief buffers of 7 `f32`, 10 `f32` of scratch, four
-/// `u32` stamps and work lists (see `PossibilityGrid::new`).
-pub const GRID_BYTES_PER_CELL: u64 = 2 * 7 * 4 + 10 * 4 + 4 * 4;
+/// Bytes of grid state per cell: two belief buffers of 7 `f32`, 10 `f32` of scratch, five
+/// `u32` stamps and work lists (the fifth: the bands' touched lists; see
+/// `PossibilityGrid::new`).
+pub const GRID_BYTES_PER_CELL: u64 = 2 * 7 * 4 + 10 * 4 + 5 * 4;
 
 /// Bytes a localizer holds whatever the map: component and work lists, extractor and LPS
 /// buffers, vector growth slack (measured: about 1.6 MB on the office map).
@@ -354,8 +355,15 @@ impl Localizer {
         use crate::grid::DistanceField;
         let field_bytes = DistanceField::size_for(map, DistanceField::resolution_for(g))
             .map_or(u64::MAX, |(nx, ny)| (nx * ny) as u64);
+        // Per band of rows, the beam evaluation's partial lists.
+        let n_bands = to_u64((side(b.height_m()) / 32.0).ceil());
         let beam_bytes = field_bytes
-            .saturating_add((config.grid.beams.max_poses as u64 / 5 + 1).saturating_mul(20));
+            .saturating_add((config.grid.beams.max_poses as u64 / 5 + 1).saturating_mul(20))
+            .saturating_add(
+                n_bands.saturating_mul(
+                    crate::grid::beams::BeamBand::bytes_for(&config.grid.beams) as u64
+                ),
+            );
         let grid_bytes = n_cells
             .saturating_mul(GRID_BYTES_PER_CELL)
             .saturating_add(beam_bytes);

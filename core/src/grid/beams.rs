@@ -49,7 +49,8 @@ use std::f32::consts::TAU;
 use crate::geometry::Point2;
 use crate::map::Map;
 
-use super::{trapezoid, HeadingTrap, PossibilityGrid};
+use super::{run_bands, trapezoid, HeadingTrap, PossibilityGrid, BAND_ROWS};
+use crate::pool::SharedMut;
 
 /// Distance from the points of a lattice to the nearest map wall, in centimetres, capped at
 /// 2.55 m (`u8`): what a beam endpoint is compared with.
@@ -270,6 +271,39 @@ pub(super) struct BeamScratch {
     best_theta: Vec<f32>,
     /// Heading resolution of each cell's final sampling (the narrow core), radians.
     step: Vec<f32>,
+}
+
+/// One band of rows of the beam evaluation: its evaluated cells (as in [`BeamScratch`]) and
+/// its best reference pose.
+#[derive(Debug, Clone)]
+pub(crate) struct BeamBand {
+    cells: Vec<u32>,
+    best_s: Vec<f32>,
+    best_theta: Vec<f32>,
+    step: Vec<f32>,
+    v_ref: f32,
+    s_ref: f32,
+    hits_at_ref: f32,
+}
+
+impl BeamBand {
+    /// Buffers for `cfg`: a band holds at most all evaluated cells (bounded by `max_poses`).
+    pub(super) fn new(cfg: &BeamConfig) -> Self {
+        let n = cfg.max_poses / 5 + 1;
+        Self {
+            cells: Vec::with_capacity(n),
+            best_s: Vec::with_capacity(n),
+            best_theta: Vec::with_capacity(n),
+            step: Vec::with_capacity(n),
+            v_ref: f32::NEG_INFINITY,
+            s_ref: 0.0,
+            hits_at_ref: 0.0,
+        }
+    }
+    /// Bytes held by one band for `cfg` (the memory estimate).
+    pub(crate) fn bytes_for(cfg: &BeamConfig) -> usize {
+        4 * 4 * (cfg.max_poses / 5 + 1)
+    }
 }
 
 impl BeamScratch {
@@ -493,17 +527,62 @@ impl PossibilityGrid {
         if poses > self.cfg.beams.max_poses {
             return None;
         }
-        let g = self.g as f32;
-        let (ox0, oy0) = (self.origin_x_m as f32, self.origin_y_m as f32);
-        self.beam.cells.clear();
-        self.beam.best_s.clear();
-        self.beam.best_theta.clear();
-        self.beam.step.clear();
+        // Bands of rows on the pool, each with its own lists and best reference, joined in
+        // band order (a strictly better reference wins, as in one pass): the same result for
+        // any thread count.
+        let n_bands = (win.r1 - win.r0).div_ceil(BAND_ROWS);
+        let mut bands = std::mem::take(&mut self.beam_bands);
+        {
+            let shared = SharedMut::new(&mut bands);
+            let this = &*self;
+            let band = |k: usize| {
+                // SAFETY: band k writes only its own slot.
+                let out = unsafe { &mut shared.range(k, k + 1)[0] };
+                let r0 = win.r0 + k * BAND_ROWS;
+                this.beam_band(r0, (r0 + BAND_ROWS).min(win.r1), temper, out);
+            };
+            // Each pose costs about a microsecond: a handful is not worth waking the workers.
+            let work_cells = if poses >= 64 { usize::MAX } else { 0 };
+            run_bands(&self.pool, work_cells, n_bands, &band);
+        }
+        let sc = &mut self.beam;
+        sc.cells.clear();
+        sc.best_s.clear();
+        sc.best_theta.clear();
+        sc.step.clear();
         // The reference: the pose of the best posterior, `ln G + τ·s`.
         let mut v_ref = f32::NEG_INFINITY;
         let mut s_ref = 0.0;
         let mut hits_at_ref = 0.0;
-        for r in win.r0..win.r1 {
+        for b in &bands[..n_bands] {
+            if b.v_ref > v_ref {
+                v_ref = b.v_ref;
+                s_ref = b.s_ref;
+                hits_at_ref = b.hits_at_ref;
+            }
+            sc.cells.extend_from_slice(&b.cells);
+            sc.best_s.extend_from_slice(&b.best_s);
+            sc.best_theta.extend_from_slice(&b.best_theta);
+            sc.step.extend_from_slice(&b.step);
+        }
+        self.beam_bands = bands;
+        Some((s_ref, hits_at_ref))
+    }
+
+    /// The candidate cells of rows `[r0, r1)` at their sampled headings, into `out`.
+    fn beam_band(&self, r0: usize, r1: usize, temper: f32, out: &mut BeamBand) {
+        let win = self.window;
+        let w = self.width;
+        let g = self.g as f32;
+        let (ox0, oy0) = (self.origin_x_m as f32, self.origin_y_m as f32);
+        out.cells.clear();
+        out.best_s.clear();
+        out.best_theta.clear();
+        out.step.clear();
+        out.v_ref = f32::NEG_INFINITY;
+        out.s_ref = 0.0;
+        out.hits_at_ref = 0.0;
+        for r in r0..r1 {
             for c in win.c0..win.c1 {
                 let i = r * w + c;
                 let t = self.front.get(i);
@@ -541,19 +620,17 @@ impl PossibilityGrid {
                     hits,
                     temper * s + t.membership(best.1).max(1e-6).ln(),
                 );
-                if best.3 > v_ref {
-                    v_ref = best.3;
-                    s_ref = best.0;
-                    hits_at_ref = best.2;
+                if best.3 > out.v_ref {
+                    out.v_ref = best.3;
+                    out.s_ref = best.0;
+                    out.hits_at_ref = best.2;
                 }
-                let sc = &mut self.beam;
-                sc.cells.push(i as u32);
-                sc.best_s.push(best.0);
-                sc.best_theta.push(best.1);
-                sc.step.push(fine.max(0.5f32.to_radians()));
+                out.cells.push(i as u32);
+                out.best_s.push(best.0);
+                out.best_theta.push(best.1);
+                out.step.push(fine.max(0.5f32.to_radians()));
             }
         }
-        Some((s_ref, hits_at_ref))
     }
 
     /// Additive normalisation of the whole window after an update that left cells outside

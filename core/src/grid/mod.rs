@@ -614,6 +614,8 @@ pub struct PossibilityGrid {
     /// Distance to the nearest wall (beam observation).
     field: DistanceField,
     beam: beams::BeamScratch,
+    /// Per band of rows, the beam evaluation's partial results.
+    beam_bands: Vec<beams::BeamBand>,
     /// Motion since the beam observation was last applied (infinite after a reset).
     beam_travel_m: f64,
     beam_turn_rad: f64,
@@ -800,6 +802,9 @@ impl PossibilityGrid {
             walls,
             field,
             beam: beams::BeamScratch::new(&cfg.beams, map_uncertainty_m),
+            beam_bands: (0..height.div_ceil(BAND_ROWS))
+                .map(|_| beams::BeamBand::new(&cfg.beams))
+                .collect(),
             beam_travel_m: f64::INFINITY,
             beam_turn_rad: f64::INFINITY,
             beam_consistency: 1.0,
