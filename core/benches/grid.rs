@@ -110,8 +110,36 @@ impl Case {
     }
 }
 
+/// The physical limit of a pass: one streaming read and write of the belief's seven cell
+/// arrays (what any predict or update must at least touch), for `n` cells.
+fn stream(g: &mut criterion::BenchmarkGroup<'_, criterion::measurement::WallTime>, n: usize) {
+    let src: Vec<Vec<f32>> = (0..7).map(|k| vec![k as f32; n]).collect();
+    let mut dst: Vec<Vec<f32>> = (0..7).map(|_| vec![0.0; n]).collect();
+    g.bench_function("stream", |b| {
+        b.iter(|| {
+            for (d, s) in dst.iter_mut().zip(&src) {
+                d.copy_from_slice(s);
+            }
+            black_box(&dst);
+        })
+    });
+}
+
 fn bench(c: &mut Criterion, name: &str, map: &Map, pose: Pose2, cell_m: f64) {
-    let mut g = c.benchmark_group(name);
+    for threads in [1, 2] {
+        bench_threads(c, name, map, pose, cell_m, threads);
+    }
+}
+
+fn bench_threads(
+    c: &mut Criterion,
+    name: &str,
+    map: &Map,
+    pose: Pose2,
+    cell_m: f64,
+    threads: usize,
+) {
+    let mut g = c.benchmark_group(format!("{name}/t{threads}"));
     g.sample_size(if cell_m < 0.1 || map.bounds().width_m() > 50.0 {
         10
     } else {
@@ -120,6 +148,7 @@ fn bench(c: &mut Criterion, name: &str, map: &Map, pose: Pose2, cell_m: f64) {
     g.measurement_time(Duration::from_secs(4));
     let base = GridConfig {
         cell_size_m: cell_m,
+        threads,
         ..Default::default()
     };
     let full_cfg = GridConfig {
@@ -138,6 +167,9 @@ fn bench(c: &mut Criterion, name: &str, map: &Map, pose: Pose2, cell_m: f64) {
         full.grid.wall_table().bytes() as f64 / 1e6
     );
     g.bench_function("full", |b| b.iter(|| full.cycle()));
+    if threads == 1 {
+        stream(&mut g, full.grid.width() * full.grid.height());
+    }
     drop(full);
     let mut snap = Case::new(map, pose, base.clone(), false);
     eprintln!(

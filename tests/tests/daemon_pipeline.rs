@@ -242,6 +242,63 @@ fn a_burst_of_scans_is_coalesced_to_the_newest_and_counted() {
     );
 }
 
+/// Scans arriving much faster than global passes (basement at 5 cm from ignorance, each scan
+/// published and notified at once): the daemon never falls behind — the newest scan is the
+/// last one processed, and every scan is either processed or counted as skipped.
+#[test]
+fn scans_faster_than_a_global_pass_are_skipped_and_counted() {
+    use fuzzyloc_e2e::synth::Robot;
+    use fuzzyloc_shm::{now_ns, services, Root};
+    const N: u64 = 120;
+    let dir = Scratch::new();
+    let root = unique_root("faster");
+    let cfg = format!(
+        "root = \"{root}\"\nmap = \"basement\"\nbelief_rate_hz = 2.0\n\
+         [grid]\ncell_size_m = 0.05\n\
+         [laser_mount]\nx_m = {}\ny_m = 0.0\nheading_rad = 0.0\n",
+        fuzzyloc_e2e::synth::LASER_X_M
+    );
+    let mut daemon = Proc::daemon(&dir.write("d.toml", &cfg));
+    let mut obs = Observer::new(&root);
+    obs.request_until_served(ControlRequest::new(ControlKind::GetStatus, 0))
+        .unwrap_or_else(|| panic!("no daemon: {}", daemon.stderr_text()));
+    let node = services::create_node("e2e-faster").unwrap();
+    let scans = services::scan(&node, &Root::new(&root).unwrap())
+        .unwrap()
+        .publisher()
+        .unwrap();
+    let robot = Robot::new(
+        builtin("basement").unwrap(),
+        Script::still(Pose2::new(5.0, 20.0, std::f64::consts::FRAC_PI_2)),
+    );
+    // Far faster than any pass over 190 000 cells: each send takes microseconds.
+    for seq in 1..=N {
+        scans.send_copy(robot.scan(seq, now_ns())).unwrap();
+    }
+    let last = obs
+        .next_pose_where(WATCHDOG, |p| p.scan_seq == N)
+        .unwrap_or_else(|| panic!("no pose for the newest scan: {}", daemon.stderr_text()));
+    assert_eq!(last.scan_seq, N);
+    let r = obs
+        .request(ControlRequest::new(ControlKind::GetStatus, 0), WATCHDOG)
+        .expect("reply");
+    let st = r.status;
+    assert_eq!(st.last_scan_seq, N);
+    assert!(
+        st.scans_skipped > 0,
+        "{} processed, none skipped",
+        st.scans_processed
+    );
+    assert!(st.scans_processed < N);
+    // The first scan sets the sequence baseline; after it, every scan is processed or skipped.
+    assert_eq!(st.scans_processed + st.scans_skipped, N, "{st:?}");
+    daemon.signal(libc::SIGTERM);
+    assert_eq!(
+        daemon.wait_timeout(WATCHDOG).and_then(|s| s.code()),
+        Some(0)
+    );
+}
+
 /// Issue #14 item 3, the operator's case against the real daemon: `set-pose 4 4 0` with the
 /// robot standing at (7.95, 4.05). Before: `LOCALIZED 0.99` at 3.5–5 m error for more than
 /// 10 s. Now no pose is reported localized at an error above 1 m, and the daemon localizes the
