@@ -1041,6 +1041,11 @@ impl CarmenWriter {
         &self.out
     }
 
+    /// Forgets the text written so far (a streaming writer reuses one buffer per chunk).
+    pub fn clear(&mut self) {
+        self.out.clear();
+    }
+
     pub fn into_string(self) -> String {
         self.out
     }

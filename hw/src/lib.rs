@@ -3,7 +3,7 @@
 
 /// ros_arduino_bridge text protocol.
 pub mod arduino;
-/// CARMEN log reader.
+/// CARMEN log reader and writer.
 pub mod carmen;
 /// Serial device emulators on pseudo-terminals.
 pub mod emu;
@@ -11,6 +11,8 @@ pub mod emu;
 pub mod odometry;
 /// iceoryx2 publishers shared by `fuzzyloc-hw`, replay and the emulator.
 pub mod publish;
+/// Recording live scans, odometry and truth as a CARMEN log (`fuzzyloc-hw record`).
+pub mod record;
 /// iRobot rFLEX protocol.
 pub mod rflex;
 /// Serial port I/O, reconnect with backoff.

@@ -6,8 +6,10 @@
 //! * `fuzzyloc-hw decode lms|rflex|arduino FILE` decodes a capture into one JSON object per
 //!   frame or event.
 //! * `fuzzyloc-hw replay …` replays a CARMEN log (see `replay.rs`, issue #8).
+//! * `fuzzyloc-hw record --carmen OUT.log.gz` records the live samples as one (`record.rs`).
 
 mod decode;
+mod record;
 mod replay;
 mod run;
 
@@ -28,6 +30,7 @@ use clap::{Parser, Subcommand};
         fuzzyloc-hw run --laser-port /dev/ttyUSB0 --laser-baud 500000 --variant 180/0.5 \
         --odometry arduino --odometry-port /dev/ttyACM0 --ticks-per-m 4000 --track-width 0.42\n  \
         fuzzyloc-hw run --config robot.toml\n  \
+        fuzzyloc-hw record --carmen run.log.gz --mount 0.2,0,0\n  \
         fuzzyloc-hw decode lms capture.hex | jq 'select(.kind==\"scan\") | .n_values'"
 )]
 struct Cli {
@@ -43,6 +46,8 @@ enum Command {
     Decode(decode::DecodeArgs),
     /// Replay a CARMEN log as if it came from the hardware.
     Replay(replay::ReplayArgs),
+    /// Record the live scans, odometry and truth as a CARMEN log (Ctrl-C / SIGTERM to stop).
+    Record(record::RecordArgs),
 }
 
 /// Exit codes: 0 ok, 1 runtime failure, 2 usage or configuration error (clap's own usage
@@ -64,6 +69,7 @@ fn main() -> ExitCode {
         Command::Run(a) => run::run(a),
         Command::Decode(a) => decode::run(a),
         Command::Replay(a) => replay::run(a),
+        Command::Record(a) => record::run(a),
     };
     match r {
         Ok(()) => ExitCode::SUCCESS,
