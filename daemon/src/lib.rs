@@ -11,6 +11,7 @@ pub mod config;
 pub mod daemon;
 pub mod engine;
 pub mod histogram;
+pub mod logging;
 pub mod odometry;
 pub mod state;
 

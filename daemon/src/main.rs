@@ -16,7 +16,8 @@ use fuzzyloc_daemon::{force_clean, run, DaemonConfig};
 ///
 /// Start with the documented defaults:  fuzzylocd --print-config > robot.toml
 /// then edit `map` and `[laser_mount]`, check it with  fuzzylocd --config robot.toml --check
-/// and run  fuzzylocd --config robot.toml.  Logs go to stderr (filter: FUZZYLOC_LOG=debug).
+/// and run  fuzzylocd --config robot.toml.  Logs go to stderr (filter: RUST_LOG=debug; the
+/// older FUZZYLOC_LOG, when set, wins over RUST_LOG).
 /// Stop it with Ctrl-C or SIGTERM; it saves the last reliable pose if `state_file` is set.
 #[derive(Debug, Parser)]
 #[command(name = "fuzzylocd", version, verbatim_doc_comment)]
@@ -95,11 +96,25 @@ fn main() -> ExitCode {
 
 fn init_logging() {
     use tracing_subscriber::EnvFilter;
-    let filter = EnvFilter::try_from_env("FUZZYLOC_LOG").unwrap_or_else(|_| EnvFilter::new("info"));
+    let (fz, rust) = (
+        std::env::var("FUZZYLOC_LOG").ok(),
+        std::env::var("RUST_LOG").ok(),
+    );
+    let (spec, source) = fuzzyloc_daemon::logging::filter_spec(fz.as_deref(), rust.as_deref());
+    let (filter, bad) = match EnvFilter::try_new(&spec) {
+        Ok(f) => (f, None),
+        Err(e) => (
+            EnvFilter::new(fuzzyloc_daemon::logging::DEFAULT_FILTER),
+            Some(e),
+        ),
+    };
     tracing_subscriber::fmt()
         .with_env_filter(filter)
         .with_writer(std::io::stderr)
         .init();
+    if let Some(e) = bad {
+        tracing::warn!("{source}={spec:?} is not a valid log filter ({e}); logging at info");
+    }
     fuzzyloc_shm::iceoryx2::prelude::set_log_level_from_env_or(
         fuzzyloc_shm::iceoryx2::prelude::LogLevel::Warn,
     );
