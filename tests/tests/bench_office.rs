@@ -238,3 +238,57 @@ fn shortened_office_run_writes_the_report_its_details_and_the_figures() {
         run.stderr
     );
 }
+
+/// Issue #15 item 3: the run's CARMEN log is kept beside the report; it holds the scans the hw
+/// process published with the emulator's truth, and the offline evaluation reads it.
+#[test]
+fn shortened_office_run_keeps_its_carmen_log_and_eval_reads_it() {
+    use fuzzyloc_hw::carmen::{CarmenLog, ReadConfig};
+    let run = office_run();
+    let details = run_json(run);
+    let path = run.dir.join("run.log.gz");
+    assert_eq!(
+        details["carmen_log"].as_str(),
+        Some(path.to_str().unwrap()),
+        "{details:#}"
+    );
+    let log = CarmenLog::read_file(&path, &ReadConfig::default()).expect("run.log.gz reads");
+    assert!(
+        log.bad_lines.is_empty(),
+        "{:?}",
+        &log.bad_lines[..3.min(log.bad_lines.len())]
+    );
+    assert_eq!(log.param("fuzzyloc_robot_pose"), Some("truth"));
+    // The recorder subscribes before the first scan and only the queue of a descheduled
+    // recorder can lose one: a tenth missing would be broken plumbing, not load.
+    let published = num(&run.report, &["hw_status", "scans_published"]);
+    let n = log.scans.len() as f64;
+    assert!(
+        n <= published && 10.0 * (published - n) <= published,
+        "{n} of {published}"
+    );
+    assert!(
+        log.scans.iter().all(|s| s.last_odom.is_some()),
+        "odometry at every scan"
+    );
+    let mount = log.laser_mount;
+    assert!((mount.x_m - 0.2).abs() < 1e-9, "{mount:?}");
+    let eval = fuzzyloc_cli::offline::EvalArgs {
+        map: "office".into(),
+        carmen: path,
+        subset: fuzzyloc_cli::offline::Subset::All,
+        odometry: fuzzyloc_cli::offline::eval::OdometryKind::Derived,
+        seed: 1,
+        mode: fuzzyloc_cli::offline::eval::Mode::Tracking,
+        starts: 1,
+        window_m: 30.0,
+        max_scans: Some(40),
+        start_sigma_xy_m: 0.3,
+        start_sigma_heading_deg: 5.0,
+        json: false,
+        figures: None,
+        config: None,
+        quiet: true,
+    };
+    fuzzyloc_cli::offline::run_eval(&eval).expect("fuzzyloc eval on the recorded log");
+}

@@ -48,6 +48,10 @@ pub struct RunOutcome {
     pub poses_missed_by_scorer: u64,
     pub targets: Vec<TargetCheck>,
     pub figures: Vec<PathBuf>,
+    /// The run as a CARMEN log (`fuzzyloc-hw record`: scans, odometry, truth), for
+    /// `fuzzyloc eval`, `fuzzyloc map build` and `fuzzyloc-hw replay`; `None` when the recorder
+    /// failed (its log is in logs/fuzzyloc-hw-record.log).
+    pub carmen_log: Option<PathBuf>,
     /// Where the end-to-end latency goes: scan acquisition → the daemon's publish (serial
     /// transmission, hw decode and publish, daemon wake-up and processing), the daemon's own
     /// processing, and publish → the scorer holding the pose (ms).
@@ -179,6 +183,23 @@ pub fn hw_args(root: &str, s: &BenchScenario, lms: &Path, enc: &Path) -> Vec<Str
         _ => {}
     }
     a
+}
+
+/// Command-line arguments of `fuzzyloc-hw record` for the run: the scenario's laser mount goes
+/// into the log, so a replay of it needs no other file.
+pub fn record_args(root: &str, s: &BenchScenario, out: &Path) -> Vec<String> {
+    let m = s.laser_mount;
+    vec![
+        "record".into(),
+        "--root".into(),
+        root.into(),
+        "--carmen".into(),
+        out.display().to_string(),
+        "--mount".into(),
+        format!("{},{},{}", m.x_m, m.y_m, m.heading_rad),
+        "--force".into(),
+        "--json".into(),
+    ]
 }
 
 /// Command-line arguments of `fuzzyloc-emu` (flags: hw/src/bin/fuzzyloc-emu.rs).
@@ -322,6 +343,14 @@ pub fn run(opts: &RunOptions, stop: Arc<AtomicBool>) -> Result<RunOutcome> {
         [OsArg::from("--config"), daemon_path.clone().into()],
         &logs.join("fuzzylocd.log"),
     )?;
+    // Started before the emulator so that it subscribes before the first scan.
+    let carmen_path = report_dir.join("run.log.gz");
+    sup.spawn(
+        RECORDER,
+        &hw_bin,
+        record_args(&root, &scenario, &carmen_path),
+        &logs.join("fuzzyloc-hw-record.log"),
+    )?;
     let emu_start_ns = now_ns();
     sup.spawn(
         "fuzzyloc-emu",
@@ -402,6 +431,17 @@ pub fn run(opts: &RunOptions, stop: Arc<AtomicBool>) -> Result<RunOutcome> {
     while Instant::now() < drain_until && !drained(&live, stop_ns) {
         live.wait_and_drain(Duration::from_millis(100))?;
     }
+    // SIGTERM: the recorder writes the scans it still holds and completes the gzip stream.
+    let carmen_log = match sup.stop(RECORDER, Duration::from_secs(10)) {
+        Some(st) if st.success() => Some(carmen_path),
+        st => {
+            tracing::warn!(
+                "the recorder ended with {st:?}; no run.log.gz (see {})",
+                logs.join("fuzzyloc-hw-record.log").display()
+            );
+            None
+        }
+    };
     sup.stop_all(Duration::from_secs(3));
     live.drain()?;
     drop(sup);
@@ -449,6 +489,7 @@ pub fn run(opts: &RunOptions, stop: Arc<AtomicBool>) -> Result<RunOutcome> {
         poses_missed_by_scorer: ev.poses_missed_by_scorer,
         targets,
         figures: figs,
+        carmen_log,
         latency_ms: LatencyBreakdown {
             // A publish stamp of 0 (not filled in) gives NaN, which the statistics drop.
             acquisition_to_publish: median_p99(&series_ms(&ev, |e| {
@@ -593,6 +634,9 @@ pub fn cleanup_dead_nodes() {
 
 type OsArg = std::ffi::OsString;
 
+/// The supervisor's name of the run's `fuzzyloc-hw record`.
+const RECORDER: &str = "fuzzyloc-hw-record";
+
 struct RemoveDirOnDrop(PathBuf);
 impl Drop for RemoveDirOnDrop {
     fn drop(&mut self) {
@@ -636,6 +680,21 @@ mod tests {
                 "/d/lms0",
                 "--encoders",
                 "/d/enc0"
+            ]
+        );
+        let r = record_args("r1", &s, Path::new("/o/run.log.gz"));
+        assert_eq!(
+            r,
+            [
+                "record",
+                "--root",
+                "r1",
+                "--carmen",
+                "/o/run.log.gz",
+                "--mount",
+                "0.2,0,0",
+                "--force",
+                "--json"
             ]
         );
         let d = daemon_config("r1", &s);

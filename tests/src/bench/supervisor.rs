@@ -189,8 +189,12 @@ pub fn locate_binaries() -> Result<(PathBuf, [PathBuf; 3])> {
         (Ok(_), None) => false,
     };
     let release = dir.file_name() == Some(OsStr::new("release"));
+    // The whole workspace, not `-p fuzzyloc-hw -p fuzzyloc-daemon`: cargo unifies features
+    // over the packages it is asked for, so the two packages alone resolved the shared
+    // dependencies (nalgebra, image, ...) differently from `cargo build` / `cargo test` at the
+    // root and recompiled them on the bench's first run (docs/decisions.md, "Bench build").
     let build_cmd = format!(
-        "cargo build{} -p fuzzyloc-hw -p fuzzyloc-daemon --bins",
+        "cargo build{} --workspace --bins",
         if release { " --release" } else { "" }
     );
     if paths.iter().any(stale) {
@@ -204,14 +208,7 @@ pub fn locate_binaries() -> Result<(PathBuf, [PathBuf; 3])> {
             Some(cargo) if std::env::var_os("FUZZYLOC_BIN_DIR").is_none() => {
                 eprintln!("fuzzyloc-bench: building the processes it drives ({build_cmd}) ...");
                 let mut cmd = Command::new(cargo);
-                cmd.args([
-                    "build",
-                    "-p",
-                    "fuzzyloc-hw",
-                    "-p",
-                    "fuzzyloc-daemon",
-                    "--bins",
-                ]);
+                cmd.args(["build", "--workspace", "--bins"]);
                 if release {
                     cmd.arg("--release");
                 }
