@@ -490,3 +490,66 @@ fn latency_reports_ordered_percentiles() {
     let o = run_cli(Some(&root), &["latency", "--count", "0"]);
     assert_eq!(o.status.code(), Some(2), "a count of 0 is a usage error");
 }
+
+/// Issue #15 item 5: the offline commands do not offer the daemon-only --root and --timeout;
+/// the daemon commands take them before or after the command, after winning.
+#[test]
+fn r15_offline_commands_do_not_offer_root_and_timeout() {
+    for args in [
+        &["eval", "--help"][..],
+        &["map", "--help"],
+        &["map", "build", "--help"],
+        &["map", "render", "--help"],
+    ] {
+        let o = run_cli(None, args);
+        assert_eq!(o.status.code(), Some(0), "{args:?}: {}", stderr(&o));
+        let h = stdout(&o);
+        assert!(
+            !h.contains("--root") && !h.contains("--timeout"),
+            "{args:?} offers a daemon option:\n{h}"
+        );
+    }
+    for cmd in [
+        "pose",
+        "status",
+        "relocalize",
+        "set-pose",
+        "belief",
+        "watch",
+        "latency",
+    ] {
+        let o = run_cli(None, &[cmd, "--help"]);
+        let h = stdout(&o);
+        assert!(
+            h.contains("--root") && h.contains("--timeout"),
+            "{cmd}:\n{h}"
+        );
+    }
+}
+
+#[test]
+fn r15_root_after_the_command_wins_over_the_one_before() {
+    let root = unique_root("after");
+    let _d = FakeDaemon::start(&root);
+    let mut cmd = std::process::Command::new(fuzzyloc_bin());
+    cmd.env_remove("FUZZYLOC_ROOT").args([
+        "--root",
+        &unique_root("before"),
+        "pose",
+        "--root",
+        &root,
+        "--timeout",
+        "10",
+        "--json",
+    ]);
+    let o = run_with_watchdog(cmd);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let mut cmd = std::process::Command::new(fuzzyloc_bin());
+    cmd.env("FUZZYLOC_ROOT", unique_root("env"))
+        .args(["status", "--root", &root, "--json"]);
+    let o = run_with_watchdog(cmd);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    // A meaningless timeout after the command is refused like one before it.
+    let o = run_cli(Some(&root), &["status", "--timeout", "0"]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+}

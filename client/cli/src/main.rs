@@ -52,11 +52,13 @@ Exit codes: 0 ok, 1 runtime failure (no daemon, refused, timeout), 2 bad usage."
     after_help = AFTER_HELP
 )]
 struct Cli {
-    /// Service root of the daemon (robot name): services are `fuzzyloc/<ROOT>/...`.
-    #[arg(long, global = true, env = "FUZZYLOC_ROOT", default_value = "default")]
+    /// Service root of the daemon (robot name): services are `fuzzyloc/<ROOT>/...`. For the
+    /// commands that talk to a daemon (also accepted after the command; `map` and `eval` take
+    /// none).
+    #[arg(long, env = "FUZZYLOC_ROOT", default_value = "default")]
     root: String,
-    /// How long to wait for the daemon's answer, in seconds.
-    #[arg(long, global = true, default_value_t = 3.0, value_name = "SECS")]
+    /// How long to wait for the daemon's answer, in seconds (daemon commands, as --root).
+    #[arg(long, default_value_t = 3.0, value_name = "SECS")]
     timeout: f64,
     /// More log output (-v info, -vv debug, -vvv trace); RUST_LOG overrides.
     #[arg(short, long, global = true, action = clap::ArgAction::Count)]
@@ -74,7 +76,7 @@ enum Command {
     #[command(after_help = "Examples:\n  fuzzyloc status\n  fuzzyloc status --json")]
     Status(StatusArgs),
     /// Forget the current pose: global localization from total ignorance.
-    Relocalize,
+    Relocalize(RelocalizeArgs),
     /// Tell the daemon where the robot is (like RViz's "2D Pose Estimate").
     ///
     /// X and Y in metres, HEADING_DEG in degrees counter-clockwise from +x (world frame).
@@ -105,8 +107,64 @@ enum Command {
     Eval(offline::EvalArgs),
 }
 
+/// The options of the commands that talk to a daemon. Given after the command they win over
+/// the same options before it (and over FUZZYLOC_ROOT). The offline commands (`map`, `eval`)
+/// do not have them, so their help does not offer what they would ignore.
+#[derive(Debug, Args, Default)]
+struct LiveOpts {
+    /// Service root of the daemon (robot name) [default: --root before the command,
+    /// FUZZYLOC_ROOT, or "default"].
+    #[arg(long = "root", value_name = "ROOT")]
+    root: Option<String>,
+    /// How long to wait for the daemon's answer, seconds [default: 3].
+    #[arg(long = "timeout", value_name = "SECS")]
+    timeout: Option<f64>,
+}
+
+/// Which daemon to talk to and how long to wait: the resolved [`LiveOpts`].
+#[derive(Debug, Clone)]
+struct Target {
+    root: String,
+    timeout_s: f64,
+}
+
+impl Target {
+    fn resolve(cli: &Cli, sub: Option<&LiveOpts>) -> Target {
+        Target {
+            root: sub
+                .and_then(|o| o.root.clone())
+                .unwrap_or_else(|| cli.root.clone()),
+            timeout_s: sub.and_then(|o| o.timeout).unwrap_or(cli.timeout),
+        }
+    }
+}
+
+impl Command {
+    /// The daemon options of a live command (`None` for the offline ones).
+    fn live_opts(&self) -> Option<&LiveOpts> {
+        match self {
+            Command::Pose(a) => Some(&a.live),
+            Command::Status(a) => Some(&a.live),
+            Command::Relocalize(a) => Some(&a.live),
+            Command::SetPose(a) => Some(&a.live),
+            Command::Belief(a) => Some(&a.live),
+            Command::Watch(a) => Some(&a.live),
+            Command::Latency(a) => Some(&a.live),
+            Command::Map(_) | Command::Eval(_) => None,
+        }
+    }
+}
+
+#[derive(Debug, Args)]
+struct RelocalizeArgs {
+    #[command(flatten)]
+    live: LiveOpts,
+}
+
 #[derive(Debug, Args)]
 struct PoseArgs {
+    #[command(flatten)]
+    live: LiveOpts,
     /// Keep printing every new pose until Ctrl-C.
     #[arg(long)]
     follow: bool,
@@ -117,6 +175,8 @@ struct PoseArgs {
 
 #[derive(Debug, Args)]
 struct StatusArgs {
+    #[command(flatten)]
+    live: LiveOpts,
     /// JSON instead of text.
     #[arg(long)]
     json: bool,
@@ -124,6 +184,8 @@ struct StatusArgs {
 
 #[derive(Debug, Args)]
 struct SetPoseArgs {
+    #[command(flatten)]
+    live: LiveOpts,
     /// X in metres (world frame).
     #[arg(allow_negative_numbers = true, value_name = "X")]
     x_m: f64,
@@ -143,6 +205,8 @@ struct SetPoseArgs {
 
 #[derive(Debug, Args)]
 struct BeliefArgs {
+    #[command(flatten)]
+    live: LiveOpts,
     /// Output PNG file.
     #[arg(long, value_name = "FILE")]
     png: PathBuf,
@@ -176,6 +240,8 @@ enum ColorMapArg {
 
 #[derive(Debug, Args)]
 struct WatchArgs {
+    #[command(flatten)]
+    live: LiveOpts,
     /// Stop after this many redraws (0 = until Ctrl-C). For scripts and tests.
     #[arg(long, default_value_t = 0, value_name = "N")]
     count: u64,
@@ -183,6 +249,8 @@ struct WatchArgs {
 
 #[derive(Debug, Args)]
 struct LatencyArgs {
+    #[command(flatten)]
+    live: LiveOpts,
     /// Number of poses to measure.
     #[arg(long, default_value_t = 500, value_name = "N", value_parser = clap::value_parser!(u64).range(1..))]
     count: u64,
@@ -232,15 +300,15 @@ fn init_tracing(verbose: u8) {
         .try_init();
 }
 
-fn timeout(cli: &Cli) -> Result<Duration> {
-    if !(cli.timeout.is_finite() && cli.timeout > 0.0) {
+fn timeout(t: &Target) -> Result<Duration> {
+    if !(t.timeout_s.is_finite() && t.timeout_s > 0.0) {
         // Parsed fine but meaningless: a usage error, reported like clap's.
         usage_error(&format!(
             "--timeout must be a positive number of seconds, got {}",
-            cli.timeout
+            t.timeout_s
         ));
     }
-    Ok(Duration::from_secs_f64(cli.timeout))
+    Ok(Duration::from_secs_f64(t.timeout_s))
 }
 
 /// Reports a usage error the way clap does (exit code 2) for checks clap cannot express.
@@ -251,9 +319,9 @@ fn usage_error(msg: &str) -> ! {
         .exit()
 }
 
-fn connect(cli: &Cli) -> Result<Client> {
-    let t = timeout(cli)?;
-    let client = ClientBuilder::new(&cli.root)
+fn connect(target: &Target) -> Result<Client> {
+    let t = timeout(target)?;
+    let client = ClientBuilder::new(&target.root)
         .node_name("fuzzyloc-cli")
         .request_timeout(t)
         .create()?;
@@ -272,6 +340,7 @@ fn require_daemon(client: &mut Client, root: &str) -> Result<()> {
 }
 
 fn run_live(cli: &Cli, cmd: &Command) -> Result<()> {
+    let target = Target::resolve(cli, cmd.live_opts());
     // Validate arguments before touching shared memory.
     if let Command::SetPose(a) = cmd {
         for (name, v) in [("X", a.x_m), ("Y", a.y_m)] {
@@ -310,16 +379,16 @@ fn run_live(cli: &Cli, cmd: &Command) -> Result<()> {
             usage_error(&format!("--gamma must be > 0, got {}", a.gamma));
         }
     }
-    if let Err(e) = fuzzyloc_client::Root::new(&cli.root) {
+    if let Err(e) = fuzzyloc_client::Root::new(&target.root) {
         usage_error(&format!("--root / FUZZYLOC_ROOT: {e}"));
     }
-    let mut client = connect(cli)?;
-    require_daemon(&mut client, &cli.root)?;
-    let t = timeout(cli)?;
+    let mut client = connect(&target)?;
+    require_daemon(&mut client, &target.root)?;
+    let t = timeout(&target)?;
     match cmd {
         Command::Pose(a) => cmd_pose(&mut client, a, t),
         Command::Status(a) => cmd_status(&mut client, a),
-        Command::Relocalize => {
+        Command::Relocalize(_) => {
             let r = client.relocalize()?;
             println!(
                 "relocalizing: {}",
@@ -348,7 +417,7 @@ fn run_live(cli: &Cli, cmd: &Command) -> Result<()> {
             Ok(())
         }
         Command::Belief(a) => cmd_belief(&mut client, a),
-        Command::Watch(a) => cmd_watch(&mut client, &cli.root, a),
+        Command::Watch(a) => cmd_watch(&mut client, &target.root, a),
         Command::Latency(a) => cmd_latency(&mut client, a, t),
         Command::Map(_) | Command::Eval(_) => unreachable!("dispatched in main"),
     }
