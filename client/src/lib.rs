@@ -175,21 +175,21 @@ pub struct SetPose {
     pub x_m: f64,
     pub y_m: f64,
     pub heading_rad: f64,
-    /// Half-width of the position box around (x, y), metres, > 0.
+    /// Position uncertainty around (x, y), 1 σ as AMCL's initial pose, metres, > 0.
     pub sigma_xy_m: f64,
-    /// Half-width of the heading interval, radians, > 0.
+    /// Heading uncertainty, 1 σ, radians, > 0.
     pub sigma_heading_rad: f64,
 }
 
 impl SetPose {
-    /// A pose with the default uncertainty: ±0.5 m, ±15°.
+    /// A pose with the default uncertainty: 1 σ of 0.3 m and 9° (the box ±0.52 m, ±15.6°).
     pub fn new(x_m: f64, y_m: f64, heading_rad: f64) -> Self {
         Self {
             x_m,
             y_m,
             heading_rad,
-            sigma_xy_m: 0.5,
-            sigma_heading_rad: 15f64.to_radians(),
+            sigma_xy_m: 0.3,
+            sigma_heading_rad: 9f64.to_radians(),
         }
     }
     pub fn sigma_xy_m(mut self, s: f64) -> Self {

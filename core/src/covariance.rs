@@ -33,6 +33,23 @@ use crate::map::Bounds;
 
 /// σ of a position uniform over a box, per unit of its half-extent (1/√3).
 pub const UNIFORM_SIGMA_PER_HALF_WIDTH: f64 = 0.577_350_269_189_625_8; // 1 / √3
+/// Half-width of a box (or heading interval) per unit of the σ it is to have: √3, the inverse
+/// of [`UNIFORM_SIGMA_PER_HALF_WIDTH`].
+pub const HALF_WIDTH_PER_SIGMA: f64 = 1.732_050_807_568_877_2; // √3
+
+/// The half-width of the uniform box whose standard deviation is `sigma` (a set pose's 1 σ,
+/// as AMCL's initial pose gives it): the reading of item 1 turned around, so a pose set with σ
+/// is published back with about σ (plus the grid's discretisation margin). The same rule for a
+/// heading interval, capped at ±π.
+pub fn half_width_for_sigma(sigma: f64) -> f64 {
+    sigma * HALF_WIDTH_PER_SIGMA
+}
+
+/// [`half_width_for_sigma`] for a heading: at most the whole circle (±π).
+pub fn heading_half_width_for_sigma_rad(sigma_rad: f64) -> f64 {
+    half_width_for_sigma(sigma_rad).min(PI)
+}
+
 /// σ of a heading uniform over the circle (the most the heading can be unknown).
 pub const UNIFORM_HEADING_SIGMA_RAD: f64 = PI / 1.732_050_807_568_877_2; // π / √3
 

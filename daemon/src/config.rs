@@ -10,8 +10,8 @@
 //! state_file = "/var/lib/fuzzyloc/robot1.pose"  # last reliable pose              (default none)
 //! save_pose_period_s = 5.0     # how often the reliable pose is written           (default 5)
 //! start_from_state = false     # begin from the saved pose instead of ignorance   (default false)
-//! state_sigma_xy_m = 0.5       # uncertainty of that start, ± metres              (default 0.5)
-//! state_sigma_heading_deg = 10 # and ± degrees                                    (default 10)
+//! state_sigma_xy_m = 0.3       # uncertainty of that start, 1 σ metres            (default 0.3)
+//! state_sigma_heading_deg = 6  # and 1 σ degrees (box ±√3·σ, like set-pose)       (default 6)
 //! state_max_age_s = 120        # a saved pose older than this is not used         (default 120)
 //! max_memory_mb = 2048         # refuse a map/grid whose estimated memory exceeds this
 //!                              # (default 2048, at most 65536)
@@ -214,10 +214,10 @@ impl DaemonConfig {
         if start_from_state && state_file.is_none() {
             return Err(top.invalid("start_from_state", "needs `state_file`".to_string()));
         }
-        let state_sigma_xy_m = top.f64("state_sigma_xy_m")?.unwrap_or(0.5);
+        let state_sigma_xy_m = top.f64("state_sigma_xy_m")?.unwrap_or(0.3);
         let (lo, hi) = SET_POSE_SIGMA_XY_M;
         top.check_range(state_sigma_xy_m, lo, hi, "state_sigma_xy_m")?;
-        let sigma_deg = top.f64("state_sigma_heading_deg")?.unwrap_or(10.0);
+        let sigma_deg = top.f64("state_sigma_heading_deg")?.unwrap_or(6.0);
         let (lo, hi) = SET_POSE_SIGMA_HEADING_RAD;
         top.check_range(
             sigma_deg,
@@ -904,8 +904,8 @@ pub fn default_config_text() -> String {
          # state_file = \"/var/lib/fuzzyloc/default.pose\"\n\
          save_pose_period_s = 5.0\n\
          start_from_state = false\n\
-         state_sigma_xy_m = 0.5\n\
-         state_sigma_heading_deg = 10.0\n\
+         state_sigma_xy_m = 0.3        # 1 sigma, metres\n\
+         state_sigma_heading_deg = 6.0 # 1 sigma, degrees\n\
          state_max_age_s = 120.0\n\
          max_memory_mb = 2048\n\n\
          [laser_mount]               # required: the laser's pose on the robot\n\

@@ -2,6 +2,7 @@
 //! cycle statistics, and the conversions between shared-memory messages and core types. The
 //! IPC loop ([`crate::daemon`]) only moves samples in and out, so all of this is unit-tested.
 
+use fuzzyloc_core::covariance::{half_width_for_sigma, heading_half_width_for_sigma_rad};
 use fuzzyloc_core::localizer::{LocalizerBuildError, SetPoseError, MAX_HYPOTHESES as CORE_MAX};
 use fuzzyloc_core::{Localizer, Pose2, Scan};
 use fuzzyloc_shm::{
@@ -437,8 +438,8 @@ impl Engine {
         self.localizer
             .set_pose(
                 Pose2::new(saved.x_m, saved.y_m, saved.heading_rad),
-                self.config.state_sigma_xy_m,
-                self.config.state_sigma_heading_rad,
+                half_width_for_sigma(self.config.state_sigma_xy_m),
+                heading_half_width_for_sigma_rad(self.config.state_sigma_heading_rad),
             )
             .map_err(|e| e.to_string())?;
         self.catch_up = saved.odometry.is_some().then(|| saved.clone());
@@ -466,10 +467,11 @@ impl Engine {
         // Dead reckoning over the gap is uncertain too: 10 % of the distance and of the turn.
         let sxy = self.config.state_sigma_xy_m + 0.1 * d.translation_m();
         let sh = self.config.state_sigma_heading_rad + 0.1 * (s.heading_rad - o.heading_rad).abs();
-        match self
-            .localizer
-            .set_pose(start, sxy.min(1000.0), sh.min(std::f64::consts::PI))
-        {
+        match self.localizer.set_pose(
+            start,
+            half_width_for_sigma(sxy.min(1000.0)),
+            heading_half_width_for_sigma_rad(sh),
+        ) {
             Ok(()) => tracing::info!(
                 "the robot moved {:.2} m since the pose was saved: starting at ({:.2}, {:.2})",
                 d.translation_m(),
@@ -529,10 +531,13 @@ impl Engine {
             );
         }
         let pose = Pose2::new(req.x_m, req.y_m, req.heading_rad);
-        match self
-            .localizer
-            .set_pose(pose, req.sigma_xy_m, req.sigma_heading_rad)
-        {
+        // The request's sigmas are 1 σ (as AMCL's initial pose); the grid takes the half-width
+        // of the box that has that σ.
+        match self.localizer.set_pose(
+            pose,
+            half_width_for_sigma(req.sigma_xy_m),
+            heading_half_width_for_sigma_rad(req.sigma_heading_rad),
+        ) {
             Ok(()) => (
                 ReasonCode::Ok,
                 format!("pose set to ({:.2}, {:.2})", req.x_m, req.y_m),
@@ -780,6 +785,37 @@ mod tests {
         assert_eq!(r.status.requests, 7);
         let (r, _) = e.handle_request(&ControlRequest::new(ControlKind::Relocalize, 7), 0);
         assert!(r.is_accepted());
+    }
+
+    /// Issue #15 item 5: set-pose sigmas are 1 σ, as AMCL's initial pose: a pose set with σ
+    /// is published back with a position σ of at least σ, wider only by the grid's fixed band
+    /// (top threshold, box margin, one cell), for a small and a large σ alike.
+    #[test]
+    fn r15_a_pose_set_with_sigma_is_published_with_about_that_sigma() {
+        let mut e = engine();
+        let b = e.localizer.map().bounds();
+        let (cx, cy) = (0.5 * (b.min_x_m + b.max_x_m), 0.5 * (b.min_y_m + b.max_y_m));
+        let cell_m = e.localizer.config().grid.cell_size_m;
+        for (i, sigma_m) in [0.3, 1.0].into_iter().enumerate() {
+            let req = ControlRequest::set_pose(i as u64 + 1, cx, cy, 0.3, sigma_m, 0.1);
+            let (r, _) = e.handle_request(&req, 0);
+            assert!(r.is_accepted(), "{}", r.reason_str());
+            let cov = fuzzyloc_core::covariance::pose_covariance(e.localizer.estimate(), &b);
+            for (axis, var) in [("x", cov.m[0][0]), ("y", cov.m[1][1])] {
+                let s = var.sqrt();
+                // Never less than σ; wider only by the grid's own band: the cells above the
+                // top threshold outside the box (h falls 1 per metre there), the box margin
+                // and one cell of quantisation, whatever σ is.
+                let g = &e.localizer.config().grid;
+                let band_m =
+                    f64::from(1.0 - g.top_threshold) + (g.box_margin_cells as f64 + 1.0) * cell_m;
+                let slack = band_m * fuzzyloc_core::covariance::UNIFORM_SIGMA_PER_HALF_WIDTH;
+                assert!(
+                    s >= sigma_m - 1e-9 && s <= sigma_m + slack + 1e-9,
+                    "σ {sigma_m} m set, σ{axis} {s} m published (cell {cell_m} m)"
+                );
+            }
+        }
     }
 
     /// Issue #14 item 9: set-pose numbers out of their documented ranges are refused, naming

@@ -56,9 +56,10 @@ pub struct ControlRequest {
     pub x_m: f64,
     pub y_m: f64,
     pub heading_rad: f64,
-    /// Half-width of the position box (±), metres, > 0.
+    /// Position uncertainty, 1 σ (as AMCL's initial pose), metres, > 0. The daemon starts
+    /// from the box of that σ (half-width √3·σ, `fuzzyloc_core::covariance`).
     pub sigma_xy_m: f64,
-    /// Half-width of the heading interval (±), radians, > 0.
+    /// Heading uncertainty, 1 σ, radians, > 0 (interval ±√3·σ, at most ±π).
     pub sigma_heading_rad: f64,
 }
 const _: () = assert!(core::mem::size_of::<ControlRequest>() == 56);

@@ -195,11 +195,12 @@ struct SetPoseArgs {
     /// Heading in degrees, counter-clockwise from +x.
     #[arg(allow_negative_numbers = true, value_name = "HEADING_DEG")]
     heading_deg: f64,
-    /// Position uncertainty: half-width of the box around (X, Y), metres.
-    #[arg(long, default_value_t = 0.5, value_name = "M")]
+    /// Position uncertainty around (X, Y): 1 σ, metres, as AMCL's initial pose covariance
+    /// (the daemon starts from the box of that σ, ±√3·σ).
+    #[arg(long, default_value_t = 0.3, value_name = "M")]
     sigma_xy: f64,
-    /// Heading uncertainty: half-width of the interval around HEADING_DEG, degrees.
-    #[arg(long, default_value_t = 15.0, value_name = "D")]
+    /// Heading uncertainty around HEADING_DEG: 1 σ, degrees (interval ±√3·σ).
+    #[arg(long, default_value_t = 9.0, value_name = "D")]
     sigma_heading_deg: f64,
 }
 
@@ -406,7 +407,7 @@ fn run_live(cli: &Cli, cmd: &Command) -> Result<()> {
             };
             let r = client.set_pose(&req)?;
             println!(
-                "pose set to ({:.3} m, {:.3} m, {:.1}°) ± {:.2} m, ± {:.1}°: {}",
+                "pose set to ({:.3} m, {:.3} m, {:.1}°), 1σ {:.2} m, {:.1}°: {}",
                 a.x_m,
                 a.y_m,
                 a.heading_deg,
