@@ -118,7 +118,7 @@ fn known(k: u64, n_beams: usize) -> Known {
         stamp_ns: 12_345_678_901_234 + k * 13_333_337,
         ranges_m: (0..n_beams)
             .map(|i| {
-                if (i + k as usize) % 7 == 0 {
+                if (i + k as usize).is_multiple_of(7) {
                     f32::NAN
                 } else {
                     0.5 + ((i * 37 + k as usize * 11) % 7000) as f32 * 0.001

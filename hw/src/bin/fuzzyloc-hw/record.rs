@@ -52,8 +52,9 @@ pub struct RecordArgs {
         value_name = "X_M,Y_M,HEADING_RAD"
     )]
     pub mount: Option<Vec<f64>>,
-    /// Stop before the file would grow past this many megabytes (10^6 bytes). A 361-beam scan
-    /// at 75 Hz takes about 0.15 MB/s gzip-compressed, 0.4 MB/s plain.
+    /// Stop before the file would grow past this many megabytes (10^6 bytes). Measured on the
+    /// bench's office run: 0.9 kB per 361-beam scan gzip-compressed, about 4 kB plain, so at
+    /// 75 Hz the default holds about 8 hours gzip-compressed (under 2 hours plain).
     #[arg(long, default_value_t = 2000.0, value_name = "MB")]
     pub max_mb: f64,
     /// Stop after this many scans.
