@@ -13,6 +13,13 @@ fn fuzzyloc(args: &[&str]) -> Output {
         .expect("run fuzzyloc")
 }
 
+/// `fuzzyloc map import YAML --out OUT EXTRA…`.
+fn import(yaml: &str, out: &str, extra: &[&str]) -> Output {
+    let mut args = vec!["map", "import", yaml, "--out", out];
+    args.extend_from_slice(extra);
+    fuzzyloc(&args)
+}
+
 fn text(b: &[u8]) -> String {
     String::from_utf8_lossy(b).into_owned()
 }
@@ -42,14 +49,7 @@ fn import_writes_a_line_map_and_reports_its_quality() {
     let dir = tempfile::tempdir().unwrap();
     let yaml = write_room(dir.path());
     let out = dir.path().join("room.toml");
-    let o = fuzzyloc(&[
-        "map",
-        "import",
-        yaml.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-        "--json",
-    ]);
+    let o = import(yaml.to_str().unwrap(), out.to_str().unwrap(), &["--json"]);
     assert!(o.status.success(), "{}", text(&o.stderr));
     let j: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert_eq!(j["walls"], 4);
@@ -69,16 +69,11 @@ fn import_writes_a_line_map_and_reports_its_quality() {
     );
     // The raster itself as a simulator world: the ring's outer and inner outlines.
     let world = dir.path().join("world.toml");
-    let o = fuzzyloc(&[
-        "map",
-        "import",
+    let o = import(
         yaml.to_str().unwrap(),
-        "--out",
         out.to_str().unwrap(),
-        "--world-out",
-        world.to_str().unwrap(),
-        "--json",
-    ]);
+        &["--world-out", world.to_str().unwrap(), "--json"],
+    );
     assert!(o.status.success(), "{}", text(&o.stderr));
     let j: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert_eq!(j["world_walls"], 8);
@@ -89,13 +84,7 @@ fn import_writes_a_line_map_and_reports_its_quality() {
         "the raster's edge: {b:?}"
     );
     // The human summary notes the ignored key.
-    let o = fuzzyloc(&[
-        "map",
-        "import",
-        yaml.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-    ]);
+    let o = import(yaml.to_str().unwrap(), out.to_str().unwrap(), &[]);
     assert!(o.status.success());
     let s = text(&o.stdout);
     assert!(
@@ -124,7 +113,7 @@ fn bad_input_exits_2_naming_the_file_and_a_failed_write_exits_1() {
         dir.path().join("empty_room.pgm"),
     )
     .unwrap();
-    let r = fuzzyloc(&["map", "import", broken.to_str().unwrap(), "--out", o]);
+    let r = import(broken.to_str().unwrap(), o, &[]);
     assert_eq!(r.status.code(), Some(2));
     let e = text(&r.stderr);
     assert!(
@@ -141,7 +130,7 @@ fn bad_input_exits_2_naming_the_file_and_a_failed_write_exits_1() {
             .replace("free_thresh: 0.196", "free_thresh: 0.8"),
     )
     .unwrap();
-    let r = fuzzyloc(&["map", "import", bad.to_str().unwrap(), "--out", o]);
+    let r = import(bad.to_str().unwrap(), o, &[]);
     assert_eq!(r.status.code(), Some(2));
     assert!(
         text(&r.stderr).contains("bad.yaml: free_thresh 0.8 must be below occupied_thresh 0.65"),
@@ -158,7 +147,7 @@ fn bad_input_exits_2_naming_the_file_and_a_failed_write_exits_1() {
             .replace("room.pgm", "deep.pgm"),
     )
     .unwrap();
-    let r = fuzzyloc(&["map", "import", deep.to_str().unwrap(), "--out", o]);
+    let r = import(deep.to_str().unwrap(), o, &[]);
     assert_eq!(r.status.code(), Some(2));
     assert!(
         text(&r.stderr).contains("deep.pgm: unsupported depth"),
@@ -166,25 +155,11 @@ fn bad_input_exits_2_naming_the_file_and_a_failed_write_exits_1() {
         text(&r.stderr)
     );
     // Bad option.
-    let r = fuzzyloc(&[
-        "map",
-        "import",
-        yaml.to_str().unwrap(),
-        "--out",
-        o,
-        "--split-tolerance-m",
-        "-1",
-    ]);
+    let r = import(yaml.to_str().unwrap(), o, &["--split-tolerance-m", "-1"]);
     assert_eq!(r.status.code(), Some(2));
     // A good map whose output cannot be written: a runtime failure.
     let nowhere = dir.path().join("no/such/dir/o.toml");
-    let r = fuzzyloc(&[
-        "map",
-        "import",
-        yaml.to_str().unwrap(),
-        "--out",
-        nowhere.to_str().unwrap(),
-    ]);
+    let r = import(yaml.to_str().unwrap(), nowhere.to_str().unwrap(), &[]);
     assert_eq!(r.status.code(), Some(1), "{}", text(&r.stderr));
     assert!(text(&r.stderr).contains("writing"), "{}", text(&r.stderr));
 }
@@ -212,14 +187,7 @@ fn export_writes_yaml_and_pgm_that_import_back() {
         "{meta}"
     );
     let out = dir.path().join("back.toml");
-    let r = fuzzyloc(&[
-        "map",
-        "import",
-        yaml.to_str().unwrap(),
-        "--out",
-        out.to_str().unwrap(),
-        "--json",
-    ]);
+    let r = import(yaml.to_str().unwrap(), out.to_str().unwrap(), &["--json"]);
     assert!(r.status.success(), "{}", text(&r.stderr));
     let j: serde_json::Value = serde_json::from_slice(&r.stdout).unwrap();
     assert!(
