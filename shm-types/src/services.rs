@@ -46,6 +46,7 @@
 //! publisher process) is cleaned up.
 
 use core::fmt::Debug;
+use std::path::Path;
 use std::time::Duration;
 
 use iceoryx2::port::listener::Listener;
@@ -182,6 +183,12 @@ pub enum ServiceError {
         name: String,
         type_name: &'static str,
     },
+    /// iceoryx2's node counter in `/dev/shm` is damaged: node creation would wait forever.
+    #[error(
+        "cannot create the iceoryx2 node {name:?}: {reason}; when no fuzzyloc process is \
+         running, remove it (it is recreated)"
+    )]
+    DamagedNodeCounter { name: String, reason: String },
     /// iceoryx2's files belong to another user (they are private to the user that made them).
     #[error("cannot use {name}: permission denied: {reason}")]
     PermissionDenied { name: String, reason: String },
@@ -287,6 +294,33 @@ impl core::fmt::Display for Root {
     }
 }
 
+/// Bytes of iceoryx2 0.10's node counter (`<prefix>…<global_mgmt_suffix>` in `/dev/shm`).
+const NODE_COUNTER_BYTES: u64 = 16;
+
+/// Why iceoryx2's node counter in `dir` is damaged, if it is: the file exists but is shorter
+/// than the counter. It is world-writable (daemon/README.md), and a truncated one makes every
+/// node creation wait forever for an initialisation that never comes; checked before creating
+/// a node so that every process fails with this message instead of hanging.
+pub fn damaged_node_counter(dir: &Path, prefix: &str, suffix: &str) -> Option<String> {
+    let entries = std::fs::read_dir(dir).ok()?;
+    for e in entries.flatten() {
+        let file = e.file_name();
+        let Some(f) = file.to_str() else { continue };
+        if !(f.starts_with(prefix) && f.ends_with(suffix)) {
+            continue;
+        }
+        let Ok(m) = e.metadata() else { continue };
+        if m.is_file() && m.len() < NODE_COUNTER_BYTES {
+            return Some(format!(
+                "its node counter {} is truncated ({} of {NODE_COUNTER_BYTES} bytes)",
+                e.path().display(),
+                m.len()
+            ));
+        }
+    }
+    None
+}
+
 /// Creates a node with the process-wide iceoryx2 configuration. `name` is shown by
 /// `iox2 node list` (the daemon uses it to find a live daemon of the same root).
 pub fn create_node(name: &str) -> Result<Node<Ipc>, ServiceError> {
@@ -301,6 +335,15 @@ pub fn create_node_with(name: &str, mode: SignalHandlingMode) -> Result<Node<Ipc
         detail,
     };
     let node_name = NodeName::new(name).map_err(|e| err(format!("{e:?}")))?;
+    let g = &iceoryx2::config::Config::global_config().global;
+    let prefix = g.prefix.to_string();
+    let suffix = g.node.global_mgmt_suffix.to_string();
+    if let Some(reason) = damaged_node_counter(Path::new("/dev/shm"), &prefix, &suffix) {
+        return Err(ServiceError::DamagedNodeCounter {
+            name: name.to_string(),
+            reason,
+        });
+    }
     NodeBuilder::new()
         .name(&node_name)
         .signal_handling_mode(mode)
@@ -960,6 +1003,29 @@ fn control_sized(
 mod tests {
     use super::*;
     use crate::{ControlKind, ReasonCode};
+
+    #[test]
+    fn a_truncated_node_counter_is_named_and_a_whole_one_passes() {
+        let dir = std::env::temp_dir().join(format!(
+            "fuzzyloc-counter-{}-{}",
+            std::process::id(),
+            crate::now_ns()
+        ));
+        std::fs::create_dir_all(&dir).unwrap();
+        let counter = dir.join("iox2_abc_node.0_10_0.global_mgmt");
+        std::fs::write(&counter, [0u8; 16]).unwrap();
+        std::fs::write(dir.join("iox2_other.dynamic"), [0u8; 3]).unwrap();
+        assert_eq!(damaged_node_counter(&dir, "iox2_", ".global_mgmt"), None);
+        std::fs::write(&counter, [0u8; 0]).unwrap();
+        let why = damaged_node_counter(&dir, "iox2_", ".global_mgmt").expect("damaged");
+        assert!(
+            why.contains("global_mgmt") && why.contains("0 of 16 bytes"),
+            "{why}"
+        );
+        // Another prefix's counter is not ours.
+        assert_eq!(damaged_node_counter(&dir, "fz_", ".global_mgmt"), None);
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 
     fn unique_root(tag: &str) -> Root {
         Root::new(&format!(
