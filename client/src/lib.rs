@@ -400,6 +400,7 @@ fn ipc_failure(e: ServiceError) -> IpcFailure {
         ServiceError::Node { name, .. } => name.clone(),
         ServiceError::InvalidRoot { root, .. } => root.clone(),
         ServiceError::PermissionDenied { name, .. } => name.clone(),
+        ServiceError::DamagedNodeCounter { name, .. } => name.clone(),
         ServiceError::IncompatibleVersion { name, .. } => name.clone(),
     };
     IpcFailure {
