@@ -535,6 +535,17 @@ impl CellsMut<'_> {
         self.h[k] = h;
         self.b[k] = b;
     }
+    /// Writes `t` (offsets 0) into the cells `[a, b)`.
+    fn fill(&mut self, a: usize, b: usize, t: HeadingTrap) {
+        let (ka, kb) = (a - self.base, b - self.base);
+        self.h[ka..kb].fill(t.h);
+        self.c[ka..kb].fill(t.c);
+        self.core[ka..kb].fill(t.core);
+        self.sup[ka..kb].fill(t.support);
+        self.b[ka..kb].fill(t.b);
+        self.ox[ka..kb].fill(0.0);
+        self.oy[ka..kb].fill(0.0);
+    }
     /// Height `h` with no heading information (offsets kept).
     #[inline]
     fn flatten_at(&mut self, i: usize, h: f32) {
@@ -605,6 +616,8 @@ pub struct PossibilityGrid {
     /// floor candidates and dead tiles (observe's parallel candidate pass).
     band_touched: Vec<Vec<u32>>,
     band_results: Vec<(usize, bool)>,
+    /// Per band of tile rows: the maxima of h and b of the update's product.
+    band_maxima: Vec<(f32, f32)>,
     // Connected components.
     comp_stamp: Vec<u32>,
     comp_epoch: u32,
@@ -795,6 +808,7 @@ impl PossibilityGrid {
                 .map(|_| Vec::with_capacity(TILE * width))
                 .collect(),
             band_results: vec![(0, false); walls.tiles_y],
+            band_maxima: vec![(0.0, 0.0); walls.tiles_y],
             comp_stamp: vec![0; n],
             comp_epoch: 0,
             stack: Vec::with_capacity(n),

@@ -101,16 +101,9 @@ impl PossibilityGrid {
             self.stats.observations_unmatched += 1;
             return ObserveOutcome::NoCandidate;
         }
-        // Pass 1: the product on the touched cells, into the scratch.
-        let mut hmax = bias;
-        let mut bmax = bias;
-        for &idx in &self.touched {
-            let i = idx as usize;
-            let r = self.front.get(i).intersect(&self.scratch.get(i), bias);
-            self.scratch.set(i, r);
-            hmax = hmax.max(r.h);
-            bmax = bmax.max(r.b);
-        }
+        // Pass 1: the product on the touched cells, into the scratch (with their offsets,
+        // before pass 2 overwrites the window), per band of tile rows.
+        let (hmax, bmax) = self.product_pass(bias);
         if hmax < self.cfg.min_consistency {
             self.stats.observations_rejected += 1;
             self.scan_rejected += 1;
@@ -137,53 +130,7 @@ impl PossibilityGrid {
         let shift = 1.0 - hmax;
         self.last_shift = shift;
         let floor = (bias + shift).min(1.0);
-        // The offsets of the touched cells, before the window is overwritten.
-        for &idx in &self.touched {
-            let i = idx as usize;
-            self.scratch.ox[i] = self.front.ox[i];
-            self.scratch.oy[i] = self.front.oy[i];
-        }
-        // Rows already flat at the new floor (the usual case once converged: H = 1, so the
-        // floor does not move) are skipped; the others are filled once.
-        let flat = HeadingTrap::flat(floor);
-        let win = self.window;
-        for r in win.r0..win.r1 {
-            if self.row_floor[r] != floor {
-                let row = Rect {
-                    r0: r,
-                    r1: r + 1,
-                    ..win
-                };
-                self.front.fill_rect(&row, self.width, flat);
-                self.row_floor[r] = floor;
-            }
-        }
-        for &idx in &self.touched {
-            let i = idx as usize;
-            let h = (self.scratch.h[i] + shift).min(1.0);
-            let b = (self.scratch.b[i] + shift).min(h);
-            let t = HeadingTrap {
-                h,
-                c: self.scratch.c[i],
-                core: self.scratch.core[i],
-                support: self.scratch.sup[i],
-                b,
-            };
-            self.front.set(i, t.clamped(bias));
-            self.row_floor[i / self.width] = f32::NAN;
-            let (ox, oy) = (self.scratch.ox[i], self.scratch.oy[i]);
-            if snap_offsets {
-                // Move the sub-cell position along the best wall's normal onto the observed
-                // distance (the observation measures exactly that component).
-                let (sb, cb) = self.s_beta[i].sin_cos();
-                let corr = self.s_snap[i] - (ox * cb + oy * sb);
-                self.front.ox[i] = (ox + corr * cb).clamp(-0.5, 0.5);
-                self.front.oy[i] = (oy + corr * sb).clamp(-0.5, 0.5);
-            } else {
-                self.front.ox[i] = ox;
-                self.front.oy[i] = oy;
-            }
-        }
+        self.write_pass(shift, floor, bias, snap_offsets);
         self.floor_h = floor;
         let n = self.touched.len() as u32;
         ObserveOutcome::Applied {
@@ -284,6 +231,110 @@ impl PossibilityGrid {
             dead |= self.band_results[k].1;
         }
         (skipped, dead)
+    }
+}
+
+impl PossibilityGrid {
+    /// The bands of tile rows of the current window: the first tile row and their number.
+    fn obs_bands(&self) -> (usize, usize) {
+        let win = self.window;
+        let (ty0, ty1) = (win.r0 / TILE, (win.r1 - 1) / TILE);
+        (ty0, ty1 - ty0 + 1)
+    }
+
+    /// Pass 1 of the update: the product of each touched cell with its candidate union, into
+    /// the scratch, and the cells' offsets saved there; returns the maxima of h and b (maxima:
+    /// the same for any band split).
+    fn product_pass(&mut self, bias: f32) -> (f32, f32) {
+        let (ty0, n_bands) = self.obs_bands();
+        let w = self.width;
+        let n = self.width * self.height;
+        let front = &self.front;
+        let touched = &self.band_touched;
+        let scratch = CellsShared::new(&mut self.scratch);
+        let maxima = SharedMut::new(&mut self.band_maxima);
+        let band = |k: usize| {
+            let ty = ty0 + k;
+            let (a, b) = (ty * TILE * w, ((ty + 1) * TILE * w).min(n));
+            // SAFETY: band k writes the scratch of its own tile row and its own maxima only.
+            let (out, m) = unsafe { (scratch.range(a, b), &mut maxima.range(k, k + 1)[0]) };
+            let mut out = out;
+            let (mut hmax, mut bmax) = (bias, bias);
+            for &idx in &touched[k] {
+                let i = idx as usize;
+                let r = front.get(i).intersect(&out.get(i), bias);
+                out.set(i, r);
+                out.ox[i - a] = front.ox[i];
+                out.oy[i - a] = front.oy[i];
+                hmax = hmax.max(r.h);
+                bmax = bmax.max(r.b);
+            }
+            *m = (hmax, bmax);
+        };
+        run_bands(&self.pool, self.touched.len(), n_bands, &band);
+        self.band_maxima[..n_bands]
+            .iter()
+            .fold((bias, bias), |(h, b), &(bh, bb)| (h.max(bh), b.max(bb)))
+    }
+
+    /// Pass 2 of the update: the window's rows not yet flat at the new floor are filled with
+    /// it, then the touched cells get their normalised product (and their offsets, snapped onto
+    /// the observed distance), per band of tile rows.
+    fn write_pass(&mut self, shift: f32, floor: f32, bias: f32, snap_offsets: bool) {
+        let (ty0, n_bands) = self.obs_bands();
+        let win = self.window;
+        let (w, height) = (self.width, self.height);
+        let n = w * height;
+        let flat = HeadingTrap::flat(floor);
+        let (scratch, s_beta, s_snap) = (&self.scratch, &self.s_beta, &self.s_snap);
+        let touched = &self.band_touched;
+        let front = CellsShared::new(&mut self.front);
+        let row_floor = SharedMut::new(&mut self.row_floor);
+        let band = |k: usize| {
+            let ty = ty0 + k;
+            let (a, b) = (ty * TILE * w, ((ty + 1) * TILE * w).min(n));
+            let (ra, rb) = (ty * TILE, ((ty + 1) * TILE).min(height));
+            // SAFETY: band k writes the cells and row flags of its own tile row only.
+            let (mut f, rf) = unsafe { (front.range(a, b), row_floor.range(ra, rb)) };
+            // Rows already flat at the new floor (the usual case once converged: H = 1, so the
+            // floor does not move) are skipped; the others are filled once.
+            for r in ra.max(win.r0)..rb.min(win.r1) {
+                if rf[r - ra] != floor {
+                    f.fill(r * w + win.c0, r * w + win.c1, flat);
+                    rf[r - ra] = floor;
+                }
+            }
+            for &idx in &touched[k] {
+                let i = idx as usize;
+                let h = (scratch.h[i] + shift).min(1.0);
+                let b = (scratch.b[i] + shift).min(h);
+                let t = HeadingTrap {
+                    h,
+                    c: scratch.c[i],
+                    core: scratch.core[i],
+                    support: scratch.sup[i],
+                    b,
+                };
+                f.set(i, t.clamped(bias));
+                rf[i / w - ra] = f32::NAN;
+                let (ox, oy) = (scratch.ox[i], scratch.oy[i]);
+                let (ox, oy) = if snap_offsets {
+                    // Move the sub-cell position along the best wall's normal onto the observed
+                    // distance (the observation measures exactly that component).
+                    let (sb, cb) = s_beta[i].sin_cos();
+                    let corr = s_snap[i] - (ox * cb + oy * sb);
+                    (
+                        (ox + corr * cb).clamp(-0.5, 0.5),
+                        (oy + corr * sb).clamp(-0.5, 0.5),
+                    )
+                } else {
+                    (ox, oy)
+                };
+                f.ox[i - a] = ox;
+                f.oy[i - a] = oy;
+            }
+        };
+        run_bands(&self.pool, win.n_cells(), n_bands, &band);
     }
 }
 
