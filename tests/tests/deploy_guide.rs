@@ -1,0 +1,295 @@
+//! docs/deploy.md, run: every `sh deploy-check` block of the guide, in order, against the
+//! emulated robot (`fuzzyloc-emu` on pseudo-terminals, the bench's office scenario), with the
+//! units' `ExecStart=` lines (scripts/*.service) started where the guide starts a unit.
+//!
+//! The guide's robot paths are mapped into a scratch directory and the root `robot1` to a
+//! unique one, so the test needs no root and shares nothing with other tests. Blocks:
+//!
+//! * `sh deploy-check`: run with `bash -euo pipefail` under the watchdog; any non-zero exit
+//!   fails the test (with the block, its stdout and stderr);
+//! * `sh unit NAME`: the guide's `systemctl` line; the test starts `scripts/NAME.service`'s
+//!   `ExecStart=` (and `Environment=`) as a background process instead;
+//! * `sh robot`: needs root on the robot; not run, every line must start with `sudo`;
+//! * `sh build`: the cargo command; its `--bin`s are the binaries the test builds.
+//!
+//! Any other `sh` block is an error, so a command cannot be added to the guide unchecked.
+//! Watchdog waits only, no timing assertions.
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use fuzzyloc_e2e::client_support::run_with_watchdog;
+use fuzzyloc_e2e::{unique_root, wait_for, workspace_bin, Proc, Scratch};
+
+/// One fenced block of the guide: its info string after "sh" and its text.
+struct Block {
+    kind: String,
+    text: String,
+    line: usize,
+}
+
+fn repo() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .expect("workspace root")
+        .to_path_buf()
+}
+
+/// The ```sh … blocks of a markdown text, in order. Other languages are prose.
+fn sh_blocks(md: &str) -> Vec<Block> {
+    let mut out = Vec::new();
+    let mut cur: Option<Block> = None;
+    let mut in_other = false;
+    for (i, line) in md.lines().enumerate() {
+        let t = line.trim_start();
+        if in_other {
+            in_other = !t.starts_with("```");
+        } else if let Some(b) = cur.as_mut() {
+            if t.starts_with("```") {
+                out.push(cur.take().unwrap());
+            } else {
+                b.text.push_str(line);
+                b.text.push('\n');
+            }
+        } else if let Some(info) = t.strip_prefix("```") {
+            let info = info.trim();
+            if info == "sh" || info.starts_with("sh ") {
+                cur = Some(Block {
+                    kind: info.trim_start_matches("sh").trim().to_string(),
+                    text: String::new(),
+                    line: i + 1,
+                });
+            } else {
+                // Another language (or none): prose, up to its closing fence.
+                in_other = true;
+            }
+        }
+    }
+    assert!(cur.is_none(), "unclosed ```sh block");
+    out
+}
+
+/// The guide's robot paths → the scratch robot.
+struct Robot {
+    subs: Vec<(String, String)>,
+}
+
+impl Robot {
+    fn new(scratch: &Path, root: &str) -> Robot {
+        let mut subs = Vec::new();
+        for (from, sub) in [
+            ("/dev/ttyUSB0", "dev/ttyUSB0"),
+            ("/dev/ttyACM0", "dev/ttyACM0"),
+            ("/etc/fuzzyloc", "etc/fuzzyloc"),
+            ("/var/lib/fuzzyloc", "var/lib/fuzzyloc"),
+            ("/tmp/fuzzyloc", "tmp/fuzzyloc"),
+        ] {
+            let to = scratch.join(sub);
+            if !sub.starts_with("dev/") {
+                std::fs::create_dir_all(&to).expect("scratch dir");
+            }
+            subs.push((from.to_string(), to.display().to_string()));
+        }
+        std::fs::create_dir_all(scratch.join("dev")).expect("scratch dev");
+        subs.push(("robot1".to_string(), root.to_string()));
+        Robot { subs }
+    }
+    fn map(&self, text: &str) -> String {
+        let mut t = text.to_string();
+        for (a, b) in &self.subs {
+            t = t.replace(a, b);
+        }
+        t
+    }
+    fn path(&self, guide_path: &str) -> PathBuf {
+        PathBuf::from(self.map(guide_path))
+    }
+}
+
+/// Starts a unit's `ExecStart=` with its `Environment=` as the guide's `systemctl` would.
+fn start_unit(name: &str, robot: &Robot, bin_dir: &Path) -> Proc {
+    let unit = std::fs::read_to_string(repo().join("scripts").join(format!("{name}.service")))
+        .unwrap_or_else(|e| panic!("scripts/{name}.service: {e}"));
+    let exec = unit
+        .lines()
+        .find_map(|l| l.strip_prefix("ExecStart="))
+        .unwrap_or_else(|| panic!("{name}.service has no ExecStart="));
+    let exec = robot.map(exec);
+    let mut words = exec.split_whitespace();
+    let program = words.next().expect("ExecStart program");
+    let program = program
+        .strip_prefix("/usr/local/bin/")
+        .unwrap_or_else(|| panic!("{name}.service: ExecStart not in /usr/local/bin: {program}"));
+    let mut cmd = Command::new(bin_dir.join(program));
+    cmd.args(words).env_remove("FUZZYLOC_ROOT");
+    for env in unit.lines().filter_map(|l| l.strip_prefix("Environment=")) {
+        let (k, v) = env.split_once('=').expect("Environment=K=V");
+        cmd.env(k, v);
+    }
+    Proc::spawn(name, cmd)
+}
+
+#[test]
+fn deploy_guide_commands_run_against_the_emulated_robot() {
+    let md = std::fs::read_to_string(repo().join("docs/deploy.md")).expect("docs/deploy.md");
+    let blocks = sh_blocks(&md);
+    assert!(
+        blocks.iter().filter(|b| b.kind == "deploy-check").count() >= 8,
+        "the guide lost its checked blocks"
+    );
+
+    // The binaries: the build block's, plus the emulator that stands in for the robot.
+    let build = blocks
+        .iter()
+        .find(|b| b.kind == "build")
+        .expect("a ```sh build block");
+    let mut bins = Vec::new();
+    let words: Vec<&str> = build.text.split_whitespace().collect();
+    let mut package = None;
+    for w in words.windows(2) {
+        match w[0] {
+            "-p" => package = Some(w[1]),
+            "--bin" => bins.push((package.expect("-p before --bin"), w[1])),
+            _ => {}
+        }
+    }
+    assert_eq!(bins.len(), 3, "build block: {}", build.text);
+    let mut bin_dir = None;
+    for (p, b) in bins.iter().chain([&("fuzzyloc-hw", "fuzzyloc-emu")]) {
+        let path = workspace_bin(p, b);
+        bin_dir = Some(path.parent().unwrap().to_path_buf());
+    }
+    let bin_dir = bin_dir.unwrap();
+    let path_env = format!(
+        "{}:{}",
+        bin_dir.display(),
+        std::env::var("PATH").unwrap_or_default()
+    );
+
+    let scratch = Scratch::new();
+    let root = unique_root("deploy");
+    let robot = Robot::new(scratch.path(), &root);
+
+    // The robot: the bench's office scenario on two ptys at the guide's port paths.
+    let lms = robot.path("/dev/ttyUSB0");
+    let enc = robot.path("/dev/ttyACM0");
+    let mut emu_cmd = Command::new(bin_dir.join("fuzzyloc-emu"));
+    emu_cmd
+        .arg("--scenario")
+        .arg(repo().join("hw/scenarios/office.toml"))
+        .args(["--root", &root, "--duration", "0", "--lms"])
+        .arg(&lms)
+        .arg("--encoders")
+        .arg(&enc);
+    let mut emu = Proc::spawn("fuzzyloc-emu", emu_cmd);
+    wait_for("the emulator's ptys", || {
+        if let Some(s) = emu.try_status() {
+            panic!("fuzzyloc-emu exited ({s}): {}", emu.stderr_text());
+        }
+        (lms.exists() && enc.exists()).then_some(())
+    });
+
+    let mut units: Vec<Proc> = Vec::new();
+    for b in &blocks {
+        match b.kind.as_str() {
+            "build" => {}
+            "robot" => {
+                for l in b.text.lines().filter(|l| !l.trim().is_empty()) {
+                    assert!(
+                        l.starts_with("sudo "),
+                        "docs/deploy.md:{}: a `sh robot` line that is not a sudo command: {l}",
+                        b.line
+                    );
+                }
+            }
+            k if k.starts_with("unit ") => {
+                let name = k.trim_start_matches("unit ").trim();
+                assert!(
+                    b.text.contains("systemctl") && b.text.contains(name),
+                    "docs/deploy.md:{}: unit block for {name} does not start it: {}",
+                    b.line,
+                    b.text
+                );
+                let mut p = start_unit(name, &robot, &bin_dir);
+                if name == "fuzzylocd" {
+                    // As after `systemctl start`: wait until it answers (or died).
+                    wait_for("fuzzylocd to answer `fuzzyloc status`", || {
+                        if let Some(s) = p.try_status() {
+                            panic!("fuzzylocd exited ({s}): {}", p.stderr_text());
+                        }
+                        let mut c = Command::new(bin_dir.join("fuzzyloc"));
+                        c.args(["--root", &root, "status"]);
+                        run_with_watchdog(c).status.success().then_some(())
+                    });
+                }
+                units.push(p);
+            }
+            "deploy-check" => {
+                let script = robot.map(&b.text);
+                let mut cmd = Command::new("bash");
+                cmd.args(["-euo", "pipefail", "-c", &script])
+                    .current_dir(repo())
+                    .env("PATH", &path_env)
+                    .env_remove("FUZZYLOC_ROOT");
+                let o = run_with_watchdog(cmd);
+                let running: Vec<String> = units
+                    .iter_mut()
+                    .map(|u| {
+                        let st = u.try_status();
+                        format!("{} {:?}: {}", u.name, st, u.stderr_text())
+                    })
+                    .collect();
+                assert!(
+                    o.status.success(),
+                    "docs/deploy.md:{}: block failed ({}):\n{script}\n--- stdout\n{}\n--- stderr\n{}\n--- units\n{}",
+                    b.line,
+                    o.status,
+                    String::from_utf8_lossy(&o.stdout),
+                    String::from_utf8_lossy(&o.stderr),
+                    running.join("\n")
+                );
+            }
+            other => panic!(
+                "docs/deploy.md:{}: ```sh {other}: unknown block kind (deploy-check, unit NAME, robot, build)",
+                b.line
+            ),
+        }
+    }
+
+    // What the guide promised exists.
+    for f in [
+        "/etc/fuzzyloc/map.toml",
+        "/tmp/fuzzyloc/belief.png",
+        "/tmp/fuzzyloc/built.toml",
+        "/tmp/fuzzyloc/bug.log.gz",
+        "/tmp/fuzzyloc/bug-eval.json",
+    ] {
+        let p = robot.path(f);
+        let len = std::fs::metadata(&p).map(|m| m.len()).unwrap_or(0);
+        assert!(len > 0, "{f} ({}) missing or empty", p.display());
+    }
+    assert_eq!(units.len(), 2, "both units started");
+
+    // Stop as systemd would (SIGTERM), daemon first; both exit 0.
+    for mut u in units.into_iter().rev() {
+        u.signal(libc::SIGTERM);
+        let st = u
+            .wait_timeout(fuzzyloc_e2e::WATCHDOG)
+            .unwrap_or_else(|| panic!("{} ignored SIGTERM", u.name));
+        assert!(st.success(), "{} exited {st}: {}", u.name, u.stderr_text());
+    }
+    emu.signal(libc::SIGTERM);
+    let _ = emu.wait_timeout(fuzzyloc_e2e::WATCHDOG);
+    // The daemon wrote the state file the config names on exit (if it was localized).
+    let _ = robot.path("/var/lib/fuzzyloc/pose.toml");
+}
+
+#[test]
+fn sh_blocks_are_found_with_their_kind() {
+    let md = "text\n```sh deploy-check\nls\n```\n```\n```sh no\n```\n```toml\nx = 1\n```\n```sh robot\nsudo a\n```\n";
+    let b = sh_blocks(md);
+    assert_eq!(b.len(), 2);
+    assert_eq!(b[0].kind, "deploy-check");
+    assert_eq!(b[0].text, "ls\n");
+    assert_eq!(b[1].kind, "robot");
+}
