@@ -231,7 +231,16 @@ fn deploy_guide_commands_run_against_the_emulated_robot() {
                     .current_dir(repo())
                     .env("PATH", &path_env)
                     .env_remove("FUZZYLOC_ROOT");
+                let t0 = std::time::Instant::now();
                 let o = run_with_watchdog(cmd);
+                eprintln!(
+                    "docs/deploy.md:{}: exit {} in {:.1} s\n{}{}",
+                    b.line,
+                    o.status,
+                    t0.elapsed().as_secs_f64(),
+                    String::from_utf8_lossy(&o.stdout),
+                    String::from_utf8_lossy(&o.stderr)
+                );
                 let running: Vec<String> = units
                     .iter_mut()
                     .map(|u| {
@@ -270,6 +279,21 @@ fn deploy_guide_commands_run_against_the_emulated_robot() {
     }
     assert_eq!(units.len(), 2, "both units started");
 
+    // The guide's last pose was a guess (the robot drives on): the daemon drops it or confirms
+    // it, and localizes on the imported map either way. Watchdog wait, no timing assertion.
+    wait_for("the daemon to report localized", || {
+        let mut c = Command::new(bin_dir.join("fuzzyloc"));
+        c.args(["--root", &root, "status", "--json"]);
+        let o = run_with_watchdog(c);
+        let v: serde_json::Value = serde_json::from_slice(&o.stdout).ok()?;
+        if v["localized"] == serde_json::Value::Bool(true) {
+            Some(())
+        } else {
+            std::thread::sleep(std::time::Duration::from_millis(200));
+            None
+        }
+    });
+
     // Stop as systemd would (SIGTERM), daemon first; both exit 0.
     for mut u in units.into_iter().rev() {
         u.signal(libc::SIGTERM);
@@ -280,13 +304,14 @@ fn deploy_guide_commands_run_against_the_emulated_robot() {
     }
     emu.signal(libc::SIGTERM);
     let _ = emu.wait_timeout(fuzzyloc_e2e::WATCHDOG);
-    // The daemon wrote the state file the config names on exit (if it was localized).
-    let _ = robot.path("/var/lib/fuzzyloc/pose.toml");
+    // The daemon wrote the last localized pose to the state file the guide's config names.
+    let state = robot.path("/var/lib/fuzzyloc/pose.toml");
+    assert!(state.exists(), "no state file at {}", state.display());
 }
 
 #[test]
 fn sh_blocks_are_found_with_their_kind() {
-    let md = "text\n```sh deploy-check\nls\n```\n```\n```sh no\n```\n```toml\nx = 1\n```\n```sh robot\nsudo a\n```\n";
+    let md = "text\n```sh deploy-check\nls\n```\n```\nfuzzyloc status\n```\n```toml\nx = 1\n```\n```sh robot\nsudo a\n```\n";
     let b = sh_blocks(md);
     assert_eq!(b.len(), 2);
     assert_eq!(b[0].kind, "deploy-check");
