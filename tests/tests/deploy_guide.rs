@@ -18,7 +18,7 @@
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
-use fuzzyloc_e2e::client_support::run_with_watchdog;
+use fuzzyloc_e2e::client_support::{png_size, run_with_watchdog};
 use fuzzyloc_e2e::{unique_root, wait_for, workspace_bin, Proc, Scratch};
 
 /// One fenced block of the guide: its info string after "sh" and its text.
@@ -190,6 +190,8 @@ fn deploy_guide_commands_run_against_the_emulated_robot() {
     });
 
     let mut units: Vec<Proc> = Vec::new();
+    // (guide text of the block, its stdout) of every checked block, for the output checks.
+    let mut outputs: Vec<(String, String)> = Vec::new();
     for b in &blocks {
         match b.kind.as_str() {
             "build" => {}
@@ -257,6 +259,7 @@ fn deploy_guide_commands_run_against_the_emulated_robot() {
                     String::from_utf8_lossy(&o.stderr),
                     running.join("\n")
                 );
+                outputs.push((b.text.clone(), String::from_utf8_lossy(&o.stdout).into_owned()));
             }
             other => panic!(
                 "docs/deploy.md:{}: ```sh {other}: unknown block kind (deploy-check, unit NAME, robot, build)",
@@ -264,6 +267,46 @@ fn deploy_guide_commands_run_against_the_emulated_robot() {
             ),
         }
     }
+
+    // What the guide says the commands show.
+    let out_of = |needle: &str| -> &str {
+        &outputs
+            .iter()
+            .find(|(text, _)| text.contains(needle))
+            .unwrap_or_else(|| panic!("no checked block runs `{needle}`"))
+            .1
+    };
+    let probe: serde_json::Value = serde_json::from_str(
+        out_of("probe.log")
+            .lines()
+            .last()
+            .expect("the probe's JSON summary"),
+    )
+    .expect("the probe prints JSON");
+    assert_eq!(probe["scans"], 20, "probe: {probe}");
+    assert!(
+        probe["odometry_samples"].as_u64() > Some(0),
+        "probe without odometry: {probe}"
+    );
+    let checks = out_of("belief --png");
+    assert!(checks.contains("running"), "status: {checks}");
+    assert!(
+        checks.contains("scan → pose at client"),
+        "latency: {checks}"
+    );
+    let (w, h) = png_size(&robot.path("/tmp/fuzzyloc/belief.png"));
+    assert!(w > 100 && h > 100, "belief.png {w}×{h}");
+    for map in ["/etc/fuzzyloc/map.toml", "/tmp/fuzzyloc/built.toml"] {
+        let text = std::fs::read_to_string(robot.path(map)).expect(map);
+        let v: toml::Value = toml::from_str(&text).expect(map);
+        let walls = v["walls"].as_array().map_or(0, |w| w.len());
+        assert!(walls >= 4, "{map}: {walls} walls");
+    }
+    let eval: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(robot.path("/tmp/fuzzyloc/bug-eval.json")).expect("eval"),
+    )
+    .expect("eval --json prints JSON");
+    assert!(eval.is_object(), "eval: {eval}");
 
     // What the guide promised exists.
     for f in [
