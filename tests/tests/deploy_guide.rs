@@ -12,8 +12,11 @@
 //! * `sh robot`: needs root on the robot; not run, every line must start with `sudo`;
 //! * `sh build`: the cargo command; its `--bin`s are the binaries the test builds.
 //!
-//! Any other `sh` block is an error, so a command cannot be added to the guide unchecked.
-//! Watchdog waits only, no timing assertions.
+//! Any other `sh` block (and any `bash`/`shell`/`console` block) is an error, so a command
+//! cannot be added to the guide unchecked. After the blocks: the outputs the guide describes
+//! (probe summary, status, latency, belief PNG, the maps' walls, eval JSON), a wait until the
+//! daemon is localized, SIGTERM to both units (exit 0) and the state file the config names.
+//! Watchdog waits only, no timing assertions. About 45 s once the binaries are built.
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
@@ -60,6 +63,12 @@ fn sh_blocks(md: &str) -> Vec<Block> {
                     line: i + 1,
                 });
             } else {
+                let lang = info.split_whitespace().next().unwrap_or("");
+                assert!(
+                    !["bash", "shell", "console", "zsh", "sh-session"].contains(&lang),
+                    "line {}: a ```{lang} block would not be run: mark shell blocks ```sh KIND",
+                    i + 1
+                );
                 // Another language (or none): prose, up to its closing fence.
                 in_other = true;
             }
@@ -360,4 +369,10 @@ fn sh_blocks_are_found_with_their_kind() {
     assert_eq!(b[0].kind, "deploy-check");
     assert_eq!(b[0].text, "ls\n");
     assert_eq!(b[1].kind, "robot");
+}
+
+#[test]
+#[should_panic(expected = "would not be run")]
+fn bash_blocks_are_refused() {
+    sh_blocks("```bash\nfuzzyloc status\n```\n");
 }
