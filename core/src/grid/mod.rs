@@ -399,19 +399,6 @@ impl Cells {
         self.ox[i] = 0.0;
         self.oy[i] = 0.0;
     }
-    /// Writes `t` (offsets 0) into the cells of `win` (row slices: vectorised fills).
-    fn fill_rect(&mut self, win: &Rect, width: usize, t: HeadingTrap) {
-        for r in win.r0..win.r1 {
-            let (a, b) = (r * width + win.c0, r * width + win.c1);
-            self.h[a..b].fill(t.h);
-            self.c[a..b].fill(t.c);
-            self.core[a..b].fill(t.core);
-            self.sup[a..b].fill(t.support);
-            self.b[a..b].fill(t.b);
-            self.ox[a..b].fill(0.0);
-            self.oy[a..b].fill(0.0);
-        }
-    }
 }
 
 /// Rows per band of the data-parallel passes: a tile's height, so that a band of the

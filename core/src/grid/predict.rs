@@ -62,7 +62,21 @@ impl PossibilityGrid {
         let win = self.window;
         let w = self.width;
         let fl = self.floor_h;
-        self.back.fill_rect(&win, w, HeadingTrap::flat(fl));
+        {
+            // The back buffer's window to the floor, in bands of rows on the pool.
+            let flat = HeadingTrap::flat(fl);
+            let back = CellsShared::new(&mut self.back);
+            let n_bands = (win.r1 - win.r0).div_ceil(BAND_ROWS);
+            run_bands(&self.pool, win.n_cells(), n_bands, &|k| {
+                let r0 = win.r0 + k * BAND_ROWS;
+                let r1 = (r0 + BAND_ROWS).min(win.r1);
+                // SAFETY: band k writes the rows [r0, r1) only.
+                let mut out = unsafe { back.range(r0 * w, r1 * w) };
+                for r in r0..r1 {
+                    out.fill(r * w + win.c0, r * w + win.c1, flat);
+                }
+            });
+        }
         let (dx, dy, dth) = (p.dx_m / g, p.dy_m / g, p.dtheta_rad as f32);
         let global = self.cfg.motion == MotionModel::GlobalShift;
         let (gs, gc) = self.heading_ref_rad.sin_cos();
