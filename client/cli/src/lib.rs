@@ -3,6 +3,8 @@
 
 /// Offline tools: `fuzzyloc map build|render`, `fuzzyloc eval`.
 pub mod offline;
+/// Figures with axes, legends and colour scales (plotters, embedded font).
+pub mod plot;
 /// Drawing maps, beliefs, trajectories into PNG files.
 pub mod render;
 /// Medians and percentiles shared by the offline evaluation and the bench.
