@@ -214,11 +214,11 @@ pub fn framed_map(
             let bar_h = (ch as i32 - 20 - 18 * legend.len() as i32).clamp(60, 220);
             let bar = root
                 .clone()
-                .shrink((right_x as u32, f.top), (70u32, bar_h as u32 + 12));
+                .shrink((right_x as u32, f.top), (96u32, bar_h as u32 + 12));
             let mut c = ChartBuilder::on(&bar)
                 .margin_top(6)
                 .margin_bottom(6)
-                .y_label_area_size(50)
+                .y_label_area_size(66)
                 .build_cartesian_2d(0f64..1f64, 0f64..1f64)
                 .map_err(err)?;
             c.configure_mesh()
@@ -328,7 +328,7 @@ mod tests {
         // The title.
         assert!(non_white(&img, f.left, 0, f.left + 100, f.top - 4) > 30);
         // The colour bar: black at its top (possibility 1 in grey), white at its bottom.
-        let bar_x = f.left + 200 + 12 + 50 + 10;
+        let bar_x = f.left + 200 + 12 + 66 + 15;
         let top = img.get_pixel(bar_x, f.top + 12).0;
         assert!(top[0] < 40, "top of the bar {top:?}");
         // The legend's red box.

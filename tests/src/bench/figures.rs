@@ -15,12 +15,15 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
+use fuzzyloc_cli::plot::plotters::prelude::*;
+use fuzzyloc_cli::plot::plotters::style::Color as _;
+use fuzzyloc_cli::plot::{self, ColorScale, LegendItem, Mark};
 use fuzzyloc_cli::render::{Canvas, Color, ColorMap, GridView, HeatMapStyle, WorldRect};
 use fuzzyloc_core::geometry::Pose2;
-use fuzzyloc_core::map::Map;
+use fuzzyloc_core::map::{Clutter, Map};
 use image::RgbaImage;
 
-use super::scorer::{EstimateRecord, Evaluation, FaultWindow, Phase};
+use super::scorer::{EstimateRecord, Evaluation, FaultWindow, Phase, ScoredEstimate};
 
 /// One belief snapshot kept by the live scorer.
 #[derive(Debug, Clone, PartialEq)]
@@ -58,23 +61,49 @@ const BOX: Color = Color::rgba(30, 80, 220, 150);
 /// Display exponent of the possibilities in `beliefs.png`.
 const BELIEF_GAMMA: f32 = 0.3;
 const CLUTTER: Color = Color::rgb(150, 150, 150);
+const SERIES: Color = Color::rgb(30, 80, 220);
+const TARGET_P95: Color = Color::rgb(245, 140, 20);
+const TARGET_MAX: Color = Color::rgb(200, 40, 200);
+const CONVERGING: Color = Color::rgba(0, 0, 0, 40);
+const KIDNAPPED: Color = Color::rgba(245, 140, 20, 70);
+const FAULT: Color = Color::rgba(230, 60, 60, 60);
 
-/// Writes the three figures into `dir`; returns their paths.
+/// The error targets of a scenario kind drawn on `errors.png` (those of
+/// [`super::report::targets`]): (value, label) for position (m) and heading (degrees).
+pub fn error_targets(kind: &str) -> [Vec<(f64, &'static str)>; 2] {
+    match kind {
+        "basement" => [
+            vec![(0.15, "target p95 ≤ 0.15 m"), (0.35, "target max ≤ 0.35 m")],
+            vec![],
+        ],
+        "faults" => [vec![(0.10, "target p95 after faults ≤ 0.10 m")], vec![]],
+        "kidnap" => [vec![], vec![]],
+        _ => [
+            vec![(0.10, "target p95 ≤ 0.10 m"), (0.20, "target max ≤ 0.20 m")],
+            vec![(3.0, "target p95 ≤ 3°"), (6.0, "target max ≤ 6°")],
+        ],
+    }
+}
+
+/// Writes the three figures into `dir`; returns their paths. `kind` chooses the targets drawn
+/// on the error plot (see [`error_targets`]).
 pub fn write_all(
     dir: &Path,
     world: &Map,
     ev: &Evaluation,
     faults: &[FaultWindow],
     beliefs: &[BeliefSnapshot],
+    kind: &str,
 ) -> Result<Vec<PathBuf>> {
     let mut out = Vec::new();
     let p = dir.join("trajectory.png");
     trajectory(world, ev)?
-        .save_png(&p)
+        .image
+        .save(&p)
         .with_context(|| format!("writing {}", p.display()))?;
     out.push(p);
     let p = dir.join("errors.png");
-    errors(ev, faults)
+    errors(ev, faults, kind)?
         .save(&p)
         .with_context(|| format!("writing {}", p.display()))?;
     out.push(p);
@@ -88,47 +117,182 @@ pub fn write_all(
     Ok(out)
 }
 
-/// Fig. 9a / 11a: map, true and estimated trajectories, uncertainty boxes.
-pub fn trajectory(world: &Map, ev: &Evaluation) -> Result<Canvas> {
-    let rect = WorldRect::around_map(world, 0.5)?;
-    let mut c = Canvas::new(rect, scale_for(&rect, 1100.0), 10, Color::WHITE)?;
-    c.map(world, Color::BLACK, 2.0, Some(CLUTTER));
+/// A figure and where its world points are, pixels (for tests and annotations).
+pub struct MapFigure {
+    pub image: RgbaImage,
+    /// Pixel of world (0, 0) and pixels per metre along x and y (y is negative: image rows
+    /// grow downwards).
+    origin_px: (f64, f64),
+    scale: (f64, f64),
+}
 
-    // Uncertainty boxes about once a second, localized estimates after convergence only.
-    let mut next_t = f64::NEG_INFINITY;
-    for s in ev
-        .series
-        .iter()
-        .filter(|s| s.phase != Phase::Converging && s.estimate.localized)
-    {
-        if s.t_s >= next_t {
-            let e = &s.estimate;
-            if let Ok(r) =
-                WorldRect::new(e.box_min_x_m, e.box_min_y_m, e.box_max_x_m, e.box_max_y_m)
-            {
-                c.rect(&r, BOX, 1.0);
-            }
-            next_t = s.t_s + 1.0;
+impl MapFigure {
+    /// The pixel of a world point (m).
+    pub fn pixel_of(&self, x_m: f64, y_m: f64) -> (i64, i64) {
+        (
+            (self.origin_px.0 + x_m * self.scale.0).round() as i64,
+            (self.origin_px.1 + y_m * self.scale.1).round() as i64,
+        )
+    }
+}
+
+/// Margins of the trajectory figure: y axis, legend, title, x axis (px).
+const TRAJ_LEFT: u32 = 64;
+const TRAJ_RIGHT: u32 = 220;
+const TRAJ_TOP: u32 = 40;
+const TRAJ_BOTTOM: u32 = 50;
+
+/// Fig. 9a / 11a: map, true and estimated trajectories, uncertainty boxes; axes in metres at
+/// one scale for x and y, a legend on the right.
+pub fn trajectory(world: &Map, ev: &Evaluation) -> Result<MapFigure> {
+    let rect = WorldRect::around_map(world, 0.5)?;
+    let ppm = scale_for(&rect, 1000.0);
+    let (pw, ph) = (
+        (rect.width_m() * ppm).ceil() as u32,
+        (rect.height_m() * ppm).ceil() as u32,
+    );
+    let (w, h) = (TRAJ_LEFT + pw + TRAJ_RIGHT, TRAJ_TOP + ph + TRAJ_BOTTOM);
+    let mut corners = ((0, 0), (0, 0));
+    let image = plot::draw(w, h, |root| {
+        let mut chart = ChartBuilder::on(root)
+            .margin_top(TRAJ_TOP)
+            .margin_right(TRAJ_RIGHT)
+            .y_label_area_size(TRAJ_LEFT)
+            .x_label_area_size(TRAJ_BOTTOM)
+            .build_cartesian_2d(rect.min_x_m..rect.max_x_m, rect.min_y_m..rect.max_y_m)
+            .map_err(plot::err)?;
+        chart
+            .configure_mesh()
+            .light_line_style(RGBAColor(0, 0, 0, 0.04))
+            .bold_line_style(RGBAColor(0, 0, 0, 0.10))
+            .x_desc("x (m)")
+            .y_desc("y (m)")
+            .label_style(plot::font(13))
+            .axis_desc_style(plot::font(14))
+            .draw()
+            .map_err(plot::err)?;
+        corners = (
+            chart.backend_coord(&(0.0, 0.0)),
+            chart.backend_coord(&(1.0, 1.0)),
+        );
+        let seg = |a: (f64, f64), b: (f64, f64), c: Color, w: u32| {
+            PathElement::new(vec![a, b], plot::rgba(c).stroke_width(w))
+        };
+        chart
+            .draw_series(
+                world
+                    .walls
+                    .iter()
+                    .map(|wl| seg((wl.a.x, wl.a.y), (wl.b.x, wl.b.y), Color::BLACK, 2)),
+            )
+            .map_err(plot::err)?;
+        for c in &world.clutter {
+            let pts: Vec<(f64, f64)> = match *c {
+                Clutter::Box { .. } => {
+                    let e = c.edges();
+                    e.iter()
+                        .map(|e| (e.a.x, e.a.y))
+                        .chain(e.first().map(|e| (e.a.x, e.a.y)))
+                        .collect()
+                }
+                Clutter::Circle { centre, radius_m } => (0..=32)
+                    .map(|k| {
+                        let a = k as f64 * std::f64::consts::TAU / 32.0;
+                        (centre.x + radius_m * a.cos(), centre.y + radius_m * a.sin())
+                    })
+                    .collect(),
+            };
+            chart
+                .draw_series(std::iter::once(PathElement::new(
+                    pts,
+                    plot::rgba(CLUTTER).stroke_width(1),
+                )))
+                .map_err(plot::err)?;
         }
-    }
-    // Truth, split at teleports (no line across a kidnap).
-    for part in split_at_jumps(ev.truth.iter().map(|t| (t.pose.x_m, t.pose.y_m)), 0.5) {
-        c.polyline(&part, false, TRUTH, 2.0);
-    }
-    // Estimates from convergence on (before it they jump around the map).
-    let est = ev
-        .series
-        .iter()
-        .filter(|s| s.phase != Phase::Converging)
-        .map(|s| (s.estimate.pose.x_m, s.estimate.pose.y_m));
-    for part in split_at_jumps(est, 0.5) {
-        c.polyline(&part, false, ESTIMATE, 1.5);
-    }
-    if let Some(t) = ev.truth.first() {
-        c.pose(t.pose.x_m, t.pose.y_m, t.pose.heading_rad, 0.2, TRUTH, 2.0);
-    }
-    c.scale_bar(1.0, Color::BLACK);
-    Ok(c)
+        // Uncertainty boxes about once a second, localized estimates after convergence only.
+        let mut next_t = f64::NEG_INFINITY;
+        let mut boxes = Vec::new();
+        for s in ev
+            .series
+            .iter()
+            .filter(|s| s.phase != Phase::Converging && s.estimate.localized)
+        {
+            if s.t_s >= next_t {
+                let e = &s.estimate;
+                if WorldRect::new(e.box_min_x_m, e.box_min_y_m, e.box_max_x_m, e.box_max_y_m)
+                    .is_ok()
+                {
+                    boxes.push(Rectangle::new(
+                        [
+                            (e.box_min_x_m, e.box_min_y_m),
+                            (e.box_max_x_m, e.box_max_y_m),
+                        ],
+                        plot::rgba(BOX).stroke_width(1),
+                    ));
+                }
+                next_t = s.t_s + 1.0;
+            }
+        }
+        chart.draw_series(boxes).map_err(plot::err)?;
+        // Truth, split at teleports (no line across a kidnap).
+        for part in split_at_jumps(ev.truth.iter().map(|t| (t.pose.x_m, t.pose.y_m)), 0.5) {
+            chart
+                .draw_series(LineSeries::new(part, plot::rgba(TRUTH).stroke_width(2)))
+                .map_err(plot::err)?;
+        }
+        // Estimates from convergence on (before it they jump around the map).
+        let est = ev
+            .series
+            .iter()
+            .filter(|s| s.phase != Phase::Converging)
+            .map(|s| (s.estimate.pose.x_m, s.estimate.pose.y_m));
+        for part in split_at_jumps(est, 0.5) {
+            chart
+                .draw_series(LineSeries::new(part, plot::rgba(ESTIMATE).stroke_width(1)))
+                .map_err(plot::err)?;
+        }
+        if let Some(t) = ev.truth.first() {
+            let p = t.pose;
+            let tip = (
+                p.x_m + 0.3 * p.heading_rad.cos(),
+                p.y_m + 0.3 * p.heading_rad.sin(),
+            );
+            chart
+                .draw_series([Circle::new(
+                    (p.x_m, p.y_m),
+                    5,
+                    plot::rgba(TRUTH).stroke_width(2),
+                )])
+                .map_err(plot::err)?;
+            chart
+                .draw_series(std::iter::once(seg((p.x_m, p.y_m), tip, TRUTH, 2)))
+                .map_err(plot::err)?;
+        }
+        root.draw_text(
+            "Trajectories: truth and estimate",
+            &plot::title_font(18),
+            (TRAJ_LEFT as i32, 10),
+        )
+        .map_err(plot::err)?;
+        plot::draw_legend(
+            root,
+            (TRAJ_LEFT + pw) as i32 + 16,
+            TRAJ_TOP as i32,
+            &[
+                LegendItem::new("walls", Color::BLACK, Mark::Line),
+                LegendItem::new("clutter", CLUTTER, Mark::Line),
+                LegendItem::new("truth (○ start)", TRUTH, Mark::Line),
+                LegendItem::new("estimate (converged)", ESTIMATE, Mark::Line),
+                LegendItem::new("estimate box, every 1 s", BOX, Mark::Box),
+            ],
+        )
+    })?;
+    let ((x0, y0), (x1, y1)) = corners;
+    Ok(MapFigure {
+        image,
+        origin_px: (x0 as f64, y0 as f64),
+        scale: ((x1 - x0) as f64, (y1 - y0) as f64),
+    })
 }
 
 fn split_at_jumps(points: impl Iterator<Item = (f64, f64)>, jump_m: f64) -> Vec<Vec<(f64, f64)>> {
@@ -147,25 +311,6 @@ fn split_at_jumps(points: impl Iterator<Item = (f64, f64)>, jump_m: f64) -> Vec<
     parts
 }
 
-/// A simple time-series panel: data → pixels with a fixed plot area.
-struct Panel {
-    x0: f64,
-    y0: f64,
-    w: f64,
-    h: f64,
-    t_max: f64,
-    v_max: f64,
-}
-
-impl Panel {
-    fn px(&self, t: f64, v: f64) -> (f64, f64) {
-        (
-            self.x0 + self.w * (t / self.t_max).clamp(0.0, 1.0),
-            self.y0 + self.h * (1.0 - (v / self.v_max).clamp(0.0, 1.0)),
-        )
-    }
-}
-
 /// A "nice" axis maximum (1, 1.5, 2, 3, 4, 5, 6 or 8 × 10^k) at or above `v`.
 pub fn nice_ceiling(v: f64) -> f64 {
     if !(v.is_finite() && v > 0.0) {
@@ -180,188 +325,192 @@ pub fn nice_ceiling(v: f64) -> f64 {
     10.0 * e
 }
 
-fn fmt_tick(v: f64) -> String {
-    if v == 0.0 {
-        "0".into()
-    } else if v.abs() >= 10.0 || v.fract() == 0.0 {
-        format!("{v:.0}")
-    } else if v.abs() >= 1.0 {
-        format!("{v:.1}")
-    } else {
-        format!("{v:.2}")
-    }
-}
+/// One panel of `errors.png`: series name, y axis title, axis maximum, targets, the value.
+type ErrorPanel<'a> = (
+    &'a str,
+    &'a str,
+    f64,
+    &'a [(f64, &'a str)],
+    fn(&ScoredEstimate) -> f64,
+);
 
-/// Fig. 10 / 12: position and heading error over time.
-pub fn errors(ev: &Evaluation, faults: &[FaultWindow]) -> RgbaImage {
-    let (w_px, panel_h) = (1100.0, 280.0);
-    let h_px = 2.0 * panel_h + 60.0;
-    let rect = WorldRect::new(0.0, 0.0, w_px, h_px).expect("constant rect");
-    let mut c = Canvas::new(rect, 1.0, 0, Color::WHITE).expect("constant canvas");
+/// Size of `errors.png`, pixels.
+pub const ERRORS_SIZE: (u32, u32) = (1100, 720);
+/// Top of the two panels (the title is above), px.
+const ERRORS_TITLE_PX: u32 = 36;
+
+/// Fig. 10 / 12: position (m, top) and heading (degrees, bottom) error over time (s), the
+/// phases as background bands, the targets of `kind` as dashed lines, each with a legend.
+pub fn errors(ev: &Evaluation, faults: &[FaultWindow], kind: &str) -> Result<RgbaImage> {
     let t_max = nice_ceiling(ev.series.iter().map(|s| s.t_s).fold(1.0, f64::max));
     let t0_ns = ev.truth.first().map(|t| t.stamp_ns).unwrap_or(0);
-
-    let scored = |s: &&super::scorer::ScoredEstimate| s.phase != Phase::Converging;
-    let max_of = |f: &dyn Fn(&super::scorer::ScoredEstimate) -> f64| {
+    let [pos_targets, head_targets] = error_targets(kind);
+    let scored = |s: &&ScoredEstimate| s.phase != Phase::Converging;
+    let max_of = |f: &dyn Fn(&ScoredEstimate) -> f64| {
         let v: Vec<f64> = ev.series.iter().filter(scored).map(f).collect();
         let s = super::stats::sorted_finite(&v);
         super::stats::quantile_sorted(&s, 0.99).unwrap_or(0.0)
     };
-    let pos_max = nice_ceiling(max_of(&|s| s.position_error_m).max(0.2));
-    let head_max = nice_ceiling(max_of(&|s| s.heading_error_deg).max(6.0));
-
-    for (k, (v_max, targets, value)) in [
+    let top_target = |t: &[(f64, &str)], floor: f64| t.iter().map(|x| x.0).fold(floor, f64::max);
+    let pos_max = nice_ceiling(max_of(&|s| s.position_error_m).max(top_target(&pos_targets, 0.2)));
+    let head_max =
+        nice_ceiling(max_of(&|s| s.heading_error_deg).max(top_target(&head_targets, 6.0)));
+    let panels: [ErrorPanel<'_>; 2] = [
         (
+            "position error",
+            "position error (m)",
             pos_max,
-            [0.10, 0.20],
-            (|s: &super::scorer::ScoredEstimate| s.position_error_m) as fn(&_) -> f64,
+            &pos_targets,
+            |s| s.position_error_m,
         ),
-        (head_max, [3.0, 6.0], |s: &super::scorer::ScoredEstimate| {
-            s.heading_error_deg
-        }),
-    ]
-    .into_iter()
-    .enumerate()
-    {
-        let p = Panel {
-            x0: 60.0,
-            y0: 15.0 + k as f64 * (panel_h + 30.0),
-            w: w_px - 80.0,
-            h: panel_h - 20.0,
-            t_max,
-            v_max,
-        };
-        let shade = |c: &mut Canvas, t_a: f64, t_b: f64, col: Color| {
-            let (xa, _) = p.px(t_a, 0.0);
-            let (xb, _) = p.px(t_b, 0.0);
-            if xb > xa {
-                let (wa, wy0) = (xa, p.y0);
-                let r = WorldRect {
-                    min_x_m: wa,
-                    max_x_m: xb,
-                    min_y_m: h_px - (wy0 + p.h),
-                    max_y_m: h_px - wy0,
-                };
-                c.fill_rect(&r, col);
-            }
-        };
-        // Phases as background bands.
-        let mut band: Option<(Phase, f64, f64)> = None;
-        for s in &ev.series {
-            match band {
-                Some((ph, a, _)) if ph == s.phase => band = Some((ph, a, s.t_s)),
-                _ => {
-                    if let Some((ph, a, b)) = band {
-                        shade(&mut c, a, b, phase_color(ph));
+        (
+            "heading error",
+            "heading error (°)",
+            head_max,
+            &head_targets,
+            |s| s.heading_error_deg,
+        ),
+    ];
+    let (w, h) = ERRORS_SIZE;
+    plot::draw(w, h, |root| {
+        root.draw_text(
+            "Localization error over time (axes cut at the 99th percentile)",
+            &plot::title_font(18),
+            (70, 10),
+        )
+        .map_err(plot::err)?;
+        let body = root.clone().margin(ERRORS_TITLE_PX, 0, 0, 0);
+        let halves = body.split_evenly((2, 1));
+        for (area, (name, y_desc, v_max, targets, value)) in halves.iter().zip(panels) {
+            let mut chart = ChartBuilder::on(area)
+                .margin(8)
+                .margin_right(20)
+                .x_label_area_size(42)
+                .y_label_area_size(62)
+                .build_cartesian_2d(0.0..t_max, 0.0..v_max)
+                .map_err(plot::err)?;
+            chart
+                .configure_mesh()
+                .light_line_style(RGBAColor(0, 0, 0, 0.04))
+                .bold_line_style(RGBAColor(0, 0, 0, 0.12))
+                .x_desc("time (s)")
+                .y_desc(y_desc)
+                .label_style(plot::font(13))
+                .axis_desc_style(plot::font(14))
+                .draw()
+                .map_err(plot::err)?;
+            // Phases and faults as background bands.
+            let band = |a: f64, b: f64, c: Color| {
+                Rectangle::new([(a, 0.0), (b, v_max)], plot::rgba(c).filled())
+            };
+            let mut bands = Vec::new();
+            let mut cur: Option<(Phase, f64, f64)> = None;
+            for s in &ev.series {
+                match cur {
+                    Some((ph, a, _)) if ph == s.phase => cur = Some((ph, a, s.t_s)),
+                    _ => {
+                        bands.extend(cur);
+                        cur = Some((s.phase, s.t_s, s.t_s));
                     }
-                    band = Some((s.phase, s.t_s, s.t_s));
                 }
             }
-        }
-        if let Some((ph, a, b)) = band {
-            shade(&mut c, a, b, phase_color(ph));
-        }
-        for f in faults {
+            bands.extend(cur);
+            let mut legend_bands = [false; 3];
+            for (ph, a, b) in bands {
+                let (c, k) = match ph {
+                    Phase::Converging => (CONVERGING, 0),
+                    Phase::Kidnapped => (KIDNAPPED, 1),
+                    Phase::Tracking => continue,
+                };
+                legend_bands[k] = true;
+                chart.draw_series([band(a, b, c)]).map_err(plot::err)?;
+            }
             let ts = |ns: u64| (ns as f64 - t0_ns as f64) * 1e-9;
-            shade(
-                &mut c,
-                ts(f.start_ns),
-                ts(f.end_ns),
-                Color::rgba(230, 60, 60, 60),
-            );
-        }
-        // Axes, ticks, labels (the canvas is y-up in "world" = pixel units: flip).
-        let line = |c: &mut Canvas, a: (f64, f64), b: (f64, f64), col: Color, w: f64| {
-            c.line_px(a, b, col, w)
-        };
-        line(
-            &mut c,
-            (p.x0, p.y0 + p.h),
-            (p.x0 + p.w, p.y0 + p.h),
-            Color::BLACK,
-            1.0,
-        );
-        line(&mut c, (p.x0, p.y0), (p.x0, p.y0 + p.h), Color::BLACK, 1.0);
-        for i in 0..=5 {
-            let v = v_max * i as f64 / 5.0;
-            let (_, y) = p.px(0.0, v);
-            line(&mut c, (p.x0 - 4.0, y), (p.x0, y), Color::BLACK, 1.0);
-            if i > 0 {
-                line(
-                    &mut c,
-                    (p.x0, y),
-                    (p.x0 + p.w, y),
-                    Color::rgba(0, 0, 0, 30),
-                    1.0,
-                );
+            for f in faults {
+                legend_bands[2] = true;
+                chart
+                    .draw_series([band(ts(f.start_ns), ts(f.end_ns), FAULT)])
+                    .map_err(plot::err)?;
             }
-            c.text_px(4, y as i64 - 5, &fmt_tick(v), 2, Color::BLACK);
-        }
-        for i in 0..=10 {
-            let t = t_max * i as f64 / 10.0;
-            let (x, _) = p.px(t, 0.0);
-            line(
-                &mut c,
-                (x, p.y0 + p.h),
-                (x, p.y0 + p.h + 4.0),
-                Color::BLACK,
-                1.0,
-            );
-            c.text_px(
-                x as i64 - 8,
-                (p.y0 + p.h + 7.0) as i64,
-                &fmt_tick(t),
-                2,
-                Color::BLACK,
-            );
-        }
-        c.text_px(
-            (p.x0 + p.w - 10.0) as i64,
-            (p.y0 + p.h + 7.0) as i64,
-            "s",
-            2,
-            Color::BLACK,
-        );
-        // Target lines, dashed.
-        for tv in targets {
-            let (_, y) = p.px(0.0, tv);
-            let mut x = p.x0;
-            while x < p.x0 + p.w {
-                line(
-                    &mut c,
-                    (x, y),
-                    ((x + 8.0).min(p.x0 + p.w), y),
-                    Color::ORANGE,
-                    1.0,
-                );
-                x += 14.0;
+            // Legend entries of the bands (empty series that only carry a label).
+            for (on, label, c) in [
+                (legend_bands[0], "converging", CONVERGING),
+                (legend_bands[1], "kidnap recovery", KIDNAPPED),
+                (legend_bands[2], "fault injected", FAULT),
+            ] {
+                if on {
+                    chart
+                        .draw_series(std::iter::empty::<Rectangle<(f64, f64)>>())
+                        .map_err(plot::err)?
+                        .label(label)
+                        .legend(move |(x, y)| {
+                            Rectangle::new([(x, y - 5), (x + 18, y + 5)], plot::rgba(c).filled())
+                        });
+                }
             }
-        }
-        // The series, broken where there is no truth or no pose for more than half a second.
-        let mut prev: Option<(f64, (f64, f64))> = None;
-        for s in &ev.series {
-            let v = value(s);
-            if !v.is_finite() {
-                prev = None;
-                continue;
+            // The series, broken where there is no truth or no pose for more than half a
+            // second; values above the axis are drawn at its top.
+            let mut parts: Vec<Vec<(f64, f64)>> = vec![Vec::new()];
+            let mut prev_t = f64::NEG_INFINITY;
+            for s in &ev.series {
+                let v = value(s);
+                if !v.is_finite() {
+                    prev_t = f64::NEG_INFINITY;
+                    continue;
+                }
+                if s.t_s - prev_t > 0.5 && !parts.last().expect("never empty").is_empty() {
+                    parts.push(Vec::new());
+                }
+                parts
+                    .last_mut()
+                    .expect("never empty")
+                    .push((s.t_s, v.min(v_max)));
+                prev_t = s.t_s;
             }
-            let q = p.px(s.t_s, v);
-            match prev {
-                Some((t, a)) if s.t_s - t <= 0.5 => line(&mut c, a, q, Color::BLUE, 1.5),
-                _ => c.fill_circle(q.0, h_px - q.1, 1.0, Color::BLUE),
+            let style = plot::rgba(SERIES).stroke_width(1);
+            for (k, part) in parts.into_iter().filter(|p| !p.is_empty()).enumerate() {
+                let drawn = if part.len() == 1 {
+                    chart
+                        .draw_series(part.iter().map(|&p| Circle::new(p, 1, style.filled())))
+                        .map_err(plot::err)?
+                } else {
+                    chart
+                        .draw_series(LineSeries::new(part, style))
+                        .map_err(plot::err)?
+                };
+                if k == 0 {
+                    drawn.label(name).legend(move |(x, y)| {
+                        PathElement::new(vec![(x, y), (x + 18, y)], style.stroke_width(2))
+                    });
+                }
             }
-            prev = Some((s.t_s, q));
+            // Targets, dashed and labelled.
+            for (i, &(tv, label)) in targets.iter().enumerate() {
+                let c = plot::rgba(if i == 0 { TARGET_P95 } else { TARGET_MAX });
+                chart
+                    .draw_series(DashedLineSeries::new(
+                        [(0.0, tv), (t_max, tv)],
+                        8,
+                        6,
+                        c.stroke_width(2),
+                    ))
+                    .map_err(plot::err)?
+                    .label(label)
+                    .legend(move |(x, y)| {
+                        PathElement::new(vec![(x, y), (x + 18, y)], c.stroke_width(2))
+                    });
+            }
+            chart
+                .configure_series_labels()
+                .position(SeriesLabelPosition::UpperRight)
+                .background_style(WHITE.mix(0.85))
+                .border_style(BLACK.mix(0.5))
+                .label_font(plot::font(13))
+                .draw()
+                .map_err(plot::err)?;
         }
-    }
-    c.into_image()
-}
-
-fn phase_color(p: Phase) -> Color {
-    match p {
-        Phase::Converging => Color::rgba(0, 0, 0, 40),
-        Phase::Tracking => Color::TRANSPARENT,
-        Phase::Kidnapped => Color::rgba(245, 140, 20, 70),
-    }
+        Ok(())
+    })
 }
 
 /// Fig. 9b–c: belief snapshots in a mosaic of up to 3 columns.
@@ -369,12 +518,33 @@ pub fn belief_sequence(world: &Map, beliefs: &[BeliefSnapshot]) -> Result<RgbaIm
     let rect = WorldRect::around_map(world, 0.3)?;
     let cols = beliefs.len().min(3) as u32;
     let rows = (beliefs.len() as u32).div_ceil(3);
-    let ppm = scale_for(&rect, if cols >= 3 { 520.0 } else { 700.0 });
-    let panels: Vec<Canvas> = beliefs
+    let ppm = scale_for(&rect, if cols >= 3 { 420.0 } else { 600.0 });
+    let scale = ColorScale {
+        color_map: ColorMap::Grey,
+        gamma: BELIEF_GAMMA,
+        label: "possibility (min..max → 0..1)".into(),
+    };
+    let legend = [
+        LegendItem::new("walls", Color::BLACK, Mark::Line),
+        LegendItem::new("clutter", CLUTTER, Mark::Line),
+        LegendItem::new("LPS wall segments", Color::BLUE, Mark::Line),
+        LegendItem::new("other LPS segments", Color::CYAN, Mark::Line),
+        LegendItem::new("estimate and its box", ESTIMATE, Mark::Box),
+        LegendItem::new("truth", TRUTH, Mark::Cross),
+    ];
+    let panels: Vec<RgbaImage> = beliefs
         .iter()
-        .map(|b| belief_panel(world, rect, ppm, b))
+        .map(|b| {
+            let c = belief_panel(world, rect, ppm, b)?;
+            plot::framed_map(
+                &c,
+                &format!("belief at {:.1} s", b.t_s),
+                Some(&scale),
+                &legend,
+            )
+        })
         .collect::<Result<_>>()?;
-    let (pw, ph) = (panels[0].width_px(), panels[0].height_px());
+    let (pw, ph) = (panels[0].width(), panels[0].height());
     let gap = 6;
     let mut img = RgbaImage::from_pixel(
         cols * pw + (cols + 1) * gap,
@@ -385,7 +555,7 @@ pub fn belief_sequence(world: &Map, beliefs: &[BeliefSnapshot]) -> Result<RgbaIm
         let (c, r) = (i as u32 % 3, i as u32 / 3);
         let x = gap + c * (pw + gap);
         let y = gap + r * (ph + gap);
-        image::imageops::overlay(&mut img, p.image(), x.into(), y.into());
+        image::imageops::overlay(&mut img, p, x.into(), y.into());
     }
     Ok(img)
 }
@@ -441,7 +611,6 @@ fn belief_panel(world: &Map, rect: WorldRect, ppm: f64, b: &BeliefSnapshot) -> R
     if let Some(t) = b.truth {
         c.cross(t.x_m, t.y_m, 10.0, TRUTH, 2.0);
     }
-    c.text_px(10, 6, &format!("{:.1} s", b.t_s), 2, Color::BLACK);
     Ok(c)
 }
 
@@ -513,11 +682,23 @@ mod tests {
             start_ns: 3_000_000_000,
             end_ns: 5_000_000_000,
         }];
-        let paths = write_all(&out, &office(), &ev, &faults, &[snap.clone(), snap]).unwrap();
+        let paths = write_all(
+            &out,
+            &office(),
+            &ev,
+            &faults,
+            &[snap.clone(), snap],
+            "office",
+        )
+        .unwrap();
         assert_eq!(paths.len(), 3);
         let traj = image::open(&paths[0]).unwrap().to_rgba8();
         // The true trajectory (green) passes through (2.0, 2.0): find a green pixel near it.
         let c = trajectory(&office(), &ev).unwrap();
+        assert_eq!(
+            (traj.width(), traj.height()),
+            (c.image.width(), c.image.height())
+        );
         let (px, py) = c.pixel_of(2.0, 2.0);
         let green_near = (-3..=3).any(|d| {
             let p = traj.get_pixel(px as u32, (py + d) as u32).0;
@@ -530,10 +711,71 @@ mod tests {
             p[0] > 150 && p[1] < 100
         });
         assert!(red_near, "no estimated trajectory at (2, 2.25)");
-        let err = image::open(&paths[1]).unwrap();
-        assert_eq!((err.width(), err.height()), (1100, 620));
-        let bel = image::open(&paths[2]).unwrap();
+        let err = image::open(&paths[1]).unwrap().to_rgba8();
+        assert_eq!((err.width(), err.height()), ERRORS_SIZE);
+        let bel = image::open(&paths[2]).unwrap().to_rgba8();
         assert!(bel.width() > 2 * bel.height() / 2);
+        // The legends: the trajectory's on the right of the map has the truth's green and the
+        // estimate's red; the error plot's has the targets' orange (p95) and magenta (max)
+        // dashes in both panels; the beliefs carry a colour bar (black at its top).
+        let count =
+            |img: &RgbaImage, x0: u32, y0: u32, x1: u32, y1: u32, f: &dyn Fn([u8; 4]) -> bool| {
+                (y0..y1.min(img.height()))
+                    .flat_map(|y| (x0..x1.min(img.width())).map(move |x| (x, y)))
+                    .filter(|&(x, y)| f(img.get_pixel(x, y).0))
+                    .count()
+            };
+        let legend_x = traj.width() - 220;
+        assert!(
+            count(&traj, legend_x, 0, traj.width(), traj.height(), &|p| p[1]
+                > 120
+                && p[0] < 100)
+                > 10
+        );
+        assert!(
+            count(&traj, legend_x, 0, traj.width(), traj.height(), &|p| p[0]
+                > 180
+                && p[1] < 80)
+                > 10
+        );
+        // Tick labels and axis titles left of and below the map are drawn (not background).
+        assert!(count(&traj, 0, 40, 60, traj.height() - 50, &|p| p[0] < 128) > 50);
+        assert!(
+            count(
+                &traj,
+                64,
+                traj.height() - 48,
+                legend_x,
+                traj.height(),
+                &|p| p[0] < 128
+            ) > 50
+        );
+        let orange = |p: [u8; 4]| p[0] > 200 && (100..180).contains(&p[1]) && p[2] < 80;
+        let magenta = |p: [u8; 4]| p[0] > 150 && p[1] < 90 && p[2] > 150;
+        let half = err.height() / 2;
+        for (y0, y1) in [(36, half), (half, err.height())] {
+            assert!(
+                count(&err, 0, y0, err.width(), y1, &orange) > 50,
+                "p95 target line"
+            );
+            assert!(
+                count(&err, 0, y0, err.width(), y1, &magenta) > 50,
+                "max target line"
+            );
+            // Tick labels along the left (not background).
+            assert!(count(&err, 0, y0, 60, y1, &|p| p[0] < 128) > 50);
+        }
+        // The title above the panels.
+        assert!(count(&err, 0, 0, err.width(), 34, &|p| p[0] < 128) > 100);
+        let f = plot::MAP_FRAME;
+        let dark = count(&bel, 0, 0, bel.width(), bel.height(), &|p| {
+            p[0] < 40 && p[1] < 40 && p[2] < 40
+        });
+        assert!(dark > 100, "no colour bar");
+        assert!(
+            count(&bel, 0, f.top, f.left - 2, f.top + 100, &|p| p[0] < 128) > 30,
+            "no y axis labels"
+        );
     }
 
     #[test]

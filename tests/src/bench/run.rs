@@ -474,8 +474,16 @@ pub fn run(opts: &RunOptions, stop: Arc<AtomicBool>) -> Result<RunOutcome> {
         serde_json::to_string_pretty(&rep)? + "\n",
     )?;
     let snapshots = live.snapshots();
-    let figs = figures::write_all(&report_dir, &scenario.world_map, &ev, &faults, &snapshots)?;
-    let targets = report::targets(scenario.kind().as_str(), &rep);
+    let kind = scenario.kind();
+    let figs = figures::write_all(
+        &report_dir,
+        &scenario.world_map,
+        &ev,
+        &faults,
+        &snapshots,
+        kind.as_str(),
+    )?;
+    let targets = report::targets(kind.as_str(), &rep);
     let outcome = RunOutcome {
         scenario: scenario.name.clone(),
         kind: scenario.kind().as_str().into(),
