@@ -292,8 +292,9 @@ pub fn png_size(path: &Path) -> (u32, u32) {
     (img.width(), img.height())
 }
 
-/// Size of a belief picture without `--map`: the grid's extent at `px_per_m` plus the margin
-/// (the formula documented in `fuzzyloc belief --help`).
+/// Size of a belief picture without `--map`: the grid's extent at `px_per_m` plus the margin,
+/// framed by the axes, title, colour scale and legend (the formula documented in
+/// `fuzzyloc belief --help`).
 pub fn expected_belief_png_size(h: &BeliefHeader, px_per_m: f64, margin_px: u32) -> (u32, u32) {
     // Same rounding as the canvas: up, ignoring floating-point dust (15.3 m · 40 = 612.0000001).
     let side = |cells: u32| {
@@ -302,5 +303,5 @@ pub fn expected_belief_png_size(h: &BeliefHeader, px_per_m: f64, margin_px: u32)
             .max(1.0) as u32
             + 2 * margin_px
     };
-    (side(h.width), side(h.height))
+    fuzzyloc_cli::plot::framed_size(side(h.width), side(h.height))
 }

@@ -362,21 +362,49 @@ fn belief_png_has_the_documented_size() {
         ..Default::default()
     };
     let expected = expected_belief_png_size(&header, 20.0, 7);
-    // 25 × 0.5 m × 20 px/m + 14 = 264; 18 × 0.5 × 20 + 14 = 194.
-    assert_eq!(expected, (264, 194));
+    // 25 × 0.5 m × 20 px/m + 14 = 264 plus the frame (64 left, 190 right);
+    // 18 × 0.5 × 20 + 14 = 194 plus the frame (34 above, 48 below).
+    assert_eq!(expected, (264 + 64 + 190, 194 + 34 + 48));
     assert_eq!(png_size(&png), expected);
-    assert_eq!(v["width_px"].as_u64(), Some(264));
+    assert_eq!(v["width_px"].as_u64(), Some(264 + 64 + 190));
     assert_eq!(v["grid_width"].as_u64(), Some(w as u64));
     // The heat map is drawn: the pixel at the belief's peak (the pose, 2, 3) is dark in grey,
     // a far corner of the grid is light.
     let img = image::open(&png).unwrap().to_rgba8();
+    let (left, top) = (64.0, 34.0);
     let px = |x_m: f64, y_m: f64| {
-        let c = 7.0 + (x_m - (ox - cell / 2.0)) * 20.0;
-        let r = 7.0 + ((oy - cell / 2.0 + h as f64 * cell) - y_m) * 20.0;
+        let c = left + 7.0 + (x_m - (ox - cell / 2.0)) * 20.0;
+        let r = top + 7.0 + ((oy - cell / 2.0 + h as f64 * cell) - y_m) * 20.0;
         img.get_pixel(c as u32, r as u32).0
     };
     assert!(px(2.3, 3.3)[0] < 60, "peak {:?}", px(2.3, 3.3));
     assert!(px(12.0, 8.5)[0] > 200, "corner {:?}", px(12.0, 8.5));
+    // The frame: tick labels of the axes in metres left of and below the heat map, the title
+    // above, and on the right the colour scale, possibility 1 (black in grey) at its top and 0
+    // (white) at its bottom, and the legend (the estimate in red).
+    let dark = |x0: u32, y0: u32, x1: u32, y1: u32| {
+        (y0..y1)
+            .flat_map(|y| (x0..x1).map(move |x| (x, y)))
+            .filter(|&(x, y)| img.get_pixel(x, y).0[0] < 128)
+            .count()
+    };
+    let (cw, ch) = (264, 194);
+    assert!(dark(0, 34, 62, 34 + ch) > 30, "no y axis labels");
+    assert!(
+        dark(64, 34 + ch + 2, 64 + cw, 34 + ch + 48) > 30,
+        "no x axis labels"
+    );
+    assert!(dark(64, 0, 64 + cw, 32) > 30, "no title");
+    let bar_x = 64 + cw + 12 + 66 + 15;
+    assert!(img.get_pixel(bar_x, 34 + 10).0[0] < 40, "colour bar top");
+    let right = (64 + cw..img.width()).flat_map(|x| (0..img.height()).map(move |y| (x, y)));
+    let red = right
+        .filter(|&(x, y)| {
+            let p = img.get_pixel(x, y).0;
+            p[0] > 180 && p[1] < 80 && p[2] < 80
+        })
+        .count();
+    assert!(red > 10, "no estimate in the legend");
     // With a map the picture covers the map too (the office is 12.5 × 9.1 m, larger than
     // the fake grid): still a valid PNG, at least as large.
     let png2 = dir.path().join("m.png");

@@ -12,9 +12,8 @@ use std::time::{Duration, Instant};
 use anyhow::{bail, Context, Result};
 use clap::{Args, Parser, Subcommand};
 use fuzzyloc_cli::offline;
-use fuzzyloc_cli::render::{
-    nice_scale_length_m, Canvas, Color, ColorMap, GridView, HeatMapStyle, WorldRect,
-};
+use fuzzyloc_cli::plot::{self, LegendItem, Mark};
+use fuzzyloc_cli::render::{Canvas, Color, ColorMap, GridView, HeatMapStyle, WorldRect};
 use fuzzyloc_client::{
     BeliefSnapshot, Client, ClientBuilder, DaemonStatus, LpsSegments, PoseEstimateV2, ReceiveError,
     SetPose,
@@ -88,8 +87,10 @@ enum Command {
     #[command(after_help = "Examples:\n  fuzzyloc belief --png b.png\n  \
                       fuzzyloc belief --png b.png --map office --px-per-m 60\n  \
                       fuzzyloc belief --png b.png --map my_building.toml --colormap heat\n\n\
-                      The image covers the grid (and the map, when given) at PX_PER_M pixels per \
-                      metre\nplus a MARGIN of pixels on every side; darker = more possible (grey).")]
+                      The picture covers the grid (and the map, when given) at PX_PER_M pixels per \
+                      metre\nplus a MARGIN of pixels on every side, framed by axes in metres (64 px \
+                      left, 48 px below),\na title (34 px above) and the colour scale of the \
+                      possibility 0..1 with a legend (190 px right).")]
     Belief(BeliefArgs),
     /// Live view of pose and status in the terminal (redrawn in place; Ctrl-C to stop).
     Watch(WatchArgs),
@@ -710,8 +711,9 @@ struct BeliefScene<'a> {
 
 /// Draws the belief like the paper's Fig. 9: the possibility of every cell (max over heading),
 /// the map walls, the LPS segments placed at the estimate, the estimate, its box, the other
-/// hypotheses. Returns the canvas (the caller saves it).
-fn render_belief(scene: &BeliefScene<'_>, a: &BeliefArgs) -> Result<Canvas> {
+/// hypotheses; framed by axes in metres, a title, the colour scale and a legend
+/// ([`fuzzyloc_cli::plot::framed_map`]). Returns the image (the caller saves it).
+fn render_belief(scene: &BeliefScene<'_>, a: &BeliefArgs) -> Result<image::RgbaImage> {
     let h = &scene.belief.header;
     let heights = scene
         .belief
@@ -777,8 +779,50 @@ fn render_belief(scene: &BeliefScene<'_>, a: &BeliefArgs) -> Result<Canvas> {
         canvas.pose(p.x_m, p.y_m, p.heading_rad, 0.2, Color::RED, 2.0);
         canvas.cross(p.x_m, p.y_m, 10.0, Color::RED, 2.0);
     }
-    canvas.scale_bar(nice_scale_length_m(world.width_m()), Color::BLACK);
-    Ok(canvas)
+    let scale = plot::ColorScale {
+        color_map: cmap,
+        gamma: a.gamma,
+        label: if a.gamma == 1.0 {
+            "possibility".into()
+        } else {
+            format!("possibility (drawn as p^{})", a.gamma)
+        },
+    };
+    let mut legend = Vec::new();
+    if scene.map.is_some() {
+        legend.push(LegendItem::new("walls", Color::BLUE, Mark::Line));
+        legend.push(LegendItem::new(
+            "clutter",
+            Color::rgba(30, 80, 220, 110),
+            Mark::Line,
+        ));
+    }
+    if scene.lps.is_some() {
+        legend.push(LegendItem::new(
+            "LPS wall segments",
+            Color::GREEN,
+            Mark::Line,
+        ));
+        legend.push(LegendItem::new(
+            "other LPS segments",
+            Color::rgba(30, 160, 60, 120),
+            Mark::Line,
+        ));
+    }
+    if scene.pose.is_some() {
+        legend.push(LegendItem::new("estimate", Color::RED, Mark::Cross));
+        legend.push(LegendItem::new("estimate's box", Color::RED, Mark::Box));
+        legend.push(LegendItem::new(
+            "other hypotheses",
+            Color::ORANGE,
+            Mark::Cross,
+        ));
+    }
+    let title = format!(
+        "belief #{} ({}×{} cells of {:.2} m)",
+        h.seq, h.width, h.height, h.cell_size_m
+    );
+    plot::framed_map(&canvas, &title, Some(&scale), &legend)
 }
 
 fn cmd_belief(client: &mut Client, a: &BeliefArgs) -> Result<()> {
@@ -802,16 +846,18 @@ fn cmd_belief(client: &mut Client, a: &BeliefArgs) -> Result<()> {
         lps: lps.as_ref(),
         map: map.as_ref(),
     };
-    let canvas = render_belief(&scene, a)?;
-    canvas.save_png(&a.png)?;
+    let image = render_belief(&scene, a)?;
+    image
+        .save(&a.png)
+        .with_context(|| format!("writing {}", a.png.display()))?;
     let h = &belief.header;
     if a.json {
         println!(
             "{}",
             serde_json::json!({
                 "png": a.png.display().to_string(),
-                "width_px": canvas.width_px(),
-                "height_px": canvas.height_px(),
+                "width_px": image.width(),
+                "height_px": image.height(),
                 "grid_width": h.width,
                 "grid_height": h.height,
                 "cell_size_m": num(h.cell_size_m),
@@ -825,8 +871,8 @@ fn cmd_belief(client: &mut Client, a: &BeliefArgs) -> Result<()> {
         println!(
             "wrote {} ({}×{} px): grid {}×{} cells of {:.3} m, snapshot seq {}",
             a.png.display(),
-            canvas.width_px(),
-            canvas.height_px(),
+            image.width(),
+            image.height(),
             h.width,
             h.height,
             h.cell_size_m,
