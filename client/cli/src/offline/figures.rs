@@ -1,12 +1,18 @@
-//! PNG figures of the offline tools, drawn with [`crate::render`].
+//! PNG figures of the offline tools: maps and trajectories drawn with [`crate::render`] inside
+//! a [`crate::plot::framed_map`] frame (axes in metres, title, legend), the error plot with
+//! plotters.
 
 use std::path::Path;
 
-use anyhow::Result;
+use anyhow::{Context, Result};
 use fuzzyloc_core::map::Map;
 use fuzzyloc_hw::carmen::CarmenLog;
+use image::RgbaImage;
 
 use super::eval::Evaluation;
+use crate::plot::plotters::prelude::*;
+use crate::plot::plotters::style::Color as _;
+use crate::plot::{self, LegendItem, Mark};
 use crate::render::{Canvas, Color, WorldRect};
 
 /// Most scan points drawn in one figure (keeps the big logs quick to render).
@@ -30,7 +36,7 @@ fn rect_around(map: &Map, log: Option<&CarmenLog>, idx: &[usize]) -> Result<Worl
 }
 
 /// Scan points of `idx` at their true poses (light grey), the true path (green), the map
-/// (black), and a scale bar.
+/// (black), with axes in metres and a legend.
 pub fn map_over_scans(
     map: &Map,
     log: Option<&CarmenLog>,
@@ -65,11 +71,19 @@ pub fn map_over_scans(
         c.polyline(&path, false, Color::GREEN.with_opacity(0.7), 1.0);
     }
     c.map(map, Color::BLACK, 2.0, None);
-    c.scale_bar(
-        crate::render::nice_scale_length_m(c.world().width_m()),
-        Color::BLACK,
-    );
-    c.save_png(png)?;
+    let mut legend = vec![LegendItem::new("walls", Color::BLACK, Mark::Line)];
+    if log.is_some() {
+        legend.push(LegendItem::new(
+            "scan points at the true poses",
+            Color::rgb(70, 90, 150),
+            Mark::Fill,
+        ));
+        legend.push(LegendItem::new("true path", Color::GREEN, Mark::Line));
+    }
+    let title = format!("map: {} walls", map.walls.len());
+    plot::framed_map(&c, &title, None, &legend)?
+        .save(png)
+        .with_context(|| format!("writing {}", png.display()))?;
     Ok(())
 }
 
@@ -106,66 +120,253 @@ pub fn evaluation(map: &Map, log: &CarmenLog, ev: &Evaluation, dir: &Path) -> Re
             c.circle(s.truth.x_m, s.truth.y_m, 0.3, colour, 2.0);
         }
     }
-    c.scale_bar(
-        crate::render::nice_scale_length_m(c.world().width_m()),
-        Color::BLACK,
-    );
-    c.save_png(dir.join("trajectory.png"))?;
-
-    // Error plot: x = evaluated scan number (runs one after another), y = error in metres,
-    // clipped at 1 m.
-    let n = idx.len().max(2) as f64;
-    let y_max = 1.0;
-    let world = WorldRect::new(0.0, 0.0, n, y_max)?;
-    let px_per_unit = (1200.0 / n).max(0.05);
-    // Non-uniform scale: draw in a canvas whose "metres" are scans horizontally; rescale y.
-    let y_scale = 300.0 / px_per_unit;
-    let mut e = Canvas::new(
-        WorldRect::new(0.0, 0.0, world.max_x_m, y_max * y_scale)?,
-        px_per_unit,
-        20,
-        Color::WHITE,
-    )?;
-    e.line(0.0, 0.3 * y_scale, n, 0.3 * y_scale, Color::GREY, 1.0);
-    e.line(
-        0.0,
-        0.1 * y_scale,
-        n,
-        0.1 * y_scale,
-        Color::GREY.with_opacity(0.5),
-        1.0,
-    );
-    let mut k = 0.0;
-    for r in &ev.runs {
-        let pts: Vec<(f64, f64)> = r
-            .series
-            .iter()
-            .enumerate()
-            .map(|(i, s)| (k + i as f64, s.position_error_m.min(y_max) * y_scale))
-            .collect();
-        let colour = if ev.global_success_ratio.is_some() && !r.success {
-            Color::MAGENTA
-        } else {
-            Color::RED
-        };
-        e.polyline(&pts, false, colour, 1.0);
-        if let Some(cv) = r.converged_at {
-            e.cross(k + cv as f64, pts[cv].1, 6.0, Color::BLUE, 1.0);
-        }
-        k += r.series.len() as f64;
+    let mut legend = vec![
+        LegendItem::new("walls", Color::BLACK, Mark::Line),
+        LegendItem::new("true path", Color::GREEN, Mark::Line),
+        LegendItem::new("estimate (converged)", Color::RED, Mark::Line),
+    ];
+    if ev.global_success_ratio.is_some() {
+        legend.push(LegendItem::new("start, succeeded", Color::BLUE, Mark::Box));
+        legend.push(LegendItem::new("start, failed", Color::MAGENTA, Mark::Box));
     }
-    if matches!(ev.runs.len(), 1) || ev.global_success_ratio.is_none() {
-        // Heading error too (degrees / 10 on the same axis: 10° at the 1 m line).
-        for r in &ev.runs {
-            let pts: Vec<(f64, f64)> = r
-                .series
-                .iter()
-                .enumerate()
-                .map(|(i, s)| (i as f64, (s.heading_error_deg / 10.0).min(y_max) * y_scale))
-                .collect();
-            e.polyline(&pts, false, Color::ORANGE.with_opacity(0.6), 1.0);
-        }
-    }
-    e.save_png(dir.join("error.png"))?;
+    let p = dir.join("trajectory.png");
+    plot::framed_map(&c, "evaluation: truth and estimates", None, &legend)?
+        .save(&p)
+        .with_context(|| format!("writing {}", p.display()))?;
+    let p = dir.join("error.png");
+    error_figure(ev)?
+        .save(&p)
+        .with_context(|| format!("writing {}", p.display()))?;
     Ok(())
+}
+
+/// One panel of `error.png`: series name, y axis title, axis maximum, targets, the value.
+type Panel = (
+    &'static str,
+    &'static str,
+    f64,
+    Vec<(f64, &'static str)>,
+    fn(&super::eval::Scored) -> f64,
+);
+
+/// Size of `error.png`, pixels.
+pub const ERROR_SIZE: (u32, u32) = (1200, 720);
+
+/// `error.png`: position error (m, top, clipped at 1 m) and heading error (°, bottom, clipped
+/// at 20°) along the evaluated scans (the runs one after another), with the protocol's
+/// tracking targets (docs/real-data.md: p95 ≤ 0.25 m, p95 ≤ 5°) and the 0.3 m success bound
+/// dashed and labelled, and the scan of convergence of each run as a blue cross.
+pub fn error_figure(ev: &Evaluation) -> Result<RgbaImage> {
+    let n = ev.runs.iter().map(|r| r.series.len()).sum::<usize>().max(2) as f64;
+    let global = ev.global_success_ratio.is_some();
+    let panels: [Panel; 2] = [
+        (
+            "position error",
+            "position error (m)",
+            1.0,
+            vec![
+                (0.25, "tracking target p95 ≤ 0.25 m"),
+                (0.3, "success bound 0.3 m"),
+            ],
+            |s| s.position_error_m,
+        ),
+        (
+            "heading error",
+            "heading error (°)",
+            20.0,
+            vec![(5.0, "tracking target p95 ≤ 5°")],
+            |s| s.heading_error_deg,
+        ),
+    ];
+    let (w, h) = ERROR_SIZE;
+    plot::draw(w, h, |root| {
+        root.draw_text(
+            "Error along the evaluated scans (values above the axis drawn at its top)",
+            &plot::title_font(18),
+            (70, 10),
+        )
+        .map_err(plot::err)?;
+        let halves = root.clone().margin(36, 0, 0, 0).split_evenly((2, 1));
+        for (area, (name, y_desc, y_max, targets, value)) in halves.iter().zip(panels) {
+            let mut chart = ChartBuilder::on(area)
+                .margin(8)
+                .margin_right(20)
+                .x_label_area_size(42)
+                .y_label_area_size(62)
+                .build_cartesian_2d(0.0..n, 0.0..y_max)
+                .map_err(plot::err)?;
+            chart
+                .configure_mesh()
+                .light_line_style(RGBAColor(0, 0, 0, 0.04))
+                .bold_line_style(RGBAColor(0, 0, 0, 0.12))
+                .x_desc(if global {
+                    "evaluated scan (runs one after another)"
+                } else {
+                    "evaluated scan"
+                })
+                .y_desc(y_desc)
+                .x_label_formatter(&|v| format!("{v:.0}"))
+                .label_style(plot::font(13))
+                .axis_desc_style(plot::font(14))
+                .draw()
+                .map_err(plot::err)?;
+            let mut k = 0.0;
+            let (mut labelled_ok, mut labelled_bad, mut labelled_conv) = (false, false, false);
+            for r in &ev.runs {
+                let failed = global && !r.success;
+                let c = plot::rgba(if failed { Color::MAGENTA } else { Color::RED });
+                let pts: Vec<(f64, f64)> = r
+                    .series
+                    .iter()
+                    .enumerate()
+                    .map(|(i, s)| (k + i as f64, value(s).min(y_max)))
+                    .collect();
+                let drawn = chart
+                    .draw_series(LineSeries::new(pts.iter().copied(), c.stroke_width(1)))
+                    .map_err(plot::err)?;
+                let first = if failed {
+                    &mut labelled_bad
+                } else {
+                    &mut labelled_ok
+                };
+                if !*first {
+                    *first = true;
+                    let label = match (global, failed) {
+                        (false, _) => name.to_string(),
+                        (true, false) => format!("{name}, successful start"),
+                        (true, true) => format!("{name}, failed start"),
+                    };
+                    drawn.label(label).legend(move |(x, y)| {
+                        PathElement::new(vec![(x, y), (x + 18, y)], c.stroke_width(2))
+                    });
+                }
+                if let Some(cv) = r.converged_at.filter(|&cv| cv < pts.len()) {
+                    let blue = plot::rgba(Color::BLUE);
+                    let drawn = chart
+                        .draw_series([Cross::new(pts[cv], 5, blue.stroke_width(2))])
+                        .map_err(plot::err)?;
+                    if !labelled_conv {
+                        labelled_conv = true;
+                        drawn
+                            .label("converged")
+                            .legend(move |(x, y)| Cross::new((x + 9, y), 5, blue.stroke_width(2)));
+                    }
+                }
+                k += r.series.len() as f64;
+            }
+            for (i, &(tv, label)) in targets.iter().enumerate() {
+                let c = plot::rgba(if i == 0 { Color::ORANGE } else { Color::GREY });
+                chart
+                    .draw_series(DashedLineSeries::new(
+                        [(0.0, tv), (n, tv)],
+                        8,
+                        6,
+                        c.stroke_width(2),
+                    ))
+                    .map_err(plot::err)?
+                    .label(label)
+                    .legend(move |(x, y)| {
+                        PathElement::new(vec![(x, y), (x + 18, y)], c.stroke_width(2))
+                    });
+            }
+            chart
+                .configure_series_labels()
+                .position(SeriesLabelPosition::UpperRight)
+                .background_style(WHITE.mix(0.85))
+                .border_style(BLACK.mix(0.5))
+                .label_font(plot::font(13))
+                .draw()
+                .map_err(plot::err)?;
+        }
+        Ok(())
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::eval::{Run, Scored};
+    use super::*;
+    use fuzzyloc_core::geometry::Pose2;
+
+    #[test]
+    fn map_render_is_framed_with_axes_and_legend() {
+        let map = fuzzyloc_core::map::builtin("office").unwrap();
+        let dir = tempfile::tempdir().unwrap();
+        let png = dir.path().join("office.png");
+        map_over_scans(&map, None, &[], 20.0, &png).unwrap();
+        let img = image::open(&png).unwrap().to_rgba8();
+        // The office with 1 m around it at 20 px/m plus the 20 px margin, in the frame.
+        let r = WorldRect::around_map(&map, 1.0).unwrap();
+        let (cw, ch) = Canvas::size_for(&r, 20.0, 20);
+        assert_eq!((img.width(), img.height()), plot::framed_size(cw, ch));
+        let f = plot::MAP_FRAME;
+        let dark = |x0: u32, y0: u32, x1: u32, y1: u32| {
+            (y0..y1)
+                .flat_map(|y| (x0..x1).map(move |x| (x, y)))
+                .filter(|&(x, y)| img.get_pixel(x, y).0[0] < 128)
+                .count()
+        };
+        assert!(dark(0, f.top, f.left - 2, f.top + ch) > 50, "y axis labels");
+        assert!(
+            dark(f.left, f.top + ch + 2, f.left + cw, img.height()) > 50,
+            "x axis labels"
+        );
+        assert!(
+            dark(f.left + cw + 4, f.top, img.width(), f.top + 20) > 20,
+            "legend"
+        );
+        assert!(dark(f.left, f.top, f.left + cw, f.top + ch) > 500, "walls");
+    }
+
+    #[test]
+    fn error_figure_has_axes_targets_and_legend() {
+        let series: Vec<Scored> = (0..300)
+            .map(|i| Scored {
+                scan: i,
+                truth: Pose2::new(0.0, 0.0, 0.0),
+                estimate: Pose2::new(0.0, 0.0, 0.0),
+                position_error_m: 0.05 + 0.02 * (i as f64 * 0.1).sin(),
+                heading_error_deg: 1.0,
+                truth_in_box: true,
+                truth_in_2sigma: true,
+                heading_in_2sigma: true,
+                localized: true,
+                cycle_ms: 1.0,
+                path_m: i as f64 * 0.1,
+                n_segments: 5,
+            })
+            .collect();
+        let ev = Evaluation {
+            runs: vec![Run {
+                series,
+                converged_at: Some(3),
+                success: true,
+                ..Default::default()
+            }],
+            ..Default::default()
+        };
+        let img = error_figure(&ev).unwrap();
+        assert_eq!((img.width(), img.height()), ERROR_SIZE);
+        let count = |y0: u32, y1: u32, f: &dyn Fn([u8; 4]) -> bool| {
+            (y0..y1)
+                .flat_map(|y| (0..img.width()).map(move |x| (x, y)))
+                .filter(|&(x, y)| f(img.get_pixel(x, y).0))
+                .count()
+        };
+        let orange = |p: [u8; 4]| p[0] > 200 && (100..180).contains(&p[1]) && p[2] < 80;
+        let red = |p: [u8; 4]| p[0] > 180 && p[1] < 80 && p[2] < 80;
+        let blue = |p: [u8; 4]| p[2] > 180 && p[0] < 80;
+        let half = img.height() / 2;
+        for (y0, y1) in [(36, half), (half, img.height())] {
+            assert!(count(y0, y1, &orange) > 100, "target line");
+            assert!(count(y0, y1, &red) > 100, "series");
+            assert!(count(y0, y1, &blue) > 5, "convergence mark");
+        }
+        // Tick labels on the left.
+        let left = (36..img.height())
+            .flat_map(|y| (0..60).map(move |x| (x, y)))
+            .filter(|&(x, y)| img.get_pixel(x, y).0[0] < 128)
+            .count();
+        assert!(left > 100);
+    }
 }
