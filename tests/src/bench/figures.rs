@@ -1,16 +1,19 @@
-//! The report's PNG figures, like the paper's:
-//! - `trajectory.png`: the map (walls black, clutter grey) with the true trajectory (green), the
-//!   estimated one (red) and the uncertainty boxes (blue) every second (Fig. 9a, 11a);
-//! - `errors.png`: position error (m, top) and heading error (degrees, bottom) over time
+//! The report's PNG figures, like the paper's, each with a title, axes with units and a legend
+//! (plotters, see `fuzzyloc_cli::plot`):
+//! - `trajectory.png`: the map (walls black, clutter grey) with axes in metres, the true
+//!   trajectory (green, circle at the start), the estimated one (red) and the uncertainty boxes
+//!   (blue) every second (Fig. 9a, 11a);
+//! - `errors.png`: position error (m, top) and heading error (degrees, bottom) over time (s)
 //!   (Fig. 10, 12), with the converging phase shaded grey, kidnap recovery orange, faults red,
-//!   and the office targets as dashed lines;
+//!   and the targets of the scenario kind ([`error_targets`]) as labelled dashed lines;
 //! - `beliefs.png`: a sequence of belief snapshots (possibility grid, dark = high, shown as
-//!   `((h − min) / (max − min))^0.3` so that low possibilities stay visible), each with the LPS segments seen (blue: wall
-//!   segments that feed the grid, cyan: the rest; placed at the daemon's pose), the estimate's
-//!   box (red) and the truth (green cross) (Fig. 9b–c).
+//!   `((h − min) / (max − min))^0.3` so that low possibilities stay visible, with that colour
+//!   scale beside it), each with the LPS segments seen (blue: wall segments that feed the grid,
+//!   cyan: the rest; placed at the daemon's pose), the estimate's box (red) and the truth (green
+//!   cross) (Fig. 9b–c), axes in metres and a legend.
 //!
-//! Error axes are scaled to the 99th percentile of the scored errors (at least the office
-//! targets), so a single outlier does not flatten the plot; values above are drawn at the top.
+//! Error axes are scaled to the 99th percentile of the scored errors (at least the targets), so
+//! a single outlier does not flatten the plot; values above are drawn at the top.
 
 use std::path::{Path, PathBuf};
 
