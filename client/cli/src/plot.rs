@@ -1,6 +1,8 @@
 //! Figures with axes, titles, legends and colour scales, drawn with [`plotters`] on its bitmap
 //! backend. The text is DejaVu Sans embedded in the binary (the `dejavu` crate, through
-//! plotters' `ab_glyph` font backend): no fontconfig and no system fonts are needed.
+//! plotters' `ab_glyph` font backend): no fontconfig and no system fonts are needed. Known
+//! flaw: plotters 0.3.7's `ab_glyph` drawing ignores each glyph's left side bearing, so narrow
+//! glyphs sit at the left of their advance ("0.1 0", "in jected"); legible, not pretty.
 //!
 //! Two ways in:
 //! - [`draw`]: a whole figure drawn by plotters (the bench's error plots and trajectories);

@@ -23,9 +23,12 @@ use fuzzyloc_e2e::bench::scenarios::BUILTIN;
 ///                    truth-in-box ratio, cycle and end-to-end latency, overruns, skipped and
 ///                    lost scans, hw status counters)
 ///   run.json         the run (scenario, duration, root) and the checks of the targets
-///   trajectory.png   map with the true (green) and estimated (red) paths, uncertainty boxes
-///   errors.png       position (m) and heading (degrees) error over time
-///   beliefs.png      belief snapshots with the segments seen
+///   trajectory.png   map with the true (green) and estimated (red) paths, uncertainty boxes;
+///                    axes in metres, legend
+///   errors.png       position (m) and heading (degrees) error over time (s), phases shaded,
+///                    the scenario's targets as labelled dashed lines, legend
+///   beliefs.png      belief snapshots with the segments seen; axes in metres, colour scale
+///                    of the possibility, legend
 ///   errors.csv       per-scan errors; scenario.toml, fuzzylocd.toml and logs/ of the run
 ///
 /// Examples:
