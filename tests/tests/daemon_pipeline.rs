@@ -271,8 +271,13 @@ fn scans_faster_than_a_global_pass_are_skipped_and_counted() {
         builtin("basement").unwrap(),
         Script::still(Pose2::new(5.0, 20.0, std::f64::consts::FRAC_PI_2)),
     );
-    // Far faster than any pass over 190 000 cells: each send takes microseconds.
-    for seq in 1..=N {
+    // Scan 1, answered: the daemon's sequence baseline (what came before its first scan it
+    // cannot count).
+    scans.send_copy(robot.scan(1, now_ns())).unwrap();
+    obs.next_pose_where(WATCHDOG, |p| p.scan_seq == 1)
+        .unwrap_or_else(|| panic!("no pose for scan 1: {}", daemon.stderr_text()));
+    // Then far faster than any pass over 276 000 cells: each send takes microseconds.
+    for seq in 2..=N {
         scans.send_copy(robot.scan(seq, now_ns())).unwrap();
     }
     let last = obs
@@ -290,7 +295,7 @@ fn scans_faster_than_a_global_pass_are_skipped_and_counted() {
         st.scans_processed
     );
     assert!(st.scans_processed < N);
-    // The first scan sets the sequence baseline; after it, every scan is processed or skipped.
+    // After the baseline every scan is processed or counted as skipped.
     assert_eq!(st.scans_processed + st.scans_skipped, N, "{st:?}");
     daemon.signal(libc::SIGTERM);
     assert_eq!(
