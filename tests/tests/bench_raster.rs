@@ -52,7 +52,7 @@ fn the_generated_maps_are_what_export_and_import_give() {
     let imported = fuzzyloc_mapio::import(&yaml, &Default::default()).unwrap();
     same_walls(
         &imported.map.walls,
-        &read_map("office-raster-lines.toml").walls,
+        &read_map("maps/office-raster-lines.toml").walls,
         "lines",
     );
     let g = &imported.grid;
@@ -65,7 +65,7 @@ fn the_generated_maps_are_what_export_and_import_give() {
         .collect();
     same_walls(
         &outline,
-        &read_map("office-raster-world.toml").walls,
+        &read_map("maps/office-raster-world.toml").walls,
         "world",
     );
 }
