@@ -542,8 +542,7 @@ impl PossibilityGrid {
                 this.beam_band(r0, (r0 + BAND_ROWS).min(win.r1), temper, out);
             };
             // Each pose costs about a microsecond: a handful is not worth waking the workers.
-            let work_cells = if poses >= 64 { usize::MAX } else { 0 };
-            run_bands(&self.pool, work_cells, n_bands, &band);
+            run_bands(&self.pool, poses >= 64, n_bands, &band);
         }
         let sc = &mut self.beam;
         sc.cells.clear();

@@ -410,14 +410,19 @@ const BAND_ROWS: usize = TILE;
 /// more than they save (the bands are the same, so is the result).
 const PARALLEL_MIN_CELLS: usize = 16 * 1024;
 
-/// Runs `f` on every band `0..n_bands` of a pass over `n_cells` cells: on the pool when the
-/// pass is large, on the calling thread otherwise.
-fn run_bands(pool: &Workers, n_cells: usize, n_bands: usize, f: &(dyn Fn(usize) + Sync)) {
-    if n_cells < PARALLEL_MIN_CELLS {
-        (0..n_bands).for_each(f);
-    } else {
+/// Runs `f` on every band `0..n_bands`: on the pool when `parallel`, on the calling thread
+/// otherwise (the bands, and so the result, are the same).
+fn run_bands(pool: &Workers, parallel: bool, n_bands: usize, f: &(dyn Fn(usize) + Sync)) {
+    if parallel {
         pool.run(n_bands, f);
+    } else {
+        (0..n_bands).for_each(f);
     }
+}
+
+/// Whether a pass over `n_cells` cells is worth the pool ([`PARALLEL_MIN_CELLS`]).
+fn large(n_cells: usize) -> bool {
+    n_cells >= PARALLEL_MIN_CELLS
 }
 
 /// [`Cells`] shared by the bands of one [`Workers::run`], each writing its own range.

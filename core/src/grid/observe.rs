@@ -71,8 +71,7 @@ impl PossibilityGrid {
         if p.floor_is_bias {
             self.mark_live_tiles(p.bias_floor);
         }
-        let (skipped_floor, dead_tiles) = self.candidates(&p, false);
-        let mut skipped_floor = skipped_floor;
+        let (mut skipped_floor, dead_tiles) = self.candidates(&p, false);
         if self.touched.is_empty() && skipped_floor == 0 && dead_tiles {
             // Whether only floor cells could explain it decides between a total conflict and
             // no candidate at all: ask the skipped tiles (rare: nothing else matched).
@@ -221,7 +220,7 @@ impl PossibilityGrid {
         if dead_only {
             (0..n_bands).for_each(band);
         } else {
-            run_bands(&self.pool, win.n_cells(), n_bands, &band);
+            run_bands(&self.pool, large(win.n_cells()), n_bands, &band);
         }
         self.touched.clear();
         let (mut skipped, mut dead) = (0, false);
@@ -257,8 +256,7 @@ impl PossibilityGrid {
             let ty = ty0 + k;
             let (a, b) = (ty * TILE * w, ((ty + 1) * TILE * w).min(n));
             // SAFETY: band k writes the scratch of its own tile row and its own maxima only.
-            let (out, m) = unsafe { (scratch.range(a, b), &mut maxima.range(k, k + 1)[0]) };
-            let mut out = out;
+            let (mut out, m) = unsafe { (scratch.range(a, b), &mut maxima.range(k, k + 1)[0]) };
             let (mut hmax, mut bmax) = (bias, bias);
             for &idx in &touched[k] {
                 let i = idx as usize;
@@ -271,7 +269,7 @@ impl PossibilityGrid {
             }
             *m = (hmax, bmax);
         };
-        run_bands(&self.pool, self.touched.len(), n_bands, &band);
+        run_bands(&self.pool, large(self.touched.len()), n_bands, &band);
         self.band_maxima[..n_bands]
             .iter()
             .fold((bias, bias), |(h, b), &(bh, bb)| (h.max(bh), b.max(bb)))
@@ -334,7 +332,7 @@ impl PossibilityGrid {
                 f.oy[i - a] = oy;
             }
         };
-        run_bands(&self.pool, win.n_cells(), n_bands, &band);
+        run_bands(&self.pool, large(win.n_cells()), n_bands, &band);
     }
 }
 

@@ -67,7 +67,7 @@ impl PossibilityGrid {
             let flat = HeadingTrap::flat(fl);
             let back = CellsShared::new(&mut self.back);
             let n_bands = (win.r1 - win.r0).div_ceil(BAND_ROWS);
-            run_bands(&self.pool, win.n_cells(), n_bands, &|k| {
+            run_bands(&self.pool, large(win.n_cells()), n_bands, &|k| {
                 let r0 = win.r0 + k * BAND_ROWS;
                 let r1 = (r0 + BAND_ROWS).min(win.r1);
                 // SAFETY: band k writes the rows [r0, r1) only.
@@ -163,7 +163,7 @@ impl PossibilityGrid {
             let dst = CellsShared::new(&mut self.back);
             let row_active = &self.row_active;
             let n_bands = (win.r1 - win.r0).div_ceil(BAND_ROWS);
-            run_bands(&self.pool, win.n_cells(), n_bands, &|band| {
+            run_bands(&self.pool, large(win.n_cells()), n_bands, &|band| {
                 let r0 = win.r0 + band * BAND_ROWS;
                 let r1 = (r0 + BAND_ROWS).min(win.r1);
                 // SAFETY: band `band` writes the rows [r0, r1) only; bands do not overlap,
