@@ -70,6 +70,11 @@ fn main() -> ExitCode {
             return ExitCode::from(2);
         }
     };
+    // Where iceoryx2's files go is configuration too: refuse an untrusted directory at once.
+    if let Err(e) = fuzzyloc_shm::services::ipc_config() {
+        eprintln!("fuzzylocd: {e}");
+        return ExitCode::from(2);
+    }
     if args.check {
         println!("{}: ok", path.display());
         return ExitCode::SUCCESS;

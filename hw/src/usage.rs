@@ -30,9 +30,15 @@ impl<T, E: Into<anyhow::Error>> UsageResultExt<T> for Result<T, E> {
     }
 }
 
-/// The process exit code for an error: 2 when a [`UsageError`] is anywhere in it, else 1.
+/// The process exit code for an error: 2 when a [`UsageError`] or a refused iceoryx2 directory
+/// ([`fuzzyloc_shm::services::ServiceError::IpcDir`], the environment's configuration) is
+/// anywhere in it, else 1.
 pub fn exit_code(e: &anyhow::Error) -> u8 {
-    if e.chain().any(|c| c.is::<UsageError>()) {
+    use fuzzyloc_shm::services::ServiceError;
+    let config = |c: &(dyn std::error::Error + 'static)| {
+        c.is::<UsageError>() || matches!(c.downcast_ref(), Some(ServiceError::IpcDir { .. }))
+    };
+    if e.chain().any(config) {
         2
     } else {
         1

@@ -30,6 +30,10 @@ fn r15_the_hw_unit_matches_the_daemon_unit_and_its_command_line_parses() {
         "RemoveIPC",
         "PrivateTmp",
         "RestartPreventExitStatus",
+        "RuntimeDirectory",
+        "RuntimeDirectoryMode",
+        "RuntimeDirectoryPreserve",
+        "Environment",
     ] {
         assert_eq!(hw.get(key), daemon.get(key), "{key}");
         assert!(hw.contains_key(key), "{key}");
@@ -38,6 +42,20 @@ fn r15_the_hw_unit_matches_the_daemon_unit_and_its_command_line_parses() {
     assert_eq!(hw["Before"], "fuzzylocd.service");
     assert!(daemon["After"].contains("fuzzyloc-hw.service"));
     assert!(hw["Environment"].starts_with("RUST_LOG="));
+    // Issue #14 item 5: iceoryx2's files in the units' own runtime directory, whose mode the
+    // processes accept.
+    let ipc = format!("FUZZYLOC_IPC_DIR=/run/{}", hw["RuntimeDirectory"]);
+    assert!(
+        hw["Environment"].split_whitespace().any(|a| a == ipc),
+        "{}",
+        hw["Environment"]
+    );
+    assert_eq!(hw["RuntimeDirectoryPreserve"], "yes");
+    let mode = u32::from_str_radix(&hw["RuntimeDirectoryMode"], 8).unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    use std::os::unix::fs::PermissionsExt;
+    std::fs::set_permissions(dir.path(), std::fs::Permissions::from_mode(mode)).unwrap();
+    assert_eq!(fuzzyloc_shm::services::check_ipc_dir(dir.path()), Ok(()));
 
     // The unit's arguments with a config of our own: accepted (exit 0 with --print-config).
     let args: Vec<&str> = hw["ExecStart"].split_whitespace().collect();

@@ -41,6 +41,14 @@
 //! `capacity + 16` nodes; `control` admits a node for every client of every kind (a client
 //! opens it to see whether a daemon is there, without taking a request slot).
 //!
+//! **Where iceoryx2 keeps its files.** By default iceoryx2's records and sockets live in
+//! `/tmp/iceoryx2/`, a directory any local user may create first (and then own). On a robot,
+//! set [`IPC_DIR_ENV`] (`FUZZYLOC_IPC_DIR`) to a directory of the service user's own (the units
+//! create `/run/fuzzyloc` with systemd's `RuntimeDirectory=`); every process of the robot, and
+//! every client, must be given the same one. [`ipc_config`] checks it before any node is made:
+//! it must be a real directory (no symlink) owned by this process's user (or by one of its
+//! groups with `rwx`), with no access for others (mode 0700, 0750 or 0770).
+//!
 //! Otherwise max nodes is 64 for every service, event services allow 32 notifiers and 64 listeners. All
 //! event services emit [`EVENT_NOTIFIER_DEAD`] to their listeners when a dead notifier (a crashed
 //! publisher process) is cleaned up.
@@ -192,6 +200,107 @@ pub enum ServiceError {
     /// iceoryx2's files belong to another user (they are private to the user that made them).
     #[error("cannot use {name}: permission denied: {reason}")]
     PermissionDenied { name: String, reason: String },
+    /// The directory named by [`IPC_DIR_ENV`] is not one this process may trust or use.
+    #[error("{env}={path}: {reason}")]
+    IpcDir {
+        env: &'static str,
+        path: String,
+        reason: String,
+    },
+}
+
+/// The environment variable naming the directory of iceoryx2's files (its root path). Unset:
+/// iceoryx2's default (`/tmp/iceoryx2/`, or what an iceoryx2 config file says).
+pub const IPC_DIR_ENV: &str = "FUZZYLOC_IPC_DIR";
+
+/// The iceoryx2 configuration every fuzzyloc node is made with: iceoryx2's global one, with its
+/// root path set to the directory of [`IPC_DIR_ENV`] when that is set, after
+/// [`check_ipc_dir`] accepted it.
+pub fn ipc_config() -> Result<Config, ServiceError> {
+    let base = Config::global_config();
+    let Some(dir) = std::env::var_os(IPC_DIR_ENV) else {
+        return Ok(base.clone());
+    };
+    let dir = std::path::PathBuf::from(dir);
+    let bad = |reason: String| ServiceError::IpcDir {
+        env: IPC_DIR_ENV,
+        path: dir.display().to_string(),
+        reason,
+    };
+    check_ipc_dir(&dir).map_err(bad)?;
+    let mut text = dir
+        .to_str()
+        .ok_or_else(|| bad("not UTF-8".into()))?
+        .to_string();
+    if !text.ends_with('/') {
+        text.push('/');
+    }
+    let root = iceoryx2::prelude::Path::new(text.as_bytes())
+        .map_err(|e| bad(format!("not a path iceoryx2 accepts ({e:?})")))?;
+    let mut config = base.clone();
+    config.global.set_root_path(&root);
+    Ok(config)
+}
+
+/// Whether `dir` may hold this robot's iceoryx2 files: an absolute path to a directory (not a
+/// symlink, which another user could have planted), owned by this process's user or by one of
+/// its groups with `rwx` for the group, and with no access for others. The error says what is
+/// wrong, with the owner and mode found.
+pub fn check_ipc_dir(dir: &Path) -> Result<(), String> {
+    use std::os::unix::fs::MetadataExt;
+    if !dir.is_absolute() {
+        return Err("must be an absolute path".into());
+    }
+    let m = std::fs::symlink_metadata(dir).map_err(|e| match e.kind() {
+        std::io::ErrorKind::NotFound => {
+            "no such directory (systemd creates it with RuntimeDirectory=; by hand: \
+             install -d -m 0750 DIR)"
+                .to_string()
+        }
+        _ => format!("cannot read it: {e}"),
+    })?;
+    if m.file_type().is_symlink() {
+        return Err("is a symlink: name the directory itself".into());
+    }
+    if !m.is_dir() {
+        return Err("is not a directory".into());
+    }
+    let mode = m.mode() & 0o7777;
+    let found = format!("owner uid {}, gid {}, mode {mode:04o}", m.uid(), m.gid());
+    if mode & 0o007 != 0 {
+        return Err(format!(
+            "{found}: other users have access; use mode 0700, 0750 or 0770 \
+             (RuntimeDirectoryMode=)"
+        ));
+    }
+    // SAFETY: geteuid has no preconditions.
+    let me = unsafe { libc::geteuid() };
+    if m.uid() == me {
+        return Ok(());
+    }
+    if mode & 0o070 == 0o070 && own_groups().contains(&m.gid()) {
+        return Ok(());
+    }
+    Err(format!(
+        "{found}: not owned by this process's user (uid {me}) nor writable by one of its groups"
+    ))
+}
+
+/// The effective and supplementary group ids of this process.
+fn own_groups() -> Vec<u32> {
+    // SAFETY: getegid has no preconditions.
+    let mut out = vec![unsafe { libc::getegid() }];
+    // SAFETY: a zero-length call only returns the count.
+    let n = unsafe { libc::getgroups(0, std::ptr::null_mut()) };
+    if n > 0 {
+        let mut g = vec![0 as libc::gid_t; n as usize];
+        // SAFETY: `g` has room for `n` ids.
+        let got = unsafe { libc::getgroups(n, g.as_mut_ptr()) };
+        if got > 0 {
+            out.extend(g[..got as usize].iter().copied());
+        }
+    }
+    out
 }
 
 /// Why iceoryx2 failed, when the cause is that this process may not use its files: the first
@@ -199,7 +308,8 @@ pub enum ServiceError {
 /// enter and write, with its owner and mode. iceoryx2 itself reports this as `InternalError`.
 pub fn permission_problem() -> Option<String> {
     use std::os::unix::fs::MetadataExt;
-    let g = &iceoryx2::config::Config::global_config().global;
+    let config = ipc_config().unwrap_or_else(|_| Config::global_config().clone());
+    let g = &config.global;
     let to_string = |p: &dyn core::fmt::Display| p.to_string();
     let dirs = [
         to_string(g.root_path()),
@@ -335,7 +445,8 @@ pub fn create_node_with(name: &str, mode: SignalHandlingMode) -> Result<Node<Ipc
         detail,
     };
     let node_name = NodeName::new(name).map_err(|e| err(format!("{e:?}")))?;
-    let g = &iceoryx2::config::Config::global_config().global;
+    let config = ipc_config()?;
+    let g = &config.global;
     let prefix = g.prefix.to_string();
     let suffix = g.node.global_mgmt_suffix.to_string();
     if let Some(reason) = damaged_node_counter(Path::new("/dev/shm"), &prefix, &suffix) {
@@ -345,6 +456,7 @@ pub fn create_node_with(name: &str, mode: SignalHandlingMode) -> Result<Node<Ipc
         });
     }
     NodeBuilder::new()
+        .config(&config)
         .name(&node_name)
         .signal_handling_mode(mode)
         .create::<Ipc>()
@@ -1003,6 +1115,63 @@ fn control_sized(
 mod tests {
     use super::*;
     use crate::{ControlKind, ReasonCode};
+
+    #[test]
+    fn the_ipc_dir_must_be_a_private_directory_of_ours() {
+        use std::os::unix::fs::PermissionsExt;
+        let base = std::env::temp_dir().join(format!(
+            "fuzzyloc-ipcdir-{}-{}",
+            std::process::id(),
+            crate::now_ns()
+        ));
+        std::fs::create_dir_all(&base).unwrap();
+        let mode = |p: &Path, m: u32| {
+            std::fs::set_permissions(p, std::fs::Permissions::from_mode(m)).unwrap()
+        };
+        let own = base.join("own");
+        std::fs::create_dir(&own).unwrap();
+        for ok in [0o700, 0o750, 0o770] {
+            mode(&own, ok);
+            assert_eq!(check_ipc_dir(&own), Ok(()), "mode {ok:o}");
+        }
+        for open in [0o777, 0o755, 0o701] {
+            mode(&own, open);
+            let why = check_ipc_dir(&own).unwrap_err();
+            assert!(
+                why.contains("other users have access") && why.contains(&format!("{open:04o}")),
+                "{why}"
+            );
+        }
+        mode(&own, 0o700);
+        let link = base.join("link");
+        std::os::unix::fs::symlink(&own, &link).unwrap();
+        assert!(check_ipc_dir(&link).unwrap_err().contains("symlink"));
+        let file = base.join("file");
+        std::fs::write(&file, b"").unwrap();
+        assert!(check_ipc_dir(&file)
+            .unwrap_err()
+            .contains("not a directory"));
+        assert!(check_ipc_dir(&base.join("missing"))
+            .unwrap_err()
+            .contains("no such directory"));
+        assert!(check_ipc_dir(Path::new("relative/dir"))
+            .unwrap_err()
+            .contains("absolute"));
+        // Owned by another user: refused (only root can make one to test with).
+        // SAFETY: geteuid has no preconditions.
+        if unsafe { libc::geteuid() } == 0 {
+            let theirs = base.join("theirs");
+            std::fs::create_dir(&theirs).unwrap();
+            mode(&theirs, 0o700);
+            std::os::unix::fs::chown(&theirs, Some(54321), Some(54321)).unwrap();
+            let why = check_ipc_dir(&theirs).unwrap_err();
+            assert!(
+                why.contains("owner uid 54321") && why.contains("not owned"),
+                "{why}"
+            );
+        }
+        std::fs::remove_dir_all(&base).unwrap();
+    }
 
     #[test]
     fn a_truncated_node_counter_is_named_and_a_whole_one_passes() {

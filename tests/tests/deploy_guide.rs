@@ -92,6 +92,7 @@ impl Robot {
             ("/etc/fuzzyloc", "etc/fuzzyloc"),
             ("/var/lib/fuzzyloc", "var/lib/fuzzyloc"),
             ("/tmp/fuzzyloc", "tmp/fuzzyloc"),
+            ("/run/fuzzyloc", "run/fuzzyloc"),
         ] {
             let to = scratch.join(sub);
             if !sub.starts_with("dev/") {
@@ -100,6 +101,13 @@ impl Robot {
             subs.push((from.to_string(), to.display().to_string()));
         }
         std::fs::create_dir_all(scratch.join("dev")).expect("scratch dev");
+        // As the units' RuntimeDirectory= makes it (RuntimeDirectoryMode=0750).
+        use std::os::unix::fs::PermissionsExt;
+        std::fs::set_permissions(
+            scratch.join("run/fuzzyloc"),
+            std::fs::Permissions::from_mode(0o750),
+        )
+        .expect("run dir mode");
         subs.push(("robot1".to_string(), root.to_string()));
         Robot { subs }
     }
@@ -114,6 +122,9 @@ impl Robot {
         PathBuf::from(self.map(guide_path))
     }
 }
+
+/// Where the units put iceoryx2's files (their `Environment=`), and every client with them.
+const IPC_ENV: &str = fuzzyloc_shm::services::IPC_DIR_ENV;
 
 /// Starts a unit's `ExecStart=` with its `Environment=` as the guide's `systemctl` would.
 fn start_unit(name: &str, robot: &Robot, bin_dir: &Path) -> Proc {
@@ -132,8 +143,11 @@ fn start_unit(name: &str, robot: &Robot, bin_dir: &Path) -> Proc {
     let mut cmd = Command::new(bin_dir.join(program));
     cmd.args(words).env_remove("FUZZYLOC_ROOT");
     for env in unit.lines().filter_map(|l| l.strip_prefix("Environment=")) {
-        let (k, v) = env.split_once('=').expect("Environment=K=V");
-        cmd.env(k, v);
+        // systemd: space-separated K=V assignments.
+        for kv in env.split_whitespace() {
+            let (k, v) = kv.split_once('=').expect("Environment=K=V …");
+            cmd.env(k, robot.map(v));
+        }
     }
     Proc::spawn(name, cmd)
 }
@@ -178,12 +192,14 @@ fn deploy_guide_commands_run_against_the_emulated_robot() {
     let scratch = Scratch::new();
     let root = unique_root("deploy");
     let robot = Robot::new(scratch.path(), &root);
+    let ipc_dir = robot.path("/run/fuzzyloc");
 
     // The robot: the bench's office scenario on two ptys at the guide's port paths.
     let lms = robot.path("/dev/ttyUSB0");
     let enc = robot.path("/dev/ttyACM0");
     let mut emu_cmd = Command::new(bin_dir.join("fuzzyloc-emu"));
     emu_cmd
+        .env(IPC_ENV, &ipc_dir)
         .arg("--scenario")
         .arg(repo().join("hw/scenarios/office.toml"))
         .args(["--root", &root, "--duration", "0", "--lms"])
@@ -229,7 +245,7 @@ fn deploy_guide_commands_run_against_the_emulated_robot() {
                             panic!("fuzzylocd exited ({s}): {}", p.stderr_text());
                         }
                         let mut c = Command::new(bin_dir.join("fuzzyloc"));
-                        c.args(["--root", &root, "status"]);
+                        c.args(["--root", &root, "status"]).env(IPC_ENV, &ipc_dir);
                         run_with_watchdog(c).status.success().then_some(())
                     });
                 }
@@ -241,7 +257,9 @@ fn deploy_guide_commands_run_against_the_emulated_robot() {
                 cmd.args(["-euo", "pipefail", "-c", &script])
                     .current_dir(repo())
                     .env("PATH", &path_env)
-                    .env_remove("FUZZYLOC_ROOT");
+                    .env_remove("FUZZYLOC_ROOT")
+                    // The guide's step 3: every client of the robot gets the units' directory.
+                    .env(IPC_ENV, &ipc_dir);
                 let t0 = std::time::Instant::now();
                 let o = run_with_watchdog(cmd);
                 eprintln!(
@@ -335,7 +353,8 @@ fn deploy_guide_commands_run_against_the_emulated_robot() {
     // it, and localizes on the imported map either way. Watchdog wait, no timing assertion.
     wait_for("the daemon to report localized", || {
         let mut c = Command::new(bin_dir.join("fuzzyloc"));
-        c.args(["--root", &root, "status", "--json"]);
+        c.args(["--root", &root, "status", "--json"])
+            .env(IPC_ENV, &ipc_dir);
         let o = run_with_watchdog(c);
         let v: serde_json::Value = serde_json::from_slice(&o.stdout).ok()?;
         if v["localized"] == serde_json::Value::Bool(true) {

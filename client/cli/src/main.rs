@@ -343,6 +343,8 @@ fn require_daemon(client: &mut Client, root: &str) -> Result<()> {
 
 fn run_live(cli: &Cli, cmd: &Command) -> Result<()> {
     let target = Target::resolve(cli, cmd.live_opts());
+    // The directory of iceoryx2's files is configuration: refused with exit 2.
+    fuzzyloc_shm::services::ipc_config()?;
     // Validate arguments before touching shared memory.
     if let Command::SetPose(a) = cmd {
         for (name, v) in [("X", a.x_m), ("Y", a.y_m)] {
