@@ -688,6 +688,7 @@ section_fields!(apply_grid_scalars, dump_grid_scalars, GridConfig {
     f64 step_rotation_rad,
     f64 blur_per_m,
     f64 blur_per_rad,
+    f64 blur_decay_m,
     f32 blur_edge,
     f64 heading_growth_per_rad,
     f64 heading_growth_per_m,
@@ -824,6 +825,11 @@ fn apply_grid(s: &mut Section<'_>, g: &mut GridConfig) -> Result<(), ConfigError
     apply_grid_scalars(s, g)?;
     s.check(g.cell_size_m > 0.0, "cell_size_m", "must be > 0")?;
     s.check(g.rho_width_scale > 0.0, "rho_width_scale", "must be > 0")?;
+    s.check(
+        g.blur_decay_m > 0.0,
+        "blur_decay_m",
+        "must be > 0 metres (1e9: the full-strength plateau)",
+    )?;
     s.check(
         (0.0..=1.0).contains(&g.along_min_fraction),
         "along_min_fraction",
@@ -1073,6 +1079,8 @@ mod tests {
             ("coplanar_occluder_m = -0.1", "grid.coplanar_occluder_m"),
             ("min_consistency = 1.2", "grid.min_consistency"),
             ("cell_size_m = 0", "grid.cell_size_m"),
+            ("blur_decay_m = 0", "grid.blur_decay_m"),
+            ("blur_decay_m = -2.0", "grid.blur_decay_m"),
         ] {
             let e = parse(&format!("{MINIMAL}[grid]\n{line}\n")).unwrap_err();
             assert!(

@@ -13,8 +13,11 @@
 //!   no motion is lost to rounding and no bilinear diffusion is added. Then a fuzzy dilation
 //!   (max–product, separable 3×3) whose reach grows with the distance travelled, not with the
 //!   number of odometry messages: a blur budget `blur_per_m·|Δd| + blur_per_rad·|Δθ|` is
-//!   accumulated in cells and every whole cell of it is one full-strength dilation; each step
-//!   also has a soft edge `blur_edge` ([TCS] `BlurPosBias`). Heading widths grow with rotation
+//!   accumulated in cells and every whole cell of it is one dilation whose weight at one cell
+//!   is `exp(−g / blur_decay_m)`, so possibility falls with the distance slipped,
+//!   `exp(−d / blur_decay_m)` in the city-block metric (graded blur; the full-strength plateau
+//!   of the reference, a very large `blur_decay_m`, lost: docs/decisions.md); each step also has a
+//!   soft edge `blur_edge` ([TCS] `BlurPosBias`). Heading widths grow with rotation
 //!   and distance. Dilation is monotone (`h' ≥ h`).
 //! * **observe + update** ([`PossibilityGrid::observe`]): for a wall segment `(ρ, φ)` each
 //!   candidate map wall (long enough, visible from the cell, at matching distance, and long
@@ -94,7 +97,10 @@ pub struct ObsHeading {
 pub struct WindowConfig {
     /// Off: every operation covers the whole grid.
     pub enabled: bool,
-    /// A cell is active when `h > floor + active_margin`.
+    /// A cell is active when `h > floor + active_margin`. 0.1: the graded blur leaves tails a
+    /// few hundredths above the floor far from the belief; at 0.02 they kept the window wide
+    /// (Intel, derived odometry: median active region 40 → 6984 cells, cycle median
+    /// 0.8 → 4.0 ms), at 0.1 the cycle is below the plateau blur's (docs/decisions.md).
     pub active_margin: f32,
     /// A full pass at least every this many scans (0: only when triggered by low reliability
     /// or by a scan none of whose walls matched inside the window). Off by default: a full
@@ -108,7 +114,7 @@ impl Default for WindowConfig {
     fn default() -> Self {
         Self {
             enabled: true,
-            active_margin: 0.02,
+            active_margin: 0.1,
             full_pass_every: 0,
             full_pass_below_reliability: 0.7,
         }
@@ -152,6 +158,11 @@ pub struct GridConfig {
     /// Position blur, metres of dilation reach per metre travelled and per radian turned.
     pub blur_per_m: f64,
     pub blur_per_rad: f64,
+    /// Length over which the blur's possibility falls by the factor e, metres: a cell of reach
+    /// weighs `exp(−cell_size / blur_decay_m)`, independent of the cell size. 2 m: a 0.5 m slip
+    /// keeps 0.78, so the belief prefers the odometry's place along a corridor without excluding
+    /// a slip. A very large value (1e9; `f64::INFINITY` in code) is the full-strength plateau.
+    pub blur_decay_m: f64,
     /// Soft edge of every step's dilation (SE weight at one cell). [TCS] BlurPosBias 0.08.
     pub blur_edge: f32,
     /// Heading core growth per radian turned and per metre travelled; the support grows by
@@ -241,6 +252,7 @@ impl Default for GridConfig {
             step_rotation_rad: 0.25f64.to_radians(),
             blur_per_m: 0.10,
             blur_per_rad: 0.05,
+            blur_decay_m: 2.0,
             blur_edge: 0.08,
             heading_growth_per_rad: 0.3,
             heading_growth_per_m: 2.0f64.to_radians(),
@@ -679,6 +691,12 @@ impl PossibilityGrid {
         }
         if !(cfg.top_threshold > cfg.bias && cfg.top_threshold < 1.0) {
             return Err(bad("top_threshold", "must be in (bias, 1)"));
+        }
+        if cfg.blur_decay_m.is_nan() || cfg.blur_decay_m <= 0.0 {
+            return Err(bad(
+                "blur_decay_m",
+                "must be > 0 (inf: the full-strength plateau)",
+            ));
         }
         if !(cfg.blur_edge >= 0.0 && cfg.blur_edge < 1.0) {
             return Err(bad("blur_edge", "must be in [0, 1)"));

@@ -138,8 +138,10 @@ impl PossibilityGrid {
         }
         std::mem::swap(&mut self.front, &mut self.back);
         self.heading_ref_rad = wrap_angle(self.heading_ref_rad + p.dtheta_rad);
+        // Graded blur: each whole cell of reach costs the factor exp(−g / decay).
+        let grade = (-g / self.cfg.blur_decay_m).exp() as f32;
         for _ in 0..n_full {
-            self.dilate(1.0);
+            self.dilate(grade);
         }
         if self.cfg.blur_edge > 0.0 {
             self.dilate(self.cfg.blur_edge);

@@ -248,6 +248,62 @@ fn small_motions_accumulate_and_are_never_dropped() {
     );
 }
 
+/// robust-update.md §2: for a single bright cell the graded blur gives `exp(−d / decay)` at
+/// city-block distance d within the reach (Chebyshev radius = the budget's whole cells), the
+/// floor beyond it; `decay = inf` is the full-strength plateau.
+#[test]
+fn graded_blur_falls_with_the_city_block_distance_and_inf_is_the_plateau() {
+    let m = room(6.0, 4.0);
+    for decay in [2.0, 0.5, f64::INFINITY] {
+        let g_m = GridConfig::default().cell_size_m;
+        let n = 4usize;
+        let cfg = GridConfig {
+            blur_edge: 0.0,
+            blur_per_m: 0.0,
+            // 4.5 cells of budget for a 0.5 rad turn: 4 whole dilations.
+            blur_per_rad: (n as f64 + 0.5) * g_m / 0.5,
+            blur_decay_m: decay,
+            ..Default::default()
+        };
+        let mut g = PossibilityGrid::new(&m, &cfg).unwrap();
+        g.set_pose(3.0, 2.0, 0.0, 0.01, 0.05);
+        let bright = HeadingTrap {
+            h: 1.0,
+            c: 0.0,
+            core: 0.1,
+            support: 0.5,
+            b: 0.01,
+        };
+        paint(&mut g, &[((3.0, 2.0), bright)]);
+        let (c0, r0) = g.cell_at(3.0, 2.0).unwrap();
+        g.begin_scan();
+        g.predict(&Displacement {
+            dx_m: 0.0,
+            dy_m: 0.0,
+            dtheta_rad: 0.5,
+        });
+        let e = (-g_m / decay).exp() as f32;
+        let bias = cfg.bias;
+        for dr in -6i64..=6 {
+            for dc in -6i64..=6 {
+                let h = g
+                    .cell((c0 as i64 + dc) as usize, (r0 as i64 + dr) as usize)
+                    .h;
+                let inside = dc.unsigned_abs() as usize <= n && dr.unsigned_abs() as usize <= n;
+                let want = if inside {
+                    e.powi((dc.abs() + dr.abs()) as i32).max(bias)
+                } else {
+                    bias
+                };
+                assert!(
+                    (h - want).abs() < 1e-5,
+                    "decay {decay}: ({dc}, {dr}) holds {h}, want {want}"
+                );
+            }
+        }
+    }
+}
+
 proptest! {
     #![proptest_config(ProptestConfig { cases: 24, ..ProptestConfig::default() })]
     #[test]
