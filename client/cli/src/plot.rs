@@ -252,6 +252,46 @@ pub fn framed_map(
     })
 }
 
+/// A plot of values against scans or time (both axes in `f64`).
+pub type XyChart<'a, 'b> = ChartContext<
+    'a,
+    BitMapBackend<'b>,
+    Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>,
+>;
+
+/// Draws `targets` ((value, label)) as dashed horizontal lines across `[0, x_max]`, the first in
+/// `first`, the others in `others`, each with its legend entry, then the legend box every plot
+/// uses (upper right, translucent).
+pub fn target_lines_and_legend<'b: 'a, 'a>(
+    chart: &mut XyChart<'a, 'b>,
+    x_max: f64,
+    targets: &[(f64, &str)],
+    first: Color,
+    others: Color,
+) -> Result<()> {
+    for (i, &(tv, label)) in targets.iter().enumerate() {
+        let c = rgba(if i == 0 { first } else { others });
+        chart
+            .draw_series(DashedLineSeries::new(
+                [(0.0, tv), (x_max, tv)],
+                8,
+                6,
+                c.stroke_width(2),
+            ))
+            .map_err(err)?
+            .label(label)
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], c.stroke_width(2)));
+    }
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::UpperRight)
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK.mix(0.5))
+        .label_font(font(13))
+        .draw()
+        .map_err(err)
+}
+
 /// A legend as a column of entries from (x, y) downwards, 18 px apart.
 pub fn draw_legend(root: &Area<'_>, x: i32, y: i32, items: &[LegendItem]) -> Result<()> {
     for (k, it) in items.iter().enumerate() {

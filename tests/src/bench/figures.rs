@@ -487,30 +487,8 @@ pub fn errors(ev: &Evaluation, faults: &[FaultWindow], kind: &str) -> Result<Rgb
                     });
                 }
             }
-            // Targets, dashed and labelled.
-            for (i, &(tv, label)) in targets.iter().enumerate() {
-                let c = plot::rgba(if i == 0 { TARGET_P95 } else { TARGET_MAX });
-                chart
-                    .draw_series(DashedLineSeries::new(
-                        [(0.0, tv), (t_max, tv)],
-                        8,
-                        6,
-                        c.stroke_width(2),
-                    ))
-                    .map_err(plot::err)?
-                    .label(label)
-                    .legend(move |(x, y)| {
-                        PathElement::new(vec![(x, y), (x + 18, y)], c.stroke_width(2))
-                    });
-            }
-            chart
-                .configure_series_labels()
-                .position(SeriesLabelPosition::UpperRight)
-                .background_style(WHITE.mix(0.85))
-                .border_style(BLACK.mix(0.5))
-                .label_font(plot::font(13))
-                .draw()
-                .map_err(plot::err)?;
+            // Targets, dashed and labelled, and the legend.
+            plot::target_lines_and_legend(&mut chart, t_max, targets, TARGET_P95, TARGET_MAX)?;
         }
         Ok(())
     })

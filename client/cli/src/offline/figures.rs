@@ -254,29 +254,7 @@ pub fn error_figure(ev: &Evaluation) -> Result<RgbaImage> {
                 }
                 k += r.series.len() as f64;
             }
-            for (i, &(tv, label)) in targets.iter().enumerate() {
-                let c = plot::rgba(if i == 0 { Color::ORANGE } else { Color::GREY });
-                chart
-                    .draw_series(DashedLineSeries::new(
-                        [(0.0, tv), (n, tv)],
-                        8,
-                        6,
-                        c.stroke_width(2),
-                    ))
-                    .map_err(plot::err)?
-                    .label(label)
-                    .legend(move |(x, y)| {
-                        PathElement::new(vec![(x, y), (x + 18, y)], c.stroke_width(2))
-                    });
-            }
-            chart
-                .configure_series_labels()
-                .position(SeriesLabelPosition::UpperRight)
-                .background_style(WHITE.mix(0.85))
-                .border_style(BLACK.mix(0.5))
-                .label_font(plot::font(13))
-                .draw()
-                .map_err(plot::err)?;
+            plot::target_lines_and_legend(&mut chart, n, &targets, Color::ORANGE, Color::GREY)?;
         }
         Ok(())
     })
