@@ -272,7 +272,7 @@ impl Driver<'_> {
                 let e = loc.estimate();
                 let g = loc.stats().grid;
                 tracing::debug!(
-                    "scan {k}: truth ({:.2}, {:.2}, {:.1}°) est ({:.2}, {:.2}, {:.1}°) err {:.3} m \
+                    "scan {k}: truth ({:.2}, {:.2}, {:.1}°) est ({:.4}, {:.4}, {:.3}°) err {:.4} m \
                      {:.1}° (width {:.1}°) box {} rel {:.2} hyp {} loc {} floor {:.2} | segs {} lps {} obs {} rej {} | \
                      total applied {} rejected {} resets {}/{} | beams {} share {:.2}",
                     s.truth.x_m,
