@@ -23,8 +23,12 @@ pub const GRID_BYTES_PER_CELL: u64 = 2 * 7 * 4 + 10 * 4 + 5 * 4;
 /// buffers, vector growth slack (measured: about 1.6 MB on the office map).
 pub const FIXED_BYTES: u64 = 2 << 20;
 
-/// Bytes per record of the cell–wall table (column, row, distance, foot, visible extent).
-pub const WALL_RECORD_BYTES: u64 = 2 + 2 + 4 * 4;
+/// Bytes per record of the cell–wall table (cell within its tile and side, quantised visible
+/// extent; distance and foot are computed from the cell).
+pub const WALL_RECORD_BYTES: u64 = 2 + 2 * 2;
+
+/// Bytes per (tile, wall) group of the cell–wall table.
+pub const WALL_GROUP_BYTES: u64 = 12;
 
 /// What a localizer would allocate, estimated from the map and the configuration alone
 /// (nothing is allocated to compute it). The wall-table figure is an upper bound: every cell
@@ -349,6 +353,16 @@ impl Localizer {
             })
             .sum();
         let wall_records = to_u64(wall_records_f);
+        // Groups: one per tile (32 × 32 cells) that a wall's range box covers.
+        let tile_m = 32.0 * g;
+        let wall_groups_f: f64 = map
+            .walls
+            .iter()
+            .map(|w| {
+                let (bw, bh) = ((w.a.x - w.b.x).abs(), (w.a.y - w.b.y).abs());
+                ((bw + 2.0 * r) / tile_m + 2.0) * ((bh + 2.0 * r) / tile_m + 2.0)
+            })
+            .sum();
         // The beam observation's distance field (one byte a lattice point, over the map + 2.55 m)
         // and its per-scan buffers.
         // A field too large for the grid to build counts as unbounded.
@@ -369,7 +383,8 @@ impl Localizer {
             .saturating_add(beam_bytes);
         let wall_table_bytes = wall_records
             .saturating_mul(WALL_RECORD_BYTES)
-            .saturating_add((map.walls.len() as u64).saturating_mul(64));
+            .saturating_add(to_u64(wall_groups_f).saturating_mul(WALL_GROUP_BYTES))
+            .saturating_add((map.walls.len() as u64).saturating_mul(128));
         let lps_bytes = (config.lps.capacity as u64)
             .saturating_mul(4 * std::mem::size_of::<FuzzySegment>() as u64);
         MemoryEstimate {

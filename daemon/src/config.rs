@@ -1172,8 +1172,8 @@ mod tests {
                 .contains("/nonexistent-dir-r14 does not exist"),
             "{e}"
         );
-        // A fine grid on the basement needs more than a 64 MB budget: refused with the estimate.
-        let text = "max_memory_mb = 64\nmap = \"basement\"\n[laser_mount]\nx_m = 0\ny_m = 0\n\
+        // A fine grid on the basement needs more than a 32 MB budget: refused with the estimate.
+        let text = "max_memory_mb = 32\nmap = \"basement\"\n[laser_mount]\nx_m = 0\ny_m = 0\n\
                     heading_rad = 0\n[grid]\ncell_size_m = 0.05\n";
         let e = parse(text).unwrap_err();
         assert!(

@@ -391,9 +391,10 @@ fn observe_tile(
         // less certain.
         let turn = ctx.wall_turn_rad[grp.wall as usize];
         let (core_w, sup_w) = ((p.core_o + turn).min(TAU), (p.sup_o + turn).min(TAU));
-        let ds = &t.dist_m[grp.start as usize..grp.end as usize];
-        let lo = ds.partition_point(|&d| d < p.rho - p.hs);
-        let hi = ds.partition_point(|&d| d <= p.rho + p.hs);
+        let geo = t.geometry(tile, grp);
+        let recs = &t.cell[grp.start as usize..grp.end as usize];
+        let lo = partition_point(recs, |r| geo.dist_m(r) < p.rho - p.hs);
+        let hi = lo + partition_point(&recs[lo..], |r| geo.dist_m(r) <= p.rho + p.hs);
         if lo >= hi {
             continue;
         }
@@ -404,17 +405,16 @@ fn observe_tile(
         let beta_neg = ow.theta_rad as f32;
         let beta_pos = beta_neg + std::f32::consts::PI;
         for k in grp.start as usize + lo..grp.start as usize + hi {
-            let col = t.col[k] as usize;
-            let rs = t.row_side[k];
-            let row = (rs & !SIDE_BIT) as usize;
+            let rec = t.cell[k];
+            let (col, row, pos) = geo.cell(rec);
             if !inside && !win.contains(col, row) {
                 continue;
             }
-            let pos = rs & SIDE_BIT != 0;
+            let dist = geo.dist_m(rec);
             let cand_c = if pos { c_pos } else { c_neg };
             let idx = row * ctx.width + col;
             let o = idx - out.base;
-            let delta = (t.dist_m[k] - p.rho).abs();
+            let delta = (dist - p.rho).abs();
             let mu = if delta <= p.hc {
                 1.0
             } else {
@@ -429,8 +429,8 @@ fn observe_tile(
             } else {
                 (-p.hi_p, -p.lo_p)
             };
-            let foot = t.foot_m[k];
-            let (v0, v1) = (t.vis_min_m[k], t.vis_max_m[k]);
+            let foot = geo.foot_m(rec);
+            let (v0, v1) = geo.vis_m(t.vis[k]);
             let on_wall = (foot + b).min(v1 + p.tol) - (foot + a).max(v0 - p.tol);
             if on_wall < p.min_on_wall - 1e-4 {
                 continue;
@@ -452,7 +452,7 @@ fn observe_tile(
                 b: bias,
             };
             let beta = if pos { beta_pos } else { beta_neg };
-            let snap = (t.dist_m[k] - p.rho) * p.inv_g;
+            let snap = (dist - p.rho) * p.inv_g;
             if out.stamp[o] != epoch {
                 out.stamp[o] = epoch;
                 out.touched.push(idx as u32);
@@ -493,6 +493,22 @@ fn observe_tile(
         }
     }
     skipped_floor
+}
+
+/// The number of leading records of `recs` for which `pred` holds (`pred` true on a prefix):
+/// `slice::partition_point` over values computed from the records.
+#[inline]
+fn partition_point(recs: &[u16], pred: impl Fn(u16) -> bool) -> usize {
+    let (mut lo, mut hi) = (0, recs.len());
+    while lo < hi {
+        let mid = lo + (hi - lo) / 2;
+        if pred(recs[mid]) {
+            lo = mid + 1;
+        } else {
+            hi = mid;
+        }
+    }
+    lo
 }
 
 /// The constants of one observation's sensor model (see [`PossibilityGrid::observe`]).

@@ -29,6 +29,16 @@ pub struct ObsWall {
     /// Along-wall direction `u = (b − a)/L` dotted with the line direction `(−sin θ, cos θ)`.
     pub u_dot_t: f32,
     pub length_m: f32,
+    /// `(sin θ, cos θ)` of the normal, the first endpoint and the unit direction `u`: what a
+    /// record's distance and foot point are computed from (the build's own expressions).
+    sin_theta: f64,
+    cos_theta: f64,
+    ax_m: f64,
+    ay_m: f64,
+    ux: f64,
+    uy: f64,
+    /// Quantum of the stored visible extent: the wall's length over `u16::MAX`, metres.
+    vis_q_m: f64,
 }
 
 /// A (tile, wall) group of records `[start, end)`.
@@ -39,7 +49,13 @@ pub struct Group {
     pub end: u32,
 }
 
-/// Structure-of-arrays cell–wall records.
+/// Structure-of-arrays cell–wall records, 6 bytes each.
+///
+/// A record stores only what cannot be recomputed: which cell of its tile it is (and the
+/// side), and its visible extent quantised to `u16` fractions of the wall's length (rounded
+/// outwards, so the extent never shrinks). The distance to the wall's line and the foot point
+/// are computed from the cell and the wall by the build's own expressions
+/// ([`RecordGeometry`]), bit for bit the values the records were sorted by.
 #[derive(Debug, Default, Clone)]
 pub struct WallTable {
     pub walls: Vec<ObsWall>,
@@ -48,16 +64,70 @@ pub struct WallTable {
     pub groups: Vec<Group>,
     pub tiles_x: usize,
     pub tiles_y: usize,
-    pub col: Vec<u16>,
-    /// Row of the cell, with [`SIDE_BIT`] set when the cell is on the positive side.
-    pub row_side: Vec<u16>,
-    /// Distance from the cell centre to the wall's line, metres (sorted within a group).
-    pub dist_m: Vec<f32>,
-    /// Along-wall coordinate (from the wall's first endpoint) of the cell's foot point.
-    pub foot_m: Vec<f32>,
-    /// Visible extent along the wall, `[vis_min_m, vis_max_m]`.
-    pub vis_min_m: Vec<f32>,
-    pub vis_max_m: Vec<f32>,
+    /// Column (bits 0–4) and row (bits 5–9) within the tile, [`SIDE_BIT`] when the cell is
+    /// on the positive side of the wall's line; sorted by distance within a group.
+    pub cell: Vec<u16>,
+    /// Visible extent along the wall, `[vis_min, vis_max]` in units of the wall's `vis_q_m`.
+    pub vis: Vec<[u16; 2]>,
+    /// The grid's geometry (cell centres).
+    origin_x_m: f64,
+    origin_y_m: f64,
+    cell_m: f64,
+}
+
+/// The geometry of one (tile, wall) group: decodes its records.
+#[derive(Debug, Clone, Copy)]
+pub struct RecordGeometry {
+    col0: usize,
+    row0: usize,
+    origin_x_m: f64,
+    origin_y_m: f64,
+    cell_m: f64,
+    wall: ObsWall,
+}
+
+impl RecordGeometry {
+    /// Column and row of the record's cell in the grid, and whether it is on the positive side.
+    #[inline]
+    pub fn cell(&self, rec: u16) -> (usize, usize, bool) {
+        (
+            self.col0 + (rec & 31) as usize,
+            self.row0 + ((rec >> 5) & 31) as usize,
+            rec & SIDE_BIT != 0,
+        )
+    }
+
+    #[inline]
+    fn centre(&self, rec: u16) -> (f64, f64) {
+        let (col, row, _) = self.cell(rec);
+        (
+            self.origin_x_m + col as f64 * self.cell_m,
+            self.origin_y_m + row as f64 * self.cell_m,
+        )
+    }
+
+    /// Distance from the cell centre to the wall's line, metres.
+    #[inline]
+    pub fn dist_m(&self, rec: u16) -> f32 {
+        let (x, y) = self.centre(rec);
+        let w = &self.wall;
+        (x * w.cos_theta + y * w.sin_theta - w.rho_m).abs() as f32
+    }
+
+    /// Along-wall coordinate (from the wall's first endpoint) of the cell's foot point, metres.
+    #[inline]
+    pub fn foot_m(&self, rec: u16) -> f32 {
+        let (x, y) = self.centre(rec);
+        let w = &self.wall;
+        ((x - w.ax_m) * w.ux + (y - w.ay_m) * w.uy) as f32
+    }
+
+    /// The visible extent `[vis_min, vis_max]`, metres.
+    #[inline]
+    pub fn vis_m(&self, v: [u16; 2]) -> (f32, f32) {
+        let q = self.wall.vis_q_m;
+        ((v[0] as f64 * q) as f32, (v[1] as f64 * q) as f32)
+    }
 }
 
 /// Grid geometry needed to build the table.
@@ -233,6 +303,9 @@ impl WallTable {
         let mut t = WallTable {
             tiles_x: layout.width.div_ceil(TILE),
             tiles_y: layout.height.div_ceil(TILE),
+            origin_x_m: layout.origin_x_m,
+            origin_y_m: layout.origin_y_m,
+            cell_m: layout.cell_m,
             ..Default::default()
         };
         for (i, w) in map.walls.iter().enumerate() {
@@ -240,14 +313,23 @@ impl WallTable {
                 continue;
             }
             let line = w.line();
-            let u = (w.b - w.a) / w.length_m();
+            let len = w.length_m();
+            let u = (w.b - w.a) / len;
             let tdir = line.direction();
+            let (sin_theta, cos_theta) = line.phi_rad.sin_cos();
             t.walls.push(ObsWall {
                 map_index: i as u32,
                 theta_rad: line.phi_rad,
                 rho_m: line.rho_m,
                 u_dot_t: (u.dot(&tdir)).signum() as f32,
-                length_m: w.length_m() as f32,
+                length_m: len as f32,
+                sin_theta,
+                cos_theta,
+                ax_m: w.a.x,
+                ay_m: w.a.y,
+                ux: (w.b.x - w.a.x) / len,
+                uy: (w.b.y - w.a.y) / len,
+                vis_q_m: len / u16::MAX as f64,
             });
         }
         let all_occluders: Vec<Occluder> = map.walls.iter().map(Occluder::new).collect();
@@ -298,7 +380,7 @@ impl WallTable {
         });
         t.tile_start.push(0);
         for row in rows {
-            let (g0, r0) = (t.groups.len() as u32, t.dist_m.len() as u32);
+            let (g0, r0) = (t.groups.len() as u32, t.cell.len() as u32);
             t.tile_start
                 .extend(row.tile_start[1..].iter().map(|&k| g0 + k));
             t.groups.extend(row.groups.iter().map(|g| Group {
@@ -306,28 +388,39 @@ impl WallTable {
                 start: r0 + g.start,
                 end: r0 + g.end,
             }));
-            t.dist_m.extend_from_slice(&row.dist_m);
-            t.col.extend_from_slice(&row.col);
-            t.row_side.extend_from_slice(&row.row_side);
-            t.foot_m.extend_from_slice(&row.foot_m);
-            t.vis_min_m.extend_from_slice(&row.vis_min_m);
-            t.vis_max_m.extend_from_slice(&row.vis_max_m);
+            t.cell.extend_from_slice(&row.cell);
+            t.vis.extend_from_slice(&row.vis);
         }
         t
     }
 
     /// Number of cell–wall records.
     pub fn len(&self) -> usize {
-        self.dist_m.len()
+        self.cell.len()
     }
 
     pub fn is_empty(&self) -> bool {
-        self.dist_m.is_empty()
+        self.cell.is_empty()
     }
 
-    /// Bytes held by the records (for the README's memory figures).
+    /// Bytes held by the records and their groups (for the README's memory figures).
     pub fn bytes(&self) -> usize {
-        self.len() * (2 + 2 + 4 * 4) + self.groups.len() * std::mem::size_of::<Group>()
+        self.len() * (2 + 4)
+            + self.groups.len() * std::mem::size_of::<Group>()
+            + self.tile_start.len() * 4
+    }
+
+    /// The decoder of the records of group `g` of tile `tile`.
+    #[inline]
+    pub fn geometry(&self, tile: usize, g: &Group) -> RecordGeometry {
+        RecordGeometry {
+            col0: (tile % self.tiles_x) * TILE,
+            row0: (tile / self.tiles_x) * TILE,
+            origin_x_m: self.origin_x_m,
+            origin_y_m: self.origin_y_m,
+            cell_m: self.cell_m,
+            wall: self.walls[g.wall as usize],
+        }
     }
 
     /// The visibility record of `(col, row)` for observable wall `wi`, if the cell sees it:
@@ -336,17 +429,21 @@ impl WallTable {
         let tile = (row / TILE) * self.tiles_x + col / TILE;
         let gs = &self.groups[self.tile_start[tile] as usize..self.tile_start[tile + 1] as usize];
         let g = gs.iter().find(|g| g.wall as usize == wi)?;
+        let geo = self.geometry(tile, g);
         (g.start as usize..g.end as usize)
             .find(|&i| {
-                self.col[i] as usize == col && (self.row_side[i] & !SIDE_BIT) as usize == row
+                let (c, r, _) = geo.cell(self.cell[i]);
+                (c, r) == (col, row)
             })
             .map(|i| {
+                let rec = self.cell[i];
+                let (vmin, vmax) = geo.vis_m(self.vis[i]);
                 (
-                    self.dist_m[i],
-                    self.row_side[i] & SIDE_BIT != 0,
-                    self.foot_m[i],
-                    self.vis_min_m[i],
-                    self.vis_max_m[i],
+                    geo.dist_m(rec),
+                    rec & SIDE_BIT != 0,
+                    geo.foot_m(rec),
+                    vmin,
+                    vmax,
                 )
             })
     }
@@ -357,7 +454,7 @@ impl WallTable {
 struct TileScratch {
     occ: Vec<(f64, f64)>,
     tile_occluders: Vec<usize>,
-    records: Vec<(f32, u16, u16, f32, f32, f32)>,
+    records: Vec<(f32, u16, u16, f64, f64)>,
 }
 
 /// What every tile of the build reads.
@@ -441,14 +538,8 @@ impl BuildCtx<'_> {
                         continue;
                     }
                     let side = if sd > 0.0 { SIDE_BIT } else { 0 };
-                    s.records.push((
-                        d as f32,
-                        col as u16,
-                        row as u16 | side,
-                        foot as f32,
-                        vmin as f32,
-                        vmax as f32,
-                    ));
+                    s.records
+                        .push((d as f32, col as u16, row as u16 | side, vmin, vmax));
                 }
             }
             if s.records.is_empty() {
@@ -456,19 +547,21 @@ impl BuildCtx<'_> {
             }
             s.records
                 .sort_by(|a, b| a.0.total_cmp(&b.0).then(a.2.cmp(&b.2)).then(a.1.cmp(&b.1)));
-            let start = t.dist_m.len() as u32;
-            for &(d, col, rs, foot, vmin, vmax) in &s.records {
-                t.dist_m.push(d);
-                t.col.push(col);
-                t.row_side.push(rs);
-                t.foot_m.push(foot);
-                t.vis_min_m.push(vmin);
-                t.vis_max_m.push(vmax);
+            let start = t.cell.len() as u32;
+            let q = ow.vis_q_m;
+            for &(_, col, rs, vmin, vmax) in &s.records {
+                let local =
+                    (col as usize - tx * TILE) | (((rs & !SIDE_BIT) as usize - ty * TILE) << 5);
+                t.cell.push(local as u16 | (rs & SIDE_BIT));
+                // Outwards: the stored extent holds the computed one.
+                let lo = (vmin / q).floor().clamp(0.0, u16::MAX as f64) as u16;
+                let hi = (vmax / q).ceil().clamp(0.0, u16::MAX as f64) as u16;
+                t.vis.push([lo, hi]);
             }
             t.groups.push(Group {
                 wall: wi as u32,
                 start,
-                end: t.dist_m.len() as u32,
+                end: t.cell.len() as u32,
             });
         }
     }
@@ -603,10 +696,89 @@ mod tests {
             "{vmin} {vmax}"
         );
         // Groups are sorted by distance.
-        for g in &t.groups {
-            let d = &t.dist_m[g.start as usize..g.end as usize];
-            assert!(d.windows(2).all(|w| w[0] <= w[1]));
+        for tile in 0..t.tile_start.len() - 1 {
+            for g in &t.groups[t.tile_start[tile] as usize..t.tile_start[tile + 1] as usize] {
+                let geo = t.geometry(tile, g);
+                let d: Vec<f32> = (g.start..g.end)
+                    .map(|k| geo.dist_m(t.cell[k as usize]))
+                    .collect();
+                assert!(d.windows(2).all(|w| w[0] <= w[1]));
+            }
         }
+    }
+
+    #[test]
+    fn compact_records_decode_to_the_geometry_and_hold_the_exact_extent() {
+        // Rooms and a door, plus a 90 m wall (a quantum of 1.4 mm).
+        let walls = vec![
+            Wall::new(0.0, 0.0, 90.0, 0.0),
+            Wall::new(0.0, 0.0, 0.0, 6.0),
+            Wall::new(0.0, 6.0, 12.0, 6.0),
+            Wall::new(6.0, 0.0, 6.0, 2.5),
+            Wall::new(6.0, 3.5, 6.0, 6.0),
+            Wall::new(3.0, 3.0, 4.0, 3.6),
+        ];
+        let map = Map::new("compact", walls.clone());
+        let lay = layout_for(&map, 0.1);
+        let t = WallTable::build(&map, &lay, 2.0, 8.0, 0.05, 0.0, &Workers::new(2).unwrap());
+        assert!(t.len() > 10_000, "{}", t.len());
+        assert_eq!(
+            t.bytes() - t.len() * 6,
+            t.groups.len() * 12 + t.tile_start.len() * 4
+        );
+        let mut widened = 0usize;
+        for tile in 0..t.tile_start.len() - 1 {
+            for g in &t.groups[t.tile_start[tile] as usize..t.tile_start[tile + 1] as usize] {
+                let geo = t.geometry(tile, g);
+                let ow = &t.walls[g.wall as usize];
+                let w = &walls[ow.map_index as usize];
+                let len = w.length_m();
+                for k in g.start as usize..g.end as usize {
+                    let (col, row, pos) = geo.cell(t.cell[k]);
+                    assert_eq!(
+                        (col / TILE, row / TILE),
+                        (tile % t.tiles_x, tile / t.tiles_x)
+                    );
+                    let (x, y) = (col as f64 * 0.1, row as f64 * 0.1);
+                    // Distance, side and foot against the wall's two endpoints.
+                    let (ux, uy) = ((w.b.x - w.a.x) / len, (w.b.y - w.a.y) / len);
+                    let cross = (x - w.a.x) * uy - (y - w.a.y) * ux;
+                    let foot = (x - w.a.x) * ux + (y - w.a.y) * uy;
+                    assert!((geo.dist_m(t.cell[k]) as f64 - cross.abs()).abs() < 1e-5);
+                    assert!((geo.foot_m(t.cell[k]) as f64 - foot).abs() < 1e-5);
+                    let sd = x * ow.theta_rad.cos() + y * ow.theta_rad.sin() - ow.rho_m;
+                    assert_eq!(pos, sd > 0.0);
+                    // The stored extent holds the range-clipped extent's visible part and is
+                    // at most one quantum wider on each side.
+                    let (v0, v1) = geo.vis_m(t.vis[k]);
+                    let half = (64.0 - cross * cross).sqrt();
+                    let (lo, hi) = ((foot - half).max(0.0), (foot + half).min(len));
+                    let q = len / u16::MAX as f64;
+                    // (f32 storage: 8 µm at 90 m.)
+                    assert!(v0 as f64 >= lo - q - 1e-5 && (v1 as f64) <= hi + q + 1e-5);
+                    assert!(v0 <= v1 && (v1 - v0) as f64 >= 0.05 - 1e-6);
+                    widened += ((v0 as f64) < lo - 1e-5) as usize;
+                }
+            }
+        }
+        // Outward rounding shows somewhere (the quantum is not a divisor of every extent).
+        assert!(widened > 0);
+        // The extent of a record equals the exact one within a quantum, and holds it.
+        let (col, row) = (20, 10);
+        let (_, _, _, v0, v1) = t.lookup(col, row, 0).unwrap();
+        let exact = WallTable::build(&map, &lay, 2.0, 8.0, 0.05, 0.0, &Workers::new(1).unwrap());
+        let (_, _, _, e0, e1) = exact.lookup(col, row, 0).unwrap();
+        assert_eq!(
+            (v0, v1),
+            (e0, e1),
+            "the table does not depend on the thread count"
+        );
+        // From (2, 1) the wall x = 6 (y ≤ 2.5) hides y = 0 beyond x = 6.
+        let q = (90.0 / u16::MAX as f64) as f32;
+        assert!(
+            v0 <= 1e-6 && v1 >= 6.0 - 1e-5 && v1 <= 6.0 + q + 1e-5,
+            "{v0} {v1}"
+        );
     }
 
     #[test]

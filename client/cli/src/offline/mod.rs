@@ -491,7 +491,7 @@ pub fn run_eval(a: &EvalArgs) -> Result<()> {
         t_build.elapsed().as_secs_f64(),
         loc.grid().width(),
         loc.grid().height(),
-        loc.grid().wall_table().dist_m.len()
+        loc.grid().wall_table().len()
     );
     let expected = match a.mode {
         Mode::Tracking => idx.len() as u64,
