@@ -274,7 +274,7 @@ impl Driver<'_> {
                 tracing::debug!(
                     "scan {k}: truth ({:.2}, {:.2}, {:.1}°) est ({:.4}, {:.4}, {:.3}°) err {:.4} m \
                      {:.1}° (width {:.1}°) box {} rel {:.2} hyp {} loc {} floor {:.2} | segs {} lps {} obs {} rej {} | \
-                     total applied {} rejected {} resets {}/{} | beams {} share {:.2}",
+                     total applied {} rejected {} resets {}/{} | beams {} share {:.2} | cycle {:.2} ms",
                     s.truth.x_m,
                     s.truth.y_m,
                     s.truth.heading_rad.to_degrees(),
@@ -299,6 +299,7 @@ impl Driver<'_> {
                     g.resets_on_collapse,
                     summary.beams.n_cells,
                     summary.beams.best_share,
+                    cycle_ms,
                 );
             }
             // `-vvv`: the hypotheses behind the estimate.
