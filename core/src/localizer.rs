@@ -378,9 +378,15 @@ impl Localizer {
                     crate::grid::beams::BeamBand::bytes_for(&config.grid.beams) as u64
                 ),
             );
+        // Per band of rows, the in-place dilation's row copies.
+        let width = to_u64(side(b.width_m()));
+        let dilate_bytes = n_bands.saturating_mul(crate::grid::DilateBand::bytes_for(
+            width.min(usize::MAX as u64) as usize,
+        ) as u64);
         let grid_bytes = n_cells
             .saturating_mul(GRID_BYTES_PER_CELL)
-            .saturating_add(beam_bytes);
+            .saturating_add(beam_bytes)
+            .saturating_add(dilate_bytes);
         let wall_table_bytes = wall_records
             .saturating_mul(WALL_RECORD_BYTES)
             .saturating_add(to_u64(wall_groups_f).saturating_mul(WALL_GROUP_BYTES))

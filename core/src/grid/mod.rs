@@ -65,6 +65,7 @@ use crate::pool::{SharedMut, Workers};
 use crate::segment::FuzzySegment;
 
 pub use beams::{BeamConfig, BeamOutcome, DistanceField};
+pub use predict::DilateBand;
 pub use trapezoid::HeadingTrap;
 use walls::{Layout, WallTable, SIDE_BIT, TILE};
 
@@ -512,28 +513,6 @@ impl CellsMut<'_> {
         self.b[k] = t.b;
     }
     #[inline]
-    fn copy_from(&mut self, src: &Cells, i: usize, j: usize) {
-        let k = i - self.base;
-        self.h[k] = src.h[j];
-        self.c[k] = src.c[j];
-        self.core[k] = src.core[j];
-        self.sup[k] = src.sup[j];
-        self.b[k] = src.b[j];
-        self.ox[k] = src.ox[j];
-        self.oy[k] = src.oy[j];
-    }
-    /// Copies the cells `[a, b)` from `src`.
-    fn copy_range(&mut self, src: &Cells, a: usize, b: usize) {
-        let (ka, kb) = (a - self.base, b - self.base);
-        self.h[ka..kb].copy_from_slice(&src.h[a..b]);
-        self.c[ka..kb].copy_from_slice(&src.c[a..b]);
-        self.core[ka..kb].copy_from_slice(&src.core[a..b]);
-        self.sup[ka..kb].copy_from_slice(&src.sup[a..b]);
-        self.b[ka..kb].copy_from_slice(&src.b[a..b]);
-        self.ox[ka..kb].copy_from_slice(&src.ox[a..b]);
-        self.oy[ka..kb].copy_from_slice(&src.oy[a..b]);
-    }
-    #[inline]
     fn set_hb(&mut self, i: usize, h: f32, b: f32) {
         let k = i - self.base;
         self.h[k] = h;
@@ -608,6 +587,8 @@ pub struct PossibilityGrid {
     s_snap: Vec<f32>,
     /// Per row: some cell above the floor (dilation skips floor rows).
     row_active: Vec<bool>,
+    /// Per band of rows, the rows the in-place dilation reads.
+    dilate_bands: Vec<predict::DilateBand>,
     /// Per row: the value at which the front buffer's window part of that row is entirely
     /// flat (offsets 0), or NaN. Lets an update skip rows that are already at the new floor.
     row_floor: Vec<f32>,
@@ -809,6 +790,9 @@ impl PossibilityGrid {
             s_beta: vec![0.0; n],
             s_snap: vec![0.0; n],
             row_active: vec![false; height],
+            dilate_bands: (0..height.div_ceil(BAND_ROWS))
+                .map(|_| predict::DilateBand::with_width(width))
+                .collect(),
             row_floor: vec![f32::NAN; height],
             stamp: vec![0; n],
             epoch: 0,

@@ -149,84 +149,320 @@ impl PossibilityGrid {
     }
 
     /// Separable max–product dilation of the window with SE weight `e` at one cell (e² at
-    /// the diagonals). Monotone: `h' ≥ h`. Each pass writes every row from the rows around it
-    /// in the source buffer, so bands of rows run on the pool (any band split gives the same
-    /// bits).
-    fn dilate(&mut self, e: f32) {
+    /// the diagonals). Monotone: `h' ≥ h`. Both passes work in place, in bands of rows on the
+    /// pool: a cell only changes where a neighbour's weighted height exceeds its own, so only
+    /// `h` and `b` are rewritten (all seven fields where a neighbour wins), and rows at the
+    /// floor are not touched at all. The originals a pass still needs are copied first: the
+    /// cell to the left (along rows), the row above and, at a band's edges, the neighbouring
+    /// bands' rows (across rows). Any band split gives the same bits.
+    pub(super) fn dilate(&mut self, e: f32) {
         let win = self.window;
         let w = self.width;
         let thr = self.floor_h + 1e-6;
+        let n_bands = (win.r1 - win.r0).div_ceil(BAND_ROWS);
         for pass in 0..2 {
             for r in win.r0..win.r1 {
                 let row = &self.front.h[r * w + win.c0..r * w + win.c1];
                 self.row_active[r] = row.iter().any(|&h| h > thr);
             }
-            let src = &self.front;
-            let dst = CellsShared::new(&mut self.back);
+            if pass == 1 {
+                // Each band's neighbour rows, as they are before any band writes.
+                for (k, band) in self.dilate_bands[..n_bands].iter_mut().enumerate() {
+                    let r0 = win.r0 + k * BAND_ROWS;
+                    let r1 = (r0 + BAND_ROWS).min(win.r1);
+                    if r0 > win.r0 {
+                        band.above.copy_row(&self.front, (r0 - 1) * w, &win);
+                    }
+                    if r1 < win.r1 {
+                        band.below.copy_row(&self.front, r1 * w, &win);
+                    }
+                }
+            }
+            let cells = CellsShared::new(&mut self.front);
+            let bands = SharedMut::new(&mut self.dilate_bands);
             let row_active = &self.row_active;
-            let n_bands = (win.r1 - win.r0).div_ceil(BAND_ROWS);
-            run_bands(&self.pool, large(win.n_cells()), n_bands, &|band| {
-                let r0 = win.r0 + band * BAND_ROWS;
+            run_bands(&self.pool, large(win.n_cells()), n_bands, &|k| {
+                let r0 = win.r0 + k * BAND_ROWS;
                 let r1 = (r0 + BAND_ROWS).min(win.r1);
-                // SAFETY: band `band` writes the rows [r0, r1) only; bands do not overlap,
-                // and `back` is not touched otherwise during the run.
-                let mut out = unsafe { dst.range(r0 * w, r1 * w) };
-                for r in r0..r1 {
-                    dilate_row(src, &mut out, row_active, &win, w, r, e, pass);
+                // SAFETY: band k writes the rows [r0, r1) and its own scratch only; bands do
+                // not overlap, and what a band reads of its neighbours was copied before.
+                let mut out = unsafe { cells.range(r0 * w, r1 * w) };
+                let scratch = unsafe { &mut bands.range(k, k + 1)[0] };
+                if pass == 0 {
+                    for (r, _) in row_active
+                        .iter()
+                        .enumerate()
+                        .take(r1)
+                        .skip(r0)
+                        .filter(|x| *x.1)
+                    {
+                        dilate_along_row(&mut out, &win, w, r, e);
+                    }
+                } else {
+                    dilate_across_rows(&mut out, scratch, row_active, &win, w, (r0, r1), e);
                 }
             });
-            std::mem::swap(&mut self.front, &mut self.back);
         }
     }
 }
 
-/// One row of one dilation pass (`pass` 0: along the row, 1: across rows), from `src` into
-/// `dst` (the band of rows holding `r`).
+/// The originals of one row of the window (all seven fields), indexed from the window's
+/// first column.
+#[derive(Debug, Clone, Default)]
+pub(super) struct RowCopy {
+    h: Vec<f32>,
+    c: Vec<f32>,
+    core: Vec<f32>,
+    sup: Vec<f32>,
+    b: Vec<f32>,
+    ox: Vec<f32>,
+    oy: Vec<f32>,
+}
+
+impl RowCopy {
+    fn with_width(w: usize) -> Self {
+        let v = || Vec::with_capacity(w);
+        Self {
+            h: v(),
+            c: v(),
+            core: v(),
+            sup: v(),
+            b: v(),
+            ox: v(),
+            oy: v(),
+        }
+    }
+
+    /// Copies the window's part of the row starting at cell `row_start` of `src`.
+    fn copy_row(&mut self, src: &Cells, row_start: usize, win: &Rect) {
+        let (a, z) = (row_start + win.c0, row_start + win.c1);
+        for (dst, from) in [
+            (&mut self.h, &src.h),
+            (&mut self.c, &src.c),
+            (&mut self.core, &src.core),
+            (&mut self.sup, &src.sup),
+            (&mut self.b, &src.b),
+            (&mut self.ox, &src.ox),
+            (&mut self.oy, &src.oy),
+        ] {
+            dst.clear();
+            dst.extend_from_slice(&from[a..z]);
+        }
+    }
+
+    /// As [`RowCopy::copy_row`], from a band being written.
+    fn copy_row_mut(&mut self, src: &CellsMut<'_>, row_start: usize, win: &Rect) {
+        let (a, z) = (row_start + win.c0 - src.base, row_start + win.c1 - src.base);
+        for (dst, from) in [
+            (&mut self.h, &*src.h),
+            (&mut self.c, &*src.c),
+            (&mut self.core, &*src.core),
+            (&mut self.sup, &*src.sup),
+            (&mut self.b, &*src.b),
+            (&mut self.ox, &*src.ox),
+            (&mut self.oy, &*src.oy),
+        ] {
+            dst.clear();
+            dst.extend_from_slice(&from[a..z]);
+        }
+    }
+
+    /// Writes the original at offset `k` into cell `i` of `dst`.
+    #[inline]
+    fn store(&self, k: usize, dst: &mut CellsMut<'_>, i: usize) {
+        let j = i - dst.base;
+        dst.h[j] = self.h[k];
+        dst.c[j] = self.c[k];
+        dst.core[j] = self.core[k];
+        dst.sup[j] = self.sup[k];
+        dst.b[j] = self.b[k];
+        dst.ox[j] = self.ox[k];
+        dst.oy[j] = self.oy[k];
+    }
+}
+
+/// Per band of rows, the rows the in-place pass across rows reads: the neighbouring bands'
+/// edge rows (copied before the bands run) and the originals of the previous and the current
+/// row. Sized once with the grid (no allocation per scan).
+#[derive(Debug, Clone, Default)]
+pub struct DilateBand {
+    above: RowCopy,
+    below: RowCopy,
+    prev: RowCopy,
+    cur: RowCopy,
+}
+
+impl DilateBand {
+    pub(super) fn with_width(w: usize) -> Self {
+        Self {
+            above: RowCopy::with_width(w),
+            below: RowCopy::with_width(w),
+            prev: RowCopy::with_width(w),
+            cur: RowCopy::with_width(w),
+        }
+    }
+
+    /// Bytes held by one band for a grid `width` cells wide (the memory estimate).
+    pub(crate) fn bytes_for(width: usize) -> usize {
+        4 * 7 * 4 * width
+    }
+}
+
+/// The new `h, b` of a cell whose best source (itself or a neighbour, the first strictly
+/// greatest weighted height) is already in place: flat when they meet.
+#[inline]
+fn set_dilated(dst: &mut CellsMut<'_>, i: usize, hb: f32, bb: f32) {
+    let b = bb.min(hb);
+    if hb - b <= 1e-6 {
+        dst.flatten_at(i, hb);
+    } else {
+        dst.set_hb(i, hb, b);
+    }
+}
+
+/// Pass 0 of a dilation, in place along row `r`: each cell from itself and its left and
+/// right neighbours (the left one's originals kept as the row is written).
+fn dilate_along_row(dst: &mut CellsMut<'_>, win: &Rect, w: usize, r: usize, e: f32) {
+    // The left neighbour's original fields.
+    let mut left: Option<[f32; 7]> = None;
+    for c in win.c0..win.c1 {
+        let i = r * w + c;
+        let k = i - dst.base;
+        let own = [
+            dst.h[k],
+            dst.c[k],
+            dst.core[k],
+            dst.sup[k],
+            dst.b[k],
+            dst.ox[k],
+            dst.oy[k],
+        ];
+        let (mut hb, mut bb) = (own[0], own[4]);
+        let mut from_left = false;
+        let mut from_right = false;
+        if let Some(l) = left {
+            let v = e * l[0];
+            if v > hb {
+                hb = v;
+                from_left = true;
+            }
+            bb = bb.max(e * l[4]);
+        }
+        if c + 1 < win.c1 {
+            let v = e * dst.h[k + 1];
+            if v > hb {
+                hb = v;
+                from_left = false;
+                from_right = true;
+            }
+            bb = bb.max(e * dst.b[k + 1]);
+        }
+        if from_left {
+            let l = left.unwrap_or(own);
+            (dst.c[k], dst.core[k], dst.sup[k], dst.ox[k], dst.oy[k]) =
+                (l[1], l[2], l[3], l[5], l[6]);
+        } else if from_right {
+            dst.c[k] = dst.c[k + 1];
+            dst.core[k] = dst.core[k + 1];
+            dst.sup[k] = dst.sup[k + 1];
+            dst.ox[k] = dst.ox[k + 1];
+            dst.oy[k] = dst.oy[k + 1];
+        }
+        set_dilated(dst, i, hb, bb);
+        left = Some(own);
+    }
+}
+
+/// Pass 1 of a dilation, in place over the rows `[r0, r1)` of one band: each cell from itself
+/// and the cells above and below, as they were before the pass.
 #[allow(clippy::too_many_arguments)]
-fn dilate_row(
-    src: &Cells,
+fn dilate_across_rows(
     dst: &mut CellsMut<'_>,
+    s: &mut DilateBand,
     row_active: &[bool],
     win: &Rect,
     w: usize,
-    r: usize,
+    (r0, r1): (usize, usize),
     e: f32,
-    pass: usize,
 ) {
-    let busy = if pass == 0 {
-        row_active[r]
-    } else {
-        row_active[r] || (r > win.r0 && row_active[r - 1]) || (r + 1 < win.r1 && row_active[r + 1])
-    };
-    if !busy {
-        // Floor in, floor out.
-        dst.copy_range(src, r * w + win.c0, r * w + win.c1);
-        return;
-    }
-    for c in win.c0..win.c1 {
-        let i = r * w + c;
-        let mut best = i;
-        let mut hb = src.h[i];
-        let mut bb = src.b[i];
-        let neighbours: [Option<usize>; 2] = if pass == 0 {
-            [(c > win.c0).then(|| i - 1), (c + 1 < win.c1).then(|| i + 1)]
+    // Where the originals of row r − 1 are: 0 none (the window's first row), 1 the band
+    // above's copy, 2 `s.prev` (row r − 1 was written), 3 the cells (it was not).
+    let mut up_src = if r0 > win.r0 { 1 } else { 0 };
+    for r in r0..r1 {
+        let busy = row_active[r]
+            || (r > win.r0 && row_active[r - 1])
+            || (r + 1 < win.r1 && row_active[r + 1]);
+        if !busy {
+            // Floor in, floor out: the row stays as it is.
+            up_src = 3;
+            continue;
+        }
+        s.cur.copy_row_mut(dst, r * w, win);
+        // Row r + 1: in this band (not yet written), the band below's copy, or none.
+        let down_src = if r + 1 < r1 {
+            3
+        } else if r + 1 < win.r1 {
+            1
         } else {
-            [(r > win.r0).then(|| i - w), (r + 1 < win.r1).then(|| i + w)]
+            0
         };
-        for j in neighbours.into_iter().flatten() {
-            let v = e * src.h[j];
-            if v > hb {
-                hb = v;
-                best = j;
+        for c in win.c0..win.c1 {
+            let i = r * w + c;
+            let kc = c - win.c0;
+            let (mut hb, mut bb) = (s.cur.h[kc], s.cur.b[kc]);
+            // 0: itself, 1: the cell above, 2: the cell below.
+            let mut best = 0;
+            let up = match up_src {
+                1 => Some((s.above.h[kc], s.above.b[kc])),
+                2 => Some((s.prev.h[kc], s.prev.b[kc])),
+                3 => Some((dst.h[i - w - dst.base], dst.b[i - w - dst.base])),
+                _ => None,
+            };
+            if let Some((uh, ub)) = up {
+                let v = e * uh;
+                if v > hb {
+                    hb = v;
+                    best = 1;
+                }
+                bb = bb.max(e * ub);
             }
-            bb = bb.max(e * src.b[j]);
+            let down = match down_src {
+                1 => Some((s.below.h[kc], s.below.b[kc])),
+                3 => Some((dst.h[i + w - dst.base], dst.b[i + w - dst.base])),
+                _ => None,
+            };
+            if let Some((dh, db)) = down {
+                let v = e * dh;
+                if v > hb {
+                    hb = v;
+                    best = 2;
+                }
+                bb = bb.max(e * db);
+            }
+            match (best, if best == 1 { up_src } else { down_src }) {
+                (1, 1) => s.above.store(kc, dst, i),
+                (1, 2) => s.prev.store(kc, dst, i),
+                (1, 3) => copy_within(dst, i, i - w),
+                (2, 1) => s.below.store(kc, dst, i),
+                (2, 3) => copy_within(dst, i, i + w),
+                _ => {}
+            }
+            set_dilated(dst, i, hb, bb);
         }
-        dst.copy_from(src, i, best);
-        let b = bb.min(hb);
-        if hb - b <= 1e-6 {
-            dst.flatten_at(i, hb);
-        } else {
-            dst.set_hb(i, hb, b);
-        }
+        std::mem::swap(&mut s.prev, &mut s.cur);
+        up_src = 2;
     }
+}
+
+/// Copies all seven fields of cell `j` to cell `i` within one band.
+#[inline]
+fn copy_within(dst: &mut CellsMut<'_>, i: usize, j: usize) {
+    let (ki, kj) = (i - dst.base, j - dst.base);
+    dst.h[ki] = dst.h[kj];
+    dst.c[ki] = dst.c[kj];
+    dst.core[ki] = dst.core[kj];
+    dst.sup[ki] = dst.sup[kj];
+    dst.b[ki] = dst.b[kj];
+    dst.ox[ki] = dst.ox[kj];
+    dst.oy[ki] = dst.oy[kj];
 }

@@ -331,6 +331,118 @@ proptest! {
     }
 }
 
+/// The separable dilation computed the plain way, from a copy into fresh buffers: each cell
+/// takes all fields of the first strictly greatest of itself, then the left/upper and the
+/// right/lower neighbour (weighted by `e`), `b` the maximum weighted bias, flat when they meet.
+fn reference_dilation(src: &Cells, win: Rect, w: usize, e: f32, floor_h: f32) -> Cells {
+    let mut cur = src.clone();
+    for pass in 0..2 {
+        let prev = cur.clone();
+        let active = |r: usize| (win.c0..win.c1).any(|c| prev.h[r * w + c] > floor_h + 1e-6);
+        for r in win.r0..win.r1 {
+            let busy = if pass == 0 {
+                active(r)
+            } else {
+                active(r) || (r > win.r0 && active(r - 1)) || (r + 1 < win.r1 && active(r + 1))
+            };
+            if !busy {
+                continue;
+            }
+            for c in win.c0..win.c1 {
+                let i = r * w + c;
+                let n: [Option<usize>; 2] = if pass == 0 {
+                    [(c > win.c0).then(|| i - 1), (c + 1 < win.c1).then(|| i + 1)]
+                } else {
+                    [(r > win.r0).then(|| i - w), (r + 1 < win.r1).then(|| i + w)]
+                };
+                let (mut best, mut hb, mut bb) = (i, prev.h[i], prev.b[i]);
+                for j in n.into_iter().flatten() {
+                    if e * prev.h[j] > hb {
+                        hb = e * prev.h[j];
+                        best = j;
+                    }
+                    bb = bb.max(e * prev.b[j]);
+                }
+                cur.set(i, prev.get(best));
+                cur.ox[i] = prev.ox[best];
+                cur.oy[i] = prev.oy[best];
+                let b = bb.min(hb);
+                if hb - b <= 1e-6 {
+                    cur.set(i, HeadingTrap::flat(hb));
+                } else {
+                    cur.h[i] = hb;
+                    cur.b[i] = b;
+                }
+            }
+        }
+    }
+    cur
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 12, ..ProptestConfig::default() })]
+    /// In place, in bands on the pool, with copies of the rows it still needs: the same bits as
+    /// the plain computation, for a window that cuts bands and rows and for 1 or 3 threads.
+    #[test]
+    fn the_in_place_dilation_equals_the_plain_one(
+        seed in 0u64..1_000_000,
+        e in 0.05f32..0.99,
+        threads in prop::sample::select(vec![1usize, 3]),
+        margin in 0usize..40,
+    ) {
+        // 16 × 14 m at 0.1 m: about 23 k cells (the pool runs), five bands of rows.
+        let m = room(16.0, 14.0);
+        let cfg = GridConfig { threads, ..Default::default() };
+        let mut g = PossibilityGrid::new(&m, &cfg).unwrap();
+        let mut x = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        let mut rnd = move || {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            (x >> 40) as f32 / (1u64 << 24) as f32
+        };
+        let inner = g.inner;
+        let w = g.width;
+        for r in inner.r0..inner.r1 {
+            for c in inner.c0..inner.c1 {
+                let i = r * w + c;
+                // Floor rows and patches, flat cells and heading trapezoids.
+                let t = if (r / 7 + c / 9) % 3 == 0 || rnd() < 0.3 {
+                    HeadingTrap::flat(0.01)
+                } else if rnd() < 0.2 {
+                    HeadingTrap::flat(0.01 + 0.99 * rnd())
+                } else {
+                    let h = 0.02 + 0.98 * rnd();
+                    let core = 6.0 * rnd();
+                    HeadingTrap { h, c: std::f32::consts::TAU * rnd(), core, support: core + 0.3 * rnd(), b: 0.01 + 0.5 * rnd() * (h - 0.01) }
+                        .clamped(0.01)
+                };
+                g.front.set(i, t);
+                g.front.ox[i] = rnd() - 0.5;
+                g.front.oy[i] = rnd() - 0.5;
+            }
+        }
+        let win = Rect {
+            c0: inner.c0 + margin / 2,
+            c1: inner.c1 - margin,
+            r0: inner.r0 + margin,
+            r1: inner.r1 - margin / 3,
+        };
+        g.window = win;
+        g.floor_h = 0.01;
+        let want = reference_dilation(&g.front, win, w, e, g.floor_h);
+        g.dilate(e);
+        for (name, a, b) in [
+            ("h", &g.front.h, &want.h), ("c", &g.front.c, &want.c), ("core", &g.front.core, &want.core),
+            ("support", &g.front.sup, &want.sup), ("b", &g.front.b, &want.b),
+            ("ox", &g.front.ox, &want.ox), ("oy", &g.front.oy, &want.oy),
+        ] {
+            let bad = a.iter().zip(b).position(|(p, q)| p.to_bits() != q.to_bits());
+            prop_assert!(bad.is_none(), "{}: first difference at cell {:?}", name, bad);
+        }
+    }
+}
+
 #[test]
 fn two_symmetric_blobs_give_two_hypotheses_and_low_focus() {
     let m = room(10.0, 4.0);

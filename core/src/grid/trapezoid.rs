@@ -388,7 +388,14 @@ mod tests {
             let (g, s) = (narrow(g), narrow(s));
             let a = g.intersect(&s, B);
             let b = s.intersect(&g, B);
-            prop_assert!((a.h - b.h).abs() < 1e-5 && (a.b - b.b).abs() < 1e-5);
+            // The membership's 1e-5 rad slack at the edges (it keeps vertical edges from
+            // flipping) lets a value at a breakpoint depend on the order's 2π rounding by up
+            // to (h − b)·1e-5 / ramp, ramp the narrower half-ramp (support − core)/2: at most
+            // 1.2e-3 with the 1° half-ramps `narrow` allows (one such case moved b by 1.4e-5;
+            // it is kept in proptest-regressions/).
+            let ramp = |t: &HeadingTrap| 0.5 * (t.support - t.core).max(1e-6);
+            let slack = 1e-5 + 2e-5 / ramp(&g).min(ramp(&s));
+            prop_assert!((a.h - b.h).abs() < slack && (a.b - b.b).abs() < slack, "{:?} {:?}", a, b);
             if a.h - a.b >= 0.01 {
                 prop_assert!((a.core - b.core).abs() < 2e-4 && (a.support - b.support).abs() < 2e-3);
                 if a.core < TAU - 1e-3 {
