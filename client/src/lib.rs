@@ -402,7 +402,7 @@ fn ipc_failure(e: ServiceError) -> IpcFailure {
         ServiceError::PermissionDenied { name, .. } => name.clone(),
         ServiceError::DamagedNodeCounter { name, .. } => name.clone(),
         ServiceError::IncompatibleVersion { name, .. } => name.clone(),
-        ServiceError::IpcDir { env, .. } => env.to_string(),
+        ServiceError::IpcDir { env, .. } | ServiceError::IpcPrefix { env, .. } => env.to_string(),
     };
     IpcFailure {
         service,

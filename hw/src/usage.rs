@@ -36,7 +36,11 @@ impl<T, E: Into<anyhow::Error>> UsageResultExt<T> for Result<T, E> {
 pub fn exit_code(e: &anyhow::Error) -> u8 {
     use fuzzyloc_shm::services::ServiceError;
     let config = |c: &(dyn std::error::Error + 'static)| {
-        c.is::<UsageError>() || matches!(c.downcast_ref(), Some(ServiceError::IpcDir { .. }))
+        c.is::<UsageError>()
+            || matches!(
+                c.downcast_ref(),
+                Some(ServiceError::IpcDir { .. } | ServiceError::IpcPrefix { .. })
+            )
     };
     if e.chain().any(config) {
         2

@@ -48,6 +48,9 @@
 //! every client, must be given the same one. [`ipc_config`] checks it before any node is made:
 //! it must be a real directory (no symlink) owned by this process's user (or by one of its
 //! groups with `rwx`), with no access for others (mode 0700, 0750 or 0770).
+//! [`IPC_PREFIX_ENV`] (`FUZZYLOC_IPC_PREFIX`) sets the prefix of iceoryx2's files (its shared
+//! memory in `/dev/shm` included, which ignores the root path): processes with different
+//! prefixes never see each other, like separate robots on one machine.
 //!
 //! Otherwise max nodes is 64 for every service, event services allow 32 notifiers and 64 listeners. All
 //! event services emit [`EVENT_NOTIFIER_DEAD`] to their listeners when a dead notifier (a crashed
@@ -200,6 +203,13 @@ pub enum ServiceError {
     /// iceoryx2's files belong to another user (they are private to the user that made them).
     #[error("cannot use {name}: permission denied: {reason}")]
     PermissionDenied { name: String, reason: String },
+    /// The prefix named by [`IPC_PREFIX_ENV`] is not a usable file-name prefix.
+    #[error("{env}={value}: {reason}")]
+    IpcPrefix {
+        env: &'static str,
+        value: String,
+        reason: String,
+    },
     /// The directory named by [`IPC_DIR_ENV`] is not one this process may trust or use.
     #[error("{env}={path}: {reason}")]
     IpcDir {
@@ -213,13 +223,38 @@ pub enum ServiceError {
 /// iceoryx2's default (`/tmp/iceoryx2/`, or what an iceoryx2 config file says).
 pub const IPC_DIR_ENV: &str = "FUZZYLOC_IPC_DIR";
 
+/// Environment variable naming the prefix of iceoryx2's files (default iceoryx2's `iox2_`):
+/// 1–32 letters, digits or `_`.
+pub const IPC_PREFIX_ENV: &str = "FUZZYLOC_IPC_PREFIX";
+
+/// The prefix of [`IPC_PREFIX_ENV`], checked.
+fn ipc_prefix(value: &std::ffi::OsStr) -> Result<iceoryx2::prelude::FileName, ServiceError> {
+    let text = value.to_string_lossy();
+    let bad = |reason: &str| ServiceError::IpcPrefix {
+        env: IPC_PREFIX_ENV,
+        value: text.chars().take(40).collect(),
+        reason: reason.to_string(),
+    };
+    if text.is_empty() || text.len() > 32 {
+        return Err(bad("must be 1 to 32 characters"));
+    }
+    if !text.bytes().all(|b| b.is_ascii_alphanumeric() || b == b'_') {
+        return Err(bad("only letters, digits and '_' are allowed"));
+    }
+    iceoryx2::prelude::FileName::new(text.as_bytes())
+        .map_err(|e| bad(&format!("not a file name iceoryx2 accepts ({e:?})")))
+}
+
 /// The iceoryx2 configuration every fuzzyloc node is made with: iceoryx2's global one, with its
 /// root path set to the directory of [`IPC_DIR_ENV`] when that is set, after
 /// [`check_ipc_dir`] accepted it.
 pub fn ipc_config() -> Result<Config, ServiceError> {
-    let base = Config::global_config();
+    let mut config = Config::global_config().clone();
+    if let Some(p) = std::env::var_os(IPC_PREFIX_ENV) {
+        config.global.prefix = ipc_prefix(&p)?;
+    }
     let Some(dir) = std::env::var_os(IPC_DIR_ENV) else {
-        return Ok(base.clone());
+        return Ok(config);
     };
     let dir = std::path::PathBuf::from(dir);
     let bad = |reason: String| ServiceError::IpcDir {
@@ -237,7 +272,6 @@ pub fn ipc_config() -> Result<Config, ServiceError> {
     }
     let root = iceoryx2::prelude::Path::new(text.as_bytes())
         .map_err(|e| bad(format!("not a path iceoryx2 accepts ({e:?})")))?;
-    let mut config = base.clone();
     config.global.set_root_path(&root);
     Ok(config)
 }
@@ -419,7 +453,10 @@ pub fn damaged_node_counter(dir: &Path, prefix: &str, suffix: &str) -> Option<St
         if !(f.starts_with(prefix) && f.ends_with(suffix)) {
             continue;
         }
-        let Ok(m) = e.metadata() else { continue };
+        // Not followed: a symlink in place of the counter is itself the damage.
+        let Ok(m) = std::fs::symlink_metadata(e.path()) else {
+            continue;
+        };
         if m.is_file() && m.len() < NODE_COUNTER_BYTES {
             return Some(format!(
                 "its node counter {} is truncated ({} of {NODE_COUNTER_BYTES} bytes)",
@@ -427,8 +464,30 @@ pub fn damaged_node_counter(dir: &Path, prefix: &str, suffix: &str) -> Option<St
                 m.len()
             ));
         }
+        if !m.is_file() {
+            return Some(format!(
+                "its node counter {} is not a file (a {})",
+                e.path().display(),
+                if m.is_dir() {
+                    "directory"
+                } else if m.file_type().is_symlink() {
+                    "symbolic link"
+                } else {
+                    "special file"
+                }
+            ));
+        }
     }
     None
+}
+
+/// The node counter's path in `dir`, if there is one.
+fn node_counter_path(dir: &Path, prefix: &str, suffix: &str) -> Option<std::path::PathBuf> {
+    std::fs::read_dir(dir).ok()?.flatten().find_map(|e| {
+        let f = e.file_name();
+        let f = f.to_str()?;
+        (f.starts_with(prefix) && f.ends_with(suffix)).then(|| e.path())
+    })
 }
 
 /// Creates a node with the process-wide iceoryx2 configuration. `name` is shown by
@@ -461,6 +520,23 @@ pub fn create_node_with(name: &str, mode: SignalHandlingMode) -> Result<Node<Ipc
         .signal_handling_mode(mode)
         .create::<Ipc>()
         .map_err(|e| {
+            // A counter whose content is garbage (any 16 bytes another user wrote) gives no
+            // usable node id: say which file, not only iceoryx2's variant.
+            if matches!(
+                e,
+                iceoryx2::node::NodeCreationFailure::UnableToGenerateUniqueNodeId
+            ) {
+                if let Some(path) = node_counter_path(Path::new("/dev/shm"), &prefix, &suffix) {
+                    return ServiceError::DamagedNodeCounter {
+                        name: name.to_string(),
+                        reason: format!(
+                            "no node id could be drawn from its node counter {} (damaged: \
+                             its content was overwritten, or it is unreadable)",
+                            path.display()
+                        ),
+                    };
+                }
+            }
             diagnose(
                 &format!("the iceoryx2 node {name:?}"),
                 err(format!("{e:?}")),
@@ -1174,7 +1250,7 @@ mod tests {
     }
 
     #[test]
-    fn a_truncated_node_counter_is_named_and_a_whole_one_passes() {
+    fn a_truncated_or_replaced_node_counter_is_named_and_a_whole_one_passes() {
         let dir = std::env::temp_dir().join(format!(
             "fuzzyloc-counter-{}-{}",
             std::process::id(),
@@ -1193,6 +1269,21 @@ mod tests {
         );
         // Another prefix's counter is not ours.
         assert_eq!(damaged_node_counter(&dir, "fz_", ".global_mgmt"), None);
+        // Not a file in its place: a directory, a symbolic link (not followed).
+        std::fs::remove_file(&counter).unwrap();
+        std::fs::create_dir(&counter).unwrap();
+        let why = damaged_node_counter(&dir, "iox2_", ".global_mgmt").expect("damaged");
+        assert!(why.contains("not a file (a directory)"), "{why}");
+        std::fs::remove_dir(&counter).unwrap();
+        let whole = dir.join("whole");
+        std::fs::write(&whole, [0u8; 16]).unwrap();
+        std::os::unix::fs::symlink(&whole, &counter).unwrap();
+        let why = damaged_node_counter(&dir, "iox2_", ".global_mgmt").expect("damaged");
+        assert!(why.contains("(a symbolic link)"), "{why}");
+        assert_eq!(
+            node_counter_path(&dir, "iox2_", ".global_mgmt"),
+            Some(counter)
+        );
         std::fs::remove_dir_all(&dir).unwrap();
     }
 
