@@ -45,18 +45,19 @@ fn segments(map: &Map, pose: &Pose2) -> Vec<FuzzySegment> {
 }
 
 /// A 100 m × 100 m floor: 10 × 10 rooms of 10 m with a 1 m door in every wall piece.
-fn floor_100m() -> Map {
+/// A square floor of `n × n` rooms of 10 m, each wall with a door at a varying place.
+fn floor(n: usize) -> Map {
+    let side = 10.0 * n as f64;
     let mut walls = vec![
-        Wall::new(0.0, 0.0, 100.0, 0.0),
-        Wall::new(100.0, 0.0, 100.0, 100.0),
-        Wall::new(100.0, 100.0, 0.0, 100.0),
-        Wall::new(0.0, 100.0, 0.0, 0.0),
+        Wall::new(0.0, 0.0, side, 0.0),
+        Wall::new(side, 0.0, side, side),
+        Wall::new(side, side, 0.0, side),
+        Wall::new(0.0, side, 0.0, 0.0),
     ];
-    for k in 1..10 {
+    for k in 1..n {
         let c = k as f64 * 10.0;
-        for s in 0..10 {
+        for s in 0..n {
             let a = s as f64 * 10.0;
-            // Doors at different offsets so the rooms are not all alike.
             let d = 2.0 + ((k * 7 + s * 3) % 6) as f64;
             walls.push(Wall::new(c, a, c, a + d));
             walls.push(Wall::new(c, a + d + 1.0, c, a + 10.0));
@@ -64,7 +65,7 @@ fn floor_100m() -> Map {
             walls.push(Wall::new(a + d + 1.0, c, a + 10.0, c));
         }
     }
-    Map::new("floor100", walls)
+    Map::new(format!("floor{side}"), walls)
 }
 
 struct Case {
@@ -125,6 +126,28 @@ fn stream(g: &mut criterion::BenchmarkGroup<'_, criterion::measurement::WallTime
     });
 }
 
+/// Writes the case's size beside criterion's results (`<target>/criterion/<group>/case.json`),
+/// for the cost-against-area figure (`cargo run -p fuzzyloc-cli --example grid_cost`).
+fn write_case(group: &str, grid: &PossibilityGrid) {
+    let target = std::env::var_os("CARGO_TARGET_DIR")
+        .map(std::path::PathBuf::from)
+        .unwrap_or_else(|| std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../target"));
+    let dir = target.join("criterion").join(group);
+    let json = format!(
+        "{{\"cells\": {}, \"width\": {}, \"height\": {}, \"wall_records\": {}, \"wall_table_bytes\": {}}}\n",
+        grid.width() * grid.height(),
+        grid.width(),
+        grid.height(),
+        grid.wall_table().len(),
+        grid.wall_table().bytes()
+    );
+    if let Err(e) =
+        std::fs::create_dir_all(&dir).and_then(|_| std::fs::write(dir.join("case.json"), json))
+    {
+        eprintln!("{group}: case size not written to {}: {e}", dir.display());
+    }
+}
+
 fn bench(c: &mut Criterion, name: &str, map: &Map, pose: Pose2, cell_m: f64) {
     for threads in [1, 2] {
         bench_threads(c, name, map, pose, cell_m, threads);
@@ -149,6 +172,7 @@ fn bench_threads(
     let base = GridConfig {
         cell_size_m: cell_m,
         threads,
+        max_cells: 8_000_000,
         ..Default::default()
     };
     let full_cfg = GridConfig {
@@ -166,6 +190,7 @@ fn bench_threads(
         full.grid.wall_table().len(),
         full.grid.wall_table().bytes() as f64 / 1e6
     );
+    write_case(&format!("{name}_t{threads}"), &full.grid);
     g.bench_function("full", |b| b.iter(|| full.cycle()));
     if threads == 1 {
         stream(&mut g, full.grid.width() * full.grid.height());
@@ -222,11 +247,18 @@ fn grid_benches(c: &mut Criterion) {
         Pose2::new(5.0, 20.0, FRAC_PI_2_F),
         0.05,
     );
-    let floor = floor_100m();
     bench(
         c,
         "floor100m_10cm",
-        &floor,
+        &floor(10),
+        Pose2::new(15.0, 14.0, 0.3),
+        0.10,
+    );
+    // 200 m × 200 m: 4.03 M cells, over the default `max_cells`.
+    bench(
+        c,
+        "floor200m_10cm",
+        &floor(20),
         Pose2::new(15.0, 14.0, 0.3),
         0.10,
     );
