@@ -884,12 +884,6 @@ fn cmd_belief(client: &mut Client, a: &BeliefArgs) -> Result<()> {
     Ok(())
 }
 
-/// Percentile by nearest rank of sorted values.
-fn percentile(sorted: &[f64], q: f64) -> f64 {
-    let i = ((sorted.len() - 1) as f64 * q).round() as usize;
-    sorted[i.min(sorted.len() - 1)]
-}
-
 fn cmd_latency(client: &mut Client, a: &LatencyArgs, t: Duration) -> Result<()> {
     // Start with a fresh pose: a buffered one would count its time in the buffer.
     let _ = client.latest_pose()?;
@@ -919,12 +913,9 @@ fn cmd_latency(client: &mut Client, a: &LatencyArgs, t: Duration) -> Result<()> 
         bail!("no pose with a scan stamp was received");
     }
     lat_us.sort_by(f64::total_cmp);
-    let (p50, p90, p99, max) = (
-        percentile(&lat_us, 0.5),
-        percentile(&lat_us, 0.9),
-        percentile(&lat_us, 0.99),
-        lat_us[lat_us.len() - 1],
-    );
+    // The same quantiles as every other report (interpolated between closest ranks).
+    let q = |p: f64| fuzzyloc_cli::stats::quantile_sorted(&lat_us, p).unwrap_or(f64::NAN);
+    let (p50, p90, p99, max) = (q(0.5), q(0.9), q(0.99), lat_us[lat_us.len() - 1]);
     if a.json {
         println!(
             "{}",
