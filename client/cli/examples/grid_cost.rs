@@ -69,25 +69,25 @@ const SERIES: [(&str, usize, &str, RGBColor, bool); 6] = [
     ),
 ];
 
-fn median_ms(dir: &Path) -> Result<f64> {
-    let p = dir.join("new/estimates.json");
-    let text = std::fs::read_to_string(&p).with_context(|| format!("reading {}", p.display()))?;
+/// A number at `pointer` (JSON pointer) in the JSON file at `path`.
+fn json_number(path: &Path, pointer: &str) -> Result<f64> {
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
     let v: serde_json::Value =
-        serde_json::from_str(&text).with_context(|| format!("parsing {}", p.display()))?;
-    let ns = v["median"]["point_estimate"]
-        .as_f64()
-        .with_context(|| format!("{}: no median.point_estimate", p.display()))?;
-    Ok(ns / 1e6)
+        serde_json::from_str(&text).with_context(|| format!("parsing {}", path.display()))?;
+    v.pointer(pointer)
+        .and_then(|x| x.as_f64())
+        .with_context(|| format!("{}: no number at {pointer}", path.display()))
 }
 
+/// Criterion's median of one benchmark, milliseconds.
+fn median_ms(dir: &Path) -> Result<f64> {
+    Ok(json_number(&dir.join("new/estimates.json"), "/median/point_estimate")? / 1e6)
+}
+
+/// The case's cell count, from the `case.json` the bench writes.
 fn cells_of(group: &Path) -> Result<f64> {
-    let p = group.join("case.json");
-    let text = std::fs::read_to_string(&p).with_context(|| format!("reading {}", p.display()))?;
-    let v: serde_json::Value =
-        serde_json::from_str(&text).with_context(|| format!("parsing {}", p.display()))?;
-    v["cells"]
-        .as_f64()
-        .with_context(|| format!("{}: no cells", p.display()))
+    json_number(&group.join("case.json"), "/cells")
 }
 
 /// The points of one series over every case in `root`.

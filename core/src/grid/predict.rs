@@ -207,19 +207,10 @@ impl PossibilityGrid {
 }
 
 /// The originals of one row of the window (all seven fields), indexed from the window's
-/// first column.
-#[derive(Debug, Clone, Default)]
-pub(super) struct RowCopy {
-    h: Vec<f32>,
-    c: Vec<f32>,
-    core: Vec<f32>,
-    sup: Vec<f32>,
-    b: Vec<f32>,
-    ox: Vec<f32>,
-    oy: Vec<f32>,
-}
+/// first column: a [`Cells`] one row long.
+type RowCopy = Cells;
 
-impl RowCopy {
+impl Cells {
     fn with_width(w: usize) -> Self {
         let v = || Vec::with_capacity(w);
         Self {
