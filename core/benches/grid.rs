@@ -44,8 +44,8 @@ fn segments(map: &Map, pose: &Pose2) -> Vec<FuzzySegment> {
     out
 }
 
-/// A 100 m × 100 m floor: 10 × 10 rooms of 10 m with a 1 m door in every wall piece.
-/// A square floor of `n × n` rooms of 10 m, each wall with a door at a varying place.
+/// A square floor of `n × n` rooms of 10 m with a 1 m door in every wall piece, at a varying
+/// place.
 fn floor(n: usize) -> Map {
     let side = 10.0 * n as f64;
     let mut walls = vec![
@@ -129,10 +129,15 @@ fn stream(g: &mut criterion::BenchmarkGroup<'_, criterion::measurement::WallTime
 /// Writes the case's size beside criterion's results (`<target>/criterion/<group>/case.json`),
 /// for the cost-against-area figure (`cargo run -p fuzzyloc-cli --example grid_cost`).
 fn write_case(group: &str, grid: &PossibilityGrid) {
-    let target = std::env::var_os("CARGO_TARGET_DIR")
-        .map(std::path::PathBuf::from)
-        .unwrap_or_else(|| std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../target"));
-    let dir = target.join("criterion").join(group);
+    // Where criterion writes: `CRITERION_HOME`, else `<target>/criterion`.
+    let root = match std::env::var_os("CRITERION_HOME") {
+        Some(home) => std::path::PathBuf::from(home),
+        None => std::env::var_os("CARGO_TARGET_DIR")
+            .map(std::path::PathBuf::from)
+            .unwrap_or_else(|| std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../target"))
+            .join("criterion"),
+    };
+    let dir = root.join(group);
     let json = format!(
         "{{\"cells\": {}, \"width\": {}, \"height\": {}, \"wall_records\": {}, \"wall_table_bytes\": {}}}\n",
         grid.width() * grid.height(),

@@ -380,9 +380,7 @@ impl Localizer {
             );
         // Per band of rows, the in-place dilation's row copies.
         let width = to_u64(side(b.width_m()));
-        let dilate_bytes = n_bands.saturating_mul(crate::grid::DilateBand::bytes_for(
-            width.min(usize::MAX as u64) as usize,
-        ) as u64);
+        let dilate_bytes = n_bands.saturating_mul(crate::grid::DilateBand::bytes_for(width));
         let grid_bytes = n_cells
             .saturating_mul(GRID_BYTES_PER_CELL)
             .saturating_add(beam_bytes)

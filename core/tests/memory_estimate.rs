@@ -114,3 +114,15 @@ fn r14_a_map_with_too_many_walls_is_refused_at_load() {
     assert_eq!(e.entry.as_deref(), Some("walls"), "{e}");
     assert!(e.reason.contains("100000"), "{e}");
 }
+
+#[test]
+fn an_absurd_cell_size_saturates_the_estimate_instead_of_overflowing() {
+    // 1e-20 m cells: every count is beyond u64; the estimate saturates (no overflow panic in a
+    // debug build, no wrap in a release one) and says "too much".
+    let office = builtin("office").unwrap();
+    let mut c = config();
+    c.grid.cell_size_m = 1e-20;
+    let est = Localizer::estimate_memory(&office, &c);
+    assert_eq!(est.n_cells, u64::MAX);
+    assert_eq!(est.total_bytes, u64::MAX, "{est}");
+}

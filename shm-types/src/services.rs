@@ -247,7 +247,8 @@ fn ipc_prefix(value: &std::ffi::OsStr) -> Result<iceoryx2::prelude::FileName, Se
 
 /// The iceoryx2 configuration every fuzzyloc node is made with: iceoryx2's global one, with its
 /// root path set to the directory of [`IPC_DIR_ENV`] when that is set, after
-/// [`check_ipc_dir`] accepted it.
+/// [`check_ipc_dir`] accepted it, and its file prefix set to [`IPC_PREFIX_ENV`] when that is
+/// set (checked: 1–32 letters, digits or `_`).
 pub fn ipc_config() -> Result<Config, ServiceError> {
     let mut config = Config::global_config().clone();
     if let Some(p) = std::env::var_os(IPC_PREFIX_ENV) {
@@ -450,7 +451,7 @@ pub fn damaged_node_counter(dir: &Path, prefix: &str, suffix: &str) -> Option<St
     for e in entries.flatten() {
         let file = e.file_name();
         let Some(f) = file.to_str() else { continue };
-        if !(f.starts_with(prefix) && f.ends_with(suffix)) {
+        if !is_node_counter(f, prefix, suffix) {
             continue;
         }
         // Not followed: a symlink in place of the counter is itself the damage.
@@ -481,12 +482,25 @@ pub fn damaged_node_counter(dir: &Path, prefix: &str, suffix: &str) -> Option<St
     None
 }
 
+/// Whether `file` is the node counter of `prefix`: `<prefix><40 hex digits>_node.<version>
+/// <suffix>` (iceoryx2 0.10's name). The hash after the prefix is what keeps prefix `robot1`
+/// from taking `robot10`'s counter for its own.
+fn is_node_counter(file: &str, prefix: &str, suffix: &str) -> bool {
+    let Some(rest) = file.strip_prefix(prefix) else {
+        return false;
+    };
+    rest.ends_with(suffix)
+        && rest.len() > 41
+        && rest.as_bytes()[..40].iter().all(u8::is_ascii_hexdigit)
+        && rest[40..].starts_with("_node.")
+}
+
 /// The node counter's path in `dir`, if there is one.
 fn node_counter_path(dir: &Path, prefix: &str, suffix: &str) -> Option<std::path::PathBuf> {
     std::fs::read_dir(dir).ok()?.flatten().find_map(|e| {
         let f = e.file_name();
         let f = f.to_str()?;
-        (f.starts_with(prefix) && f.ends_with(suffix)).then(|| e.path())
+        is_node_counter(f, prefix, suffix).then(|| e.path())
     })
 }
 
@@ -1257,7 +1271,10 @@ mod tests {
             crate::now_ns()
         ));
         std::fs::create_dir_all(&dir).unwrap();
-        let counter = dir.join("iox2_abc_node.0_10_0.global_mgmt");
+        let counter = dir.join(format!(
+            "iox2_{}_node.0_10_0.global_mgmt",
+            "ab12".repeat(10)
+        ));
         std::fs::write(&counter, [0u8; 16]).unwrap();
         std::fs::write(dir.join("iox2_other.dynamic"), [0u8; 3]).unwrap();
         assert_eq!(damaged_node_counter(&dir, "iox2_", ".global_mgmt"), None);
@@ -1267,8 +1284,20 @@ mod tests {
             why.contains("global_mgmt") && why.contains("0 of 16 bytes"),
             "{why}"
         );
-        // Another prefix's counter is not ours.
+        // Another prefix's counter is not ours, nor is a longer prefix's (`iox2` is not
+        // `iox2_`).
         assert_eq!(damaged_node_counter(&dir, "fz_", ".global_mgmt"), None);
+        assert_eq!(damaged_node_counter(&dir, "iox", ".global_mgmt"), None);
+        assert!(is_node_counter(
+            &format!("robot1{}_node.0_10_0.global_mgmt", "f".repeat(40)),
+            "robot1",
+            ".global_mgmt"
+        ));
+        assert!(!is_node_counter(
+            &format!("robot10{}_node.0_10_0.global_mgmt", "f".repeat(40)),
+            "robot1",
+            ".global_mgmt"
+        ));
         // Not a file in its place: a directory, a symbolic link (not followed).
         std::fs::remove_file(&counter).unwrap();
         std::fs::create_dir(&counter).unwrap();

@@ -4,7 +4,7 @@
 //!
 //! ```text
 //! cargo bench -p fuzzyloc-core --bench grid
-//! cargo run --release -p fuzzyloc-cli --example grid_cost -- target/criterion docs/figures/grid-cost.png
+//! cargo run --release -p fuzzyloc-cli --example grid_cost -- target/criterion docs/grid-cost.png
 //! ```
 //!
 //! Each benchmark group (`<case>_t<threads>`) holds criterion's `<function>/new/estimates.json`
@@ -100,8 +100,9 @@ fn series(root: &Path, function: &str, threads: usize) -> Result<Vec<Point>> {
         if !name.ends_with(&suffix) || !group.join(function).is_dir() {
             continue;
         }
-        // The case's size is written once, by the single-thread group.
-        let sized = root.join(name.replace(&suffix, "_t1"));
+        // Every group of a case holds the same size; the single-thread one is read.
+        let case = name.strip_suffix(&suffix).unwrap_or(name);
+        let sized = root.join(format!("{case}_t1"));
         match (cells_of(&sized), median_ms(&group.join(function))) {
             (Ok(cells), Ok(ms)) => out.push(Point { cells, ms }),
             (Err(e), _) | (_, Err(e)) => eprintln!("grid_cost: skipping {name}/{function}: {e:#}"),

@@ -294,8 +294,8 @@ impl DilateBand {
     }
 
     /// Bytes held by one band for a grid `width` cells wide (the memory estimate).
-    pub(crate) fn bytes_for(width: usize) -> usize {
-        4 * 7 * 4 * width
+    pub(crate) fn bytes_for(width: u64) -> u64 {
+        width.saturating_mul(4 * 7 * 4)
     }
 }
 

@@ -15,7 +15,7 @@ use crate::pool::{SharedMut, Workers};
 /// Side length of a tile, cells.
 pub const TILE: usize = 32;
 
-/// Bit of `row_side` telling that the cell is on the positive side of the wall's line.
+/// Bit of a record's cell telling that the cell is on the positive side of the wall's line.
 pub const SIDE_BIT: u16 = 0x8000;
 
 /// One map wall that observations may be matched against.
