@@ -622,114 +622,121 @@ fn close(a: &str, b: &str) -> bool {
     common + tail + 2 >= a.len().max(b.len())
 }
 
+/// One line of `--print-config`: `key = value`, then its unit and meaning as a comment.
+fn dump_key(out: &mut String, key: &str, value: &str, doc: &str) {
+    let kv = format!("{key} = {value}");
+    out.push_str(&format!("{kv:<36} # {doc}\n"));
+}
+
 /// Declares, once, the keys of an algorithm section: a reader that applies them and a writer
-/// that prints the defaults (`--print-config`). Key = field name.
+/// that prints the defaults with their unit and meaning (`--print-config`). Key = field name;
+/// the doc starts with the unit ("m; …", "rad; …") when the value has one.
 macro_rules! section_fields {
-    ($apply:ident, $dump:ident, $ty:ty { $($kind:ident $field:ident),* $(,)? }) => {
+    ($apply:ident, $dump:ident, $ty:ty { $($kind:ident $field:ident $doc:literal),* $(,)? }) => {
         fn $apply(s: &mut Section<'_>, c: &mut $ty) -> Result<(), ConfigError> {
             $( if let Some(v) = s.$kind(stringify!($field))? { c.$field = v; } )*
             Ok(())
         }
         fn $dump(c: &$ty, out: &mut String) {
-            $( out.push_str(&format!("{} = {:?}\n", stringify!($field), c.$field)); )*
+            $( dump_key(out, stringify!($field), &format!("{:?}", c.$field), $doc); )*
         }
     };
 }
 
 section_fields!(apply_extractor, dump_extractor, ExtractorConfig {
-    f64 break_distance_m,
-    usize min_points,
-    f64 rho_max_m,
-    f64 rho_max_per_m,
-    f64 fit_core_quantile,
-    f64 fit_support_quantile,
-    f64 range_core_m,
-    f64 range_support_m,
-    f64 dead_reckoning_core_m,
-    f64 dead_reckoning_support_m,
-    f64 min_rho_width_m,
-    f64 min_length_m,
+    f64 break_distance_m "m; consecutive scan points farther apart than this start a new piece",
+    usize min_points "points; fewest points in a line group (IEPF N_min)",
+    f64 rho_max_m "m; IEPF split threshold at short range (farthest point from the chord)",
+    f64 rho_max_per_m "m per m of range; the split threshold grows with range: max(rho_max_m, this · r)",
+    f64 fit_core_quantile "probability; Student's t quantile of the ρ fit factor's core width",
+    f64 fit_support_quantile "probability; Student's t quantile of the ρ fit factor's support width",
+    f64 range_core_m "m; laser range factor, full core width (about 1σ of the range noise)",
+    f64 range_support_m "m; laser range factor, full support width (about 3σ)",
+    f64 dead_reckoning_core_m "m; dead-reckoning factor of ρ, full core width",
+    f64 dead_reckoning_support_m "m; dead-reckoning factor of ρ, full support width",
+    f64 min_rho_width_m "m; narrowest ρ core (collinear points give a zero fit width)",
+    f64 min_length_m "m; shortest segment extracted",
 });
 
 section_fields!(apply_lps, dump_lps, LpsConfig {
-    usize capacity,
-    f64 growth_per_m,
-    f64 growth_per_rad_per_m,
-    f64 phi_growth_per_rad,
-    f64 max_translation_m,
-    f64 max_rotation_rad,
-    f64 phi_match,
-    f64 rho_match,
-    f64 min_overlap_m,
-    u32 max_count,
-    f64 clean_max_angle_rad,
-    f64 clean_containment_tol_m,
-    u32 clean_min_points,
-    f64 clean_min_length_m,
-    f64 clean_shape_factor,
-    u32 forget_after_scans,
-    f64 forget_support_m,
-    f64 wall_min_length_m,
-    u32 wall_min_points,
-    f64 wall_max_support_m,
-    u32 wall_min_observations,
-    f64 wall_min_distance_m,
+    usize capacity "segments; most segments the local perceptual state keeps",
+    f64 growth_per_m "m per m; ρ core growth per metre travelled",
+    f64 growth_per_rad_per_m "m per rad per m of range; ρ core growth per radian turned",
+    f64 phi_growth_per_rad "rad per rad; φ core growth per radian turned",
+    f64 max_translation_m "m; a larger odometry step between scans is refused as absurd",
+    f64 max_rotation_rad "rad; a larger odometry turn between scans is refused as absurd",
+    f64 phi_match "similarity in [0, 1]; least φ similarity for two segments to fuse",
+    f64 rho_match "similarity in [0, 1]; least ρ similarity for two segments to fuse",
+    f64 min_overlap_m "m; least overlap along the line for two segments to fuse (0 = any)",
+    u32 max_count "readings; cap of a segment's reading count (old segments stay open to evidence)",
+    f64 clean_max_angle_rad "rad; largest orientation difference of a containment merge",
+    f64 clean_containment_tol_m "m; tolerance of the containment test along the line",
+    u32 clean_min_points "readings; segments with fewer are deleted",
+    f64 clean_min_length_m "m; segments shorter than this are deleted",
+    f64 clean_shape_factor "ratio; a segment must be longer than 2 · ρ support · this",
+    u32 forget_after_scans "scans; a segment not seen for longer is forgotten",
+    f64 forget_support_m "m; a segment whose ρ support grew wider is forgotten",
+    f64 wall_min_length_m "m; a wall (observed by the grid) is at least this long",
+    u32 wall_min_points "readings; a wall has at least this many readings",
+    f64 wall_max_support_m "m; a wall's ρ support is at most this wide",
+    u32 wall_min_observations "scans; a wall was seen in at least this many scans",
+    f64 wall_min_distance_m "m; a wall is at least this far from the robot",
 });
 
 section_fields!(apply_grid_scalars, dump_grid_scalars, GridConfig {
-    f64 cell_size_m,
-    f64 border_m,
-    usize max_cells,
-    f64 max_range_m,
-    f64 min_wall_length_m,
-    f64 coplanar_occluder_m,
-    f32 bias,
-    f64 step_translation_m,
-    f64 step_rotation_rad,
-    f64 blur_per_m,
-    f64 blur_per_rad,
-    f64 blur_decay_m,
-    f32 blur_edge,
-    f64 heading_growth_per_rad,
-    f64 heading_growth_per_m,
-    f64 push_max_core_rad,
-    f64 along_tolerance_m,
-    f64 rho_width_scale,
-    f32 min_consistency,
-    bool rejected_scans_lower_reliability,
-    u32 reset_after_rejected_scans,
-    bool snap_offsets,
-    bool disjoint_candidates_pick_best,
-    f32 along_min_fraction,
-    f32 top_threshold,
-    f32 box_margin_cells,
-    f64 localized_quality,
-    bool pose_from_best_hypothesis,
-    usize threads,
+    f64 cell_size_m "m; side of a grid cell",
+    f64 border_m "m; margin around the map's bounding box (kept at the floor)",
+    usize max_cells "cells; larger grids are refused",
+    f64 max_range_m "m; laser range used for visibility: farther walls never match a cell",
+    f64 min_wall_length_m "m; shorter map walls are never matched (they still occlude)",
+    f64 coplanar_occluder_m "m; a wall within this of another's line does not hide it (one surface drawn twice)",
+    f32 bias "possibility; floor of every cell",
+    f64 step_translation_m "m; odometry is applied once it adds up to this (or step_rotation_rad)",
+    f64 step_rotation_rad "rad; odometry is applied once it adds up to this (or step_translation_m)",
+    f64 blur_per_m "m per m; blur reach per metre travelled",
+    f64 blur_per_rad "m per rad; blur reach per radian turned",
+    f64 blur_decay_m "m; the blur's possibility falls by e over this distance slipped (1e9 = plateau)",
+    f32 blur_edge "possibility; soft edge of every predict step (weight at one cell)",
+    f64 heading_growth_per_rad "rad per rad; heading core growth per radian turned (support: twice)",
+    f64 heading_growth_per_m "rad per m; heading core growth per metre travelled (support: twice)",
+    f64 push_max_core_rad "rad; cells with a wider heading core are not pushed by predict",
+    f64 along_tolerance_m "m; slack fitting a segment inside a wall's visible extent",
+    f64 rho_width_scale "ratio; band half-widths are this / 2 times the segment's ρ widths",
+    f32 min_consistency "possibility; observations no cell explains this well are skipped (0 = off)",
+    bool rejected_scans_lower_reliability "a scan whose observations were all rejected lowers the reliability",
+    u32 reset_after_rejected_scans "scans; this many all-rejected full-pass scans reset to ignorance",
+    bool snap_offsets "an applied observation moves each cell's sub-cell position onto the observed distance",
+    bool disjoint_candidates_pick_best "candidates with disjoint headings: keep the one the belief supports",
+    f32 along_min_fraction "ratio; share of the segment that must lie on the wall's visible extent",
+    f32 top_threshold "possibility; cells above it form the top region (estimate, box)",
+    f32 box_margin_cells "cells; the box extends this far beyond the top region",
+    f64 localized_quality "ratio; localized needs one hypothesis and reliability · focus ≥ this",
+    bool pose_from_best_hypothesis "with several hypotheses, the pose is the best one's (not the centre of all)",
+    usize threads "threads; of the data-parallel passes (0 = the machine's cores; same result for any)",
 });
 
 section_fields!(apply_window, dump_window, WindowConfig {
-    bool enabled,
-    f32 active_margin,
-    u32 full_pass_every,
-    f64 full_pass_below_reliability,
+    bool enabled "off: every operation covers the whole grid",
+    f32 active_margin "possibility; a cell is active when above the floor by this",
+    u32 full_pass_every "scans; a full pass at least this often (0 = only when triggered)",
+    f64 full_pass_below_reliability "reliability; a full pass on the next scan below this",
 });
 
 section_fields!(apply_beams, dump_beams, BeamConfig {
-    usize beams,
-    f64 fall_m,
-    f32 crossing_reliability,
-    f32 endpoint_reliability,
-    f32 reliability,
-    f32 independent_beams,
-    f64 min_travel_m,
-    f64 min_turn_rad,
-    f32 full_share,
-    f32 min_height,
-    f64 extra_half_span_rad,
-    f64 max_half_span_rad,
-    f64 heading_step_rad,
-    usize max_poses,
+    usize beams "beams; used per scan for endpoints and free space (0 = off)",
+    f64 fall_m "m; an endpoint's match falls to 0 at this distance from the nearest wall",
+    f32 crossing_reliability "reliability; of a beam's free space (a wall across it)",
+    f32 endpoint_reliability "reliability; of an endpoint far from every wall (furniture, people)",
+    f32 reliability "reliability; of the whole beam observation when every beam is explained",
+    f32 independent_beams "beams; the beams are worth this many independent ones",
+    f64 min_travel_m "m; the beams are applied again after this much travel (or min_turn_rad)",
+    f64 min_turn_rad "rad; the beams are applied again after this much turning (or min_travel_m)",
+    f32 full_share "ratio; share of beams a true pose explains; less bounds the reliability",
+    f32 min_height "possibility; cells below it are not evaluated",
+    f64 extra_half_span_rad "rad; headings sampled over the cell's core widened by this each side",
+    f64 max_half_span_rad "rad; at most this far either side of a cell's heading",
+    f64 heading_step_rad "rad; spacing of the sampled headings",
+    usize max_poses "poses; above this many cells × headings the scan skips the beams",
 });
 
 fn check_beams(s: &Section<'_>, b: &BeamConfig) -> Result<(), ConfigError> {
@@ -885,67 +892,192 @@ fn name_of<T: PartialEq + Copy>(choices: &[(&'static str, T)], v: T) -> &'static
 
 fn dump_grid(g: &GridConfig, out: &mut String) {
     dump_grid_scalars(g, out);
-    out.push_str(&format!("motion = {:?}\n", name_of(&MOTIONS, g.motion)));
-    out.push_str("\n[grid.obs_heading]\n");
-    out.push_str(&format!(
-        "core_extra_rad = {:?}\nsupport_extra_rad = {:?}\n",
-        g.obs_heading.core_extra_rad, g.obs_heading.support_extra_rad
-    ));
-    out.push_str("\n[grid.window]\n");
+    dump_key(
+        out,
+        "motion",
+        &format!("{:?}", name_of(&MOTIONS, g.motion)),
+        "per_cell (each cell moves along its own heading) or global_shift (the paper's)",
+    );
+    out.push_str(
+        "\n[grid.obs_heading]                   # heading of an observation's candidates\n",
+    );
+    dump_key(
+        out,
+        "core_extra_rad",
+        &format!("{:?}", g.obs_heading.core_extra_rad),
+        "rad; added to the segment's φ core",
+    );
+    dump_key(
+        out,
+        "support_extra_rad",
+        &format!("{:?}", g.obs_heading.support_extra_rad),
+        "rad; added to the segment's φ support",
+    );
+    out.push_str(
+        "\n[grid.window]                        # cost in proportion to the belief's extent\n",
+    );
     dump_window(&g.window, out);
-    out.push_str("\n[grid.beams]\n");
+    out.push_str("\n[grid.beams]                         # the scan's endpoints and free space against the map\n");
     dump_beams(&g.beams, out);
 }
 
-/// A complete config with every key at its default (for `--print-config`).
+/// A complete config with every key at its default (for `--print-config`), each with its unit
+/// and meaning.
 pub fn default_config_text() -> String {
     let defaults = LocalizerConfig::new(Pose2::IDENTITY);
     let mut out = String::from(
-        "# fuzzylocd configuration: every key with its default value.\n\
-         root = \"default\"\n\
-         map = \"office\"            # built-in name or path to a map .toml (required)\n\
-         budget_ms = 18.0\n\
-         belief_rate_hz = 1.0        # 0 = only on request\n\
-         scan_timeout_ms = 500\n\
-         # state_file = \"/var/lib/fuzzyloc/default.pose\"\n\
-         save_pose_period_s = 5.0\n\
-         start_from_state = false\n\
-         state_sigma_xy_m = 0.3        # 1 sigma, metres\n\
-         state_sigma_heading_deg = 6.0 # 1 sigma, degrees\n\
-         state_max_age_s = 120.0\n\
-         max_memory_mb = 2048\n\n\
-         [laser_mount]               # required: the laser's pose on the robot\n\
-         x_m = 0.0\n\
-         y_m = 0.0\n\
-         heading_rad = 0.0\n\n",
+        "# fuzzylocd configuration: every key with its default value, its unit and what it does.\n",
     );
-    // Top-level keys must precede the tables: splice the odometry gate in before them.
-    let gate = format!(
-        "max_odometry_jump_m = {:?}\nmax_odometry_jump_rad = {:?}\nmax_scans_since_seen = {:?}\n\
-         prior_confirm_scans = {:?}\n\n",
-        defaults.max_odometry_jump_m,
-        defaults.max_odometry_jump_rad,
-        defaults.max_scans_since_seen,
-        defaults.prior_confirm_scans
+    let k = |out: &mut String, key: &str, value: String, doc: &str| dump_key(out, key, &value, doc);
+    k(
+        &mut out,
+        "root",
+        "\"default\"".into(),
+        "service root (robot name): services are fuzzyloc/<root>/...",
     );
-    let at = out.find("[laser_mount]").expect("template has the section");
-    out.insert_str(at, &gate);
+    k(
+        &mut out,
+        "map",
+        "\"office\"".into(),
+        "required; a built-in name or the path of a map .toml",
+    );
+    k(
+        &mut out,
+        "budget_ms",
+        "18.0".into(),
+        "ms; a cycle longer than this counts as an overrun",
+    );
+    k(
+        &mut out,
+        "belief_rate_hz",
+        "1.0".into(),
+        "Hz; belief snapshots published (0 = only on request)",
+    );
+    k(
+        &mut out,
+        "scan_timeout_ms",
+        "500".into(),
+        "ms; no scan for this long: status says the input is silent",
+    );
+    out.push_str("# state_file = \"/var/lib/fuzzyloc/default.pose\"   # path; where the pose is saved (its directory must exist)\n");
+    k(
+        &mut out,
+        "save_pose_period_s",
+        "5.0".into(),
+        "s; the pose is saved this often",
+    );
+    k(
+        &mut out,
+        "start_from_state",
+        "false".into(),
+        "start from the saved pose (a prior to confirm), not from ignorance",
+    );
+    k(
+        &mut out,
+        "state_sigma_xy_m",
+        "0.3".into(),
+        "m, 1 sigma; position uncertainty of a saved pose",
+    );
+    k(
+        &mut out,
+        "state_sigma_heading_deg",
+        "6.0".into(),
+        "degrees, 1 sigma; heading uncertainty of a saved pose",
+    );
+    k(
+        &mut out,
+        "state_max_age_s",
+        "120.0".into(),
+        "s; an older saved pose is not used",
+    );
+    k(
+        &mut out,
+        "max_memory_mb",
+        "2048".into(),
+        "MB; a map and grid estimated to need more are refused",
+    );
+    k(
+        &mut out,
+        "max_odometry_jump_m",
+        format!("{:?}", defaults.max_odometry_jump_m),
+        "m; one odometry message moving more is refused as absurd",
+    );
+    k(
+        &mut out,
+        "max_odometry_jump_rad",
+        format!("{:?}", defaults.max_odometry_jump_rad),
+        "rad; one odometry message turning more is refused as absurd",
+    );
+    k(
+        &mut out,
+        "max_scans_since_seen",
+        format!("{:?}", defaults.max_scans_since_seen),
+        "scans; LPS walls seen at most this long ago feed the grid (0 = this scan's)",
+    );
+    k(
+        &mut out,
+        "prior_confirm_scans",
+        format!("{:?}", defaults.prior_confirm_scans),
+        "scans; a given pose is localized after this many confirming scans (0 = at once)",
+    );
+    out.push_str(
+        "\n[laser_mount]                        # required: the laser's pose on the robot\n",
+    );
+    k(
+        &mut out,
+        "x_m",
+        "0.0".into(),
+        "m; forward of the robot's origin",
+    );
+    k(
+        &mut out,
+        "y_m",
+        "0.0".into(),
+        "m; to the left of the robot's origin",
+    );
+    k(
+        &mut out,
+        "heading_rad",
+        "0.0".into(),
+        "rad; counter-clockwise from the robot's forward axis",
+    );
     let c = fuzzyloc_shm::ClientCapacity::default();
-    out.push_str(&format!(
-        "[clients]                   # how many clients each service admits, each in [1, 1024]\n\
-         pose_subscribers = {}\nstatus_subscribers = {}\nlps_subscribers = {}\n\
-         belief_subscribers = {}\ncontrol_clients = {}\n\n",
-        c.pose_subscribers,
-        c.status_subscribers,
-        c.lps_subscribers,
-        c.belief_subscribers,
-        c.control_clients
-    ));
-    out.push_str("[extractor]\n");
+    out.push_str("\n[clients]                            # how many clients each service admits, each in [1, 1024]\n");
+    k(
+        &mut out,
+        "pose_subscribers",
+        c.pose_subscribers.to_string(),
+        "clients; of the pose",
+    );
+    k(
+        &mut out,
+        "status_subscribers",
+        c.status_subscribers.to_string(),
+        "clients; of the status",
+    );
+    k(
+        &mut out,
+        "lps_subscribers",
+        c.lps_subscribers.to_string(),
+        "clients; of the local perceptual state",
+    );
+    k(
+        &mut out,
+        "belief_subscribers",
+        c.belief_subscribers.to_string(),
+        "clients; of the belief snapshots",
+    );
+    k(
+        &mut out,
+        "control_clients",
+        c.control_clients.to_string(),
+        "clients; of the control service (relocalize, set-pose)",
+    );
+    out.push_str("\n[extractor]                          # scan → line segments (IEPF, orthogonal fit, fuzzy ρ)\n");
     dump_extractor(&defaults.extractor, &mut out);
-    out.push_str("\n[lps]\n");
+    out.push_str("\n[lps]                                # the local perceptual state: segments fused over time\n");
     dump_lps(&defaults.lps, &mut out);
-    out.push_str("\n[grid]\n");
+    out.push_str("\n[grid]                               # the possibility grid: predict, observe, update, estimate\n");
     dump_grid(&defaults.grid, &mut out);
     out
 }
@@ -976,6 +1108,64 @@ mod tests {
         let c = parse(&default_config_text()).unwrap();
         assert_eq!(c.localizer, LocalizerConfig::new(Pose2::IDENTITY));
         assert_eq!(c.budget_ns, 18_000_000);
+    }
+
+    #[test]
+    fn every_printed_key_says_what_it_does_and_in_which_unit() {
+        let text = default_config_text();
+        let units = [
+            "m;",
+            "m,",
+            "rad;",
+            "rad per",
+            "m per",
+            "ms;",
+            "s;",
+            "Hz;",
+            "MB;",
+            "degrees,",
+            "cells;",
+            "scans;",
+            "segments;",
+            "readings;",
+            "points;",
+            "beams;",
+            "poses;",
+            "threads;",
+            "clients;",
+            "possibility;",
+            "probability;",
+            "ratio;",
+            "reliability;",
+            "similarity",
+            "required;",
+        ];
+        let mut keys = 0;
+        for line in text.lines() {
+            let l = line.trim_start_matches("# ");
+            let Some((kv, doc)) = l.split_once(" # ") else {
+                assert!(
+                    line.is_empty() || line.starts_with('[') || line.starts_with("# fuzzylocd"),
+                    "a key without its doc: {line:?}"
+                );
+                continue;
+            };
+            if kv.starts_with('[') {
+                continue;
+            }
+            keys += 1;
+            let doc = doc.trim();
+            assert!(doc.len() >= 12, "{line:?}");
+            // Numbers carry their unit; flags and names say what they switch.
+            let value = kv.split_once('=').map(|(_, v)| v.trim()).unwrap_or("");
+            if value.parse::<f64>().is_ok() && !kv.trim_start().starts_with("enabled") {
+                assert!(
+                    units.iter().any(|u| doc.starts_with(u) || doc.contains(u)),
+                    "no unit: {line:?}"
+                );
+            }
+        }
+        assert!(keys > 90, "{keys} keys");
     }
 
     #[test]
