@@ -409,26 +409,22 @@ fn dilate_across_rows(
                 3 => Some((dst.h[i - w - dst.base], dst.b[i - w - dst.base])),
                 _ => None,
             };
-            if let Some((uh, ub)) = up {
-                let v = e * uh;
-                if v > hb {
-                    hb = v;
-                    best = 1;
-                }
-                bb = bb.max(e * ub);
-            }
             let down = match down_src {
                 1 => Some((s.below.h[kc], s.below.b[kc])),
                 3 => Some((dst.h[i + w - dst.base], dst.b[i + w - dst.base])),
                 _ => None,
             };
-            if let Some((dh, db)) = down {
-                let v = e * dh;
+            // Up, then down: the first strictly greater weighted height wins.
+            for (tag, (nh, nb)) in [(1, up), (2, down)]
+                .into_iter()
+                .filter_map(|(t, n)| n.map(|n| (t, n)))
+            {
+                let v = e * nh;
                 if v > hb {
                     hb = v;
-                    best = 2;
+                    best = tag;
                 }
-                bb = bb.max(e * db);
+                bb = bb.max(e * nb);
             }
             match (best, if best == 1 { up_src } else { down_src }) {
                 (1, 1) => s.above.store(kc, dst, i),
