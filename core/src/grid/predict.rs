@@ -189,13 +189,7 @@ impl PossibilityGrid {
                 let mut out = unsafe { cells.range(r0 * w, r1 * w) };
                 let scratch = unsafe { &mut bands.range(k, k + 1)[0] };
                 if pass == 0 {
-                    for (r, _) in row_active
-                        .iter()
-                        .enumerate()
-                        .take(r1)
-                        .skip(r0)
-                        .filter(|x| *x.1)
-                    {
+                    for r in (r0..r1).filter(|&r| row_active[r]) {
                         dilate_along_row(&mut out, &win, w, r, e);
                     }
                 } else {
@@ -226,52 +220,84 @@ impl Cells {
 
     /// Copies the window's part of the row starting at cell `row_start` of `src`.
     fn copy_row(&mut self, src: &Cells, row_start: usize, win: &Rect) {
-        let (a, z) = (row_start + win.c0, row_start + win.c1);
-        for (dst, from) in [
-            (&mut self.h, &src.h),
-            (&mut self.c, &src.c),
-            (&mut self.core, &src.core),
-            (&mut self.sup, &src.sup),
-            (&mut self.b, &src.b),
-            (&mut self.ox, &src.ox),
-            (&mut self.oy, &src.oy),
-        ] {
-            dst.clear();
-            dst.extend_from_slice(&from[a..z]);
-        }
+        let from = [
+            &src.h, &src.c, &src.core, &src.sup, &src.b, &src.ox, &src.oy,
+        ];
+        self.copy_from(from.map(|v| &v[..]), row_start + win.c0, row_start + win.c1);
     }
 
     /// As [`RowCopy::copy_row`], from a band being written.
     fn copy_row_mut(&mut self, src: &CellsMut<'_>, row_start: usize, win: &Rect) {
-        let (a, z) = (row_start + win.c0 - src.base, row_start + win.c1 - src.base);
-        for (dst, from) in [
-            (&mut self.h, &*src.h),
-            (&mut self.c, &*src.c),
-            (&mut self.core, &*src.core),
-            (&mut self.sup, &*src.sup),
-            (&mut self.b, &*src.b),
-            (&mut self.ox, &*src.ox),
-            (&mut self.oy, &*src.oy),
-        ] {
+        let from = [
+            &*src.h, &*src.c, &*src.core, &*src.sup, &*src.b, &*src.ox, &*src.oy,
+        ];
+        let a = row_start + win.c0 - src.base;
+        self.copy_from(from, a, a + win.c1 - win.c0);
+    }
+
+    /// Replaces the fields with `from[..][a..z]` (in the order h, c, core, sup, b, ox, oy).
+    fn copy_from(&mut self, from: [&[f32]; 7], a: usize, z: usize) {
+        let to = [
+            &mut self.h,
+            &mut self.c,
+            &mut self.core,
+            &mut self.sup,
+            &mut self.b,
+            &mut self.ox,
+            &mut self.oy,
+        ];
+        for (dst, src) in to.into_iter().zip(from) {
             dst.clear();
-            dst.extend_from_slice(&from[a..z]);
+            dst.extend_from_slice(&src[a..z]);
         }
     }
 
-    /// Writes the original at offset `k` into cell `i` of `dst`.
+    /// The seven fields of cell `k` (h, c, core, sup, b, ox, oy).
     #[inline]
-    fn store(&self, k: usize, dst: &mut CellsMut<'_>, i: usize) {
-        let j = i - dst.base;
-        dst.h[j] = self.h[k];
-        dst.c[j] = self.c[k];
-        dst.core[j] = self.core[k];
-        dst.sup[j] = self.sup[k];
-        dst.b[j] = self.b[k];
-        dst.ox[j] = self.ox[k];
-        dst.oy[j] = self.oy[k];
+    fn fields(&self, k: usize) -> [f32; 7] {
+        [
+            self.h[k],
+            self.c[k],
+            self.core[k],
+            self.sup[k],
+            self.b[k],
+            self.ox[k],
+            self.oy[k],
+        ]
     }
 }
 
+impl CellsMut<'_> {
+    /// The seven fields of cell `i` (h, c, core, sup, b, ox, oy).
+    #[inline]
+    fn fields(&self, i: usize) -> [f32; 7] {
+        let k = i - self.base;
+        [
+            self.h[k],
+            self.c[k],
+            self.core[k],
+            self.sup[k],
+            self.b[k],
+            self.ox[k],
+            self.oy[k],
+        ]
+    }
+
+    /// Writes all seven fields of cell `i`.
+    #[inline]
+    fn set_fields(&mut self, i: usize, f: [f32; 7]) {
+        let k = i - self.base;
+        [
+            self.h[k],
+            self.c[k],
+            self.core[k],
+            self.sup[k],
+            self.b[k],
+            self.ox[k],
+            self.oy[k],
+        ] = f;
+    }
+}
 /// Per band of rows, the rows the in-place pass across rows reads: the neighbouring bands'
 /// edge rows (copied before the bands run) and the originals of the previous and the current
 /// row. Sized once with the grid (no allocation per scan).
@@ -318,16 +344,7 @@ fn dilate_along_row(dst: &mut CellsMut<'_>, win: &Rect, w: usize, r: usize, e: f
     let mut left: Option<[f32; 7]> = None;
     for c in win.c0..win.c1 {
         let i = r * w + c;
-        let k = i - dst.base;
-        let own = [
-            dst.h[k],
-            dst.c[k],
-            dst.core[k],
-            dst.sup[k],
-            dst.b[k],
-            dst.ox[k],
-            dst.oy[k],
-        ];
+        let own = dst.fields(i);
         let (mut hb, mut bb) = (own[0], own[4]);
         let mut from_left = false;
         let mut from_right = false;
@@ -340,24 +357,20 @@ fn dilate_along_row(dst: &mut CellsMut<'_>, win: &Rect, w: usize, r: usize, e: f
             bb = bb.max(e * l[4]);
         }
         if c + 1 < win.c1 {
-            let v = e * dst.h[k + 1];
+            let k = i + 1 - dst.base;
+            let v = e * dst.h[k];
             if v > hb {
                 hb = v;
                 from_left = false;
                 from_right = true;
             }
-            bb = bb.max(e * dst.b[k + 1]);
+            bb = bb.max(e * dst.b[k]);
         }
+        // The winner's fields (its h and b are then replaced by the dilated ones).
         if from_left {
-            let l = left.unwrap_or(own);
-            (dst.c[k], dst.core[k], dst.sup[k], dst.ox[k], dst.oy[k]) =
-                (l[1], l[2], l[3], l[5], l[6]);
+            dst.set_fields(i, left.unwrap_or(own));
         } else if from_right {
-            dst.c[k] = dst.c[k + 1];
-            dst.core[k] = dst.core[k + 1];
-            dst.sup[k] = dst.sup[k + 1];
-            dst.ox[k] = dst.ox[k + 1];
-            dst.oy[k] = dst.oy[k + 1];
+            dst.set_fields(i, dst.fields(i + 1));
         }
         set_dilated(dst, i, hb, bb);
         left = Some(own);
@@ -376,80 +389,92 @@ fn dilate_across_rows(
     (r0, r1): (usize, usize),
     e: f32,
 ) {
-    // Where the originals of row r − 1 are: 0 none (the window's first row), 1 the band
-    // above's copy, 2 `s.prev` (row r − 1 was written), 3 the cells (it was not).
-    let mut up_src = if r0 > win.r0 { 1 } else { 0 };
+    // Where the originals of row r − 1 are: the band above's copy, `s.prev` (row r − 1 was
+    // written) or the cells themselves (it was not); none above the window's first row.
+    let mut up = if r0 > win.r0 { Row::Above } else { Row::None };
     for r in r0..r1 {
         let busy = row_active[r]
             || (r > win.r0 && row_active[r - 1])
             || (r + 1 < win.r1 && row_active[r + 1]);
         if !busy {
             // Floor in, floor out: the row stays as it is.
-            up_src = 3;
+            up = Row::Cells;
             continue;
         }
         s.cur.copy_row_mut(dst, r * w, win);
         // Row r + 1: in this band (not yet written), the band below's copy, or none.
-        let down_src = if r + 1 < r1 {
-            3
+        let down = if r + 1 < r1 {
+            Row::Cells
         } else if r + 1 < win.r1 {
-            1
+            Row::Below
         } else {
-            0
+            Row::None
         };
         for c in win.c0..win.c1 {
             let i = r * w + c;
             let kc = c - win.c0;
             let (mut hb, mut bb) = (s.cur.h[kc], s.cur.b[kc]);
-            // 0: itself, 1: the cell above, 2: the cell below.
-            let mut best = 0;
-            let up = match up_src {
-                1 => Some((s.above.h[kc], s.above.b[kc])),
-                2 => Some((s.prev.h[kc], s.prev.b[kc])),
-                3 => Some((dst.h[i - w - dst.base], dst.b[i - w - dst.base])),
-                _ => None,
-            };
-            let down = match down_src {
-                1 => Some((s.below.h[kc], s.below.b[kc])),
-                3 => Some((dst.h[i + w - dst.base], dst.b[i + w - dst.base])),
-                _ => None,
-            };
-            // Up, then down: the first strictly greater weighted height wins.
-            for (tag, (nh, nb)) in [(1, up), (2, down)]
-                .into_iter()
-                .filter_map(|(t, n)| n.map(|n| (t, n)))
-            {
+            // The first strictly greater weighted height wins: up, then down.
+            let mut best = None;
+            for (row, j) in [(up, i.wrapping_sub(w)), (down, i + w)] {
+                let Some((nh, nb)) = row.hb(s, dst, kc, j) else {
+                    continue;
+                };
                 let v = e * nh;
                 if v > hb {
                     hb = v;
-                    best = tag;
+                    best = Some((row, j));
                 }
                 bb = bb.max(e * nb);
             }
-            match (best, if best == 1 { up_src } else { down_src }) {
-                (1, 1) => s.above.store(kc, dst, i),
-                (1, 2) => s.prev.store(kc, dst, i),
-                (1, 3) => copy_within(dst, i, i - w),
-                (2, 1) => s.below.store(kc, dst, i),
-                (2, 3) => copy_within(dst, i, i + w),
-                _ => {}
+            if let Some((row, j)) = best {
+                let f = row.fields(s, dst, kc, j);
+                dst.set_fields(i, f);
             }
             set_dilated(dst, i, hb, bb);
         }
         std::mem::swap(&mut s.prev, &mut s.cur);
-        up_src = 2;
+        up = Row::Prev;
     }
 }
 
-/// Copies all seven fields of cell `j` to cell `i` within one band.
-#[inline]
-fn copy_within(dst: &mut CellsMut<'_>, i: usize, j: usize) {
-    let (ki, kj) = (i - dst.base, j - dst.base);
-    dst.h[ki] = dst.h[kj];
-    dst.c[ki] = dst.c[kj];
-    dst.core[ki] = dst.core[kj];
-    dst.sup[ki] = dst.sup[kj];
-    dst.b[ki] = dst.b[kj];
-    dst.ox[ki] = dst.ox[kj];
-    dst.oy[ki] = dst.oy[kj];
+/// Where the originals of a neighbouring row are, for the pass across rows.
+#[derive(Debug, Clone, Copy)]
+enum Row {
+    /// Outside the window.
+    None,
+    /// The band above's or below's edge row, copied before the bands ran.
+    Above,
+    Below,
+    /// The previous row, copied before it was written.
+    Prev,
+    /// The cells themselves (a row not written in this pass).
+    Cells,
+}
+
+impl Row {
+    fn copy(self, s: &DilateBand) -> Option<&RowCopy> {
+        match self {
+            Row::Above => Some(&s.above),
+            Row::Below => Some(&s.below),
+            Row::Prev => Some(&s.prev),
+            Row::None | Row::Cells => None,
+        }
+    }
+
+    /// `h` and `b` of the neighbour: column offset `kc` in a copy, or cell `j`.
+    #[inline]
+    fn hb(self, s: &DilateBand, dst: &CellsMut<'_>, kc: usize, j: usize) -> Option<(f32, f32)> {
+        match (self, self.copy(s)) {
+            (_, Some(r)) => Some((r.h[kc], r.b[kc])),
+            (Row::Cells, None) => Some((dst.h[j - dst.base], dst.b[j - dst.base])),
+            _ => None,
+        }
+    }
+
+    /// All seven fields of the neighbour (it exists: [`Row::hb`] gave its heights).
+    #[inline]
+    fn fields(self, s: &DilateBand, dst: &CellsMut<'_>, kc: usize, j: usize) -> [f32; 7] {
+        self.copy(s).map_or_else(|| dst.fields(j), |r| r.fields(kc))
+    }
 }

@@ -406,9 +406,16 @@ proptest! {
         for r in inner.r0..inner.r1 {
             for c in inner.c0..inner.c1 {
                 let i = r * w + c;
-                // Floor rows and patches, flat cells and heading trapezoids.
+                // Floor rows and patches, flat cells and heading trapezoids, and stripes of
+                // equal heights, where two neighbours tie and which one wins is part of the
+                // result (rows: up before down; columns: left before right).
                 let t = if (r / 7 + c / 9) % 3 == 0 || rnd() < 0.3 {
                     HeadingTrap::flat(0.01)
+                } else if (r / 6 + c / 6) % 4 == 1 {
+                    let low = if (r / 6) % 2 == 0 { r % 2 == 0 } else { c % 2 == 0 };
+                    let h = if low { 0.3 } else { 0.9 };
+                    HeadingTrap { h, c: std::f32::consts::TAU * rnd(), core: 1.0, support: 2.0, b: 0.01 }
+                        .clamped(0.01)
                 } else if rnd() < 0.2 {
                     HeadingTrap::flat(0.01 + 0.99 * rnd())
                 } else {
