@@ -447,39 +447,29 @@ const NODE_COUNTER_BYTES: u64 = 16;
 /// node creation wait forever for an initialisation that never comes; checked before creating
 /// a node so that every process fails with this message instead of hanging.
 pub fn damaged_node_counter(dir: &Path, prefix: &str, suffix: &str) -> Option<String> {
-    let entries = std::fs::read_dir(dir).ok()?;
-    for e in entries.flatten() {
-        let file = e.file_name();
-        let Some(f) = file.to_str() else { continue };
-        if !is_node_counter(f, prefix, suffix) {
-            continue;
-        }
-        // Not followed: a symlink in place of the counter is itself the damage.
-        let Ok(m) = std::fs::symlink_metadata(e.path()) else {
-            continue;
-        };
-        if m.is_file() && m.len() < NODE_COUNTER_BYTES {
-            return Some(format!(
-                "its node counter {} is truncated ({} of {NODE_COUNTER_BYTES} bytes)",
-                e.path().display(),
-                m.len()
-            ));
-        }
-        if !m.is_file() {
-            return Some(format!(
-                "its node counter {} is not a file (a {})",
-                e.path().display(),
-                if m.is_dir() {
-                    "directory"
-                } else if m.file_type().is_symlink() {
-                    "symbolic link"
-                } else {
-                    "special file"
-                }
-            ));
-        }
+    let path = node_counter_path(dir, prefix, suffix)?;
+    // Not followed: a symlink in place of the counter is itself the damage.
+    let m = std::fs::symlink_metadata(&path).ok()?;
+    if m.is_file() && m.len() < NODE_COUNTER_BYTES {
+        return Some(format!(
+            "its node counter {} is truncated ({} of {NODE_COUNTER_BYTES} bytes)",
+            path.display(),
+            m.len()
+        ));
     }
-    None
+    (!m.is_file()).then(|| {
+        let kind = if m.is_dir() {
+            "directory"
+        } else if m.file_type().is_symlink() {
+            "symbolic link"
+        } else {
+            "special file"
+        };
+        format!(
+            "its node counter {} is not a file (a {kind})",
+            path.display()
+        )
+    })
 }
 
 /// Whether `file` is the node counter of `prefix`: `<prefix><40 hex digits>_node.<version>

@@ -393,8 +393,8 @@ fn observe_tile(
         let (core_w, sup_w) = ((p.core_o + turn).min(TAU), (p.sup_o + turn).min(TAU));
         let geo = t.geometry(tile, grp);
         let recs = &t.cell[grp.start as usize..grp.end as usize];
-        let lo = partition_point(recs, |r| geo.dist_m(r) < p.rho - p.hs);
-        let hi = lo + partition_point(&recs[lo..], |r| geo.dist_m(r) <= p.rho + p.hs);
+        let lo = recs.partition_point(|&r| geo.dist_m(r) < p.rho - p.hs);
+        let hi = lo + recs[lo..].partition_point(|&r| geo.dist_m(r) <= p.rho + p.hs);
         if lo >= hi {
             continue;
         }
@@ -493,22 +493,6 @@ fn observe_tile(
         }
     }
     skipped_floor
-}
-
-/// The number of leading records of `recs` for which `pred` holds (`pred` true on a prefix):
-/// `slice::partition_point` over values computed from the records.
-#[inline]
-fn partition_point(recs: &[u16], pred: impl Fn(u16) -> bool) -> usize {
-    let (mut lo, mut hi) = (0, recs.len());
-    while lo < hi {
-        let mid = lo + (hi - lo) / 2;
-        if pred(recs[mid]) {
-            lo = mid + 1;
-        } else {
-            hi = mid;
-        }
-    }
-    lo
 }
 
 /// The constants of one observation's sensor model (see [`PossibilityGrid::observe`]).
