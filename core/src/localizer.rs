@@ -164,7 +164,8 @@ pub struct LocalizerStats {
     pub odometry_accepted: u64,
     /// Absurd odometry messages (NaN, jumps): rejected, the belief untouched.
     pub odometry_rejected: u64,
-    /// Scans whose accumulated odometry the LPS refused (it was cleared).
+    /// Scans whose accumulated odometry the LPS refused as not finite (it was cleared). A long
+    /// gap between scans only widens the LPS.
     pub lps_resets: u64,
     /// Priors (set poses) confirmed by the observations, and dropped as contradicted.
     pub priors_confirmed: u64,
@@ -465,7 +466,7 @@ impl Localizer {
         let d = self.since_scan;
         self.since_scan = Displacement::ZERO;
         if self.lps.predict(&d).is_err() {
-            // A gap too long for the local map: start it afresh (the grid still moves).
+            // A displacement the LPS cannot apply: start it afresh (the grid still moves).
             self.lps.clear();
             self.stats.lps_resets += 1;
         }

@@ -44,10 +44,6 @@ pub struct LpsConfig {
     pub growth_per_rad_per_m: f64,
     /// φ core growth per radian turned, `k_θ`. Default 0.2 \[ENG].
     pub phi_growth_per_rad: f64,
-    /// Largest displacement accepted by `predict`; larger ones are rejected as absurd.
-    /// Defaults 2.0 m and 60° \[TCS motion gating].
-    pub max_translation_m: f64,
-    pub max_rotation_rad: f64,
     /// Least φ-similarity for a match. Default 1e-4 \[TCS `PHI_MATCH`].
     pub phi_match: f64,
     /// Least ρ-similarity (of the midpoints' offsets) for a match. Default 0.005 \[TCS].
@@ -130,8 +126,6 @@ impl LpsConfig {
             }
         }
         let positive = [
-            ("max_translation_m", self.max_translation_m),
-            ("max_rotation_rad", self.max_rotation_rad),
             ("forget_support_m", self.forget_support_m),
             ("wall_max_support_m", self.wall_max_support_m),
         ];
@@ -165,8 +159,6 @@ impl Default for LpsConfig {
             growth_per_m: 0.05,
             growth_per_rad_per_m: 0.0,
             phi_growth_per_rad: 0.2,
-            max_translation_m: 2.0,
-            max_rotation_rad: PI / 3.0,
             phi_match: 1e-4,
             rho_match: 0.005,
             min_overlap_m: 0.0,
@@ -199,11 +191,6 @@ pub enum PredictError {
         dx_m: f64,
         dy_m: f64,
         dtheta_rad: f64,
-    },
-    #[error("odometry displacement too large: {translation_m:.3} m, {rotation_rad:.3} rad")]
-    TooLarge {
-        translation_m: f64,
-        rotation_rad: f64,
     },
 }
 
@@ -290,8 +277,10 @@ impl LocalPerceptualState {
     }
 
     /// Moves every carried segment into the robot frame reached after `d` (expressed in the
-    /// previous robot frame) and widens it with the motion. A non-finite or absurd `d` leaves
-    /// the LPS unchanged and says why.
+    /// previous robot frame) and widens it with the motion. Any finite `d` is applied, however
+    /// long the gap between two scans: the carried walls become wider, not forgotten, and the
+    /// forgetting rules drop those that grew too wide. A non-finite `d` leaves the LPS
+    /// unchanged and says why.
     pub fn predict(&mut self, d: &Displacement) -> Result<(), PredictError> {
         if !d.is_finite() {
             return Err(PredictError::NotFinite {
@@ -302,13 +291,6 @@ impl LocalPerceptualState {
         }
         let dist = d.translation_m();
         let rot = wrap_angle(d.dtheta_rad).abs();
-        if dist > self.config.max_translation_m || d.dtheta_rad.abs() > self.config.max_rotation_rad
-        {
-            return Err(PredictError::TooLarge {
-                translation_m: dist,
-                rotation_rad: d.dtheta_rad,
-            });
-        }
         // The exact line transform of `NormalLine::in_frame` (φ' = φ − dθ, ρ' = ρ − d·n),
         // written out so the displacement's sin/cos are computed once per call.
         let (sn, cs) = wrap_angle(d.dtheta_rad).sin_cos();

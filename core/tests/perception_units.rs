@@ -224,6 +224,43 @@ fn predict_widens_with_motion() {
     assert!((m.phi_support_rad - (s.phi_support_rad + 2.0 * inc_phi)).abs() < 1e-12);
 }
 
+/// A long gap between two scans (3 m and a 100° turn) moves the carried walls exactly and widens
+/// them by the same law as a short step: the LPS is not emptied, and the next view of a wall
+/// fuses with it.
+#[test]
+fn a_long_gap_widens_the_lps_instead_of_emptying_it() {
+    let cfg = LpsConfig::default();
+    let s = seg((6.0, -2.0), (6.0, 2.0), 0.03, 0.06, 50);
+    let mut lps = LocalPerceptualState::new(cfg);
+    lps.integrate(&[s]);
+    let d = Displacement {
+        dx_m: 3.0,
+        dy_m: 0.0,
+        dtheta_rad: 100f64.to_radians(),
+    };
+    lps.predict(&d).unwrap();
+    assert_eq!(lps.segments().len(), 1);
+    let m = lps.segments()[0];
+    // The wall x = 6 seen from (3, 0) turned by 100°: 3 m away, normal at −100°.
+    assert!((m.rho_m - 3.0).abs() < 1e-9, "rho {}", m.rho_m);
+    let phi_expected = (-100f64).to_radians();
+    assert!((m.phi_rad - phi_expected).abs() < 1e-9, "phi {}", m.phi_rad);
+    let inc = cfg.growth_per_m * 3.0;
+    assert!((m.rho_core_m - (0.03 + inc)).abs() < 1e-12);
+    assert!((m.rho_support_m - (0.06 + 2.0 * inc)).abs() < 1e-12);
+    let inc_phi = cfg.phi_growth_per_rad * 100f64.to_radians();
+    assert!((m.phi_core_rad - (s.phi_core_rad + inc_phi)).abs() < 1e-12);
+    // The next scan's view of the same wall fuses with the carried one: one wall, seen twice.
+    let pose = Pose2::new(3.0, 0.0, 100f64.to_radians());
+    let a = pose.inverse_transform_point(Point2::new(6.0, -2.0));
+    let b = pose.inverse_transform_point(Point2::new(6.0, 2.0));
+    lps.integrate(&[seg((a.x, a.y), (b.x, b.y), 0.03, 0.06, 50)]);
+    assert_eq!(lps.segments().len(), 1);
+    assert_eq!(lps.segments()[0].n_observations, 2);
+    // Fusion narrows what the gap widened.
+    assert!(lps.segments()[0].rho_support_m < m.rho_support_m);
+}
+
 #[test]
 fn fusing_identical_segments_keeps_widths_and_doubles_count() {
     let cfg = LpsConfig::default();
@@ -407,14 +444,6 @@ fn bad_odometry_leaves_the_lps_unchanged() {
         .unwrap_err();
     assert!(matches!(e, PredictError::NotFinite { .. }));
     assert!(e.to_string().contains("not finite"));
-    let e = lps
-        .predict(&Displacement {
-            dx_m: 5.0,
-            dy_m: 0.0,
-            dtheta_rad: 0.0,
-        })
-        .unwrap_err();
-    assert!(matches!(e, PredictError::TooLarge { .. }));
     assert_eq!(lps.segments(), &before[..]);
     // Invalid segments are skipped, counted, and change nothing.
     let mut bad = before[0];

@@ -303,6 +303,13 @@ impl DaemonConfig {
         }
         if let Some(t) = top.table("lps")? {
             let mut s = Section::new(path, "lps", t);
+            for k in ["max_translation_m", "max_rotation_rad"] {
+                s.removed(
+                    k,
+                    "any gap between two scans widens the local perceptual state instead of \
+                     clearing it (docs/decisions.md)",
+                )?;
+            }
             apply_lps(&mut s, &mut localizer.lps)?;
             s.finish()?;
             localizer.lps.validate().map_err(|e| ConfigError::Invalid {
@@ -663,8 +670,6 @@ section_fields!(apply_lps, dump_lps, LpsConfig {
     f64 growth_per_m "m per m; ρ core growth per metre travelled",
     f64 growth_per_rad_per_m "m per rad per m of range; ρ core growth per radian turned",
     f64 phi_growth_per_rad "rad per rad; φ core growth per radian turned",
-    f64 max_translation_m "m; a larger odometry step between scans is refused as absurd",
-    f64 max_rotation_rad "rad; a larger odometry turn between scans is refused as absurd",
     f64 phi_match "similarity in [0, 1]; least φ similarity for two segments to fuse",
     f64 rho_match "similarity in [0, 1]; least ρ similarity for two segments to fuse",
     f64 min_overlap_m "m; least overlap along the line for two segments to fuse (0 = any)",
@@ -1197,6 +1202,8 @@ mod tests {
             ("grid", "normalisation = \"divide\"", "grid.normalisation"),
             ("grid", "envelope = \"tight\"", "grid.envelope"),
             ("grid", "rho_phi_coupling = true", "grid.rho_phi_coupling"),
+            ("lps", "max_translation_m = 2.0", "lps.max_translation_m"),
+            ("lps", "max_rotation_rad = 1.0", "lps.max_rotation_rad"),
             (
                 "grid.obs_heading",
                 "mode = \"fixed\"",

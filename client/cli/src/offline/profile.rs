@@ -96,7 +96,7 @@ mod tests {
 max_odometry_jump_m = 3.5
 max_scans_since_seen = 2
 [lps]
-max_translation_m = 4.0
+growth_per_m = 0.08
 [grid]
 min_wall_length_m = 1.0
 min_consistency = 0.0
@@ -114,7 +114,7 @@ beams = 0
         assert_eq!(cfg.laser_mount, MOUNT);
         assert_eq!(cfg.max_odometry_jump_m, 3.5);
         assert_eq!(cfg.max_scans_since_seen, 2);
-        assert_eq!(cfg.lps.max_translation_m, 4.0);
+        assert_eq!(cfg.lps.growth_per_m, 0.08);
         assert_eq!(cfg.grid.min_wall_length_m, 1.0);
         assert_eq!(cfg.grid.min_consistency, 0.0);
         assert_eq!(cfg.grid.reset_after_rejected_scans, 0);
