@@ -645,95 +645,140 @@ pub struct PossibilityGrid {
     pool: Workers,
 }
 
+/// A [`GridBuildError::InvalidParameter`] for `name`.
+fn invalid(name: &'static str, reason: &str) -> GridBuildError {
+    GridBuildError::InvalidParameter {
+        name,
+        reason: reason.into(),
+    }
+}
+
+/// Checks the parameters that do not depend on the map.
+fn check_config(cfg: &GridConfig) -> Result<(), GridBuildError> {
+    if !(cfg.cell_size_m > 0.001 && cfg.cell_size_m.is_finite()) {
+        return Err(invalid("cell_size_m", "must be a finite size above 1 mm"));
+    }
+    if !(cfg.border_m >= 0.0 && cfg.border_m.is_finite()) {
+        return Err(invalid("border_m", "must be finite and non-negative"));
+    }
+    if !(cfg.max_range_m > 0.0 && cfg.max_range_m.is_finite()) {
+        return Err(invalid("max_range_m", "must be positive"));
+    }
+    if !(cfg.coplanar_occluder_m >= 0.0 && cfg.coplanar_occluder_m.is_finite()) {
+        return Err(invalid("coplanar_occluder_m", "must be finite and >= 0"));
+    }
+    if !(cfg.bias > 0.0 && cfg.bias < 0.5) {
+        return Err(invalid("bias", "must be in (0, 0.5)"));
+    }
+    if !(cfg.top_threshold > cfg.bias && cfg.top_threshold < 1.0) {
+        return Err(invalid("top_threshold", "must be in (bias, 1)"));
+    }
+    if cfg.blur_decay_m.is_nan() || cfg.blur_decay_m <= 0.0 {
+        return Err(invalid(
+            "blur_decay_m",
+            "must be > 0 (inf: the full-strength plateau)",
+        ));
+    }
+    if !(cfg.blur_edge >= 0.0 && cfg.blur_edge < 1.0) {
+        return Err(invalid("blur_edge", "must be in [0, 1)"));
+    }
+    Ok(())
+}
+
+/// The grid's geometry over `map`: the map's bounding box plus the border, in cells of
+/// `cfg.cell_size_m`, and the cells whose centres lie inside the box. Refuses grids over
+/// `cfg.max_cells` cells or wider than the wall table can index.
+fn grid_layout(map: &Map, cfg: &GridConfig) -> Result<(Layout, Rect), GridBuildError> {
+    let g = cfg.cell_size_m;
+    let b = map.bounds();
+    // Counted in f64 and checked before any cast: a huge or non-finite extent must not
+    // saturate (`as usize`) and wrap (`+ 1`) into a small count that passes the cap.
+    let side = |extent_m: f64| -> Option<usize> {
+        let cells = ((extent_m + 2.0 * cfg.border_m) / g).ceil();
+        // Below 2^40 the cast is exact and the `+ 1` cannot wrap.
+        (cells.is_finite() && cells >= 0.0 && cells < (1u64 << 40) as f64)
+            .then(|| cells as usize + 1)
+    };
+    let too_many = |n_cells: usize| GridBuildError::TooManyCells {
+        n_cells,
+        max_cells: cfg.max_cells,
+    };
+    let (Some(width), Some(height)) = (side(b.width_m()), side(b.height_m())) else {
+        return Err(too_many(usize::MAX));
+    };
+    let n = width.checked_mul(height).ok_or(too_many(usize::MAX))?;
+    if n > cfg.max_cells {
+        return Err(too_many(n));
+    }
+    if width >= (SIDE_BIT as usize) || height >= (SIDE_BIT as usize) {
+        return Err(invalid(
+            "cell_size_m",
+            "the grid would be wider than 32767 cells",
+        ));
+    }
+    let origin_x_m = b.min_x_m - cfg.border_m;
+    let origin_y_m = b.min_y_m - cfg.border_m;
+    let first_in = |o: f64, m: f64| ((m - o) / g - 1e-9).ceil().max(0.0) as usize;
+    let c0 = first_in(origin_x_m, b.min_x_m);
+    let r0 = first_in(origin_y_m, b.min_y_m);
+    // The 1e-9 keeps a wall exactly on a cell centre inside despite rounding.
+    let c1 = (((b.max_x_m - origin_x_m) / g + 1e-9).floor() as usize + 1).min(width);
+    let r1 = (((b.max_y_m - origin_y_m) / g + 1e-9).floor() as usize + 1).min(height);
+    let layout = Layout {
+        width,
+        height,
+        cell_m: g,
+        origin_x_m,
+        origin_y_m,
+        inner: (c0, c1, r0, r1),
+    };
+    Ok((layout, Rect { c0, c1, r0, r1 }))
+}
+
+/// Per table wall, how far the map's wall uncertainty may turn it (full width, radians): a
+/// wall of length L whose ends may each be u off turns by up to ±atan(2u / L).
+fn wall_turns(walls: &WallTable, map_uncertainty_m: f64) -> Vec<f32> {
+    walls
+        .walls
+        .iter()
+        .map(|w| {
+            if map_uncertainty_m > 0.0 {
+                2.0 * (2.0 * map_uncertainty_m as f32 / w.length_m).atan()
+            } else {
+                0.0
+            }
+        })
+        .collect()
+}
+
+/// The beam observation's distance field over `map`, at the lattice that suits cells of `g`.
+fn beam_field(map: &Map, g: f64) -> Result<DistanceField, GridBuildError> {
+    let field_res = DistanceField::resolution_for(g);
+    DistanceField::build(map, field_res).ok_or_else(|| {
+        invalid(
+            "cell_size_m",
+            &format!(
+                "the beam observation's distance field ({} m lattice over the map + 2.55 m) \
+                 would hold more than {} points",
+                field_res,
+                beams::MAX_FIELD_POINTS
+            ),
+        )
+    })
+}
+
 impl PossibilityGrid {
     /// Builds the grid for `map`: geometry, cell–wall table, total ignorance.
     pub fn new(map: &Map, cfg: &GridConfig) -> Result<Self, GridBuildError> {
         if map.walls.is_empty() {
             return Err(GridBuildError::EmptyMap);
         }
-        let bad = |name: &'static str, reason: &str| GridBuildError::InvalidParameter {
-            name,
-            reason: reason.into(),
-        };
-        if !(cfg.cell_size_m > 0.001 && cfg.cell_size_m.is_finite()) {
-            return Err(bad("cell_size_m", "must be a finite size above 1 mm"));
-        }
-        if !(cfg.border_m >= 0.0 && cfg.border_m.is_finite()) {
-            return Err(bad("border_m", "must be finite and non-negative"));
-        }
-        if !(cfg.max_range_m > 0.0 && cfg.max_range_m.is_finite()) {
-            return Err(bad("max_range_m", "must be positive"));
-        }
-        if !(cfg.coplanar_occluder_m >= 0.0 && cfg.coplanar_occluder_m.is_finite()) {
-            return Err(bad("coplanar_occluder_m", "must be finite and >= 0"));
-        }
-        if !(cfg.bias > 0.0 && cfg.bias < 0.5) {
-            return Err(bad("bias", "must be in (0, 0.5)"));
-        }
-        if !(cfg.top_threshold > cfg.bias && cfg.top_threshold < 1.0) {
-            return Err(bad("top_threshold", "must be in (bias, 1)"));
-        }
-        if cfg.blur_decay_m.is_nan() || cfg.blur_decay_m <= 0.0 {
-            return Err(bad(
-                "blur_decay_m",
-                "must be > 0 (inf: the full-strength plateau)",
-            ));
-        }
-        if !(cfg.blur_edge >= 0.0 && cfg.blur_edge < 1.0) {
-            return Err(bad("blur_edge", "must be in [0, 1)"));
-        }
-        let g = cfg.cell_size_m;
-        let b = map.bounds();
-        // Counted in f64 and checked before any cast: a huge or non-finite extent must not
-        // saturate (`as usize`) and wrap (`+ 1`) into a small count that passes the cap.
-        let side = |extent_m: f64| -> Option<usize> {
-            let cells = ((extent_m + 2.0 * cfg.border_m) / g).ceil();
-            // Below 2^40 the cast is exact and the `+ 1` cannot wrap.
-            (cells.is_finite() && cells >= 0.0 && cells < (1u64 << 40) as f64)
-                .then(|| cells as usize + 1)
-        };
-        let (Some(width), Some(height)) = (side(b.width_m()), side(b.height_m())) else {
-            return Err(GridBuildError::TooManyCells {
-                n_cells: usize::MAX,
-                max_cells: cfg.max_cells,
-            });
-        };
-        let n = width
-            .checked_mul(height)
-            .ok_or(GridBuildError::TooManyCells {
-                n_cells: usize::MAX,
-                max_cells: cfg.max_cells,
-            })?;
-        if n > cfg.max_cells {
-            return Err(GridBuildError::TooManyCells {
-                n_cells: n,
-                max_cells: cfg.max_cells,
-            });
-        }
-        if width >= (SIDE_BIT as usize) || height >= (SIDE_BIT as usize) {
-            return Err(bad(
-                "cell_size_m",
-                "the grid would be wider than 32767 cells",
-            ));
-        }
-        let origin_x_m = b.min_x_m - cfg.border_m;
-        let origin_y_m = b.min_y_m - cfg.border_m;
-        let first_in = |o: f64, m: f64| ((m - o) / g - 1e-9).ceil().max(0.0) as usize;
-        let c0 = first_in(origin_x_m, b.min_x_m);
-        let r0 = first_in(origin_y_m, b.min_y_m);
-        // The 1e-9 keeps a wall exactly on a cell centre inside despite rounding.
-        let c1 = (((b.max_x_m - origin_x_m) / g + 1e-9).floor() as usize + 1).min(width);
-        let r1 = (((b.max_y_m - origin_y_m) / g + 1e-9).floor() as usize + 1).min(height);
-        let inner = Rect { c0, c1, r0, r1 };
-        let layout = Layout {
-            width,
-            height,
-            cell_m: g,
-            origin_x_m,
-            origin_y_m,
-            inner: (c0, c1, r0, r1),
-        };
-        let pool = Workers::new(cfg.threads).map_err(|e| bad("threads", &e.to_string()))?;
+        check_config(cfg)?;
+        let (layout, inner) = grid_layout(map, cfg)?;
+        let (width, height, g) = (layout.width, layout.height, layout.cell_m);
+        // `grid_layout` checked that this product does not overflow.
+        let n = width * height;
+        let pool = Workers::new(cfg.threads).map_err(|e| invalid("threads", &e.to_string()))?;
         let walls = WallTable::build(
             map,
             &layout,
@@ -748,37 +793,17 @@ impl PossibilityGrid {
         } else {
             0.0
         };
-        let wall_turn_rad = walls
-            .walls
-            .iter()
-            .map(|w| {
-                if map_uncertainty_m > 0.0 {
-                    2.0 * (2.0 * map_uncertainty_m as f32 / w.length_m).atan()
-                } else {
-                    0.0
-                }
-            })
-            .collect();
-        let field_res = DistanceField::resolution_for(g);
-        let field = DistanceField::build(map, field_res).ok_or_else(|| {
-            bad(
-                "cell_size_m",
-                &format!(
-                    "the beam observation's distance field ({} m lattice over the map + 2.55 m) \
-                     would hold more than {} points",
-                    field_res,
-                    beams::MAX_FIELD_POINTS
-                ),
-            )
-        })?;
+        let wall_turn_rad = wall_turns(&walls, map_uncertainty_m);
+        let field = beam_field(map, g)?;
+        let b = map.bounds();
         let flat = HeadingTrap::flat(cfg.bias);
         let mut grid = PossibilityGrid {
             cfg: cfg.clone(),
             width,
             height,
             g,
-            origin_x_m,
-            origin_y_m,
+            origin_x_m: layout.origin_x_m,
+            origin_y_m: layout.origin_y_m,
             inner,
             map_area_m2: (b.width_m() * b.height_m()).max(g * g),
             map_uncertainty_m,
