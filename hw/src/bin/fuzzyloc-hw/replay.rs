@@ -24,14 +24,14 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result};
 use fuzzyloc_core::geometry::Pose2;
-use fuzzyloc_hw::carmen::{CarmenLog, ReadConfig, SkidSteerNoise, SyntheticOdometry};
+use fuzzyloc_hw::carmen::{CarmenLog, LogScan, ReadConfig, SkidSteerNoise, SyntheticOdometry};
 use fuzzyloc_hw::publish::{
     OdometryKind, OdometryPublisher, ScanPublisher, StatusPublisher, TruthPublisher,
 };
 use fuzzyloc_hw::usage::{num, UsageResultExt};
 use fuzzyloc_hw::usage_bail;
-use fuzzyloc_shm::iceoryx2::prelude::SignalHandlingMode;
-use fuzzyloc_shm::services::{self, Root};
+use fuzzyloc_shm::iceoryx2::prelude::{Node, SignalHandlingMode};
+use fuzzyloc_shm::services::{self, Ipc, Root};
 use fuzzyloc_shm::{now_ns, HwStatus, HW_DEVICE_LASER, HW_DEVICE_ODOMETRY};
 use tracing::{info, warn};
 
@@ -179,9 +179,8 @@ pub fn plan(log: &CarmenLog, a: &ReplayArgs) -> Vec<(usize, Pose2)> {
     out
 }
 
-pub fn run(a: &ReplayArgs) -> Result<()> {
-    // Without a subscriber the warnings below (bad lines, time jumps) went nowhere.
-    crate::init_logging();
+/// Checks the pacing options (the log's path and the root are checked as they are used).
+fn check_args(a: &ReplayArgs) -> Result<()> {
     let rate_ok = a.rate.is_finite() && a.rate > 0.0 && a.rate <= 1e6;
     if !a.max && !rate_ok {
         usage_bail!("--rate must be a number in (0, 1e6], got {}", num(a.rate));
@@ -204,8 +203,13 @@ pub fn run(a: &ReplayArgs) -> Result<()> {
             num(a.max_log_gap_s)
         );
     }
-    let root = Root::new(&a.root).context("--root").usage()?;
-    // The log is named on the command line: one that cannot be read is a usage error.
+    Ok(())
+}
+
+/// Reads the log named by `--carmen`, warns about its first 20 bad lines and refuses a log
+/// without a front-laser scan. The log is named on the command line: one that cannot be read
+/// is a usage error.
+fn read_log(a: &ReplayArgs) -> Result<CarmenLog> {
     let log = CarmenLog::read_file(&a.carmen, &ReadConfig::default()).usage()?;
     for b in log.bad_lines.iter().take(20) {
         warn!("{}: {b}", a.carmen.display());
@@ -217,13 +221,12 @@ pub fn run(a: &ReplayArgs) -> Result<()> {
             log.n_lines
         );
     }
-    let plan = plan(&log, a);
-    let stamps: Vec<u64> = plan
-        .iter()
-        .map(|&(i, _)| log.scans[i].scan.stamp_ns)
-        .collect();
-    let (due_ns, gaps) = schedule(&stamps, a.rate, (a.max_log_gap_s * 1e9) as u64);
-    for g in &gaps {
+    Ok(log)
+}
+
+/// Logs what will be replayed: the skipped time jumps, the scan count and the laser mount.
+fn report_plan(a: &ReplayArgs, log: &CarmenLog, plan: &[(usize, Pose2)], gaps: &[LogGap]) {
+    for g in gaps {
         let line = log.scans[plan[g.plan_idx].0].line_no;
         warn!(
             "{}: the log's time jumps by {:.1} s before line {line} (more than --max-log-gap-s \
@@ -246,39 +249,152 @@ pub fn run(a: &ReplayArgs) -> Result<()> {
             log.laser_mount
         );
     }
+}
+
+/// A flag raised by SIGINT/SIGTERM.
+fn stop_on_signal() -> Result<Arc<AtomicBool>> {
+    let stop = Arc::new(AtomicBool::new(false));
+    let flag = stop.clone();
+    ctrlc::set_handler(move || flag.store(true, Ordering::SeqCst))
+        .context("installing the Ctrl-C handler")?;
+    Ok(stop)
+}
+
+/// The replay's publishers and what they have published so far.
+struct Replayer {
+    scan_pub: ScanPublisher,
+    odo_pub: OdometryPublisher,
+    truth_pub: TruthPublisher,
+    status_pub: StatusPublisher,
+    scratch: Vec<f32>,
+    /// Wall-clock start of the replay, nanoseconds.
+    t0_wall: u64,
+    status: HwStatus,
+    last_status: u64,
+    prev_pose: Option<Pose2>,
+    /// Cumulative translation and rotation, as an rFLEX-like base would count them.
+    translation_m: f64,
+    rotation_rad: f64,
+    /// The heading of the first planned odometry pose (the unwrapped heading starts there).
+    heading0_rad: f64,
+}
+
+impl Replayer {
+    fn new(node: &Node<Ipc>, root: &Root, heading0_rad: f64) -> Result<Self> {
+        Ok(Self {
+            scan_pub: ScanPublisher::new(node, root)?,
+            odo_pub: OdometryPublisher::new(node, root, OdometryKind::Replay, 1.0)?,
+            truth_pub: TruthPublisher::new(node, root)?,
+            status_pub: StatusPublisher::new(node, root)?,
+            scratch: Vec::with_capacity(1024),
+            t0_wall: 0,
+            status: HwStatus {
+                devices: HW_DEVICE_LASER | HW_DEVICE_ODOMETRY,
+                ..Default::default()
+            },
+            last_status: 0,
+            prev_pose: None,
+            translation_m: 0.0,
+            rotation_rad: 0.0,
+            heading0_rad,
+        })
+    }
+
+    /// Publishes one planned scan at `stamp`: the odometry pose `odo` first, then the scan,
+    /// then its truth; and the status once a second.
+    fn publish(&mut self, s: &LogScan, odo: Pose2, stamp: u64) {
+        if let Some(p) = self.prev_pose {
+            let d = p.between(&odo);
+            self.translation_m += d.x_m.hypot(d.y_m);
+            self.rotation_rad += d.heading_rad;
+        }
+        self.prev_pose = Some(odo);
+        // The cumulative heading is published unwrapped (like the live reckoner's).
+        let unwrapped = Pose2::new(odo.x_m, odo.y_m, self.rotation_rad + self.heading0_rad);
+        match self.odo_pub.publish_cumulative(
+            stamp,
+            unwrapped,
+            (0.0, 0.0),
+            self.translation_m,
+            self.rotation_rad,
+        ) {
+            Ok(_) => self.status.odometry_published += 1,
+            Err(e) => {
+                self.status.dropped += 1;
+                warn!("odometry at scan line {}: {e}", s.line_no);
+            }
+        }
+        let mut scan = s.scan.clone();
+        scan.stamp_ns = stamp;
+        match self.scan_pub.publish_core_scan(&scan, &mut self.scratch) {
+            Ok(seq) => {
+                self.status.scans_published += 1;
+                if let Some(t) = s.truth {
+                    if let Err(e) = self.truth_pub.publish(stamp, seq, t) {
+                        warn!("truth at line {}: {e}", s.line_no);
+                    }
+                }
+            }
+            Err(e) => {
+                self.status.dropped += 1;
+                warn!("scan at line {}: {e}", s.line_no);
+            }
+        }
+        if stamp - self.last_status >= 1_000_000_000 {
+            self.last_status = stamp;
+            self.status.uptime_ns = stamp - self.t0_wall;
+            if let Err(e) = self.status_pub.publish(stamp, self.status) {
+                warn!("status: {e}");
+            }
+        }
+    }
+
+    /// Publishes the final status and logs the totals.
+    fn finish(mut self, n_gaps: usize) {
+        let stamp = now_ns();
+        self.status.uptime_ns = stamp - self.t0_wall;
+        self.status_pub.publish(stamp, self.status).ok();
+        info!(
+            "replayed {} scans and {} odometry samples ({} dropped, {} time jumps skipped) in \
+             {:.1} s",
+            self.status.scans_published,
+            self.status.odometry_published,
+            self.status.dropped,
+            n_gaps,
+            (stamp - self.t0_wall) as f64 * 1e-9
+        );
+    }
+}
+
+pub fn run(a: &ReplayArgs) -> Result<()> {
+    // A subscriber, so that the warnings below (bad lines, time jumps) are shown.
+    crate::init_logging();
+    check_args(a)?;
+    let root = Root::new(&a.root).context("--root").usage()?;
+    let log = read_log(a)?;
+    let plan = plan(&log, a);
+    let stamps: Vec<u64> = plan
+        .iter()
+        .map(|&(i, _)| log.scans[i].scan.stamp_ns)
+        .collect();
+    let (due_ns, gaps) = schedule(&stamps, a.rate, (a.max_log_gap_s * 1e9) as u64);
+    report_plan(a, &log, &plan, &gaps);
 
     let node = services::create_node_with("fuzzyloc-hw-replay", SignalHandlingMode::Disabled)?;
-    let mut scan_pub = ScanPublisher::new(&node, &root)?;
-    let mut odo_pub = OdometryPublisher::new(&node, &root, OdometryKind::Replay, 1.0)?;
-    let mut truth_pub = TruthPublisher::new(&node, &root)?;
-    let mut status_pub = StatusPublisher::new(&node, &root)?;
-    let stop = Arc::new(AtomicBool::new(false));
-    {
-        let stop = stop.clone();
-        ctrlc::set_handler(move || stop.store(true, Ordering::SeqCst))
-            .context("installing the Ctrl-C handler")?;
-    }
-    let stopped = sleep_unless_stopped(&stop, Duration::from_secs_f64(a.startup_delay_s));
+    let heading0_rad = plan.first().map_or(0.0, |&(_, odo)| odo.heading_rad);
+    let mut replayer = Replayer::new(&node, &root, heading0_rad)?;
+    let stop = stop_on_signal()?;
+    let mut stopped = sleep_unless_stopped(&stop, Duration::from_secs_f64(a.startup_delay_s));
     info!("replaying under fuzzyloc/{root}/ (Ctrl-C to stop)");
 
-    let t0_wall = now_ns();
-    let mut scratch = Vec::with_capacity(1024);
-    let mut status = HwStatus {
-        devices: HW_DEVICE_LASER | HW_DEVICE_ODOMETRY,
-        ..Default::default()
-    };
-    let mut last_status = 0u64;
-    let mut prev_pose: Option<Pose2> = None;
-    let (mut translation_m, mut rotation_rad) = (0.0, 0.0);
-    let mut stopped = stopped;
+    replayer.t0_wall = now_ns();
     for (k, &(i, odo)) in plan.iter().enumerate() {
-        let s = &log.scans[i];
         // Pace on the log's clock (monotonic stamps, long jumps removed) scaled by the rate.
         if !stopped {
             let wait = if a.max {
                 Duration::from_secs_f64(a.max_gap_ms * 1e-3)
             } else {
-                Duration::from_nanos((t0_wall + due_ns[k]).saturating_sub(now_ns()))
+                Duration::from_nanos((replayer.t0_wall + due_ns[k]).saturating_sub(now_ns()))
             };
             stopped = sleep_unless_stopped(&stop, wait);
         }
@@ -286,59 +402,9 @@ pub fn run(a: &ReplayArgs) -> Result<()> {
             info!("stopped by signal");
             break;
         }
-        let stamp = now_ns();
-        // Cumulative translation and rotation, as an rFLEX-like base would count them.
-        if let Some(p) = prev_pose {
-            let d = p.between(&odo);
-            translation_m += d.x_m.hypot(d.y_m);
-            rotation_rad += d.heading_rad;
-        }
-        prev_pose = Some(odo);
-        // The cumulative heading is published unwrapped (like the live reckoner's).
-        let unwrapped = Pose2::new(odo.x_m, odo.y_m, rotation_rad + plan[0].1.heading_rad);
-        match odo_pub.publish_cumulative(stamp, unwrapped, (0.0, 0.0), translation_m, rotation_rad)
-        {
-            Ok(_) => status.odometry_published += 1,
-            Err(e) => {
-                status.dropped += 1;
-                warn!("odometry at scan line {}: {e}", s.line_no);
-            }
-        }
-        let mut scan = s.scan.clone();
-        scan.stamp_ns = stamp;
-        match scan_pub.publish_core_scan(&scan, &mut scratch) {
-            Ok(seq) => {
-                status.scans_published += 1;
-                if let Some(t) = s.truth {
-                    if let Err(e) = truth_pub.publish(stamp, seq, t) {
-                        warn!("truth at line {}: {e}", s.line_no);
-                    }
-                }
-            }
-            Err(e) => {
-                status.dropped += 1;
-                warn!("scan at line {}: {e}", s.line_no);
-            }
-        }
-        if stamp - last_status >= 1_000_000_000 {
-            last_status = stamp;
-            status.uptime_ns = stamp - t0_wall;
-            if let Err(e) = status_pub.publish(stamp, status) {
-                warn!("status: {e}");
-            }
-        }
+        replayer.publish(&log.scans[i], odo, now_ns());
     }
-    let stamp = now_ns();
-    status.uptime_ns = stamp - t0_wall;
-    status_pub.publish(stamp, status).ok();
-    info!(
-        "replayed {} scans and {} odometry samples ({} dropped, {} time jumps skipped) in {:.1} s",
-        status.scans_published,
-        status.odometry_published,
-        status.dropped,
-        gaps.len(),
-        (stamp - t0_wall) as f64 * 1e-9
-    );
+    replayer.finish(gaps.len());
     Ok(())
 }
 
