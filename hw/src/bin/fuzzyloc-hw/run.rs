@@ -12,6 +12,7 @@ use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicBool, AtomicU32, AtomicU64, Ordering};
 use std::sync::mpsc::{self, Receiver, SyncSender};
 use std::sync::Arc;
+use std::thread::JoinHandle;
 use std::time::Duration;
 
 use anyhow::Context;
@@ -641,17 +642,14 @@ fn odometry_thread(
     }
 }
 
-pub fn run(a: &RunArgs) -> anyhow::Result<()> {
-    let cfg = effective_config(a).usage()?;
-    validate(&cfg).usage()?;
-    if a.print_config {
-        print!("{}", toml::to_string(&cfg)?);
-        return Ok(());
-    }
-    crate::init_logging();
-    let root = Root::new(cfg.root.as_deref().unwrap_or("default"))
-        .context("root")
-        .usage()?;
+/// An odometry source with its kind and baud rate.
+type OdometryDevice = (Box<dyn OdometrySource + Send>, OdometryKind, u32);
+
+/// The devices the config enables: the laser's session and the odometry source. Refuses a
+/// config that enables neither.
+fn enabled_devices(
+    cfg: &HwToml,
+) -> anyhow::Result<(Option<SessionConfig>, Option<OdometryDevice>)> {
     let session_cfg = if cfg.laser.enabled {
         Some(session_config(&cfg.laser).usage()?)
     } else {
@@ -665,48 +663,201 @@ pub fn run(a: &RunArgs) -> anyhow::Result<()> {
     if session_cfg.is_none() && odo.is_none() {
         fuzzyloc_hw::usage_bail!("nothing to run: the laser is disabled and odometry kind is none");
     }
+    Ok((session_cfg, odo))
+}
 
+/// A flag raised by SIGINT/SIGTERM.
+fn stop_on_signal() -> anyhow::Result<Arc<AtomicBool>> {
     let stop = Arc::new(AtomicBool::new(false));
-    {
-        let stop = stop.clone();
-        ctrlc::set_handler(move || stop.store(true, Ordering::Relaxed))
-            .context("cannot install the SIGINT/SIGTERM handler")?;
+    let flag = stop.clone();
+    ctrlc::set_handler(move || flag.store(true, Ordering::Relaxed))
+        .context("cannot install the SIGINT/SIGTERM handler")?;
+    Ok(stop)
+}
+
+/// Starts the laser's device thread; it returns the published scans' buffers through `back`.
+fn spawn_laser(
+    l: &LaserToml,
+    sc: SessionConfig,
+    tx: SyncSender<Msg>,
+    back: Receiver<LmsScan>,
+    stats: Arc<DeviceStats>,
+    stop: Arc<AtomicBool>,
+) -> std::io::Result<JoinHandle<()>> {
+    info!(
+        "laser {} probing {:?} → {} baud, {}°/{}°, {}, mount {:?}",
+        l.port.display(),
+        l.bauds,
+        l.baud,
+        l.angle_deg,
+        l.resolution_deg,
+        l.units,
+        l.mount
+    );
+    let (port, opts) = (
+        l.port.clone(),
+        SerialOptions {
+            baud: l.bauds[0],
+            inter_byte_delay_us: l.inter_byte_delay_us,
+            ..Default::default()
+        },
+    );
+    std::thread::Builder::new()
+        .name("laser".into())
+        .spawn(move || laser_thread(port, opts, sc, tx, back, stats, stop))
+}
+
+/// Starts the odometry's device thread.
+fn spawn_odometry(
+    o: &OdometryToml,
+    source: Box<dyn OdometrySource + Send>,
+    baud: u32,
+    tx: SyncSender<Msg>,
+    stats: Arc<DeviceStats>,
+    stop: Arc<AtomicBool>,
+) -> std::io::Result<JoinHandle<()>> {
+    let port = o.port.clone();
+    info!("odometry {} ({}) at {baud} baud", port.display(), o.kind);
+    std::thread::Builder::new()
+        .name("odometry".into())
+        .spawn(move || odometry_thread(port, baud, source, tx, stats, stop))
+}
+
+/// The main thread's publishers and what they have published.
+struct Publishing {
+    scan_pub: ScanPublisher,
+    odo_pub: Option<OdometryPublisher>,
+    status_pub: StatusPublisher,
+    /// Hands each published scan back to the laser thread.
+    back_tx: mpsc::Sender<LmsScan>,
+    scans: u64,
+    odos: u64,
+    publish_errors: u64,
+    /// 9 once a publish has failed, else 0 (`HwStatus::last_error_code`).
+    last_pub_err: u32,
+}
+
+impl Publishing {
+    /// Publishes one message of a device thread.
+    fn publish(&mut self, msg: Msg) {
+        match msg {
+            Msg::Scan(s) => {
+                match self.scan_pub.publish(
+                    s.stamp_ns,
+                    s.start_angle_rad,
+                    s.increment_rad,
+                    s.max_range_m as f64,
+                    &s.ranges_m,
+                ) {
+                    Ok(_) => self.scans += 1,
+                    Err(e) => {
+                        self.publish_errors += 1;
+                        self.last_pub_err = 9;
+                        warn!("scan not published: {e}");
+                    }
+                }
+                let _ = self.back_tx.send(s);
+            }
+            Msg::Odometry(s) => {
+                if let Some(p) = self.odo_pub.as_mut() {
+                    match p.publish_sample(&s) {
+                        Ok(_) => self.odos += 1,
+                        Err(e) => {
+                            self.publish_errors += 1;
+                            self.last_pub_err = 9;
+                            warn!("odometry not published: {e}");
+                        }
+                    }
+                }
+            }
+        }
     }
+
+    /// The status after `uptime_ns`: the devices' counters summed, the main thread's counts,
+    /// and the first error code among publishing, odometry and laser.
+    fn status(&self, uptime_ns: u64, laser: &DeviceStats, odo: &DeviceStats) -> HwStatus {
+        let sum = |f: fn(&DeviceStats) -> &AtomicU64| {
+            f(laser).load(Ordering::Relaxed) + f(odo).load(Ordering::Relaxed)
+        };
+        let mut devices = 0;
+        if laser.connected.load(Ordering::Relaxed) {
+            devices |= HW_DEVICE_LASER;
+        }
+        if odo.connected.load(Ordering::Relaxed) {
+            devices |= HW_DEVICE_ODOMETRY;
+        }
+        let last_error_code = [
+            self.last_pub_err,
+            odo.last_error.load(Ordering::Relaxed),
+            laser.last_error.load(Ordering::Relaxed),
+        ]
+        .into_iter()
+        .find(|c| *c != 0)
+        .unwrap_or(0);
+        HwStatus {
+            uptime_ns,
+            telegrams: sum(|s| &s.telegrams),
+            crc_errors: sum(|s| &s.crc_errors),
+            resyncs: sum(|s| &s.resyncs),
+            naks: sum(|s| &s.naks),
+            reconnects: sum(|s| &s.reconnects),
+            // Lost in hw: queue full, publish failed, or missing from the stream.
+            dropped: sum(|s| &s.dropped) + sum(|s| &s.missed) + self.publish_errors,
+            scans_published: self.scans,
+            odometry_published: self.odos,
+            last_error_code,
+            devices,
+            ..HwStatus::default()
+        }
+    }
+
+    /// Publishes the status `st` at `now`, and prints it as a JSON line with `json`.
+    fn publish_status(&mut self, now: u64, st: HwStatus, json: bool) {
+        if let Err(e) = self.status_pub.publish(now, st) {
+            warn!("status not published: {e}");
+        }
+        if json {
+            println!(
+                "{}",
+                serde_json::json!({
+                    "uptime_s": st.uptime_ns as f64 * 1e-9, "telegrams": st.telegrams,
+                    "crc_errors": st.crc_errors, "resyncs": st.resyncs, "naks": st.naks,
+                    "reconnects": st.reconnects, "dropped": st.dropped,
+                    "scans_published": st.scans_published,
+                    "odometry_published": st.odometry_published,
+                    "last_error_code": st.last_error_code, "devices": st.devices,
+                })
+            );
+        }
+    }
+}
+
+pub fn run(a: &RunArgs) -> anyhow::Result<()> {
+    let cfg = effective_config(a).usage()?;
+    validate(&cfg).usage()?;
+    if a.print_config {
+        print!("{}", toml::to_string(&cfg)?);
+        return Ok(());
+    }
+    crate::init_logging();
+    let root = Root::new(cfg.root.as_deref().unwrap_or("default"))
+        .context("root")
+        .usage()?;
+    let (session_cfg, odo) = enabled_devices(&cfg)?;
+
+    let stop = stop_on_signal()?;
     // We handle signals ourselves (ctrlc), so iceoryx2 must not.
     let node = services::create_node_with("fuzzyloc-hw", SignalHandlingMode::Disabled)?;
-    let mut scan_pub = ScanPublisher::new(&node, &root)?;
-    let mut status_pub = StatusPublisher::new(&node, &root)?;
+    let scan_pub = ScanPublisher::new(&node, &root)?;
+    let status_pub = StatusPublisher::new(&node, &root)?;
     let (tx, rx) = mpsc::sync_channel::<Msg>(64);
     let laser_stats = Arc::new(DeviceStats::default());
     let odo_stats = Arc::new(DeviceStats::default());
     let mut threads = Vec::new();
     let (back_tx, back_rx) = mpsc::channel::<LmsScan>();
     if let Some(sc) = session_cfg {
-        let l = &cfg.laser;
-        info!(
-            "laser {} probing {:?} → {} baud, {}°/{}°, {}, mount {:?}",
-            l.port.display(),
-            l.bauds,
-            l.baud,
-            l.angle_deg,
-            l.resolution_deg,
-            l.units,
-            l.mount
-        );
-        let (port, opts) = (
-            l.port.clone(),
-            SerialOptions {
-                baud: l.bauds[0],
-                inter_byte_delay_us: l.inter_byte_delay_us,
-                ..Default::default()
-            },
-        );
         let (tx, st, stop) = (tx.clone(), laser_stats.clone(), stop.clone());
-        threads.push(
-            std::thread::Builder::new()
-                .name("laser".into())
-                .spawn(move || laser_thread(port, opts, sc, tx, back_rx, st, stop))?,
-        );
+        threads.push(spawn_laser(&cfg.laser, sc, tx, back_rx, st, stop)?);
     }
     let mut odo_pub = None;
     if let Some((source, kind, baud)) = odo {
@@ -716,111 +867,36 @@ pub fn run(a: &RunArgs) -> anyhow::Result<()> {
             kind,
             cfg.odometry.track_width_m,
         )?);
-        let port = cfg.odometry.port.clone();
-        info!(
-            "odometry {} ({}) at {baud} baud",
-            port.display(),
-            cfg.odometry.kind
-        );
         let (tx, st, stop) = (tx.clone(), odo_stats.clone(), stop.clone());
-        threads.push(
-            std::thread::Builder::new()
-                .name("odometry".into())
-                .spawn(move || odometry_thread(port, baud, source, tx, st, stop))?,
-        );
+        threads.push(spawn_odometry(&cfg.odometry, source, baud, tx, st, stop)?);
     }
     drop(tx);
+    let mut out = Publishing {
+        scan_pub,
+        odo_pub,
+        status_pub,
+        back_tx,
+        scans: 0,
+        odos: 0,
+        publish_errors: 0,
+        last_pub_err: 0,
+    };
 
     let t0 = now_ns();
     let end_ns = a.duration_s.map(|s| t0 + (s * 1e9) as u64);
     let mut next_status = t0 + 1_000_000_000;
-    let (mut scans, mut odos, mut publish_errors, mut last_pub_err) = (0u64, 0u64, 0u64, 0u32);
     info!("publishing under fuzzyloc/{root}/ (Ctrl-C to stop)");
     while !stop.load(Ordering::Relaxed) {
         match rx.recv_timeout(Duration::from_millis(50)) {
-            Ok(Msg::Scan(s)) => {
-                match scan_pub.publish(
-                    s.stamp_ns,
-                    s.start_angle_rad,
-                    s.increment_rad,
-                    s.max_range_m as f64,
-                    &s.ranges_m,
-                ) {
-                    Ok(_) => scans += 1,
-                    Err(e) => {
-                        publish_errors += 1;
-                        last_pub_err = 9;
-                        warn!("scan not published: {e}");
-                    }
-                }
-                let _ = back_tx.send(s);
-            }
-            Ok(Msg::Odometry(s)) => {
-                if let Some(p) = odo_pub.as_mut() {
-                    match p.publish_sample(&s) {
-                        Ok(_) => odos += 1,
-                        Err(e) => {
-                            publish_errors += 1;
-                            last_pub_err = 9;
-                            warn!("odometry not published: {e}");
-                        }
-                    }
-                }
-            }
+            Ok(msg) => out.publish(msg),
             Err(mpsc::RecvTimeoutError::Timeout) => {}
             Err(mpsc::RecvTimeoutError::Disconnected) => break,
         }
         let now = now_ns();
         if now >= next_status {
             next_status += 1_000_000_000;
-            let sum = |f: fn(&DeviceStats) -> &AtomicU64| {
-                f(&laser_stats).load(Ordering::Relaxed) + f(&odo_stats).load(Ordering::Relaxed)
-            };
-            let mut devices = 0;
-            if laser_stats.connected.load(Ordering::Relaxed) {
-                devices |= HW_DEVICE_LASER;
-            }
-            if odo_stats.connected.load(Ordering::Relaxed) {
-                devices |= HW_DEVICE_ODOMETRY;
-            }
-            let last_error_code = [
-                last_pub_err,
-                odo_stats.last_error.load(Ordering::Relaxed),
-                laser_stats.last_error.load(Ordering::Relaxed),
-            ]
-            .into_iter()
-            .find(|c| *c != 0)
-            .unwrap_or(0);
-            let st = HwStatus {
-                uptime_ns: now - t0,
-                telegrams: sum(|s| &s.telegrams),
-                crc_errors: sum(|s| &s.crc_errors),
-                resyncs: sum(|s| &s.resyncs),
-                naks: sum(|s| &s.naks),
-                reconnects: sum(|s| &s.reconnects),
-                // Lost in hw: queue full, publish failed, or missing from the stream.
-                dropped: sum(|s| &s.dropped) + sum(|s| &s.missed) + publish_errors,
-                scans_published: scans,
-                odometry_published: odos,
-                last_error_code,
-                devices,
-                ..HwStatus::default()
-            };
-            if let Err(e) = status_pub.publish(now, st) {
-                warn!("status not published: {e}");
-            }
-            if a.json {
-                println!(
-                    "{}",
-                    serde_json::json!({
-                        "uptime_s": st.uptime_ns as f64 * 1e-9, "telegrams": st.telegrams,
-                        "crc_errors": st.crc_errors, "resyncs": st.resyncs, "naks": st.naks,
-                        "reconnects": st.reconnects, "dropped": st.dropped,
-                        "scans_published": scans, "odometry_published": odos,
-                        "last_error_code": last_error_code, "devices": devices,
-                    })
-                );
-            }
+            let st = out.status(now - t0, &laser_stats, &odo_stats);
+            out.publish_status(now, st, a.json);
         }
         if end_ns.is_some_and(|e| now >= e) {
             break;
@@ -830,7 +906,10 @@ pub fn run(a: &RunArgs) -> anyhow::Result<()> {
     for t in threads {
         let _ = t.join();
     }
-    info!("stopped: {scans} scans, {odos} odometry samples published");
+    info!(
+        "stopped: {} scans, {} odometry samples published",
+        out.scans, out.odos
+    );
     Ok(())
 }
 
