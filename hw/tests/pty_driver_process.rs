@@ -8,14 +8,17 @@ mod sick_common;
 
 use std::io::Read;
 use std::os::fd::{AsRawFd, FromRawFd, OwnedFd};
-use std::path::PathBuf;
-use std::process::{Command, Stdio};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitStatus, Stdio};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
+use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
 use fuzzyloc_hw::sick::protocol::{Command as LmsCommand, OperatingMode, Units, Variant};
-use fuzzyloc_shm::services::{self, Root};
+use fuzzyloc_shm::iceoryx2::prelude::Node;
+use fuzzyloc_shm::services::{self, Ipc, Root, TopicSubscriber};
+use fuzzyloc_shm::{HwStatus, LaserScan, OdometrySample};
 use sick_common::FakeLms;
 
 /// The tests of this file run one at a time. Pseudo-terminal numbers are reused as soon as
@@ -99,98 +102,88 @@ fn read_fd(fd: &OwnedFd, timeout_ms: i32, buf: &mut [u8]) -> usize {
     }
 }
 
-#[test]
-fn hw_process_publishes_peer_scans_and_odometry_and_stops_on_sigterm() {
-    let _alone = one_at_a_time();
-    let (lms_master, lms_slave, lms_path) = openpty_raw();
-    let (enc_master, enc_slave, enc_path) = openpty_raw();
-    let stop = Arc::new(AtomicBool::new(false));
-    let sent: Arc<Mutex<Vec<Vec<u16>>>> = Arc::default();
-    let lms_peer = {
-        let (stop, sent) = (stop.clone(), sent.clone());
-        std::thread::spawn(move || {
-            let _keep = lms_slave;
-            let mut lms = FakeLms::new(Units::Millimetres);
-            lms.variant = Variant::A180_R100;
-            let mut buf = [0u8; 2048];
-            let mut next = Instant::now();
-            let mut stopping_since = None;
-            loop {
-                if stop.load(Ordering::Relaxed) {
-                    // Serve until the process's last command (leave continuous mode) is read,
-                    // not for a fixed moment: the test asserts it arrived. A watchdog bounds it.
-                    let since = *stopping_since.get_or_insert_with(Instant::now);
-                    if !lms.streaming || since.elapsed() > Duration::from_secs(10) {
-                        break;
-                    }
-                }
-                let n = read_fd(&lms_master, 2, &mut buf);
-                let host = speed(&lms_master);
-                if n > 0 && host == lms.baud.bits_per_s() {
-                    for (_, b) in lms.receive(&buf[..n]) {
-                        write_fd(&lms_master, &b);
-                    }
-                }
-                if lms.streaming && Instant::now() >= next {
-                    next += Duration::from_millis(20);
-                    if host == lms.baud.bits_per_s() {
-                        let mut f = Vec::new();
-                        sent.lock().unwrap().push(lms.scan(&mut f));
-                        write_fd(&lms_master, &f);
-                    }
+/// The scripted LMS peer on `master`: answers the process's telegrams at the baud rate it has
+/// set, streams a 180°/1° scan every 20 ms while in continuous mode (recording each into
+/// `sent`), and after `stop` serves until the process has left continuous mode (at most 10 s).
+fn spawn_lms_peer(
+    master: OwnedFd,
+    slave: OwnedFd,
+    stop: Arc<AtomicBool>,
+    sent: Arc<Mutex<Vec<Vec<u16>>>>,
+) -> JoinHandle<FakeLms> {
+    std::thread::spawn(move || {
+        let _keep = slave;
+        let mut lms = FakeLms::new(Units::Millimetres);
+        lms.variant = Variant::A180_R100;
+        let mut buf = [0u8; 2048];
+        let mut next = Instant::now();
+        let mut stopping_since = None;
+        loop {
+            if stop.load(Ordering::Relaxed) {
+                // Serve until the process's last command (leave continuous mode) is read,
+                // not for a fixed moment: the test asserts it arrived. A watchdog bounds it.
+                let since = *stopping_since.get_or_insert_with(Instant::now);
+                if !lms.streaming || since.elapsed() > Duration::from_secs(10) {
+                    break;
                 }
             }
-            lms
-        })
-    };
-    let enc_peer = {
-        let stop = stop.clone();
-        std::thread::spawn(move || {
-            let _keep = enc_slave;
-            let (mut l, mut r, mut polls) = (1000i64, -500i64, 0u32);
-            let mut buf = [0u8; 256];
-            let mut line = Vec::new();
-            while !stop.load(Ordering::Relaxed) {
-                let n = read_fd(&enc_master, 5, &mut buf);
-                for &b in &buf[..n] {
-                    if b != b'\r' {
-                        line.push(b);
-                        continue;
-                    }
-                    if line == b"e" {
-                        write_fd(&enc_master, format!("{l} {r}\r\n").as_bytes());
-                        l += 40; // 4 cm per poll at 1000 ticks/m
-                        r += 60;
-                        polls += 1;
-                    } else {
-                        write_fd(&enc_master, b"Invalid Command\r\n");
-                    }
-                    line.clear();
+            let n = read_fd(&master, 2, &mut buf);
+            let host = speed(&master);
+            if n > 0 && host == lms.baud.bits_per_s() {
+                for (_, b) in lms.receive(&buf[..n]) {
+                    write_fd(&master, &b);
                 }
             }
-            polls
-        })
-    };
+            if lms.streaming && Instant::now() >= next {
+                next += Duration::from_millis(20);
+                if host == lms.baud.bits_per_s() {
+                    let mut f = Vec::new();
+                    sent.lock().unwrap().push(lms.scan(&mut f));
+                    write_fd(&master, &f);
+                }
+            }
+        }
+        lms
+    })
+}
 
-    let root_name = format!("h3-proc-{}", std::process::id());
-    let root = Root::new(&root_name).unwrap();
-    let node = services::create_node("h3-proc-test").unwrap();
-    let scans = services::scan(&node, &root)
-        .unwrap()
-        .subscriber(None)
-        .unwrap();
-    let odo = services::odometry(&node, &root)
-        .unwrap()
-        .subscriber(None)
-        .unwrap();
-    let status = services::hw_status(&node, &root)
-        .unwrap()
-        .subscriber(None)
-        .unwrap();
+/// The scripted ros_arduino_bridge peer on `master`: answers each `e` with encoder counts that
+/// grow by 40 (left) and 60 (right) ticks per poll, anything else with `Invalid Command`,
+/// until `stop`. Returns the number of polls answered.
+fn spawn_encoder_peer(master: OwnedFd, slave: OwnedFd, stop: Arc<AtomicBool>) -> JoinHandle<u32> {
+    std::thread::spawn(move || {
+        let _keep = slave;
+        let (mut l, mut r, mut polls) = (1000i64, -500i64, 0u32);
+        let mut buf = [0u8; 256];
+        let mut line = Vec::new();
+        while !stop.load(Ordering::Relaxed) {
+            let n = read_fd(&master, 5, &mut buf);
+            for &b in &buf[..n] {
+                if b != b'\r' {
+                    line.push(b);
+                    continue;
+                }
+                if line == b"e" {
+                    write_fd(&master, format!("{l} {r}\r\n").as_bytes());
+                    l += 40; // 4 cm per poll at 1000 ticks/m
+                    r += 60;
+                    polls += 1;
+                } else {
+                    write_fd(&master, b"Invalid Command\r\n");
+                }
+                line.clear();
+            }
+        }
+        polls
+    })
+}
 
-    let mut child = Command::new(env!("CARGO_BIN_EXE_fuzzyloc-hw"))
-        .args(["run", "--root", &root_name, "--laser-port"])
-        .arg(&lms_path)
+/// `fuzzyloc-hw run` under `root_name` with the LMS at `lms_path` (180°/1°, mm, 38400 baud)
+/// and ros_arduino_bridge odometry at `enc_path`, printing its status as JSON.
+fn spawn_hw_run(root_name: &str, lms_path: &Path, enc_path: &Path) -> Child {
+    Command::new(env!("CARGO_BIN_EXE_fuzzyloc-hw"))
+        .args(["run", "--root", root_name, "--laser-port"])
+        .arg(lms_path)
         .args([
             "--laser-bauds",
             "9600,38400",
@@ -200,7 +193,7 @@ fn hw_process_publishes_peer_scans_and_odometry_and_stops_on_sigterm() {
             "180/1",
         ])
         .args(["--units", "mm", "--odometry", "arduino", "--odometry-port"])
-        .arg(&enc_path)
+        .arg(enc_path)
         .args([
             "--ticks-per-m",
             "1000",
@@ -214,24 +207,70 @@ fn hw_process_publishes_peer_scans_and_odometry_and_stops_on_sigterm() {
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
-        .expect("spawn fuzzyloc-hw");
+        .expect("spawn fuzzyloc-hw")
+}
 
-    let deadline = Instant::now() + Duration::from_secs(30);
-    let mut got_scans = Vec::new();
-    let mut last_odo = None;
-    let mut last_status = None;
-    while Instant::now() < deadline && (got_scans.len() < 40 || last_status.is_none()) {
-        while let Some(s) = scans.subscriber.receive().unwrap() {
-            got_scans.push(*s);
+/// What the test's subscribers received from the process.
+#[derive(Default)]
+struct Received {
+    scans: Vec<LaserScan>,
+    last_odo: Option<OdometrySample>,
+    last_status: Option<HwStatus>,
+}
+
+/// The test's subscribers to the process's scans, odometry and status.
+struct Subscribers {
+    scans: TopicSubscriber<LaserScan>,
+    odo: TopicSubscriber<OdometrySample>,
+    status: TopicSubscriber<HwStatus>,
+    _node: Node<Ipc>,
+}
+
+impl Subscribers {
+    fn new(root: &Root) -> Self {
+        let node = services::create_node("h3-proc-test").unwrap();
+        let scans = services::scan(&node, root)
+            .unwrap()
+            .subscriber(None)
+            .unwrap();
+        let odo = services::odometry(&node, root)
+            .unwrap()
+            .subscriber(None)
+            .unwrap();
+        let status = services::hw_status(&node, root)
+            .unwrap()
+            .subscriber(None)
+            .unwrap();
+        Self {
+            scans,
+            odo,
+            status,
+            _node: node,
         }
-        while let Some(o) = odo.subscriber.receive().unwrap() {
-            last_odo = Some(*o);
-        }
-        while let Some(s) = status.subscriber.receive().unwrap() {
-            last_status = Some(*s);
-        }
-        std::thread::sleep(Duration::from_millis(5));
     }
+
+    /// Collects until 40 scans and a status have arrived (at most 30 s).
+    fn receive(&self) -> Received {
+        let deadline = Instant::now() + Duration::from_secs(30);
+        let mut got = Received::default();
+        while Instant::now() < deadline && (got.scans.len() < 40 || got.last_status.is_none()) {
+            while let Some(s) = self.scans.subscriber.receive().unwrap() {
+                got.scans.push(*s);
+            }
+            while let Some(o) = self.odo.subscriber.receive().unwrap() {
+                got.last_odo = Some(*o);
+            }
+            while let Some(s) = self.status.subscriber.receive().unwrap() {
+                got.last_status = Some(*s);
+            }
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        got
+    }
+}
+
+/// Sends SIGTERM to `child` and waits for it (at most 10 s); its exit status, stdout, stderr.
+fn terminate(mut child: Child) -> (ExitStatus, String, String) {
     // SAFETY: signalling our own child process.
     unsafe { libc::kill(child.id() as i32, libc::SIGTERM) };
     let t_kill = Instant::now();
@@ -259,18 +298,17 @@ fn hw_process_publishes_peer_scans_and_odometry_and_stops_on_sigterm() {
         .unwrap()
         .read_to_string(&mut stdout)
         .unwrap();
-    stop.store(true, Ordering::Relaxed);
-    let lms = lms_peer.join().unwrap();
-    let polls = enc_peer.join().unwrap();
+    (exit, stdout, stderr)
+}
 
-    assert!(exit.success(), "exit {exit:?}; stderr:\n{stderr}");
+/// The published scans equal what the peer sent (by sequence number), in increasing order.
+fn assert_scans_are_the_peers(got_scans: &[LaserScan], sent: &[Vec<u16>], stderr: &str) {
     assert!(
         got_scans.len() >= 40,
         "{} scans; stderr:\n{stderr}",
         got_scans.len()
     );
-    let sent = sent.lock().unwrap();
-    for s in &got_scans {
+    for s in got_scans {
         let k = s.seq as usize - 1;
         assert_eq!(s.n_ranges, 181);
         for (i, r) in s.ranges().iter().enumerate() {
@@ -285,6 +323,30 @@ fn hw_process_publishes_peer_scans_and_odometry_and_stops_on_sigterm() {
     assert!(got_scans
         .windows(2)
         .all(|w| w[1].seq > w[0].seq && w[1].stamp_ns > w[0].stamp_ns));
+}
+
+#[test]
+fn hw_process_publishes_peer_scans_and_odometry_and_stops_on_sigterm() {
+    let _alone = one_at_a_time();
+    let (lms_master, lms_slave, lms_path) = openpty_raw();
+    let (enc_master, enc_slave, enc_path) = openpty_raw();
+    let stop = Arc::new(AtomicBool::new(false));
+    let sent: Arc<Mutex<Vec<Vec<u16>>>> = Arc::default();
+    let lms_peer = spawn_lms_peer(lms_master, lms_slave, stop.clone(), sent.clone());
+    let enc_peer = spawn_encoder_peer(enc_master, enc_slave, stop.clone());
+
+    let root_name = format!("h3-proc-{}", std::process::id());
+    let root = Root::new(&root_name).unwrap();
+    let subscribers = Subscribers::new(&root);
+    let child = spawn_hw_run(&root_name, &lms_path, &enc_path);
+    let got = subscribers.receive();
+    let (exit, stdout, stderr) = terminate(child);
+    stop.store(true, Ordering::Relaxed);
+    let lms = lms_peer.join().unwrap();
+    let polls = enc_peer.join().unwrap();
+
+    assert!(exit.success(), "exit {exit:?}; stderr:\n{stderr}");
+    assert_scans_are_the_peers(&got.scans, &sent.lock().unwrap(), &stderr);
     assert_eq!(lms.baud.bits_per_s(), 38400);
     assert!(!lms.streaming, "SIGTERM must leave continuous mode");
     assert!(matches!(
@@ -293,11 +355,11 @@ fn hw_process_publishes_peer_scans_and_odometry_and_stops_on_sigterm() {
     ));
     // Odometry: cumulative wheel travel matches the counts the peer served (first reply is the
     // baseline; the process may have published fewer samples than polls answered).
-    let o = last_odo.expect("odometry published");
+    let o = got.last_odo.expect("odometry published");
     assert!(polls >= 3 && o.seq >= 2, "polls {polls}, seq {}", o.seq);
     assert!((o.left_m - 0.04 * o.seq as f64).abs() < 1e-9, "{o:?}");
     assert!((o.right_m - 0.06 * o.seq as f64).abs() < 1e-9, "{o:?}");
-    let st = last_status.expect("hw status published");
+    let st = got.last_status.expect("hw status published");
     assert!(
         st.telegrams > 0 && st.scans_published > 0 && st.crc_errors == 0,
         "{st:?}"
