@@ -273,79 +273,17 @@ impl Scorer {
 
         let mut series: Vec<ScoredEstimate> = estimates
             .iter()
-            .map(|e| {
-                let truth_pose = truth_at(&truth, e.scan_stamp_ns, cfg);
-                let (pos, head, in_box, in_2sigma) = match truth_pose {
-                    Some(t) => (
-                        position_error(&e.pose, &t),
-                        angle_diff(e.pose.heading_rad, t.heading_rad)
-                            .abs()
-                            .to_degrees(),
-                        e.box_contains(t.x_m, t.y_m),
-                        e.within_2sigma(&t),
-                    ),
-                    None => (f64::NAN, f64::NAN, false, (false, false)),
-                };
-                let in_fault = faults.iter().any(|w| {
-                    e.scan_stamp_ns >= w.start_ns
-                        && e.scan_stamp_ns <= w.end_ns.saturating_add(cfg.fault_settle_ns)
-                });
-                ScoredEstimate {
-                    estimate: *e,
-                    truth: truth_pose,
-                    t_s: (e.scan_stamp_ns as f64 - t0 as f64) * 1e-9,
-                    position_error_m: pos,
-                    heading_error_deg: head,
-                    truth_in_box: in_box,
-                    truth_in_2sigma: in_2sigma.0,
-                    heading_in_2sigma: in_2sigma.1,
-                    phase: Phase::Converging,
-                    in_fault,
-                }
-            })
+            .map(|e| score_estimate(e, &truth, t0, faults, cfg))
             .collect();
-
-        let is_converged =
-            |s: &ScoredEstimate| s.estimate.localized && s.position_error_m < cfg.converged_error_m;
 
         // Convergence from ignorance (before any teleport).
         let first_teleport = teleports.first().copied().unwrap_or(u64::MAX);
         let converged_idx = series
             .iter()
-            .position(|s| s.estimate.scan_stamp_ns < first_teleport && is_converged(s));
-
-        // Kidnap outcomes and their recovery windows.
-        let mut kidnaps = Vec::new();
-        let mut windows: Vec<(u64, u64)> = Vec::new();
-        for &k in &teleports {
-            let after: Vec<&ScoredEstimate> = series
-                .iter()
-                .filter(|s| s.estimate.scan_stamp_ns >= k)
-                .collect();
-            let dropped = after
-                .iter()
-                .position(|s| !s.estimate.localized)
-                .map(|i| i + 1);
-            let recovered_i = after.iter().position(|s| is_converged(s));
-            let end = recovered_i
-                .map(|i| after[i].estimate.scan_stamp_ns)
-                .unwrap_or(u64::MAX);
-            windows.push((k, end));
-            kidnaps.push(KidnapOutcome {
-                stamp_ns: k,
-                localized_dropped_after_scans: dropped,
-                recovered_after_scans: recovered_i.map(|i| i + 1),
-            });
-        }
+            .position(|s| s.estimate.scan_stamp_ns < first_teleport && is_converged(s, cfg));
+        let (kidnaps, windows) = kidnap_outcomes(&series, &teleports, cfg);
         if let Some(ci) = converged_idx {
-            for s in series.iter_mut().skip(ci) {
-                let st = s.estimate.scan_stamp_ns;
-                s.phase = if windows.iter().any(|&(a, b)| st >= a && st < b) {
-                    Phase::Kidnapped
-                } else {
-                    Phase::Tracking
-                };
-            }
+            assign_phases(&mut series[ci..], &windows);
         }
 
         let tracked: Vec<&ScoredEstimate> = series
@@ -364,68 +302,11 @@ impl Scorer {
             .map(|s| (s.estimate.recv_ns as f64 - s.estimate.scan_stamp_ns as f64) * 1e-6)
             .collect();
 
-        let faults_phase = (!faults.is_empty()).then(|| {
-            let last_end = faults.iter().map(|w| w.end_ns).max().unwrap_or(0);
-            let tracked_or_lost = |s: &&ScoredEstimate| s.phase != Phase::Converging;
-            let during: Vec<&ScoredEstimate> = series
-                .iter()
-                .filter(|s| s.in_fault)
-                .filter(tracked_or_lost)
-                .collect();
-            let after: Vec<&ScoredEstimate> = series
-                .iter()
-                .filter(|s| {
-                    !s.in_fault
-                        && s.estimate.scan_stamp_ns > last_end.saturating_add(cfg.fault_settle_ns)
-                })
-                .filter(tracked_or_lost)
-                .collect();
-            let errs = |v: &[&ScoredEstimate]| {
-                (
-                    stats::median_p95_max(
-                        &v.iter().map(|s| s.position_error_m).collect::<Vec<_>>(),
-                    ),
-                    stats::median_p95_max(
-                        &v.iter().map(|s| s.heading_error_deg).collect::<Vec<_>>(),
-                    ),
-                )
-            };
-            let (dp, dh) = errs(&during);
-            let (ap, ah) = errs(&after);
-            FaultPhases {
-                during_position_error_m: dp,
-                during_heading_error_deg: dh,
-                during_scans: during.len(),
-                during_not_localized_scans: during.iter().filter(|s| !s.estimate.localized).count(),
-                after_position_error_m: ap,
-                after_heading_error_deg: ah,
-                after_scans: after.len(),
-            }
-        });
-
-        let mut seqs: Vec<u64> = estimates.iter().map(|e| e.seq).collect();
-        seqs.sort_unstable();
-        seqs.dedup();
-        let poses_missed = match (seqs.first(), seqs.last()) {
-            (Some(a), Some(b)) => (b - a + 1) - seqs.len() as u64,
-            _ => 0,
-        };
         let cutoff = cfg.emitted_cutoff_ns.unwrap_or(u64::MAX);
         // Scans of an unplugged laser count as emitted: the LMS scanned them and the robot
         // lost them, so the hw process must count them (fuzzyloc-hw counts gaps in the scan
         // timing as missed scans).
         let scans_emitted = truth.iter().filter(|t| t.stamp_ns <= cutoff).count() as u64;
-        // By the emitted scan each estimate belongs to (the truth sample nearest its stamp),
-        // not by its own stamp: the hw process's acquisition stamp differs from the
-        // emulator's by a few ms of jitter, and a scan emitted just before the cut-off but
-        // stamped just after it was counted as emitted and never localized (lost, uncounted).
-        let estimates_after_cutoff = estimates
-            .iter()
-            .filter(|e| {
-                nearest_truth_stamp(&truth, e.scan_stamp_ns).unwrap_or(e.scan_stamp_ns) > cutoff
-            })
-            .count() as u64;
-
         let converged_after_m = converged_idx
             .map(|i| path_length_until(&truth, &path_cum, series[i].estimate.scan_stamp_ns));
 
@@ -441,16 +322,172 @@ impl Scorer {
             cycle_ms: stats::median_p99_max(&cycle),
             end_to_end_ms: stats::median_p99(&e2e),
             kidnaps,
-            faults: faults_phase,
+            faults: fault_phases(&series, faults, cfg),
             estimates_without_truth: series.iter().filter(|s| s.truth.is_none()).count(),
-            poses_missed_by_scorer: poses_missed,
+            poses_missed_by_scorer: poses_missed(&estimates),
             scans_emitted,
-            estimates_after_cutoff,
+            estimates_after_cutoff: estimates_after_cutoff(&truth, &estimates, cutoff),
             path_length_m: path_cum.last().copied().unwrap_or(0.0),
             series,
             truth,
         }
     }
+}
+
+/// One estimate against the time-sorted truth (first sample at `t0`): its errors, whether the
+/// truth is in its box and 2σ ellipse, and whether it falls in a fault window. Its phase is
+/// set later ([`assign_phases`]).
+fn score_estimate(
+    e: &EstimateRecord,
+    truth: &[TruthRecord],
+    t0: u64,
+    faults: &[FaultWindow],
+    cfg: &ScoreConfig,
+) -> ScoredEstimate {
+    let truth_pose = truth_at(truth, e.scan_stamp_ns, cfg);
+    let (pos, head, in_box, in_2sigma) = match truth_pose {
+        Some(t) => (
+            position_error(&e.pose, &t),
+            angle_diff(e.pose.heading_rad, t.heading_rad)
+                .abs()
+                .to_degrees(),
+            e.box_contains(t.x_m, t.y_m),
+            e.within_2sigma(&t),
+        ),
+        None => (f64::NAN, f64::NAN, false, (false, false)),
+    };
+    let in_fault = faults.iter().any(|w| {
+        e.scan_stamp_ns >= w.start_ns
+            && e.scan_stamp_ns <= w.end_ns.saturating_add(cfg.fault_settle_ns)
+    });
+    ScoredEstimate {
+        estimate: *e,
+        truth: truth_pose,
+        t_s: (e.scan_stamp_ns as f64 - t0 as f64) * 1e-9,
+        position_error_m: pos,
+        heading_error_deg: head,
+        truth_in_box: in_box,
+        truth_in_2sigma: in_2sigma.0,
+        heading_in_2sigma: in_2sigma.1,
+        phase: Phase::Converging,
+        in_fault,
+    }
+}
+
+/// A `localized` estimate within [`ScoreConfig::converged_error_m`] of the truth.
+fn is_converged(s: &ScoredEstimate, cfg: &ScoreConfig) -> bool {
+    s.estimate.localized && s.position_error_m < cfg.converged_error_m
+}
+
+/// Per teleport: what happened after it, and its recovery window (from the teleport to the
+/// first converged estimate, open-ended when there is none).
+fn kidnap_outcomes(
+    series: &[ScoredEstimate],
+    teleports: &[u64],
+    cfg: &ScoreConfig,
+) -> (Vec<KidnapOutcome>, Vec<(u64, u64)>) {
+    let mut kidnaps = Vec::new();
+    let mut windows: Vec<(u64, u64)> = Vec::new();
+    for &k in teleports {
+        let after: Vec<&ScoredEstimate> = series
+            .iter()
+            .filter(|s| s.estimate.scan_stamp_ns >= k)
+            .collect();
+        let dropped = after
+            .iter()
+            .position(|s| !s.estimate.localized)
+            .map(|i| i + 1);
+        let recovered_i = after.iter().position(|s| is_converged(s, cfg));
+        let end = recovered_i
+            .map(|i| after[i].estimate.scan_stamp_ns)
+            .unwrap_or(u64::MAX);
+        windows.push((k, end));
+        kidnaps.push(KidnapOutcome {
+            stamp_ns: k,
+            localized_dropped_after_scans: dropped,
+            recovered_after_scans: recovered_i.map(|i| i + 1),
+        });
+    }
+    (kidnaps, windows)
+}
+
+/// Marks the estimates from the first convergence on: kidnapped inside a recovery window,
+/// tracking outside.
+fn assign_phases(since_converged: &mut [ScoredEstimate], windows: &[(u64, u64)]) {
+    for s in since_converged {
+        let st = s.estimate.scan_stamp_ns;
+        s.phase = if windows.iter().any(|&(a, b)| st >= a && st < b) {
+            Phase::Kidnapped
+        } else {
+            Phase::Tracking
+        };
+    }
+}
+
+/// The errors of the converged estimates during the fault windows and after the last one has
+/// settled; `None` without fault windows.
+fn fault_phases(
+    series: &[ScoredEstimate],
+    faults: &[FaultWindow],
+    cfg: &ScoreConfig,
+) -> Option<FaultPhases> {
+    if faults.is_empty() {
+        return None;
+    }
+    let last_end = faults.iter().map(|w| w.end_ns).max().unwrap_or(0);
+    let tracked_or_lost = |s: &&ScoredEstimate| s.phase != Phase::Converging;
+    let during: Vec<&ScoredEstimate> = series
+        .iter()
+        .filter(|s| s.in_fault)
+        .filter(tracked_or_lost)
+        .collect();
+    let after: Vec<&ScoredEstimate> = series
+        .iter()
+        .filter(|s| {
+            !s.in_fault && s.estimate.scan_stamp_ns > last_end.saturating_add(cfg.fault_settle_ns)
+        })
+        .filter(tracked_or_lost)
+        .collect();
+    let errs = |v: &[&ScoredEstimate]| {
+        (
+            stats::median_p95_max(&v.iter().map(|s| s.position_error_m).collect::<Vec<_>>()),
+            stats::median_p95_max(&v.iter().map(|s| s.heading_error_deg).collect::<Vec<_>>()),
+        )
+    };
+    let (dp, dh) = errs(&during);
+    let (ap, ah) = errs(&after);
+    Some(FaultPhases {
+        during_position_error_m: dp,
+        during_heading_error_deg: dh,
+        during_scans: during.len(),
+        during_not_localized_scans: during.iter().filter(|s| !s.estimate.localized).count(),
+        after_position_error_m: ap,
+        after_heading_error_deg: ah,
+        after_scans: after.len(),
+    })
+}
+
+/// Pose messages missing between the first and the last sequence number received.
+fn poses_missed(estimates: &[EstimateRecord]) -> u64 {
+    let mut seqs: Vec<u64> = estimates.iter().map(|e| e.seq).collect();
+    seqs.sort_unstable();
+    seqs.dedup();
+    match (seqs.first(), seqs.last()) {
+        (Some(a), Some(b)) => (b - a + 1) - seqs.len() as u64,
+        _ => 0,
+    }
+}
+
+/// Estimates of scans emitted after `cutoff`. Counted by the emitted scan each estimate
+/// belongs to (the truth sample nearest its stamp), not by its own stamp: the hw process's
+/// acquisition stamp differs from the emulator's by a few ms of jitter, so a scan emitted just
+/// before the cut-off may be stamped just after it, and counting it by its stamp would leave
+/// it emitted but never localized.
+fn estimates_after_cutoff(truth: &[TruthRecord], estimates: &[EstimateRecord], cutoff: u64) -> u64 {
+    estimates
+        .iter()
+        .filter(|e| nearest_truth_stamp(truth, e.scan_stamp_ns).unwrap_or(e.scan_stamp_ns) > cutoff)
+        .count() as u64
 }
 
 pub fn position_error(e: &Pose2, t: &Pose2) -> f64 {
