@@ -1,20 +1,24 @@
 #!/usr/bin/env bash
-# The real-data measurement protocol of issue #12 ("Targets"), in one script. Not part of the test
-# suite: it reads logs the project does not ship and takes tens of minutes of CPU.
+# The real-data measurement protocol and its targets, in one script (results: docs/real-data.md).
+# Not part of the test suite: it reads logs the project does not ship and takes tens of minutes of
+# CPU. The logs are the corrected CARMEN logs of the Radish repository (Intel Research Lab Seattle,
+# Freiburg building 079, University of Washington Seattle, MIT infinite corridor, Örebro), as
+# collected in the folder data/carmen of the GitHub repository acschaefer/ple; DATA names the
+# directory that holds them as <log>-corrected.log.gz.
 #
 # For each log: a line map from the even scans (built once, cached in OUT), then evaluation on
 # the odd scans in tracking and global mode (STARTS runs from ignorance):
 #   - intel, freiburg-079: derived odometry (one run: it has no seed) and synthetic odometry with
 #     each seed of SEEDS;
-#   - seattle (and infinite-corridor, orebro, whose ODOM lines are the corrected poses or
-#     unusable, ../shared/data/README.txt): synthetic odometry with each seed only.
+#   - seattle (and infinite-corridor, orebro), whose ODOM lines are the corrected poses or
+#     unusable: synthetic odometry with each seed only.
 # Every run writes OUT/<tag>.json (`fuzzyloc eval --json`) and OUT/<tag>.trace (its `-vv`
 # stderr: one line per scan), tag = <log>-<odometry>[-s<seed>]-<mode>. Then a markdown table,
-# one row per run, with a ✓/✗ per row against the issue's targets, goes to stdout and
+# one row per run, with a ✓/✗ per row against the targets below, goes to stdout and
 # OUT/summary.md (scripts/protocol-summary.py), followed by the failure-class table of every
 # trace (scripts/failure-classes.py).
 #
-# Targets (issue #12; each run on its own, not pooled):
+# Targets (each run on its own, not pooled):
 #   tracking: position median ≤ 0.08 m, p95 ≤ 0.25 m, max ≤ 1.0 m; heading median ≤ 1.5°,
 #             p95 ≤ 5°; truth in box ≥ 0.95;
 #   global:   success ≥ 0.9 of the starts; at most 1 run holding a confident wrong pose
@@ -24,7 +28,7 @@
 # Environment:
 #   FUZZYLOC   the binary to evaluate (default: `cargo build --release` and
 #              target/release/fuzzyloc; when set, nothing is built)
-#   DATA       log directory (default ../shared/data)
+#   DATA       the directory of the logs (required unless SUMMARY_ONLY)
 #   CONFIG     localizer profile passed as `fuzzyloc eval --config` (default none = core defaults)
 #   LOGS       default "intel freiburg-079 seattle"
 #   SEEDS      synthetic odometry seeds (default "1 2 3")
@@ -40,7 +44,7 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 
 OUT=${1:-target/protocol}
-DATA=${DATA:-../shared/data}
+DATA=${DATA:-}
 CONFIG=${CONFIG:-}
 LOGS=${LOGS:-intel freiburg-079 seattle}
 SEEDS=${SEEDS:-1 2 3}
@@ -57,6 +61,10 @@ elif [[ -z "${FUZZYLOC:-}" ]]; then
 fi
 [[ -n "${SUMMARY_ONLY:-}" || -x "$FUZZYLOC" ]] || { echo "FUZZYLOC=$FUZZYLOC: not an executable" >&2; exit 1; }
 if [[ -n "$CONFIG" && ! -f "$CONFIG" ]]; then echo "CONFIG=$CONFIG: no such file" >&2; exit 1; fi
+if [[ -z "${SUMMARY_ONLY:-}" && -z "$DATA" ]]; then
+  echo "DATA: set it to the directory of the corrected CARMEN logs (<log>-corrected.log.gz)" >&2
+  exit 1
+fi
 mkdir -p "$OUT"
 
 EXTRA=()
@@ -137,7 +145,7 @@ fi
 wall=? finished=?
 [[ -f "$OUT/wall.txt" ]] && read -r wall finished <"$OUT/wall.txt"
 {
-  echo "# fuzzyloc real-data protocol (issue #12)"
+  echo "# fuzzyloc real-data protocol"
   echo
   echo "binary \`$FUZZYLOC\`, config \`${CONFIG:-core defaults}\`, starts $STARTS, seeds $SEEDS${MAX_SCANS:+, first $MAX_SCANS odd scans only}; JOBS=$JOBS; wall time ${wall} s (finished $finished)"
   echo

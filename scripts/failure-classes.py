@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Failure classes of the scans with a large position error (issue #12, item 1), from the per-scan
+"""Failure classes of the scans with a large position error, from the per-scan
 trace of `fuzzyloc -vv eval` (client/cli/src/offline/eval.rs: one DEBUG line per scan). Python 3
 standard library only.
 
@@ -49,7 +49,7 @@ and the RECENT_SCANS−1 (9) before it in the run:
 12. off-centre, wide    error ≤ 1 m, truth inside the reported box: the belief is wide enough (a
                         plateau) and its estimate sits off its true part.
 13. overconfident shift error ≤ 1 m, truth outside the reported box: the belief moved off the truth
-                        and claims to exclude it (an observation that fitted the tail, issue #12).
+                        and claims to exclude it (an observation that fitted the tail).
 14. unclassified        none of the above (12 and 13 cover the rest; only a malformed line
                         could land here).
 """

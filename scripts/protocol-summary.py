@@ -1,6 +1,7 @@
 #!/usr/bin/env python3
-"""The results table of scripts/eval-protocol.sh (issue #12), one row per run, from OUT/runs.txt
-and the runs' OUT/<tag>.json (`fuzzyloc eval --json`). Python 3 standard library only.
+"""The results table of the real-data protocol (scripts/eval-protocol.sh), one row per run, from
+OUT/runs.txt and the runs' OUT/<tag>.json (`fuzzyloc eval --json`). Python 3 standard library
+only.
 
 Usage: scripts/protocol-summary.py OUT_DIR
 

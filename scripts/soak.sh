@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Soak test of the hardware-in-loop bench (issue #7): a 10-minute office run at 181 values
+# Soak test of the hardware-in-loop bench: a 10-minute office run at 181 values
 # (1 deg) / 75 Hz over 500000 baud. Passes when the resident memory of every process stays flat
 # within 5 % (first sample after the 60 s warm-up vs. the last) for the daemon, the hw process and
 # the emulator, and the daemon had no overrun.
