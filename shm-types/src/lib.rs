@@ -35,7 +35,7 @@ use iceoryx2::prelude::ZeroCopySend;
 pub const MAX_BEAMS: usize = 1024;
 
 /// A number for a message: plain when it reads well, else 4 significant digits in exponent
-/// form, so a refusal of `1e300` never prints 300 digits (issue #14 item 10).
+/// form, so a refusal of `1e300` never prints 300 digits.
 pub fn short_number(v: f64) -> String {
     if v == 0.0 || !v.is_finite() || (1e-3..1e6).contains(&v.abs()) {
         format!("{v}")
@@ -254,7 +254,8 @@ pub struct PoseEstimate {
     pub box_min_y_m: f64,
     pub box_max_x_m: f64,
     pub box_max_y_m: f64,
-    /// `max h − max b` before normalisation (paper / algorithm.md §2.6).
+    /// `max h − max b` before normalisation (the paper's reliability: the highest cell height
+    /// minus the highest bias).
     pub reliability: f64,
     /// `1 − box area / map area`.
     pub focus: f64,
@@ -747,10 +748,10 @@ mod tests {
         p
     }
 
-    /// Issue #15 item 2: `map_to_odom ∘ odom = pose` (REP-105), within 1e-9, for poses all
+    /// `map_to_odom ∘ odom = pose` (REP-105), within 1e-9, for poses all
     /// round the circle and cumulative (unwrapped) odometry headings.
     #[test]
-    fn r15_map_to_odom_composes_back_to_the_pose() {
+    fn map_to_odom_composes_back_to_the_pose() {
         let cases = [
             ((3.0, 4.5, 0.3), (0.0, 0.0, 0.0)),
             ((-2.0, 7.25, 3.1), (10.0, -3.0, -2.9)),
@@ -782,7 +783,7 @@ mod tests {
     }
 
     #[test]
-    fn r15_v2_embeds_v1_and_reads_its_covariance() {
+    fn v2_embeds_v1_and_reads_its_covariance() {
         let mut p = v2(1.0, 2.0, 0.0, None);
         p.estimate.seq = 7;
         p.covariance = [0.04, 0.0, 0.0, 0.0, 0.09, 0.0, 0.0, 0.0, 0.01];

@@ -95,8 +95,9 @@ const NODE_MARGIN: usize = 16;
 /// Largest accepted value of each [`ClientCapacity`] field.
 pub const MAX_CLIENT_CAPACITY: usize = 1024;
 
-/// How many clients each client-facing service admits (issue #14: eight followers used to
-/// lock out `status` and `relocalize`). Fixed by the creator of the services, the daemon.
+/// How many clients each client-facing service admits, per kind of client, so that followers
+/// of the pose cannot take the slots of `status` and `relocalize`. Fixed by the creator of the
+/// services, the daemon.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct ClientCapacity {
     /// `pose` subscribers (`fuzzyloc pose --follow`, planners). Default 128.
@@ -160,7 +161,8 @@ enum Open {
 }
 const EVENT_MAX_NOTIFIERS: usize = 32;
 const EVENT_MAX_LISTENERS: usize = 64;
-/// Retries for the transient states of iceoryx2 issue #1578 (open while someone cleans up).
+/// Retries for a transient state of iceoryx2 (upstream eclipse-iceoryx/iceoryx2#1578): an open
+/// fails while another process cleans the service up.
 const OPEN_RETRIES: u32 = 10;
 const OPEN_RETRY_PAUSE: Duration = Duration::from_millis(100);
 
@@ -1412,10 +1414,10 @@ mod tests {
         assert_eq!(got.reason_str(), "outside");
     }
 
-    /// Issue #14 item 2: the daemon's `[clients]` capacity is what the services admit, and a
+    /// The daemon's `[clients]` capacity is what the services admit, and a
     /// client joins whatever capacity exists (lower than the defaults included).
     #[test]
-    fn r14_clients_join_the_capacity_the_daemon_chose() {
+    fn clients_join_the_capacity_the_daemon_chose() {
         let node = create_node("shm-test").unwrap();
         let root = unique_root("cap");
         let cap = ClientCapacity {
@@ -1453,10 +1455,10 @@ mod tests {
         assert_eq!(bad.validate(), Err(("lps_subscribers", 0)));
     }
 
-    /// Issue #15 item 2: v1 and v2 poses live on their own services, side by side; opening a
+    /// V1 and v2 poses live on their own services, side by side; opening a
     /// service with the other version is a typed version error naming both, not a hang.
     #[test]
-    fn r15_pose_versions_are_separate_services_and_mismatch_is_named() {
+    fn pose_versions_are_separate_services_and_mismatch_is_named() {
         let node = create_node("shm-test").unwrap();
         let root = unique_root("ver");
         assert_eq!(
