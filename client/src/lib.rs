@@ -380,8 +380,8 @@ struct Rpc {
 ///
 /// The node, the control factory (to tell whether a daemon is there) and the pose and status
 /// subscribers are made at connection; the LPS and belief subscribers and the request client
-/// are made on first use, so a pose follower takes no belief, LPS or request slot (issue #14:
-/// eight followers used to fill the belief service and lock everyone out).
+/// are made on first use, so a pose follower takes no belief, LPS or request slot (followers
+/// that held belief subscribers would fill the belief service and lock everyone else out).
 struct Ports {
     pose: Option<Sub<PoseEstimateV2>>,
     lps: Option<Sub<LpsSegments>>,
@@ -1066,13 +1066,14 @@ mod tests {
         }
     }
 
-    /// Issue #14 item 2: a pose client takes a pose and a status slot, never a belief, LPS or
+    /// A pose client takes a pose and a status slot, never a belief, LPS or
     /// request slot; those are taken by the first call that needs them.
     #[test]
-    fn r14_a_pose_client_takes_no_belief_lps_or_request_slot() {
+    fn a_pose_client_takes_no_belief_lps_or_request_slot() {
         let root = unique_root("slots");
         let daemon = FakeDaemon::new(&root);
-        // Ten: more than the eight belief slots that used to lock everyone out.
+        // Ten: more than the eight belief slots, which would lock everyone out if pose
+        // clients took them.
         let mut clients: Vec<Client> = (0..10)
             .map(|_| ClientBuilder::new(&root).create().unwrap())
             .collect();
@@ -1271,10 +1272,10 @@ mod tests {
         assert!(c.wait_pose(Duration::from_millis(20)).is_err());
     }
 
-    /// Issue #15 item 2: map→odom from the newest pose composes with its odometry pose back to
+    /// Map→odom from the newest pose composes with its odometry pose back to
     /// the pose (within 1e-9); no odometry, no map→odom.
     #[test]
-    fn r15_map_to_odom_of_the_newest_pose() {
+    fn map_to_odom_of_the_newest_pose() {
         let root = unique_root("m2o");
         let daemon = FakeDaemon::new(&root);
         let mut c = ClientBuilder::new(&root).create().unwrap();
@@ -1298,10 +1299,10 @@ mod tests {
         assert!(shm::wrap_angle_rad(back.heading_rad - 2.8).abs() < 1e-9);
     }
 
-    /// Issue #15 item 2: a daemon that publishes only v1 poses is named as too old, rather
+    /// A daemon that publishes only v1 poses is named as too old, rather
     /// than the client timing out as if no daemon were there.
     #[test]
-    fn r15_an_old_daemon_with_v1_poses_only_is_a_version_error() {
+    fn an_old_daemon_with_v1_poses_only_is_a_version_error() {
         let root = unique_root("v1only");
         let node = services::create_node("old-daemon").unwrap();
         let r = Root::new(&root).unwrap();

@@ -3,7 +3,7 @@
 //! the log's derived odometry or synthetic (true increments + [`SkidSteerNoise`]), and every
 //! estimate is scored against the log's ground truth.
 //!
-//! Definitions (the same as the bench's report, issue #7):
+//! Definitions (the same as the bench's report):
 //! - convergence = the first estimate that is `localized` with a position error below
 //!   `converged_error_m`; `converged_after_scans` counts estimates from the first one (1 = the
 //!   first scan already converged); `converged_after_m` is the true path length until then;
@@ -649,10 +649,10 @@ mod tests {
         );
     }
 
-    /// Issue #15 item 2: the 2σ shares are over the converged scans only (from the first
+    /// The 2σ shares are over the converged scans only (from the first
     /// localized one within 0.3 m), pooled over the runs that converged.
     #[test]
-    fn r15_two_sigma_shares_pool_the_converged_scans() {
+    fn two_sigma_shares_pool_the_converged_scans() {
         let cfg = EvalConfig::default();
         let with = |err: f64, loc: bool, pos: bool, head: bool| Scored {
             truth_in_2sigma: pos,

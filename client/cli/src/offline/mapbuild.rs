@@ -1,7 +1,7 @@
 //! Building a line map of walls from scans taken at known poses, with the project's own
 //! perception: each scan goes through `fuzzyloc_core`'s fuzzy-segment extractor (breakpoints,
 //! IEPF, orthogonal fit), every segment is moved into the world frame with the scan's
-//! ground-truth pose, and collinear overlapping segments are fused (evaluation.md §3.1 step 2):
+//! ground-truth pose, and collinear overlapping segments are fused:
 //!
 //! * a segment joins a wall when their directions differ by less than `max_angle_rad`, both of
 //!   its endpoints lie within `max_offset_m` of the wall's line and the gap between them along
@@ -24,7 +24,7 @@ use fuzzyloc_core::map::Wall;
 use fuzzyloc_core::scan::{LaserMount, Scan};
 use fuzzyloc_core::segment::{ExtractorConfig, FuzzySegment, SegmentExtractor};
 
-/// Parameters of [`MapBuilder`] (defaults from evaluation.md §3.1).
+/// Parameters of [`MapBuilder`] (each field names its default).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct MapBuildConfig {
     /// Largest direction difference for fusing, radians. Default 3°.
@@ -48,10 +48,10 @@ pub struct MapBuildConfig {
     /// Duplicates: a wall is dropped when a better supported kept wall runs along it —
     /// directions within 10°, both its endpoints within this distance of that wall's line and
     /// 90 % of its length beside that wall (one that only partly overlaps is kept: dropping it
-    /// at half, the first version, cut 2 m off a corridor wall of Freiburg 079). Such pairs are
-    /// one surface fitted twice (scans at grazing incidence, a slightly bent wall, SLAM pose
-    /// error between visits); the copy in front would hide the other from the localizer's
-    /// cells. 0 disables. Default 0.2 m.
+    /// at half its length beside the other cuts 2 m off a corridor wall of Freiburg 079). Such
+    /// pairs are one surface fitted twice (scans at grazing incidence, a slightly bent wall,
+    /// SLAM pose error between visits); the copy in front would hide the other from the
+    /// localizer's cells. 0 disables. Default 0.2 m.
     pub max_duplicate_offset_m: f64,
     /// The map declares as its uncertainty (`Map::uncertainty_m`) this quantile, weighted by
     /// readings, of the distance of the used segments from the final wall each runs along
