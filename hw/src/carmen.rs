@@ -35,7 +35,7 @@
 //! SLAM-corrected logs both FLASER poses are the corrected pose). Odometry comes two ways:
 //! as recorded (the ODOM lines, in file order), and *derived*: the ODOM-to-ODOM increments
 //! chained, skipping the re-anchoring copy of the corrected pose that the corrected logs insert
-//! right after each scan (evaluation.md §2.3). On a raw log (no re-anchoring) the derived
+//! right after each scan. On a raw log (no re-anchoring) the derived
 //! odometry equals the recorded one.
 //!
 //! The parser itself does no I/O: [`parse_line`] takes text, [`CarmenLog::from_bytes`] takes
@@ -1060,7 +1060,7 @@ impl CarmenWriter {
     }
 }
 
-/// A declared, seeded skid-steer-like odometry noise model (evaluation.md §3.1): true
+/// A declared, seeded skid-steer-like odometry noise model: true
 /// increments with a systematic rotation scale error, and Gaussian noise of
 /// `σ_θ = k_rot·|Δθ| + k_rot_per_m·|Δd|`, `σ_d = k_trans·|Δd|` along the motion and
 /// `σ_lat = k_lat·|Δd|` sideways (tracks skid).

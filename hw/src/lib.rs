@@ -21,5 +21,5 @@ pub mod serial;
 pub mod sick;
 /// The simulated world: robot kinematics, encoders, laser model.
 pub mod sim;
-/// Exit codes of the binaries: usage and configuration errors exit 2 (issue #14).
+/// Exit codes of the binaries: usage and configuration errors exit 2.
 pub mod usage;

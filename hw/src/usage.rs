@@ -1,5 +1,5 @@
 //! The exit-code contract of the workspace's binaries: 0 ok, 1 runtime failure, 2 usage or
-//! configuration error (issue #14 item 8). A systemd unit with `RestartPreventExitStatus=2`
+//! configuration error. A systemd unit with `RestartPreventExitStatus=2`
 //! then stops instead of looping on a configuration that cannot work.
 //!
 //! A binary marks an error as a usage error by wrapping it in [`UsageError`] (usually through

@@ -1,4 +1,4 @@
-//! Issue #14 items 8 and 9: every usage or configuration error of `fuzzyloc-hw` and
+//! Every usage or configuration error of `fuzzyloc-hw` and
 //! `fuzzyloc-emu` exits 2 (README: 0 ok, 1 runtime failure, 2 usage), before any device or
 //! service is opened, with a message that names the key or flag.
 
@@ -27,7 +27,7 @@ fn assert_usage(out: &Output, needles: &[&str]) {
         assert!(err.contains(n), "{n:?} missing from: {err}");
     }
     assert!(!err.contains("panicked"), "{err}");
-    // Issue #14 item 10: no part of the message appears twice.
+    // No part of the message appears twice.
     let parts: Vec<&str> = err.trim().split(": ").collect();
     for (i, a) in parts.iter().enumerate() {
         assert!(!parts[i + 1..].contains(a), "{a:?} repeats in {err:?}");
@@ -35,7 +35,7 @@ fn assert_usage(out: &Output, needles: &[&str]) {
 }
 
 #[test]
-fn r14_hw_run_config_and_flag_errors_exit_2() {
+fn hw_run_config_and_flag_errors_exit_2() {
     let dir = tempfile::tempdir().unwrap();
     let bad = dir.path().join("robot.toml");
     std::fs::write(&bad, "[laser]\nbogus = 1\n").unwrap();
@@ -66,7 +66,7 @@ fn r14_hw_run_config_and_flag_errors_exit_2() {
 }
 
 #[test]
-fn r14_hw_run_values_out_of_range_name_their_key() {
+fn hw_run_values_out_of_range_name_their_key() {
     let port = "/nonexistent/fuzzyloc-tty";
     let odo = [
         "run",
@@ -98,7 +98,7 @@ fn r14_hw_run_values_out_of_range_name_their_key() {
 }
 
 #[test]
-fn r14_hw_replay_usage_errors_exit_2() {
+fn hw_replay_usage_errors_exit_2() {
     let dir = tempfile::tempdir().unwrap();
     let log = dir.path().join("one.log");
     std::fs::write(&log, "FLASER 3 1 2 3 0 0 0 0 0 0 1.0 h 1.0\n").unwrap();
@@ -129,7 +129,7 @@ fn r14_hw_replay_usage_errors_exit_2() {
 }
 
 #[test]
-fn r14_hw_decode_and_emu_usage_errors_exit_2() {
+fn hw_decode_and_emu_usage_errors_exit_2() {
     assert_usage(
         &hw(&["decode", "lms", "/nonexistent/capture.hex"]),
         &["capture.hex"],
@@ -139,7 +139,7 @@ fn r14_hw_decode_and_emu_usage_errors_exit_2() {
 }
 
 #[test]
-fn r14_replay_help_names_no_missing_flag() {
+fn replay_help_names_no_missing_flag() {
     let out = hw(&["replay", "--help"]);
     let text = String::from_utf8_lossy(&out.stdout);
     assert_eq!(out.status.code(), Some(0));

@@ -1,4 +1,4 @@
-//! Issue #15 item 3: `fuzzyloc-hw record` writes what is published on a root as a CARMEN log
+//! `fuzzyloc-hw record` writes what is published on a root as a CARMEN log
 //! that reads back (and replays) with the same ranges, poses and stamps; SIGINT leaves a
 //! complete, readable file; the size limit stops the recording with a clear message and a
 //! file within the limit. The test publishes in lockstep with the recorder's debug lines (one
@@ -178,7 +178,7 @@ fn read(path: &Path) -> CarmenLog {
 }
 
 #[test]
-fn r15_a_recorded_log_reads_back_with_the_published_ranges_poses_and_stamps() {
+fn a_recorded_log_reads_back_with_the_published_ranges_poses_and_stamps() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("run.log.gz");
     let r = root("trip");
@@ -265,7 +265,7 @@ fn r15_a_recorded_log_reads_back_with_the_published_ranges_poses_and_stamps() {
 }
 
 #[test]
-fn r15_sigint_leaves_a_complete_readable_log() {
+fn sigint_leaves_a_complete_readable_log() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("cut.log.gz");
     let r = root("int");
@@ -302,7 +302,7 @@ fn r15_sigint_leaves_a_complete_readable_log() {
 }
 
 #[test]
-fn r15_the_size_limit_stops_the_recording_with_a_clear_message() {
+fn the_size_limit_stops_the_recording_with_a_clear_message() {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("small.log");
     let r = root("size");

@@ -1,4 +1,4 @@
-//! Issue #14 item 7: `fuzzyloc-hw replay` ends on SIGINT/SIGTERM while it waits between scans,
+//! `fuzzyloc-hw replay` ends on SIGINT/SIGTERM while it waits between scans,
 //! and a jump in the log's time longer than `--max-log-gap-s` is reported and skipped.
 //! Watchdogs only, no timing assertions.
 
@@ -95,7 +95,7 @@ fn root(tag: &str) -> String {
 }
 
 #[test]
-fn r14_replay_stops_on_sigterm_and_sigint_while_waiting() {
+fn replay_stops_on_sigterm_and_sigint_while_waiting() {
     let dir = tempfile::tempdir().unwrap();
     let log = dir.path().join("jumpy.log");
     std::fs::write(&log, jumpy_log()).unwrap();
@@ -111,7 +111,7 @@ fn r14_replay_stops_on_sigterm_and_sigint_while_waiting() {
 }
 
 #[test]
-fn r14_replay_reports_and_skips_a_jump_in_the_logs_time() {
+fn replay_reports_and_skips_a_jump_in_the_logs_time() {
     let dir = tempfile::tempdir().unwrap();
     let log = dir.path().join("jumpy.log");
     std::fs::write(&log, jumpy_log()).unwrap();

@@ -1,4 +1,4 @@
-//! Issue #15 item 5: `scripts/fuzzyloc-hw.service` beside `scripts/fuzzylocd.service`. The two
+//! `scripts/fuzzyloc-hw.service` beside `scripts/fuzzylocd.service`. The two
 //! units must agree on what iceoryx2 needs (the same user, no IPC removal, no private /tmp),
 //! both must stop on a configuration error instead of restarting, and the hw unit's command
 //! line must be one `fuzzyloc-hw` accepts.
@@ -21,7 +21,7 @@ fn unit(name: &str) -> BTreeMap<String, String> {
 }
 
 #[test]
-fn r15_the_hw_unit_matches_the_daemon_unit_and_its_command_line_parses() {
+fn the_hw_unit_matches_the_daemon_unit_and_its_command_line_parses() {
     let hw = unit("fuzzyloc-hw.service");
     let daemon = unit("fuzzylocd.service");
     for key in [
@@ -42,7 +42,7 @@ fn r15_the_hw_unit_matches_the_daemon_unit_and_its_command_line_parses() {
     assert_eq!(hw["Before"], "fuzzylocd.service");
     assert!(daemon["After"].contains("fuzzyloc-hw.service"));
     assert!(hw["Environment"].starts_with("RUST_LOG="));
-    // Issue #14 item 5: iceoryx2's files in the units' own runtime directory, whose mode the
+    // iceoryx2's files in the units' own runtime directory, whose mode the
     // processes accept.
     let ipc = format!("FUZZYLOC_IPC_DIR=/run/{}", hw["RuntimeDirectory"]);
     assert!(

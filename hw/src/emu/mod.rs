@@ -1,4 +1,4 @@
-//! Serial device emulators on pseudo-terminals (issue #5): the SICK LMS 2xx, a ros_arduino_bridge
+//! Serial device emulators on pseudo-terminals: the SICK LMS 2xx, a ros_arduino_bridge
 //! board and an rFLEX base, sensing the simulated world of [`crate::sim`], so the real
 //! `fuzzyloc-hw` process runs unchanged against them.
 //!

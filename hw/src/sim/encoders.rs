@@ -46,8 +46,8 @@ pub struct EncoderConfig {
 
 impl Default for EncoderConfig {
     fn default() -> Self {
-        // 5–10 % systematic rotation error plus σ ≈ 0.1·|Δθ| (evaluation.md §3.1), 1 % wheel
-        // mismatch, 2 % translation noise per leg: "very unreliable" skid-steer odometry.
+        // 5–10 % systematic rotation error plus σ ≈ 0.1·|Δθ|, 1 % wheel mismatch, 2 %
+        // translation noise per leg: "very unreliable" skid-steer odometry.
         Self {
             ticks_per_m: 4000.0,
             track_width_m: 0.55,

@@ -1,4 +1,4 @@
-//! The simulated world the emulated devices sense (issue #5). No I/O and no clock: time is
+//! The simulated world the emulated devices sense. No I/O and no clock: time is
 //! passed in (nanoseconds since the start of the run) and every random number comes from
 //! ChaCha generators seeded by the scenario's seed, so a run is a pure function of the scenario.
 //!

@@ -5,7 +5,7 @@
 //!   iceoryx2 (`fuzzyloc/<root>/{scan,odometry,hw_status}`).
 //! * `fuzzyloc-hw decode lms|rflex|arduino FILE` decodes a capture into one JSON object per
 //!   frame or event.
-//! * `fuzzyloc-hw replay …` replays a CARMEN log (see `replay.rs`, issue #8).
+//! * `fuzzyloc-hw replay …` replays a CARMEN log (`replay.rs`).
 //! * `fuzzyloc-hw record --carmen OUT.log.gz` records the live samples as one (`record.rs`).
 
 mod decode;

@@ -413,7 +413,7 @@ mod tests {
     use super::*;
 
     #[test]
-    fn r14_a_jump_in_the_logs_time_is_skipped_and_reported() {
+    fn a_jump_in_the_logs_time_is_skipped_and_reported() {
         let s = 1_000_000_000u64;
         // 0.1 s steps, then a 3-hour jump, then 0.1 s steps again.
         let stamps = [10 * s, 10 * s + s / 10, 10_810 * s, 10_810 * s + s / 10];

@@ -278,7 +278,7 @@ pub fn effective_config(a: &RunArgs) -> anyhow::Result<HwToml> {
     Ok(c)
 }
 
-/// Range checks of the values no later stage checks (issue #14 item 9); each message names the
+/// Range checks of the values no later stage checks; each message names the
 /// config key and its flag. Limits: a mount within 10 m of the robot centre, a track width in
 /// (0, 10] m, a poll rate in (0, 1000] Hz, a reply timeout in (0, 60 000] ms, a power-up wait
 /// in [0, 600] s, tick scales finite and >= 0 (0 = the bridge's default).
