@@ -31,7 +31,7 @@ pub use quality::Quality;
 pub use walls::{ExtractConfig, Extraction};
 pub use yaml::{MapMetadata, Mode};
 
-/// The tolerance of the map-quality targets, metres.
+/// The tolerance of the map-quality targets ([`Quality`]), metres.
 pub const QUALITY_TOLERANCE_M: f64 = 0.10;
 
 /// An imported map: the line map, the grid it came from and what the extraction did.

@@ -5,7 +5,7 @@ use fuzzyloc_core::map::Wall;
 
 use crate::grid::{Cell, OccupancyGrid};
 
-/// Agreement of walls with a grid within a tolerance (the targets: ≥ 85 % of the
+/// Agreement of walls with a grid within a tolerance (the import's targets: ≥ 85 % of the
 /// boundary cells, ≥ 90 % of each wall).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Quality {
