@@ -1,4 +1,4 @@
-//! Grid benchmarks (issue #3): one cycle = predict + 5 wall-segment observations + estimate.
+//! Grid benchmarks: one cycle = predict + 5 wall-segment observations + estimate.
 //! Run: `cargo bench -p fuzzyloc-core --bench grid` (single core). Each case is measured twice:
 //! * `full`: every operation over the whole grid (window disabled), i.e. the cost during
 //!   global localization;

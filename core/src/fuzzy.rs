@@ -2,10 +2,10 @@
 //!
 //! A [`Trapezoid`] is the general fuzzy number `(a, b, c, d)` with `a ≤ b ≤ c ≤ d`: membership 0
 //! outside `[a, d]`, 1 on the core `[b, c]`, linear on the flanks. Fuzzy segments store their ρ
-//! and φ uncertainty as *symmetric* trapezoids (centre, full core width, full support width,
-//! algorithm.md §0.2); [`Trapezoid::symmetric`] converts.
+//! and φ uncertainty as *symmetric* trapezoids (centre, full core width, full support width);
+//! [`Trapezoid::symmetric`] converts.
 //!
-//! Similarity (algorithm.md §1.6) is `S(A, B) = ½ (|A∩B|/|A| + |A∩B|/|B|)`, the mean of the two
+//! Similarity (paper Section II) is `S(A, B) = ½ (|A∩B|/|A| + |A∩B|/|B|)`, the mean of the two
 //! overlap ratios of the min-intersection. Two forms are provided:
 //! - [`Trapezoid::similarity`]: the **exact** integral of `min(μ_A, μ_B)` (piecewise linear, so
 //!   the integral is computed exactly). **This is the one used for matching** in the LPS.
@@ -218,7 +218,7 @@ impl Trapezoid {
     }
 
     /// Degree of similarity, the reference code's **closed form** for symmetric trapezoids
-    /// (algorithm.md §1.6). Operands are read as symmetric trapezoids (core centre, core and
+    /// (`S(A, B)` of the module docs). Operands are read as symmetric trapezoids (core centre, core and
     /// support widths). Exact for partially overlapping sets; approximate (typically low) when
     /// one set lies inside the other with different slopes.
     pub fn similarity_closed_form(&self, other: &Trapezoid) -> f64 {

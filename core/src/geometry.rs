@@ -161,7 +161,7 @@ impl NormalLine {
     ///
     /// Under `q = R(−θ)(p − d)`, `φ' = φ − θ` and `ρ' = ρ − d·n` (then flipped if negative).
     /// The reference code recomputes (ρ, φ) from the moved foot of the normal, which is wrong
-    /// under translation (algorithm.md §1.8); this is the exact transform.
+    /// under translation; this is the exact transform.
     pub fn in_frame(&self, frame: &Pose2) -> NormalLine {
         let n = self.normal();
         let rho = self.rho_m - (frame.x_m * n.x + frame.y_m * n.y);

@@ -1,6 +1,6 @@
 //! Fuzzy segments: breakpoints + IEPF, orthogonal fit in normal form, trapezoidal ρ/φ uncertainty.
 //!
-//! One scan becomes fuzzy segments in five steps (algorithm.md §1.1–§1.5):
+//! One scan becomes fuzzy segments in five steps (paper Section II):
 //! 1. **Points.** Usable beams (valid, finite, `0 < r < max_range`) become points in the robot
 //!    frame through the laser mount; everything else is dropped, never turned into a point.
 //! 2. **Breakpoints.** The point sequence is cut wherever two consecutive points are more than
@@ -29,7 +29,8 @@ use crate::geometry::{wrap_angle, NormalLine, Point2};
 use crate::scan::{LaserMount, Scan};
 
 /// A fuzzy segment `FS = (φ, ρ, tρ, p_i, p_f, N)` in the robot frame (or the world frame for
-/// map building). Widths are **full** widths of symmetric trapezoids (algorithm.md §0.2).
+/// map building). Widths are **full** widths of symmetric trapezoids (as everywhere in the
+/// crate).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct FuzzySegment {
     /// Normal-form line `x cos φ + y sin φ = ρ`, `ρ ≥ 0`, `φ ∈ (−π, π]`.
@@ -112,7 +113,7 @@ impl FuzzySegment {
 }
 
 /// Parameters of [`SegmentExtractor`]. Metres and radians. Defaults are documented per field;
-/// sources are algorithm.md §4 (\[TCS] = the reference code, \[ENG] = our choice).
+/// sources: \[TCS] = the reference code's value, \[ENG] = our choice (core/README.md).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ExtractorConfig {
     /// Breakpoint distance `d_break`: consecutive points farther apart start a new piece.
@@ -915,8 +916,8 @@ impl SegmentExtractor {
     }
 }
 
-/// Builds the fuzzy segment of a fit (algorithm.md §1.4–§1.5), given the Student-t quantiles
-/// for `n − 1` d.o.f.; `None` when shorter than `cfg.min_length_m` or not finite.
+/// Builds the fuzzy segment of a fit (steps 4–5 of the module docs), given the Student-t
+/// quantiles for `n − 1` d.o.f.; `None` when shorter than `cfg.min_length_m` or not finite.
 pub fn fuzzy_segment_from_fit(
     fit: &LineFit,
     t_core: f64,
@@ -954,7 +955,8 @@ pub fn fuzzy_segment_from_fit(
     seg.is_finite().then_some(seg)
 }
 
-/// φ width from a ρ width and the segment length, `atan(2·v/len)` (algorithm.md §1.5).
+/// φ width from a ρ width and the segment length, `atan(2·v/len)`: the ρ width `v` over the
+/// segment's half length.
 #[inline]
 pub fn phi_width(rho_width_m: f64, length_m: f64) -> f64 {
     if length_m > 0.0 {

@@ -146,11 +146,12 @@ fn office_tracking_along_a_30_s_path() {
          outside the box at {n_out_of_box}",
         max_head.to_degrees()
     );
-    // FIXME(#7): the error must stay within 0.20 m. Since the relaxed along-wall test
-    // (GridConfig::along_min_fraction 0.5–0.7) the belief runs 0.18–0.22 m ahead along the
-    // corridor, where only walls seen through doors fix x (measured max 0.216 m). The box
-    // margin of 2 cells covers it: the truth left the box at 1 of 160 scans (48 with a
-    // 1-cell margin; the strict along test kept both but lost track on the bench's loop).
+    // Known shortfall: the bench's target is an error within 0.20 m. With the relaxed
+    // along-wall test (GridConfig::along_min_fraction 0.5–0.7) the belief runs 0.18–0.22 m
+    // ahead along the corridor, where only walls seen through doors fix x (measured max
+    // 0.216 m). The box margin of 2 cells covers it: the truth leaves the box at 1 of 160 scans
+    // (48 with a 1-cell margin; the strict along-wall test meets both but loses track on the
+    // bench's loop).
     assert!(
         n_out_of_box <= 2,
         "truth outside the box at {n_out_of_box} of {n_tracked} scans"

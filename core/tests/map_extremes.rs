@@ -1,4 +1,4 @@
-//! Regression for issue #14 item 1: no map, however extreme or degenerate its numbers, may
+//! No map, however extreme or degenerate its numbers, may
 //! reach a panic. Every map goes through the loader, then `Localizer::new`, then one scan; each
 //! step either succeeds or refuses with an error that names the reason.
 
@@ -140,9 +140,10 @@ proptest! {
     }
 }
 
-/// The two maps of the issue: `--check` accepted them and the first scan panicked.
+/// Two maps with coordinates of 1e300 m, which parse as TOML and would make the first scan
+/// panic: refused at load, naming the wall.
 #[test]
-fn r14_maps_of_the_issue_are_refused_at_load_naming_the_wall() {
+fn maps_with_extreme_walls_are_refused_at_load_naming_the_wall() {
     for (text, entry) in [
         ("walls = [[0,0,10,0],[0,0,1e300,5]]", "walls[1]"),
         ("walls = [[-1e300,-1e300,1e300,1e300]]", "walls[0]"),
@@ -157,7 +158,7 @@ fn r14_maps_of_the_issue_are_refused_at_load_naming_the_wall() {
 
 /// Within the limit, a 20 km × 20 km map is too many cells, refused by count, not by panic.
 #[test]
-fn r14_a_map_at_the_limit_is_refused_by_cell_count() {
+fn a_map_at_the_limit_is_refused_by_cell_count() {
     let m = MAX_COORDINATE_M;
     let map = Map::new("big", vec![Wall::new(-m, -m, m, m)]);
     let e = Localizer::new(map, LocalizerConfig::new(Pose2::new(0.0, 0.0, 0.0))).unwrap_err();
@@ -167,9 +168,9 @@ fn r14_a_map_at_the_limit_is_refused_by_cell_count() {
     );
 }
 
-/// Issue #14 item 10: refusals do not print 300-digit numbers.
+/// Refusals do not print 300-digit numbers.
 #[test]
-fn r14_refusals_print_short_numbers() {
+fn refusals_print_short_numbers() {
     use fuzzyloc_core::localizer::{OdometryRejected, SetPoseError};
     let e = SetPoseError::OutsideMap {
         x_m: 1e300,

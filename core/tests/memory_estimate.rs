@@ -1,4 +1,4 @@
-//! Issue #14 item 6: every size key has a documented maximum, and the memory a localizer needs
+//! Every size key has a documented maximum, and the memory a localizer needs
 //! is estimated before anything is allocated. Checked against the bytes really held, counted
 //! with a global allocator in this test binary.
 
@@ -38,7 +38,7 @@ fn config() -> LocalizerConfig {
 }
 
 #[test]
-fn r14_the_estimate_bounds_what_a_localizer_holds() {
+fn the_estimate_bounds_what_a_localizer_holds() {
     let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     for name in ["office", "basement"] {
         let map = builtin(name).unwrap();
@@ -69,7 +69,7 @@ fn r14_the_estimate_bounds_what_a_localizer_holds() {
 }
 
 #[test]
-fn r14_size_keys_beyond_their_maximum_are_refused_before_allocating() {
+fn size_keys_beyond_their_maximum_are_refused_before_allocating() {
     let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let office = builtin("office").unwrap();
     for capacity in [0, MAX_CAPACITY + 1, 1_000_000_000] {
@@ -102,7 +102,7 @@ fn r14_size_keys_beyond_their_maximum_are_refused_before_allocating() {
 }
 
 #[test]
-fn r14_a_map_with_too_many_walls_is_refused_at_load() {
+fn a_map_with_too_many_walls_is_refused_at_load() {
     let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     let mut text = String::from("walls = [\n");
     for i in 0..=MAX_WALLS {

@@ -1,4 +1,4 @@
-//! Issue #14 item 3: a pose given from outside (set-pose, state file) is a prior, not a
+//! A pose given from outside (set-pose, state file) is a prior, not a
 //! measurement: it is not reported localized until `prior_confirm_scans` consecutive scans
 //! applied consistent observations.
 
@@ -29,11 +29,12 @@ fn run(prior: Pose2, truth: Pose2, sigma_xy_m: f64, n: usize) -> Vec<(bool, f64,
         .collect()
 }
 
-/// The issue's case: `set-pose 4 4 0` with the robot at (7.95, 4.05). Before: reported
-/// localized at 4.3 m error on every one of 40 scans. Now: never localized away from the truth;
-/// the contradicted prior is dropped after 5 scans and the belief relocalizes globally.
+/// The operator's case: `set-pose 4 4 0` with the robot at (7.95, 4.05). Trusted at once, the
+/// pose would be reported localized at 4.3 m error on every one of 40 scans. It is never
+/// localized away from the truth; the contradicted prior is dropped after 5 scans and the
+/// belief relocalizes globally.
 #[test]
-fn r14_a_wrong_set_pose_is_never_reported_localized_and_is_dropped() {
+fn a_wrong_set_pose_is_never_reported_localized_and_is_dropped() {
     let truth = Pose2::new(7.95, 4.05, 0.0);
     for sigma_xy_m in [0.5, 1.0] {
         let r = run(Pose2::new(4.0, 4.0, 0.0), truth, sigma_xy_m, 40);
@@ -48,7 +49,7 @@ fn r14_a_wrong_set_pose_is_never_reported_localized_and_is_dropped() {
 /// A right prior is confirmed: localized once 5 consecutive scans applied consistent
 /// observations, not before.
 #[test]
-fn r14_a_right_set_pose_is_localized_after_five_confirming_scans() {
+fn a_right_set_pose_is_localized_after_five_confirming_scans() {
     let truth = Pose2::new(7.95, 4.05, 0.0);
     let r = run(truth, truth, 0.5, 12);
     let first = r.iter().position(|(l, ..)| *l).expect("localized");
@@ -61,7 +62,7 @@ fn r14_a_right_set_pose_is_localized_after_five_confirming_scans() {
 
 /// With the rule off (`prior_confirm_scans = 0`) a prior is trusted at once, as before.
 #[test]
-fn r14_the_rule_can_be_turned_off() {
+fn the_rule_can_be_turned_off() {
     let map = fuzzyloc_core::map::builtin("office").unwrap();
     let mut cfg = LocalizerConfig::new(mount());
     cfg.prior_confirm_scans = 0;

@@ -8,11 +8,11 @@
 //!   lie across it before `fall_m` short of the endpoint. The ray is sphere-traced through the
 //!   distance field (each step as long as the distance to the nearest wall, at least one
 //!   lattice step); coming within [`CROSS_M`] of a wall makes the beam inconsistent with the
-//!   pose, possibility `1 − crossing_reliability`. The strong, asymmetric cue (robust-update.md
-//!   §3): a map wall across a beam is rarely explained by anything but a wrong pose or an open
-//!   door. (Three fixed samples per beam almost never landed within a few centimetres of the
-//!   wall a beam crossed: the test changed nothing on the logs.) It is traced at each cell's
-//!   chosen heading only;
+//!   pose, possibility `1 − crossing_reliability`. The strong, asymmetric cue: a map wall
+//!   across a beam is rarely explained by anything but a wrong pose or an open door. (Three
+//!   fixed samples per beam almost never land within a few centimetres of the wall a beam
+//!   crosses: such a test changes nothing on the logs.) It is traced at each cell's chosen
+//!   heading only;
 //! * **endpoint**: otherwise the beam ends at a point the map should explain. Its match `μ`
 //!   falls linearly from 1 on a map wall to 0 at `fall_m` plus twice the map's declared
 //!   uncertainty (the distance comes from a [`DistanceField`] built once per map), discounted

@@ -4,7 +4,7 @@
 use super::*;
 
 impl PossibilityGrid {
-    /// Centre of gravity, heading, box, reliability, focus and hypotheses (algorithm.md §2.6),
+    /// Centre of gravity, heading, box, reliability, focus and hypotheses (paper Section III),
     /// written into `out` without allocating (its hypothesis vector keeps its capacity). Also
     /// records the active region for the next scan's window.
     pub fn estimate(&mut self, out: &mut Estimate) {

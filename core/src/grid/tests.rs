@@ -1,4 +1,4 @@
-//! Unit and property tests of the grid (algorithm.md §5). Scenario tests with the simulated
+//! Unit and property tests of the grid. Scenario tests with the simulated
 //! laser live in `core/tests/localization*.rs`.
 
 use super::*;
@@ -248,7 +248,7 @@ fn small_motions_accumulate_and_are_never_dropped() {
     );
 }
 
-/// robust-update.md §2: for a single bright cell the graded blur gives `exp(−d / decay)` at
+/// The graded blur (module docs, predict): for a single bright cell it gives `exp(−d / decay)` at
 /// city-block distance d within the reach (Chebyshev radius = the budget's whole cells), the
 /// floor beyond it; `decay = inf` is the full-strength plateau.
 #[test]

@@ -1,6 +1,6 @@
-//! The heading trapezoid of one cell, `G = (h, c, w1, w0, b)` (algorithm.md §2.1), and the two
+//! The heading trapezoid of one cell, `G = (h, c, w1, w0, b)` (paper Section III), and the two
 //! operations of the sensor model and the update: the hull **union** with angle unwrapping
-//! (§2.4) and the product **intersection** kept as its outer trapezoidal envelope (§2.5).
+//! and the product **intersection** kept as its outer trapezoidal envelope.
 //!
 //! Angles are radians in `f32` (storage precision of the grid); widths are **full** widths.
 
@@ -107,7 +107,7 @@ impl HeadingTrap {
         0.8 * self.core + 0.2 * self.support
     }
 
-    /// Consistency rules of [TCS `CheckConsistency`] (algorithm.md §2.1):
+    /// Consistency rules of [TCS `CheckConsistency`]:
     /// `bias ≤ b ≤ h ≤ 1`, `0 ≤ core ≤ support ≤ 2π`, centre in `[0, 2π)`, flat when `h == b`.
     #[inline]
     pub fn clamped(mut self, bias: f32) -> Self {

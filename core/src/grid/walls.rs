@@ -1,4 +1,4 @@
-//! Precomputed cell–wall geometry (algorithm.md §2.2): for every observable map wall and every
+//! Precomputed cell–wall geometry (paper Section III): for every observable map wall and every
 //! cell within laser range that can see it, the distance to the wall's line, the side (which
 //! fixes the normal direction β from the cell towards the wall), and the **visible extent**
 //! along the wall (occlusion by all other walls, computed exactly, and the range limit).
