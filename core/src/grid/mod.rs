@@ -122,7 +122,8 @@ impl Default for WindowConfig {
     }
 }
 
-/// Parameters of the grid. Defaults are documented per field; sources in algorithm.md §4.
+/// Parameters of the grid. Defaults are documented per field; sources: [PAPER] = the paper's
+/// value, [TCS] = the reference code's, [ENG] = our choice.
 #[derive(Debug, Clone, PartialEq)]
 pub struct GridConfig {
     /// Cell side, metres. [PAPER] 0.10.
@@ -864,7 +865,7 @@ impl PossibilityGrid {
         Ok(grid)
     }
 
-    // ----- accessors (contract: contracts.md §2) -----
+    // ----- accessors -----
 
     pub fn width(&self) -> usize {
         self.width
