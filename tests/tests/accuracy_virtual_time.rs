@@ -135,7 +135,7 @@ fn check(name: &str, seed: u64, ev: &Evaluation, b: &Bounds) -> String {
 /// | 1    | 35 / 0.408      | 0.00311 / 0.173 / 0.286       | 0.456 / 0.954 / 5.48         | 0.9907 |
 /// | 2    | 35 / 0.408      | 0.00321 / 0.105 / 0.261       | 0.441 / 0.734 / 1.68         | 1.0    |
 ///
-/// Against issue #7's office targets (converged within 3 scans, position p95 0.10 m / max
+/// Against the bench's office targets (converged within 3 scans, position p95 0.10 m / max
 /// 0.20 m, heading p95 3° / max 6°, truth in box 0.99) this run misses convergence (18–35
 /// scans: about 0.5–1 s at 37 Hz, 0.2–0.4 m of driving from global ignorance), position p95
 /// (0.105–0.173 m) and position max (0.26–0.30 m); the heading and truth-in-box targets hold.
@@ -158,7 +158,7 @@ fn office_accuracy_in_virtual_time_stays_within_the_measured_bounds() {
 
 /// Basement, seed 23 (the scenario's), 120 s, 4500 scans. Measured: converged after 231 scans /
 /// 3.07 m, position median 0.0054 m / p95 0.0776 m / max 0.166 m, heading median 0.487° / p95
-/// 0.836° / max 2.15°, truth in box 1.0. Issue #7's basement targets (converged within 15 m,
+/// 0.836° / max 2.15°, truth in box 1.0. The bench's basement targets (converged within 15 m,
 /// position p95 0.15 m, max 0.35 m) hold.
 #[test]
 fn basement_accuracy_in_virtual_time_stays_within_the_measured_bounds() {

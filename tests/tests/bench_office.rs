@@ -188,7 +188,7 @@ fn shortened_office_run_writes_the_report_its_details_and_the_figures() {
     for log in ["fuzzyloc-emu.log", "fuzzyloc-hw.log", "fuzzylocd.log"] {
         assert!(run.dir.join("logs").join(log).is_file(), "logs/{log}");
     }
-    // Every key of issue #7 is there, with its shape (the values are the virtual-time guard's).
+    // Every key of the report is there, with its shape (the values are the virtual-time guard's).
     for k in ["median", "p99", "max"] {
         assert!(report["cycle_ms"][k].is_number(), "cycle_ms.{k}");
     }
@@ -239,7 +239,7 @@ fn shortened_office_run_writes_the_report_its_details_and_the_figures() {
     );
 }
 
-/// Issue #15 item 3: the run's CARMEN log is kept beside the report; it holds the scans the hw
+/// The run's CARMEN log is kept beside the report; it holds the scans the hw
 /// process published with the emulator's truth, and the offline evaluation reads it.
 #[test]
 fn shortened_office_run_keeps_its_carmen_log_and_eval_reads_it() {

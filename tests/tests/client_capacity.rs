@@ -1,8 +1,8 @@
-//! Issue #14 item 2: eight clients used to lock out everyone else (every client opened a belief
-//! subscriber, and that service admits 8). Now a follower takes only a pose slot, the pose
-//! service admits 128 by default (`[clients]` keys), and control and status have room of their
-//! own. 64 `fuzzyloc pose --follow` processes plus `status`, `relocalize` and `belief` against
-//! the real daemon. Watchdogs only, no timing assertions.
+//! Many clients do not lock out everyone else: a follower takes only a pose slot (not a belief
+//! subscriber, whose service admits 8), the pose service admits 128 by default (`[clients]`
+//! keys), and control and status have room of their own. 64 `fuzzyloc pose --follow` processes
+//! plus `status`, `relocalize` and `belief` against the real daemon. Watchdogs only, no timing
+//! assertions.
 
 use std::io::{BufRead, BufReader};
 use std::process::{Child, Command, Stdio};
@@ -30,7 +30,7 @@ impl Drop for Followers {
 }
 
 #[test]
-fn r14_64_followers_plus_status_relocalize_and_belief() {
+fn followers_64_plus_status_relocalize_and_belief() {
     let dir = Scratch::new();
     let root = unique_root("cap64");
     let cfg = dir.write("d.toml", &daemon_config(&root, ""));

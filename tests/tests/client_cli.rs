@@ -65,10 +65,10 @@ fn bad_usage_exits_2() {
     assert!(stderr(&o).contains("a/b"), "{}", stderr(&o));
 }
 
-/// Issue #14 item 9: set-pose numbers beyond their documented ranges are usage errors that name
+/// Set-pose numbers beyond their documented ranges are usage errors that name
 /// the argument, with short numbers.
 #[test]
-fn r14_set_pose_out_of_range_exits_2_naming_the_argument() {
+fn set_pose_out_of_range_exits_2_naming_the_argument() {
     let root = unique_root("r14range");
     for (args, name) in [
         (
@@ -97,10 +97,10 @@ fn r14_set_pose_out_of_range_exits_2_naming_the_argument() {
     }
 }
 
-/// Issue #14 items 1 and 8: the map that `--check` used to accept and the first scan panicked
-/// on is refused at load, with exit code 2, by `fuzzylocd --check` and by `fuzzyloc eval`.
+/// A map with extreme numbers (one the first scan would fail on) is refused at load, with exit
+/// code 2, by `fuzzylocd --check` and by `fuzzyloc eval`.
 #[test]
-fn r14_an_extreme_map_is_a_configuration_error_everywhere() {
+fn an_extreme_map_is_a_configuration_error_everywhere() {
     let dir = Scratch::new();
     let map = dir.write("bad.toml", "walls = [[0,0,10,0],[0,0,1e300,5]]\n");
     let cfg = dir.write(
@@ -136,7 +136,7 @@ fn r14_an_extreme_map_is_a_configuration_error_everywhere() {
     assert!(!e.contains("panicked"), "{e}");
 }
 
-/// No part of an error message appears twice (issue #14 item 10: "error chains repeat").
+/// No part of an error message appears twice (an error chain does not repeat its causes).
 fn assert_no_repeats(msg: &str) {
     let parts: Vec<&str> = msg.trim().split(": ").collect();
     for (i, a) in parts.iter().enumerate() {
@@ -144,12 +144,12 @@ fn assert_no_repeats(msg: &str) {
     }
 }
 
-/// Issue #14 item 10: another user gets "permission denied" naming iceoryx2's directory and its
+/// Another user gets "permission denied" naming iceoryx2's directory and its
 /// owner, not `InternalError`, and the message does not repeat itself. Needs root (to run the
 /// CLI as `nobody` with setpriv); as another user the CLI is already that other user, and the
 /// message check runs on the no-daemon error instead.
 #[test]
-fn r14_another_user_gets_permission_denied_once() {
+fn another_user_gets_permission_denied_once() {
     let root = unique_root("perm");
     // A service of ours exists, so that iceoryx2's directories do too.
     let _d = FakeDaemon::start(&root);
@@ -233,7 +233,7 @@ fn pose_json_parses_and_carries_the_estimate() {
     assert_eq!(v["localized"].as_bool(), Some(false));
     assert!(v["seq"].as_u64().unwrap() >= 1);
     assert!(v["hypotheses"].is_array());
-    // v2 (issue #15 item 2): covariance (1σ = half the fake box), odometry pose, map→odom.
+    // v2: covariance (1σ = half the fake box), odometry pose, map→odom.
     let cov = &v["covariance"];
     assert_eq!(cov[0][0].as_f64(), Some(9.0), "{cov}");
     assert_eq!(cov[1][1].as_f64(), Some(9.0));
@@ -434,7 +434,7 @@ fn belief_png_has_the_documented_size() {
             "no-such-map",
         ],
     );
-    // A usage error since issue #14 item 8 (was 1).
+    // A usage error (exit 2), not a runtime failure.
     assert_eq!(o.status.code(), Some(2));
     assert!(stderr(&o).contains("no-such-map") && stderr(&o).contains("office"));
 }
@@ -519,10 +519,10 @@ fn latency_reports_ordered_percentiles() {
     assert_eq!(o.status.code(), Some(2), "a count of 0 is a usage error");
 }
 
-/// Issue #15 item 5: the offline commands do not offer the daemon-only --root and --timeout;
+/// The offline commands do not offer the daemon-only --root and --timeout;
 /// the daemon commands take them before or after the command, after winning.
 #[test]
-fn r15_offline_commands_do_not_offer_root_and_timeout() {
+fn offline_commands_do_not_offer_root_and_timeout() {
     for args in [
         &["eval", "--help"][..],
         &["map", "--help"],
@@ -556,7 +556,7 @@ fn r15_offline_commands_do_not_offer_root_and_timeout() {
 }
 
 #[test]
-fn r15_root_after_the_command_wins_over_the_one_before() {
+fn root_after_the_command_wins_over_the_one_before() {
     let root = unique_root("after");
     let _d = FakeDaemon::start(&root);
     let mut cmd = std::process::Command::new(fuzzyloc_bin());

@@ -60,7 +60,7 @@ fn the_pose_converges_on_the_synthetic_robot_and_is_saved() {
     );
     feeder.stop().expect("publisher");
 
-    // Issue #14 item 10: with the input gone, the published pose loses its confidence (flagged
+    // With the input gone, the published pose loses its confidence (flagged
     // "no scan", not localized, reliability down to 0) and so does the status.
     let stale = obs
         .next_pose_where(WATCHDOG, |p| {
@@ -304,12 +304,12 @@ fn scans_faster_than_a_global_pass_are_skipped_and_counted() {
     );
 }
 
-/// Issue #14 item 3, the operator's case against the real daemon: `set-pose 4 4 0` with the
-/// robot standing at (7.95, 4.05). Before: `LOCALIZED 0.99` at 3.5–5 m error for more than
-/// 10 s. Now no pose is reported localized at an error above 1 m, and the daemon localizes the
-/// robot where it is again.
+/// A pose given from outside is a prior, the operator's case against the real daemon:
+/// `set-pose 4 4 0` with the robot standing at (7.95, 4.05). Trusted at once, it would be
+/// reported `LOCALIZED 0.99` at 3.5–5 m error for more than 10 s. No pose is reported localized
+/// at an error above 1 m, and the daemon localizes the robot where it is again.
 #[test]
-fn r14_a_wrong_set_pose_is_never_reported_localized() {
+fn a_wrong_set_pose_is_never_reported_localized() {
     let dir = Scratch::new();
     let root = unique_root("wrongpose");
     let daemon = Proc::daemon(&dir.write("d.toml", &daemon_config(&root, "")));
@@ -358,13 +358,13 @@ fn r14_a_wrong_set_pose_is_never_reported_localized() {
     feeder.stop().expect("publisher");
 }
 
-/// Issue #14 item 3, the restart case: the daemon is killed (-9) while the robot drives along
-/// the corridor and is restarted with `start_from_state` 3 s later. Before: the stale pose was
-/// reported `localized` at 0.99 with the truth outside the box. Now the saved pose is moved by
-/// the odometry of the gap and is a prior: no pose is reported localized at an error above
-/// 1 m. Watchdogs only; the 3 s is the length of the outage, not an assertion.
+/// A saved pose is a prior too, the restart case: the daemon is killed (-9) while the robot
+/// drives along the corridor and is restarted with `start_from_state` 3 s later. Trusted at
+/// once, the stale pose would be reported `localized` at 0.99 with the truth outside the box.
+/// The saved pose is moved by the odometry of the gap and is a prior: no pose is reported
+/// localized at an error above 1 m. Watchdogs only; the 3 s is the length of the outage, not an assertion.
 #[test]
-fn r14_a_restart_from_a_stale_state_file_is_never_confidently_wrong() {
+fn a_restart_from_a_stale_state_file_is_never_confidently_wrong() {
     let dir = Scratch::new();
     let root = unique_root("restart");
     let state = dir.path().join("pose.toml");

@@ -1,4 +1,4 @@
-//! Issue #14 item 4: iceoryx2's node counter in `/dev/shm` is world-writable (iceoryx2 creates
+//! iceoryx2's node counter in `/dev/shm` is world-writable (iceoryx2 creates
 //! it with global access; daemon/README.md). However another user damages it (truncated,
 //! overwritten, replaced by a directory or a symbolic link), the daemon and the clients give up
 //! within their timeout plus 2 s, exit 1 and name the file. Each case runs under a private

@@ -1,4 +1,4 @@
-//! Issue #14 item 5: iceoryx2's files in a directory of the robot's own (`FUZZYLOC_IPC_DIR`,
+//! iceoryx2's files in a directory of the robot's own (`FUZZYLOC_IPC_DIR`,
 //! `/run/fuzzyloc` from the units' `RuntimeDirectory=`) instead of `/tmp/iceoryx2`, which any
 //! local user may create first. A directory other users can reach into is refused before any
 //! node is made, with exit 2 (configuration); daemon and clients given the same private

@@ -1,4 +1,4 @@
-//! Issue #15 item 2 end to end: the real fuzzylocd publishes `PoseEstimate.v2` (covariance,
+//! Pose v2 end to end: the real fuzzylocd publishes `PoseEstimate.v2` (covariance,
 //! odometry pose) on `pose_v2` and the same estimates as v1 on `pose`. Watchdogs only.
 
 use fuzzyloc_core::map::builtin;
@@ -8,7 +8,7 @@ use fuzzyloc_shm::services;
 use std::time::Instant;
 
 #[test]
-fn r15_the_daemon_publishes_v2_with_a_covariance_holding_the_truth_and_v1_alike() {
+fn the_daemon_publishes_v2_with_a_covariance_holding_the_truth_and_v1_alike() {
     let dir = Scratch::new();
     let root = unique_root("posev2");
     let cfg = dir.write("d.toml", &daemon_config(&root, ""));

@@ -1,5 +1,6 @@
-//! `report.json`: the metrics of issue #7 under exactly its key names, plus the hw status
-//! counters, and the checks of the issue's targets (printed and written to `run.json`).
+//! `report.json`: the bench's accuracy and latency metrics under fixed key names, plus the hw
+//! status counters, and the checks of the targets per scenario kind (printed and written to
+//! `run.json`).
 
 use std::collections::BTreeMap;
 
@@ -52,7 +53,8 @@ impl From<FaultPhases> for FaultReport {
     }
 }
 
-/// The content of `report.json` (key names fixed by issue #7; `null` = not reached / no data).
+/// The content of `report.json` (its key names are an interface: keep them; `null` = not
+/// reached / no data).
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Report {
     /// Scans localized (pose estimates scored).
@@ -63,7 +65,7 @@ pub struct Report {
     pub heading_error_deg: Option<MedianP95Max>,
     pub truth_in_box_ratio: Option<f64>,
     /// Share of the scored scans whose truth is inside the 2σ ellipse of the published
-    /// covariance (issue #15: at least 0.90), and whose heading error is within 2σ.
+    /// covariance (target: at least 0.90), and whose heading error is within 2σ.
     pub truth_in_2sigma_ratio: Option<f64>,
     pub heading_in_2sigma_ratio: Option<f64>,
     pub cycle_ms: Option<MedianP99Max>,
@@ -142,7 +144,7 @@ pub fn build(
     }
 }
 
-/// One target of issue #7 and whether the run met it.
+/// One target of the bench and whether the run met it.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct TargetCheck {
     pub name: String,
@@ -168,7 +170,7 @@ fn check(
     }
 }
 
-/// The targets of issue #7 for a scenario kind ("office", "basement", "kidnap", "faults").
+/// The bench's targets for a scenario kind ("office", "basement", "kidnap", "faults").
 pub fn targets(kind: &str, r: &Report) -> Vec<TargetCheck> {
     let pe = r.position_error_m;
     let he = r.heading_error_deg;
@@ -196,7 +198,7 @@ pub fn targets(kind: &str, r: &Report) -> Vec<TargetCheck> {
             "",
         ));
     };
-    // Issue #15 item 2: the published covariance is calibrated where the robot is tracked.
+    // The published covariance is calibrated where the robot is tracked.
     let two_sigma = |v: &mut Vec<TargetCheck>| {
         v.push(check(
             "truth in 2σ ellipse",

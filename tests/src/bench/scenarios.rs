@@ -28,7 +28,7 @@ pub const BUILTIN: [(&str, &str); 4] = [
     ),
 ];
 
-/// What kind of targets a scenario is judged by (issue #7).
+/// What kind of targets a scenario is judged by ([`super::report::targets`]).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Kind {
     Office,

@@ -4,7 +4,7 @@
 //! It is pure (no IPC, no clock): the live subscriber ([`super::live`]) feeds it records with
 //! the stamps the processes published, so it is tested with synthetic runs.
 //!
-//! Definitions (issue #7):
+//! Definitions:
 //! - the error of an estimate is measured against the truth *interpolated at the scan's stamp*
 //!   (truth samples arrive once per emitted scan; across a teleport the nearer side is used,
 //!   never a blend of the two places);
@@ -12,10 +12,11 @@
 //!   [`ScoreConfig::converged_error_m`]; `converged_after_scans` counts estimates from the first
 //!   one (1 = the first scan already converged), `converged_after_m` is the true path length
 //!   travelled until that scan;
-//! - errors, heading errors, the truth-in-box ratio and the 2σ shares (issue #15: the truth
-//!   inside the 2σ ellipse of the published covariance; the heading error within 2σ of its
-//!   yaw variance) are taken over the estimates from the convergence on, except the recovery windows after a kidnap (teleport → recovery, or the rest
-//!   of the run when it never recovers) which are reported separately;
+//! - errors, heading errors, the truth-in-box ratio and the 2σ shares (the truth inside the 2σ
+//!   ellipse of the published covariance; the heading error within 2σ of its yaw variance) are
+//!   taken over the estimates from the convergence on, except the recovery windows after a
+//!   kidnap (teleport → recovery, or the rest of the run when it never recovers) which are
+//!   reported separately;
 //! - cycle times and end-to-end latencies are taken over all estimates.
 
 use fuzzyloc_core::covariance::PoseCovariance;
@@ -90,7 +91,7 @@ pub struct FaultWindow {
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ScoreConfig {
-    /// Position error under which a `localized` estimate counts as converged (issue #7: 0.3 m).
+    /// Position error under which a `localized` estimate counts as converged. 0.3 m.
     pub converged_error_m: f64,
     /// A truth step larger than this between consecutive samples is a teleport (kidnap).
     pub teleport_jump_m: f64,
@@ -651,10 +652,10 @@ mod tests {
         s.evaluate(&ScoreConfig::default(), &[])
     }
 
-    /// Issue #15 item 2: the 2σ shares count the scored estimates (from convergence on) whose
+    /// The 2σ shares count the scored estimates (from convergence on) whose
     /// truth lies inside the ellipse, with the boundary cases on either side.
     #[test]
-    fn r15_two_sigma_shares_count_the_converged_scans_inside_the_ellipse() {
+    fn two_sigma_shares_count_the_converged_scans_inside_the_ellipse() {
         // Box half 0.15 m → σ 0.075 m, 2σ 0.15 m; heading σ 0.05 rad, 2σ 0.1 rad. Errors are
         // applied to y and to the heading (run_line): 0.05 is inside both, 0.12 inside the
         // ellipse and outside the heading's 2σ, 0.2 outside both.
