@@ -9,7 +9,7 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context, Result};
-use fuzzyloc_shm::{now_ns, Root};
+use fuzzyloc_shm::{now_ns, DaemonStatus, Root};
 use serde::Serialize;
 
 use super::figures;
@@ -284,9 +284,9 @@ impl Progress {
     }
 }
 
-/// Runs one scenario; `stop` is raised by Ctrl-C (the run then ends early but still reports).
-pub fn run(opts: &RunOptions, stop: Arc<AtomicBool>) -> Result<RunOutcome> {
-    // Usage errors (exit code 2): a scenario that cannot be read, a flag out of range.
+/// The scenario the options name and the run's duration, checked. These are usage errors
+/// (exit code 2): a scenario that cannot be read, a flag out of range.
+fn checked_options(opts: &RunOptions) -> Result<(BenchScenario, f64)> {
     let scenario =
         fuzzyloc_hw::usage::UsageResultExt::usage(BenchScenario::resolve(&opts.scenario))?;
     if !(opts.speed.is_finite() && opts.speed > 0.0 && opts.speed <= 5.0) {
@@ -300,115 +300,181 @@ pub fn run(opts: &RunOptions, stop: Arc<AtomicBool>) -> Result<RunOutcome> {
     if !(duration_s.is_finite() && duration_s >= 3.0) {
         fuzzyloc_hw::usage_bail!("--duration must be at least 3 s, got {duration_s}");
     }
-    let (_bin_dir, [emu_bin, hw_bin, daemon_bin]) = supervisor::locate_binaries()?;
+    Ok((scenario, duration_s))
+}
 
-    let report_dir = match &opts.out {
-        Some(d) => d.clone(),
-        None => PathBuf::from("reports").join(format!("{}-{}", scenario.name, utc_timestamp())),
-    };
-    std::fs::create_dir_all(&report_dir)
-        .with_context(|| format!("creating the report folder {}", report_dir.display()))?;
-    let report_dir = report_dir.canonicalize().unwrap_or(report_dir);
-    let logs = report_dir.join("logs");
-    std::fs::create_dir_all(&logs)?;
+/// The folders and names of one run.
+struct RunPaths {
+    /// The report folder (created) and its `logs/` (created).
+    report_dir: PathBuf,
+    logs: PathBuf,
+    /// The recorder's CARMEN log of the run.
+    carmen: PathBuf,
+    /// The run's service root.
+    root: String,
+    root_v: Root,
+    /// The emulator's devices, in a temporary folder removed when the run ends.
+    lms: PathBuf,
+    enc: PathBuf,
+    _dev_guard: RemoveDirOnDrop,
+}
 
-    // A unique service root and device directory per run: runs never see each other's samples,
-    // and a crashed run's leftovers cannot confuse the next one.
-    let root = format!("bench-{}-{}", std::process::id(), now_ns() % 1_000_000_000);
-    let root_v = Root::new(&root)?;
-    let dev_dir = std::env::temp_dir().join(format!("fuzzyloc-{root}"));
-    std::fs::create_dir_all(&dev_dir)?;
-    let _dev_guard = RemoveDirOnDrop(dev_dir.clone());
-    let (lms, enc) = (dev_dir.join("lms0"), dev_dir.join("enc0"));
+impl RunPaths {
+    fn create(opts: &RunOptions, scenario: &BenchScenario) -> Result<Self> {
+        let report_dir = match &opts.out {
+            Some(d) => d.clone(),
+            None => PathBuf::from("reports").join(format!("{}-{}", scenario.name, utc_timestamp())),
+        };
+        std::fs::create_dir_all(&report_dir)
+            .with_context(|| format!("creating the report folder {}", report_dir.display()))?;
+        let report_dir = report_dir.canonicalize().unwrap_or(report_dir);
+        let logs = report_dir.join("logs");
+        std::fs::create_dir_all(&logs)?;
 
-    let scenario_path = report_dir.join("scenario.toml");
-    std::fs::write(
-        &scenario_path,
-        scenario.for_run(&root, &lms, &enc, duration_s, opts.speed)?,
-    )?;
-    let daemon_path = report_dir.join("fuzzylocd.toml");
-    std::fs::write(&daemon_path, daemon_config(&root, &scenario))?;
-
-    let plan = SnapshotPlan {
-        n_first: 3,
-        every_s: (duration_s / 3.0).max(1.0),
-        max: 6,
-    };
-    let mut live = Live::connect(&root_v, plan)?;
-    let mut sup = Supervisor::new();
-
-    sup.spawn(
-        "fuzzylocd",
-        &daemon_bin,
-        [OsArg::from("--config"), daemon_path.clone().into()],
-        &logs.join("fuzzylocd.log"),
-    )?;
-    // Started before the emulator so that it subscribes before the first scan.
-    let carmen_path = report_dir.join("run.log.gz");
-    sup.spawn(
-        RECORDER,
-        &hw_bin,
-        record_args(&root, &scenario, &carmen_path),
-        &logs.join("fuzzyloc-hw-record.log"),
-    )?;
-    let emu_start_ns = now_ns();
-    sup.spawn(
-        "fuzzyloc-emu",
-        &emu_bin,
-        emu_args(&root, &scenario_path, &scenario, &lms, &enc),
-        &logs.join("fuzzyloc-emu.log"),
-    )?;
-    let mut dev_paths = vec![lms.as_path()];
-    if scenario.bridge_kind != "none" {
-        dev_paths.push(enc.as_path());
+        // A unique service root and device directory per run: runs never see each other's
+        // samples, and a crashed run's leftovers cannot confuse the next one.
+        let root = format!("bench-{}-{}", std::process::id(), now_ns() % 1_000_000_000);
+        let root_v = Root::new(&root)?;
+        let dev_dir = std::env::temp_dir().join(format!("fuzzyloc-{root}"));
+        std::fs::create_dir_all(&dev_dir)?;
+        let _dev_guard = RemoveDirOnDrop(dev_dir.clone());
+        Ok(Self {
+            carmen: report_dir.join("run.log.gz"),
+            report_dir,
+            logs,
+            root,
+            root_v,
+            lms: dev_dir.join("lms0"),
+            enc: dev_dir.join("enc0"),
+            _dev_guard,
+        })
     }
-    wait_for_paths(&dev_paths, &mut sup, Duration::from_secs(10))?;
-    sup.spawn(
-        "fuzzyloc-hw",
-        &hw_bin,
-        hw_args(&root, &scenario, &lms, &enc),
-        &logs.join("fuzzyloc-hw.log"),
-    )?;
+}
 
-    let mut progress = Progress {
-        tty: std::io::stderr().is_terminal(),
-        enabled: opts.progress,
-        last: Instant::now() - Duration::from_secs(10),
-    };
-    let t0 = Instant::now();
-    let cfg = ScoreConfig::default();
-    let mut failure: Option<String> = None;
-    loop {
-        live.wait_and_drain(Duration::from_millis(100))?;
-        let el = t0.elapsed().as_secs_f64();
-        if let Some((name, status, log)) = sup.exited() {
-            failure = Some(format!(
-                "{name} exited ({status}) after {el:.1} s; last lines of {}:\n{}",
-                log.display(),
-                supervisor::log_tail(&log, 20)
-            ));
-            break;
+/// One run's scenario, options and folders.
+struct BenchRun<'a> {
+    opts: &'a RunOptions,
+    scenario: BenchScenario,
+    duration_s: f64,
+    paths: RunPaths,
+}
+
+impl BenchRun<'_> {
+    /// Writes the emulator's scenario and the daemon's config into the report folder; their
+    /// paths.
+    fn write_configs(&self) -> Result<(PathBuf, PathBuf)> {
+        let p = &self.paths;
+        let scenario_path = p.report_dir.join("scenario.toml");
+        std::fs::write(
+            &scenario_path,
+            self.scenario
+                .for_run(&p.root, &p.lms, &p.enc, self.duration_s, self.opts.speed)?,
+        )?;
+        let daemon_path = p.report_dir.join("fuzzylocd.toml");
+        std::fs::write(&daemon_path, daemon_config(&p.root, &self.scenario))?;
+        Ok((scenario_path, daemon_path))
+    }
+
+    /// Starts the daemon, the recorder, the emulator and (once the emulator's devices exist)
+    /// the hw process; when the emulator started, nanoseconds.
+    fn start(
+        &self,
+        sup: &mut Supervisor,
+        [emu_bin, hw_bin, daemon_bin]: &[PathBuf; 3],
+        scenario_path: &Path,
+        daemon_path: &Path,
+    ) -> Result<u64> {
+        let (p, s) = (&self.paths, &self.scenario);
+        sup.spawn(
+            "fuzzylocd",
+            daemon_bin,
+            [OsArg::from("--config"), daemon_path.into()],
+            &p.logs.join("fuzzylocd.log"),
+        )?;
+        // Started before the emulator so that it subscribes before the first scan.
+        sup.spawn(
+            RECORDER,
+            hw_bin,
+            record_args(&p.root, s, &p.carmen),
+            &p.logs.join("fuzzyloc-hw-record.log"),
+        )?;
+        let emu_start_ns = now_ns();
+        sup.spawn(
+            "fuzzyloc-emu",
+            emu_bin,
+            emu_args(&p.root, scenario_path, s, &p.lms, &p.enc),
+            &p.logs.join("fuzzyloc-emu.log"),
+        )?;
+        let mut dev_paths = vec![p.lms.as_path()];
+        if s.bridge_kind != "none" {
+            dev_paths.push(p.enc.as_path());
         }
-        if live.scorer.n_estimates() == 0 && el > opts.first_pose_timeout_s {
-            failure = Some(format!(
-                "no pose after {el:.0} s (truth samples: {}); see the logs in {}:\nhw: {}\ndaemon: {}",
-                live.scorer.n_truth(),
-                logs.display(),
-                supervisor::log_tail(&logs.join("fuzzyloc-hw.log"), 8),
-                supervisor::log_tail(&logs.join("fuzzylocd.log"), 8)
-            ));
-            break;
+        wait_for_paths(&dev_paths, sup, Duration::from_secs(10))?;
+        sup.spawn(
+            "fuzzyloc-hw",
+            hw_bin,
+            hw_args(&p.root, s, &p.lms, &p.enc),
+            &p.logs.join("fuzzyloc-hw.log"),
+        )?;
+        Ok(emu_start_ns)
+    }
+
+    /// Scores until the duration is over or `stop` is raised, showing progress; the reason
+    /// the run failed, if a process exited or no pose arrived in time.
+    fn watch(
+        &self,
+        live: &mut Live,
+        sup: &mut Supervisor,
+        stop: &AtomicBool,
+    ) -> Result<Option<String>> {
+        let mut progress = Progress {
+            tty: std::io::stderr().is_terminal(),
+            enabled: self.opts.progress,
+            last: Instant::now() - Duration::from_secs(10),
+        };
+        let t0 = Instant::now();
+        let cfg = ScoreConfig::default();
+        let logs = &self.paths.logs;
+        let mut failure: Option<String> = None;
+        loop {
+            live.wait_and_drain(Duration::from_millis(100))?;
+            let el = t0.elapsed().as_secs_f64();
+            if let Some((name, status, log)) = sup.exited() {
+                failure = Some(format!(
+                    "{name} exited ({status}) after {el:.1} s; last lines of {}:\n{}",
+                    log.display(),
+                    supervisor::log_tail(&log, 20)
+                ));
+                break;
+            }
+            if live.scorer.n_estimates() == 0 && el > self.opts.first_pose_timeout_s {
+                failure = Some(format!(
+                    "no pose after {el:.0} s (truth samples: {}); see the logs in {}:\nhw: {}\ndaemon: {}",
+                    live.scorer.n_truth(),
+                    logs.display(),
+                    supervisor::log_tail(&logs.join("fuzzyloc-hw.log"), 8),
+                    supervisor::log_tail(&logs.join("fuzzylocd.log"), 8)
+                ));
+                break;
+            }
+            if el >= self.duration_s || stop.load(Ordering::Relaxed) {
+                break;
+            }
+            progress.show(&self.progress_line(live, el, &cfg));
         }
-        if el >= duration_s || stop.load(Ordering::Relaxed) {
-            break;
-        }
+        progress.finish();
+        Ok(failure)
+    }
+
+    /// The progress line after `el` seconds.
+    fn progress_line(&self, live: &Live, el: f64, cfg: &ScoreConfig) -> String {
         let last = live.scorer.last_estimate();
-        let err = live.scorer.latest_error_m(&cfg);
-        progress.show(&format!(
+        let err = live.scorer.latest_error_m(cfg);
+        format!(
             "{} {:5.1}/{:.0} s  scans {:5}  {}  error {}  cycle {}",
-            scenario.name,
+            self.scenario.name,
             el,
-            duration_s,
+            self.duration_s,
             live.scorer.n_estimates(),
             match last {
                 Some(e) if e.localized => "localized",
@@ -419,96 +485,126 @@ pub fn run(opts: &RunOptions, stop: Arc<AtomicBool>) -> Result<RunOutcome> {
                 .unwrap_or_else(|| "   -    ".into()),
             last.map(|e| format!("{:.2} ms", e.cycle_ms))
                 .unwrap_or_else(|| "-".into()),
-        ));
+        )
     }
-    progress.finish();
 
-    // Stop the source first, let the pipeline drain, and wait until its counters have settled
-    // (scans in flight are not "lost"); the time limit is a watchdog only.
-    let stop_ns = now_ns();
-    sup.stop("fuzzyloc-emu", Duration::from_secs(3));
-    let drain_until = Instant::now() + Duration::from_secs(20);
-    while Instant::now() < drain_until && !drained(&live, stop_ns) {
-        live.wait_and_drain(Duration::from_millis(100))?;
-    }
-    // SIGTERM: the recorder writes the scans it still holds and completes the gzip stream.
-    let carmen_log = match sup.stop(RECORDER, Duration::from_secs(10)) {
-        Some(st) if st.success() => Some(carmen_path),
-        st => {
-            tracing::warn!(
-                "the recorder ended with {st:?}; no run.log.gz (see {})",
-                logs.join("fuzzyloc-hw-record.log").display()
-            );
-            None
+    /// Stops the source first, lets the pipeline drain, and waits until its counters have
+    /// settled (scans in flight are not "lost"; the time limit is a watchdog only); then the
+    /// recorder and the rest. When the source stopped (ns), and the recorder's log if it
+    /// completed it.
+    fn stop_and_drain(
+        &self,
+        live: &mut Live,
+        sup: &mut Supervisor,
+    ) -> Result<(u64, Option<PathBuf>)> {
+        let stop_ns = now_ns();
+        sup.stop("fuzzyloc-emu", Duration::from_secs(3));
+        let drain_until = Instant::now() + Duration::from_secs(20);
+        while Instant::now() < drain_until && !drained(live, stop_ns) {
+            live.wait_and_drain(Duration::from_millis(100))?;
         }
-    };
-    sup.stop_all(Duration::from_secs(3));
-    live.drain()?;
-    drop(sup);
+        // SIGTERM: the recorder writes the scans it still holds and completes the gzip stream.
+        let carmen_log = match sup.stop(RECORDER, Duration::from_secs(10)) {
+            Some(st) if st.success() => Some(self.paths.carmen.clone()),
+            st => {
+                tracing::warn!(
+                    "the recorder ended with {st:?}; no run.log.gz (see {})",
+                    self.paths.logs.join("fuzzyloc-hw-record.log").display()
+                );
+                None
+            }
+        };
+        sup.stop_all(Duration::from_secs(3));
+        live.drain()?;
+        Ok((stop_ns, carmen_log))
+    }
 
-    let windows_s = scenario.fault_windows_s();
-    let faults: Vec<FaultWindow> = windows_s
-        .iter()
-        .map(|&(label, a, b)| FaultWindow {
-            label,
-            start_ns: emu_start_ns + (a * 1e9) as u64,
-            end_ns: emu_start_ns + (b * 1e9) as u64,
+    /// The scenario's fault windows on the emulator's clock, which started at `emu_start_ns`.
+    fn fault_windows(&self, emu_start_ns: u64) -> Vec<FaultWindow> {
+        self.scenario
+            .fault_windows_s()
+            .iter()
+            .map(|&(label, a, b)| FaultWindow {
+                label,
+                start_ns: emu_start_ns + (a * 1e9) as u64,
+                end_ns: emu_start_ns + (b * 1e9) as u64,
+            })
+            .collect()
+    }
+
+    /// Writes `report.json` and the figures; the run's outcome.
+    fn report(
+        &self,
+        live: &Live,
+        ev: &super::scorer::Evaluation,
+        faults: &[FaultWindow],
+        carmen_log: Option<PathBuf>,
+    ) -> Result<RunOutcome> {
+        let report_dir = &self.paths.report_dir;
+        let scenario = &self.scenario;
+        let (daemon, hw) = live.counters();
+        let rep = report::build(
+            ev,
+            &daemon,
+            &hw,
+            scenario.has_kidnap(),
+            scenario.has_faults(),
+        );
+        std::fs::write(
+            report_dir.join("report.json"),
+            serde_json::to_string_pretty(&rep)? + "\n",
+        )?;
+        let snapshots = live.snapshots();
+        let kind = scenario.kind();
+        let figs = figures::write_all(
+            report_dir,
+            &scenario.world_map,
+            ev,
+            faults,
+            &snapshots,
+            kind.as_str(),
+        )?;
+        let targets = report::targets(kind.as_str(), &rep);
+        Ok(RunOutcome {
+            scenario: scenario.name.clone(),
+            kind: scenario.kind().as_str().into(),
+            report_dir: report_dir.clone(),
+            duration_s: self.duration_s,
+            speed: self.opts.speed,
+            root: self.paths.root.clone(),
+            scans_emitted: ev.scans_emitted,
+            path_length_m: ev.path_length_m,
+            estimates_without_truth: ev.estimates_without_truth,
+            poses_missed_by_scorer: ev.poses_missed_by_scorer,
+            targets,
+            figures: figs,
+            carmen_log,
+            latency_ms: LatencyBreakdown::of(ev),
+            daemon_status: live.last_daemon.as_ref().map(DaemonStatusSummary::of),
+            report: rep,
         })
-        .collect();
-    // Scans acquired in the last 50 ms before the stop may still have been on the wire.
-    let cfg = ScoreConfig {
-        emitted_cutoff_ns: Some(stop_ns.saturating_sub(50_000_000)),
-        ..cfg
-    };
-    let ev = live.scorer.evaluate(&cfg, &faults);
-    let (daemon, hw) = live.counters();
-    let rep = report::build(
-        &ev,
-        &daemon,
-        &hw,
-        scenario.has_kidnap(),
-        scenario.has_faults(),
-    );
-    std::fs::write(
-        report_dir.join("report.json"),
-        serde_json::to_string_pretty(&rep)? + "\n",
-    )?;
-    let snapshots = live.snapshots();
-    let kind = scenario.kind();
-    let figs = figures::write_all(
-        &report_dir,
-        &scenario.world_map,
-        &ev,
-        &faults,
-        &snapshots,
-        kind.as_str(),
-    )?;
-    let targets = report::targets(kind.as_str(), &rep);
-    let outcome = RunOutcome {
-        scenario: scenario.name.clone(),
-        kind: scenario.kind().as_str().into(),
-        report_dir: report_dir.clone(),
-        duration_s,
-        speed: opts.speed,
-        root,
-        scans_emitted: ev.scans_emitted,
-        path_length_m: ev.path_length_m,
-        estimates_without_truth: ev.estimates_without_truth,
-        poses_missed_by_scorer: ev.poses_missed_by_scorer,
-        targets,
-        figures: figs,
-        carmen_log,
-        latency_ms: LatencyBreakdown {
+    }
+}
+
+impl LatencyBreakdown {
+    /// The breakdown of the run's estimates.
+    fn of(ev: &super::scorer::Evaluation) -> Self {
+        Self {
             // A publish stamp of 0 (not filled in) gives NaN, which the statistics drop.
-            acquisition_to_publish: median_p99(&series_ms(&ev, |e| {
+            acquisition_to_publish: median_p99(&series_ms(ev, |e| {
                 stamped(e.publish_ns) - e.scan_stamp_ns as f64
             })),
-            daemon_processing: median_p99(&series_ms(&ev, |e| e.processing_ms * 1e6)),
-            publish_to_client: median_p99(&series_ms(&ev, |e| {
+            daemon_processing: median_p99(&series_ms(ev, |e| e.processing_ms * 1e6)),
+            publish_to_client: median_p99(&series_ms(ev, |e| {
                 e.recv_ns as f64 - stamped(e.publish_ns)
             })),
-        },
-        daemon_status: live.last_daemon.map(|d| DaemonStatusSummary {
+        }
+    }
+}
+
+impl DaemonStatusSummary {
+    fn of(d: &DaemonStatus) -> Self {
+        Self {
             scans_seen: d.scans_seen,
             scans_processed: d.scans_processed,
             scans_skipped: d.scans_skipped,
@@ -521,27 +617,51 @@ pub fn run(opts: &RunOptions, stop: Arc<AtomicBool>) -> Result<RunOutcome> {
             cycle_p99_ms: d.cycle_p99_ns as f64 * 1e-6,
             cycle_max_ms: d.cycle_max_ns as f64 * 1e-6,
             overhead_p99_ms: d.overhead_p99_ns as f64 * 1e-6,
-        }),
-        report: rep,
+        }
+    }
+}
+
+/// Runs one scenario; `stop` is raised by Ctrl-C (the run then ends early but still reports).
+pub fn run(opts: &RunOptions, stop: Arc<AtomicBool>) -> Result<RunOutcome> {
+    let (scenario, duration_s) = checked_options(opts)?;
+    let (_bin_dir, bins) = supervisor::locate_binaries()?;
+    let paths = RunPaths::create(opts, &scenario)?;
+    let run = BenchRun {
+        opts,
+        scenario,
+        duration_s,
+        paths,
     };
+    let (scenario_path, daemon_path) = run.write_configs()?;
+
+    let plan = SnapshotPlan {
+        n_first: 3,
+        every_s: (duration_s / 3.0).max(1.0),
+        max: 6,
+    };
+    let mut live = Live::connect(&run.paths.root_v, plan)?;
+    let mut sup = Supervisor::new();
+    let emu_start_ns = run.start(&mut sup, &bins, &scenario_path, &daemon_path)?;
+    let failure = run.watch(&mut live, &mut sup, &stop)?;
+    let (stop_ns, carmen_log) = run.stop_and_drain(&mut live, &mut sup)?;
+    drop(sup);
+
+    let faults = run.fault_windows(emu_start_ns);
+    // Scans acquired in the last 50 ms before the stop may still have been on the wire.
+    let cfg = ScoreConfig {
+        emitted_cutoff_ns: Some(stop_ns.saturating_sub(50_000_000)),
+        ..ScoreConfig::default()
+    };
+    let ev = live.scorer.evaluate(&cfg, &faults);
+    let outcome = run.report(&live, &ev, &faults, carmen_log)?;
+    let report_dir = &run.paths.report_dir;
     std::fs::write(
         report_dir.join("run.json"),
         serde_json::to_string_pretty(&outcome)? + "\n",
     )?;
     write_series_csv(&report_dir.join("errors.csv"), &ev)?;
-    let mut odo = String::from("stamp_ns,x_m,y_m,heading_rad\n");
-    for (t, x, y, h) in &live.odometry_log {
-        odo.push_str(&format!("{t},{x:.5},{y:.5},{h:.6}\n"));
-    }
-    std::fs::write(report_dir.join("odometry.csv"), odo)?;
-    let mut truth = String::from("stamp_ns,scan_seq,x_m,y_m,heading_rad\n");
-    for t in &ev.truth {
-        truth.push_str(&format!(
-            "{},{},{:.5},{:.5},{:.6}\n",
-            t.stamp_ns, t.scan_seq, t.pose.x_m, t.pose.y_m, t.pose.heading_rad
-        ));
-    }
-    std::fs::write(report_dir.join("truth.csv"), truth)?;
+    write_odometry_csv(&report_dir.join("odometry.csv"), &live)?;
+    write_truth_csv(&report_dir.join("truth.csv"), &ev)?;
     drop(live);
     cleanup_dead_nodes();
     if let Some(f) = failure {
@@ -619,6 +739,29 @@ fn write_series_csv(path: &Path, ev: &super::scorer::Evaluation) -> Result<()> {
         ));
     }
     std::fs::write(path, s).with_context(|| format!("writing {}", path.display()))
+}
+
+/// Every odometry sample the run received.
+fn write_odometry_csv(path: &Path, live: &Live) -> Result<()> {
+    let mut odo = String::from("stamp_ns,x_m,y_m,heading_rad\n");
+    for (t, x, y, h) in &live.odometry_log {
+        odo.push_str(&format!("{t},{x:.5},{y:.5},{h:.6}\n"));
+    }
+    std::fs::write(path, odo)?;
+    Ok(())
+}
+
+/// Every truth sample the run received, with the scan it belongs to.
+fn write_truth_csv(path: &Path, ev: &super::scorer::Evaluation) -> Result<()> {
+    let mut truth = String::from("stamp_ns,scan_seq,x_m,y_m,heading_rad\n");
+    for t in &ev.truth {
+        truth.push_str(&format!(
+            "{},{},{:.5},{:.5},{:.6}\n",
+            t.stamp_ns, t.scan_seq, t.pose.x_m, t.pose.y_m, t.pose.heading_rad
+        ));
+    }
+    std::fs::write(path, truth)?;
+    Ok(())
 }
 
 /// Reclaims the shared memory of nodes that died (a child killed with SIGKILL): creating a node
