@@ -152,16 +152,9 @@ fn start_unit(name: &str, robot: &Robot, bin_dir: &Path) -> Proc {
     Proc::spawn(name, cmd)
 }
 
-#[test]
-fn deploy_guide_commands_run_against_the_emulated_robot() {
-    let md = std::fs::read_to_string(repo().join("docs/deploy.md")).expect("docs/deploy.md");
-    let blocks = sh_blocks(&md);
-    assert!(
-        blocks.iter().filter(|b| b.kind == "deploy-check").count() >= 8,
-        "the guide lost its checked blocks"
-    );
-
-    // The binaries: the build block's, plus the emulator that stands in for the robot.
+/// The directory of the binaries the guide's build block names, built (plus the emulator that
+/// stands in for the robot).
+fn built_binaries(blocks: &[Block]) -> PathBuf {
     let build = blocks
         .iter()
         .find(|b| b.kind == "build")
@@ -182,27 +175,19 @@ fn deploy_guide_commands_run_against_the_emulated_robot() {
         let path = workspace_bin(p, b);
         bin_dir = Some(path.parent().unwrap().to_path_buf());
     }
-    let bin_dir = bin_dir.unwrap();
-    let path_env = format!(
-        "{}:{}",
-        bin_dir.display(),
-        std::env::var("PATH").unwrap_or_default()
-    );
+    bin_dir.unwrap()
+}
 
-    let scratch = Scratch::new();
-    let root = unique_root("deploy");
-    let robot = Robot::new(scratch.path(), &root);
-    let ipc_dir = robot.path("/run/fuzzyloc");
-
-    // The robot: the bench's office scenario on two ptys at the guide's port paths.
+/// The robot: the bench's office scenario on two ptys at the guide's port paths.
+fn start_emulator(robot: &Robot, root: &str, bin_dir: &Path, ipc_dir: &Path) -> Proc {
     let lms = robot.path("/dev/ttyUSB0");
     let enc = robot.path("/dev/ttyACM0");
     let mut emu_cmd = Command::new(bin_dir.join("fuzzyloc-emu"));
     emu_cmd
-        .env(IPC_ENV, &ipc_dir)
+        .env(IPC_ENV, ipc_dir)
         .arg("--scenario")
         .arg(repo().join("hw/scenarios/office.toml"))
-        .args(["--root", &root, "--duration", "0", "--lms"])
+        .args(["--root", root, "--duration", "0", "--lms"])
         .arg(&lms)
         .arg("--encoders")
         .arg(&enc);
@@ -213,11 +198,36 @@ fn deploy_guide_commands_run_against_the_emulated_robot() {
         }
         (lms.exists() && enc.exists()).then_some(())
     });
+    emu
+}
 
-    let mut units: Vec<Proc> = Vec::new();
-    // (guide text of the block, its stdout) of every checked block, for the output checks.
-    let mut outputs: Vec<(String, String)> = Vec::new();
-    for b in &blocks {
+/// The guide's commands against the scratch robot: the units started so far and the output
+/// of every checked block.
+struct Deployment<'a> {
+    robot: &'a Robot,
+    root: &'a str,
+    bin_dir: &'a Path,
+    /// The units' iceoryx2 directory.
+    ipc_dir: PathBuf,
+    /// `PATH` with the built binaries first.
+    path_env: String,
+    units: Vec<Proc>,
+    /// (guide text of the block, its stdout) of every checked block, for the output checks.
+    outputs: Vec<(String, String)>,
+}
+
+impl Deployment<'_> {
+    /// `fuzzyloc` with the robot's root and iceoryx2 directory.
+    fn client(&self, args: &[&str]) -> Command {
+        let mut c = Command::new(self.bin_dir.join("fuzzyloc"));
+        c.args(["--root", self.root])
+            .args(args)
+            .env(IPC_ENV, &self.ipc_dir);
+        c
+    }
+
+    /// Runs (or checks) one block of the guide.
+    fn run_block(&mut self, b: &Block) {
         match b.kind.as_str() {
             "build" => {}
             "robot" => {
@@ -229,65 +239,8 @@ fn deploy_guide_commands_run_against_the_emulated_robot() {
                     );
                 }
             }
-            k if k.starts_with("unit ") => {
-                let name = k.trim_start_matches("unit ").trim();
-                assert!(
-                    b.text.contains("systemctl") && b.text.contains(name),
-                    "docs/deploy.md:{}: unit block for {name} does not start it: {}",
-                    b.line,
-                    b.text
-                );
-                let mut p = start_unit(name, &robot, &bin_dir);
-                if name == "fuzzylocd" {
-                    // As after `systemctl start`: wait until it answers (or died).
-                    wait_for("fuzzylocd to answer `fuzzyloc status`", || {
-                        if let Some(s) = p.try_status() {
-                            panic!("fuzzylocd exited ({s}): {}", p.stderr_text());
-                        }
-                        let mut c = Command::new(bin_dir.join("fuzzyloc"));
-                        c.args(["--root", &root, "status"]).env(IPC_ENV, &ipc_dir);
-                        run_with_watchdog(c).status.success().then_some(())
-                    });
-                }
-                units.push(p);
-            }
-            "deploy-check" => {
-                let script = robot.map(&b.text);
-                let mut cmd = Command::new("bash");
-                cmd.args(["-euo", "pipefail", "-c", &script])
-                    .current_dir(repo())
-                    .env("PATH", &path_env)
-                    .env_remove("FUZZYLOC_ROOT")
-                    // The guide's step 3: every client of the robot gets the units' directory.
-                    .env(IPC_ENV, &ipc_dir);
-                let t0 = std::time::Instant::now();
-                let o = run_with_watchdog(cmd);
-                eprintln!(
-                    "docs/deploy.md:{}: exit {} in {:.1} s\n{}{}",
-                    b.line,
-                    o.status,
-                    t0.elapsed().as_secs_f64(),
-                    String::from_utf8_lossy(&o.stdout),
-                    String::from_utf8_lossy(&o.stderr)
-                );
-                let running: Vec<String> = units
-                    .iter_mut()
-                    .map(|u| {
-                        let st = u.try_status();
-                        format!("{} {:?}: {}", u.name, st, u.stderr_text())
-                    })
-                    .collect();
-                assert!(
-                    o.status.success(),
-                    "docs/deploy.md:{}: block failed ({}):\n{script}\n--- stdout\n{}\n--- stderr\n{}\n--- units\n{}",
-                    b.line,
-                    o.status,
-                    String::from_utf8_lossy(&o.stdout),
-                    String::from_utf8_lossy(&o.stderr),
-                    running.join("\n")
-                );
-                outputs.push((b.text.clone(), String::from_utf8_lossy(&o.stdout).into_owned()));
-            }
+            k if k.starts_with("unit ") => self.start_unit_block(b, k.trim_start_matches("unit ").trim()),
+            "deploy-check" => self.run_checked_block(b),
             other => panic!(
                 "docs/deploy.md:{}: ```sh {other}: unknown block kind (deploy-check, unit NAME, robot, build)",
                 b.line
@@ -295,84 +248,193 @@ fn deploy_guide_commands_run_against_the_emulated_robot() {
         }
     }
 
-    // What the guide says the commands show.
-    let out_of = |needle: &str| -> &str {
-        &outputs
-            .iter()
-            .find(|(text, _)| text.contains(needle))
-            .unwrap_or_else(|| panic!("no checked block runs `{needle}`"))
-            .1
-    };
-    let probe: serde_json::Value = serde_json::from_str(
-        out_of("probe.log")
-            .lines()
-            .last()
-            .expect("the probe's JSON summary"),
-    )
-    .expect("the probe prints JSON");
-    assert_eq!(probe["scans"], 20, "probe: {probe}");
-    assert!(
-        probe["odometry_samples"].as_u64() > Some(0),
-        "probe without odometry: {probe}"
-    );
-    let checks = out_of("belief --png");
-    assert!(checks.contains("running"), "status: {checks}");
-    assert!(
-        checks.contains("scan → pose at client"),
-        "latency: {checks}"
-    );
-    let (w, h) = png_size(&robot.path("/tmp/fuzzyloc/belief.png"));
-    assert!(w > 100 && h > 100, "belief.png {w}×{h}");
-    for map in ["/etc/fuzzyloc/map.toml", "/tmp/fuzzyloc/built.toml"] {
-        let text = std::fs::read_to_string(robot.path(map)).expect(map);
-        let v: toml::Value = toml::from_str(&text).expect(map);
-        let walls = v["walls"].as_array().map_or(0, |w| w.len());
-        assert!(walls >= 4, "{map}: {walls} walls");
+    /// A `sh unit NAME` block: starts the unit; for the daemon, waits until it answers.
+    fn start_unit_block(&mut self, b: &Block, name: &str) {
+        assert!(
+            b.text.contains("systemctl") && b.text.contains(name),
+            "docs/deploy.md:{}: unit block for {name} does not start it: {}",
+            b.line,
+            b.text
+        );
+        let mut p = start_unit(name, self.robot, self.bin_dir);
+        if name == "fuzzylocd" {
+            // As after `systemctl start`: wait until it answers (or died).
+            wait_for("fuzzylocd to answer `fuzzyloc status`", || {
+                if let Some(s) = p.try_status() {
+                    panic!("fuzzylocd exited ({s}): {}", p.stderr_text());
+                }
+                run_with_watchdog(self.client(&["status"]))
+                    .status
+                    .success()
+                    .then_some(())
+            });
+        }
+        self.units.push(p);
     }
-    let eval: serde_json::Value = serde_json::from_str(
-        &std::fs::read_to_string(robot.path("/tmp/fuzzyloc/bug-eval.json")).expect("eval"),
-    )
-    .expect("eval --json prints JSON");
-    assert!(eval.is_object(), "eval: {eval}");
 
-    // What the guide promised exists.
-    for f in [
-        "/etc/fuzzyloc/map.toml",
-        "/tmp/fuzzyloc/belief.png",
-        "/tmp/fuzzyloc/built.toml",
-        "/tmp/fuzzyloc/bug.log.gz",
-        "/tmp/fuzzyloc/bug-eval.json",
-    ] {
-        let p = robot.path(f);
-        let len = std::fs::metadata(&p).map(|m| m.len()).unwrap_or(0);
-        assert!(len > 0, "{f} ({}) missing or empty", p.display());
+    /// A `sh deploy-check` block: runs it with `bash -euo pipefail`; it must succeed.
+    fn run_checked_block(&mut self, b: &Block) {
+        let script = self.robot.map(&b.text);
+        let mut cmd = Command::new("bash");
+        cmd.args(["-euo", "pipefail", "-c", &script])
+            .current_dir(repo())
+            .env("PATH", &self.path_env)
+            .env_remove("FUZZYLOC_ROOT")
+            // The guide's step 3: every client of the robot gets the units' directory.
+            .env(IPC_ENV, &self.ipc_dir);
+        let t0 = std::time::Instant::now();
+        let o = run_with_watchdog(cmd);
+        eprintln!(
+            "docs/deploy.md:{}: exit {} in {:.1} s\n{}{}",
+            b.line,
+            o.status,
+            t0.elapsed().as_secs_f64(),
+            String::from_utf8_lossy(&o.stdout),
+            String::from_utf8_lossy(&o.stderr)
+        );
+        let running: Vec<String> = self
+            .units
+            .iter_mut()
+            .map(|u| {
+                let st = u.try_status();
+                format!("{} {:?}: {}", u.name, st, u.stderr_text())
+            })
+            .collect();
+        assert!(
+            o.status.success(),
+            "docs/deploy.md:{}: block failed ({}):\n{script}\n--- stdout\n{}\n--- stderr\n{}\n--- units\n{}",
+            b.line,
+            o.status,
+            String::from_utf8_lossy(&o.stdout),
+            String::from_utf8_lossy(&o.stderr),
+            running.join("\n")
+        );
+        self.outputs.push((
+            b.text.clone(),
+            String::from_utf8_lossy(&o.stdout).into_owned(),
+        ));
     }
-    assert_eq!(units.len(), 2, "both units started");
+
+    /// What the guide says the commands show, and the files it promises.
+    fn check_outputs(&self) {
+        let out_of = |needle: &str| -> &str {
+            &self
+                .outputs
+                .iter()
+                .find(|(text, _)| text.contains(needle))
+                .unwrap_or_else(|| panic!("no checked block runs `{needle}`"))
+                .1
+        };
+        let probe: serde_json::Value = serde_json::from_str(
+            out_of("probe.log")
+                .lines()
+                .last()
+                .expect("the probe's JSON summary"),
+        )
+        .expect("the probe prints JSON");
+        assert_eq!(probe["scans"], 20, "probe: {probe}");
+        assert!(
+            probe["odometry_samples"].as_u64() > Some(0),
+            "probe without odometry: {probe}"
+        );
+        let checks = out_of("belief --png");
+        assert!(checks.contains("running"), "status: {checks}");
+        assert!(
+            checks.contains("scan → pose at client"),
+            "latency: {checks}"
+        );
+        let robot = self.robot;
+        let (w, h) = png_size(&robot.path("/tmp/fuzzyloc/belief.png"));
+        assert!(w > 100 && h > 100, "belief.png {w}×{h}");
+        for map in ["/etc/fuzzyloc/map.toml", "/tmp/fuzzyloc/built.toml"] {
+            let text = std::fs::read_to_string(robot.path(map)).expect(map);
+            let v: toml::Value = toml::from_str(&text).expect(map);
+            let walls = v["walls"].as_array().map_or(0, |w| w.len());
+            assert!(walls >= 4, "{map}: {walls} walls");
+        }
+        let eval: serde_json::Value = serde_json::from_str(
+            &std::fs::read_to_string(robot.path("/tmp/fuzzyloc/bug-eval.json")).expect("eval"),
+        )
+        .expect("eval --json prints JSON");
+        assert!(eval.is_object(), "eval: {eval}");
+
+        // What the guide promised exists.
+        for f in [
+            "/etc/fuzzyloc/map.toml",
+            "/tmp/fuzzyloc/belief.png",
+            "/tmp/fuzzyloc/built.toml",
+            "/tmp/fuzzyloc/bug.log.gz",
+            "/tmp/fuzzyloc/bug-eval.json",
+        ] {
+            let p = robot.path(f);
+            let len = std::fs::metadata(&p).map(|m| m.len()).unwrap_or(0);
+            assert!(len > 0, "{f} ({}) missing or empty", p.display());
+        }
+    }
+
+    /// Waits (watchdog only, no timing assertion) until the daemon reports itself localized.
+    fn wait_localized(&self) {
+        wait_for("the daemon to report localized", || {
+            let o = run_with_watchdog(self.client(&["status", "--json"]));
+            let v: serde_json::Value = serde_json::from_slice(&o.stdout).ok()?;
+            if v["localized"] == serde_json::Value::Bool(true) {
+                Some(())
+            } else {
+                std::thread::sleep(std::time::Duration::from_millis(200));
+                None
+            }
+        });
+    }
+
+    /// Stops the units as systemd would (SIGTERM), the last started first; both exit 0.
+    fn stop_units(&mut self) {
+        for mut u in std::mem::take(&mut self.units).into_iter().rev() {
+            u.signal(libc::SIGTERM);
+            let st = u
+                .wait_timeout(fuzzyloc_e2e::WATCHDOG)
+                .unwrap_or_else(|| panic!("{} ignored SIGTERM", u.name));
+            assert!(st.success(), "{} exited {st}: {}", u.name, u.stderr_text());
+        }
+    }
+}
+
+#[test]
+fn deploy_guide_commands_run_against_the_emulated_robot() {
+    let md = std::fs::read_to_string(repo().join("docs/deploy.md")).expect("docs/deploy.md");
+    let blocks = sh_blocks(&md);
+    assert!(
+        blocks.iter().filter(|b| b.kind == "deploy-check").count() >= 8,
+        "the guide lost its checked blocks"
+    );
+    let bin_dir = built_binaries(&blocks);
+    let scratch = Scratch::new();
+    let root = unique_root("deploy");
+    let robot = Robot::new(scratch.path(), &root);
+    let ipc_dir = robot.path("/run/fuzzyloc");
+    let mut emu = start_emulator(&robot, &root, &bin_dir, &ipc_dir);
+    let mut d = Deployment {
+        robot: &robot,
+        root: &root,
+        bin_dir: &bin_dir,
+        ipc_dir,
+        path_env: format!(
+            "{}:{}",
+            bin_dir.display(),
+            std::env::var("PATH").unwrap_or_default()
+        ),
+        units: Vec::new(),
+        outputs: Vec::new(),
+    };
+    for b in &blocks {
+        d.run_block(b);
+    }
+    d.check_outputs();
+    assert_eq!(d.units.len(), 2, "both units started");
 
     // The guide's last pose was a guess (the robot drives on): the daemon drops it or confirms
-    // it, and localizes on the imported map either way. Watchdog wait, no timing assertion.
-    wait_for("the daemon to report localized", || {
-        let mut c = Command::new(bin_dir.join("fuzzyloc"));
-        c.args(["--root", &root, "status", "--json"])
-            .env(IPC_ENV, &ipc_dir);
-        let o = run_with_watchdog(c);
-        let v: serde_json::Value = serde_json::from_slice(&o.stdout).ok()?;
-        if v["localized"] == serde_json::Value::Bool(true) {
-            Some(())
-        } else {
-            std::thread::sleep(std::time::Duration::from_millis(200));
-            None
-        }
-    });
-
-    // Stop as systemd would (SIGTERM), daemon first; both exit 0.
-    for mut u in units.into_iter().rev() {
-        u.signal(libc::SIGTERM);
-        let st = u
-            .wait_timeout(fuzzyloc_e2e::WATCHDOG)
-            .unwrap_or_else(|| panic!("{} ignored SIGTERM", u.name));
-        assert!(st.success(), "{} exited {st}: {}", u.name, u.stderr_text());
-    }
+    // it, and localizes on the imported map either way.
+    d.wait_localized();
+    d.stop_units();
     emu.signal(libc::SIGTERM);
     let _ = emu.wait_timeout(fuzzyloc_e2e::WATCHDOG);
     // The daemon wrote the last localized pose to the state file the guide's config names.
