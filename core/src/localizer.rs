@@ -85,7 +85,7 @@ pub struct LocalizerConfig {
     /// consecutive scans confirmed it (at least two observations applied, more applied than
     /// rejected), and the same number of consecutive contradicting scans (more observations
     /// rejected than applied) drop it: the belief goes back to ignorance. Default 5 (1 s of a
-    /// 5 Hz laser) [ENG, issue #14]; 0 = a prior is trusted at once (the old behaviour).
+    /// 5 Hz laser) [ENG]; 0 = a prior is trusted at once.
     pub prior_confirm_scans: u32,
 }
 
@@ -132,7 +132,8 @@ pub struct Estimate {
     pub box_min_y_m: f64,
     pub box_max_x_m: f64,
     pub box_max_y_m: f64,
-    /// `max h − max b` before normalisation (algorithm.md §2.6).
+    /// `max h − max b` before normalisation: how much the last observation left of the belief's
+    /// peak above its floor (1 = no conflict).
     pub reliability: f64,
     /// `1 − box area / map area`.
     pub focus: f64,

@@ -1,7 +1,7 @@
 //! The local perceptual state: fuzzy segments kept coherent over time with odometry.
 //!
-//! The LPS is a bounded set of fuzzy segments in the **current robot frame** (algorithm.md
-//! §1.7–§1.9). Each scan cycle is:
+//! The LPS is a bounded set of fuzzy segments in the **current robot frame** (the paper's
+//! local perceptual state, section II). Each scan cycle is:
 //! 1. [`LocalPerceptualState::predict`]: move every carried segment into the new robot frame
 //!    with the exact line transform (`φ' = φ − dθ`, `ρ' = ρ − d·n`, [`NormalLine::in_frame`];
 //!    the reference code gets ρ wrong under translation), move its endpoints, and widen it with
@@ -26,7 +26,7 @@ use crate::odometry::Displacement;
 use crate::segment::{phi_width, ConfigError, FuzzySegment};
 
 /// Parameters of the LPS. Metres, radians, counts of scans. Sources: \[TCS] = reference code,
-/// \[ENG] = our choice (algorithm.md §1.8–§1.9, §4).
+/// \[ENG] = our choice, documented at the field.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct LpsConfig {
     /// Most segments kept after each update. Default 64 (the reference keeps 50 fused) \[ENG].
