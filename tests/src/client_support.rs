@@ -39,7 +39,12 @@ pub fn run_cli(root: Option<&str>, args: &[&str]) -> Output {
 }
 
 /// Runs a command to completion, killing it if it outlives [`WATCHDOG`].
-pub fn run_with_watchdog(mut cmd: Command) -> Output {
+pub fn run_with_watchdog(cmd: Command) -> Output {
+    run_with_timeout(cmd, WATCHDOG)
+}
+
+/// Runs a command to completion, killing it (and failing the test) if it outlives `timeout`.
+pub fn run_with_timeout(mut cmd: Command, timeout: Duration) -> Output {
     cmd.stdin(Stdio::null())
         .stdout(Stdio::piped())
         .stderr(Stdio::piped());
@@ -61,10 +66,10 @@ pub fn run_with_watchdog(mut cmd: Command) -> Output {
         if let Some(st) = child.try_wait().expect("try_wait") {
             break st;
         }
-        if start.elapsed() > WATCHDOG {
+        if start.elapsed() > timeout {
             let _ = child.kill();
             let st = child.wait().expect("wait");
-            panic!("{cmd:?} did not finish within {WATCHDOG:?} ({st})");
+            panic!("watchdog: {cmd:?} did not finish within {timeout:?} ({st})");
         }
         std::thread::sleep(Duration::from_millis(20));
     };
@@ -304,4 +309,136 @@ pub fn expected_belief_png_size(h: &BeliefHeader, px_per_m: f64, margin_px: u32)
             + 2 * margin_px
     };
     fuzzyloc_cli::plot::framed_size(side(h.width), side(h.height))
+}
+
+/// `fuzzyloc pose --follow` processes on one root (many clients at once). Each one's
+/// first line on stdout and every line on stderr come back on a channel; the rest of stdout is
+/// read and dropped (a closed pipe would end a follower). Killed when dropped.
+pub struct Followers {
+    children: Vec<std::process::Child>,
+    rx: std::sync::mpsc::Receiver<(usize, String)>,
+    printed: Vec<bool>,
+    /// Lines the followers wrote on stderr, as "index: line".
+    pub errors: Vec<String>,
+}
+
+impl Followers {
+    /// Starts `n` followers: `fuzzyloc --root ROOT --timeout TIMEOUT_S pose --follow`.
+    pub fn spawn(root: &str, n: usize, timeout_s: u32) -> Followers {
+        use std::io::{BufRead, BufReader};
+        let (tx, rx) = std::sync::mpsc::channel::<(usize, String)>();
+        let mut children = Vec::with_capacity(n);
+        for i in 0..n {
+            let mut cmd = Command::new(fuzzyloc_bin());
+            cmd.env_remove("FUZZYLOC_ROOT")
+                .args(["--root", root, "--timeout", &timeout_s.to_string()])
+                .args(["pose", "--follow"])
+                .stdin(Stdio::null())
+                .stdout(Stdio::piped())
+                .stderr(Stdio::piped());
+            crate::die_with_parent(&mut cmd);
+            let mut child = cmd.spawn().expect("spawn follower");
+            let out = child.stdout.take().expect("stdout");
+            let err = child.stderr.take().expect("stderr");
+            let tx_out = tx.clone();
+            std::thread::spawn(move || {
+                let mut lines = BufReader::new(out).lines().map_while(Result::ok);
+                if let Some(line) = lines.next() {
+                    let _ = tx_out.send((i, line));
+                }
+                for _ in lines {}
+            });
+            let tx_err = tx.clone();
+            std::thread::spawn(move || {
+                for l in BufReader::new(err).lines().map_while(Result::ok) {
+                    let _ = tx_err.send((i, format!("stderr: {l}")));
+                }
+            });
+            children.push(child);
+        }
+        Followers {
+            children,
+            rx,
+            printed: vec![false; n],
+            errors: Vec::new(),
+        }
+    }
+
+    pub fn len(&self) -> usize {
+        self.children.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.children.is_empty()
+    }
+
+    /// Waits until every follower printed a pose line (`seq …`), up to `until`. `problem` is
+    /// asked between waits (e.g. whether the daemon died) and ends the wait with a panic when
+    /// it says something. Panics on the watchdog with how many printed and what they said.
+    pub fn wait_all_printed(
+        &mut self,
+        until: Instant,
+        mut problem: impl FnMut() -> Option<String>,
+    ) {
+        while self.printed.iter().any(|p| !p) {
+            let n = self.printed.iter().filter(|p| **p).count();
+            assert!(
+                Instant::now() < until,
+                "watchdog: {n} of {} followers printed a pose; errors {:?}",
+                self.len(),
+                self.errors
+            );
+            if let Some(p) = problem() {
+                panic!("{p} ({n} of {} followers printed a pose)", self.len());
+            }
+            if let Ok((i, line)) = self.rx.recv_timeout(Duration::from_millis(200)) {
+                if let Some(e) = line.strip_prefix("stderr: ") {
+                    self.errors.push(format!("{i}: {e}"));
+                } else {
+                    assert!(line.starts_with("seq "), "follower {i}: {line}");
+                    self.printed[i] = true;
+                }
+            }
+        }
+    }
+
+    /// Asserts that no follower has exited.
+    pub fn assert_running(&mut self) {
+        for (i, c) in self.children.iter_mut().enumerate() {
+            let st = c.try_wait().expect("try_wait");
+            assert!(st.is_none(), "follower {i} exited: {st:?}");
+        }
+    }
+
+    /// SIGINT to every follower (Ctrl-C ends `--follow`), then their exit statuses, each waited
+    /// for up to `until` (`None`: still running then, and killed).
+    pub fn interrupt_all(&mut self, until: Instant) -> Vec<Option<std::process::ExitStatus>> {
+        for c in &self.children {
+            // SAFETY: kill(2) on our own child, not reaped yet.
+            unsafe { libc::kill(c.id() as libc::pid_t, libc::SIGINT) };
+        }
+        self.children
+            .iter_mut()
+            .map(|c| loop {
+                if let Some(st) = c.try_wait().expect("try_wait") {
+                    break Some(st);
+                }
+                if Instant::now() >= until {
+                    let _ = c.kill();
+                    let _ = c.wait();
+                    break None;
+                }
+                std::thread::sleep(Duration::from_millis(20));
+            })
+            .collect()
+    }
+}
+
+impl Drop for Followers {
+    fn drop(&mut self) {
+        for c in &mut self.children {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+    }
 }

@@ -10,6 +10,7 @@ pub mod client_support;
 pub mod synth;
 
 use std::collections::HashSet;
+use std::os::unix::process::CommandExt;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -98,6 +99,104 @@ impl Drop for Scratch {
 impl Default for Scratch {
     fn default() -> Self {
         Self::new()
+    }
+}
+
+/// A private iceoryx2 world: its own file prefix (`FUZZYLOC_IPC_PREFIX`, which `/dev/shm` obeys
+/// too) and its own directory (`FUZZYLOC_IPC_DIR`, mode 0700), so that processes started in it
+/// meet only each other, whatever they damage or leave behind. Dropped, it removes what the
+/// processes left in `/dev/shm` under the prefix.
+pub struct IpcWorld {
+    pub prefix: String,
+    dir: Scratch,
+}
+
+impl IpcWorld {
+    /// `tag`: letters and digits, a few of them (the prefix is at most 32 characters).
+    pub fn new(tag: &str) -> IpcWorld {
+        use std::os::unix::fs::PermissionsExt;
+        let dir = Scratch::new();
+        std::fs::set_permissions(dir.path(), std::fs::Permissions::from_mode(0o700))
+            .expect("chmod 0700");
+        IpcWorld {
+            prefix: format!("fzt{tag}{}_", std::process::id()),
+            dir,
+        }
+    }
+
+    pub fn dir(&self) -> &Path {
+        self.dir.path()
+    }
+
+    /// Puts `cmd` in this world (and takes `FUZZYLOC_ROOT` away: only `--root` counts).
+    pub fn env(&self, cmd: &mut Command) {
+        use fuzzyloc_shm::services::{IPC_DIR_ENV, IPC_PREFIX_ENV};
+        cmd.env(IPC_PREFIX_ENV, &self.prefix)
+            .env(IPC_DIR_ENV, self.dir.path())
+            .env_remove("FUZZYLOC_ROOT");
+    }
+
+    /// Puts this test process itself in the world: its own iceoryx2 nodes (observers, clients)
+    /// and every child it starts from now on. Call it before any other thread of the process
+    /// reads the environment (at the start of a test binary's only test).
+    pub fn enter(&self) {
+        use fuzzyloc_shm::services::{IPC_DIR_ENV, IPC_PREFIX_ENV};
+        std::env::set_var(IPC_PREFIX_ENV, &self.prefix);
+        std::env::set_var(IPC_DIR_ENV, self.dir.path());
+        std::env::remove_var("FUZZYLOC_ROOT");
+    }
+
+    /// The node counter, once a process has made it.
+    pub fn counter(&self) -> Option<PathBuf> {
+        std::fs::read_dir("/dev/shm").ok()?.flatten().find_map(|e| {
+            let n = e.file_name().to_str()?.to_string();
+            (n.starts_with(&self.prefix) && n.ends_with(".global_mgmt")).then(|| e.path())
+        })
+    }
+
+    pub fn remove_counter(&self) {
+        if let Some(p) = self.counter() {
+            let _ = std::fs::remove_file(&p).or_else(|_| std::fs::remove_dir_all(&p));
+        }
+    }
+}
+
+impl Drop for IpcWorld {
+    fn drop(&mut self) {
+        remove_shm(&self.prefix);
+    }
+}
+
+/// Removes what iceoryx2 left in `/dev/shm` under `prefix` (an [`IpcWorld`]'s).
+pub fn remove_shm(prefix: &str) {
+    for e in std::fs::read_dir("/dev/shm")
+        .into_iter()
+        .flatten()
+        .flatten()
+    {
+        if e.file_name().to_string_lossy().starts_with(prefix) {
+            let p = e.path();
+            let _ = std::fs::remove_file(&p).or_else(|_| std::fs::remove_dir_all(&p));
+        }
+    }
+}
+
+/// Makes the child get SIGKILL when the thread that starts it ends (`PR_SET_PDEATHSIG`): even
+/// an aborted test, or a `kill -9` of the bench, leaves no orphan behind. Start long-lived
+/// children from a thread that outlives them (the test's own).
+pub fn die_with_parent(cmd: &mut Command) {
+    // SAFETY: only async-signal-safe calls between fork and exec (prctl, getppid).
+    unsafe {
+        cmd.pre_exec(|| {
+            if libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGKILL) != 0 {
+                return Err(std::io::Error::last_os_error());
+            }
+            // The parent may have died between fork and prctl.
+            if libc::getppid() == 1 {
+                return Err(std::io::Error::other("parent exited"));
+            }
+            Ok(())
+        });
     }
 }
 
@@ -358,6 +457,16 @@ impl Observer {
                 .replies
                 .timed_wait(|_| {}, (until - now).min(Duration::from_millis(100)));
         }
+    }
+
+    /// Sends a control request and does not wait for its answer (fire and forget: the pending
+    /// response is dropped at once), then notifies the daemon; `Err` is iceoryx2's refusal.
+    pub fn send_only(&mut self, mut req: fuzzyloc_shm::ControlRequest) -> Result<(), String> {
+        req.request_id = self.next_id;
+        self.next_id += 1;
+        drop(self.client.send_copy(req).map_err(|e| format!("{e:?}"))?);
+        self.requests.notify().map_err(|e| format!("{e:?}"))?;
+        Ok(())
     }
 
     /// Like [`Observer::request`], re-sent every second until answered (a request sent before

@@ -4,30 +4,15 @@
 //! plus `status`, `relocalize` and `belief` against the real daemon. Watchdogs only, no timing
 //! assertions.
 
-use std::io::{BufRead, BufReader};
-use std::process::{Child, Command, Stdio};
-use std::sync::mpsc;
-use std::time::{Duration, Instant};
+use std::time::Instant;
 
 use fuzzyloc_core::map::builtin;
 use fuzzyloc_core::Pose2;
-use fuzzyloc_e2e::client_support::{fuzzyloc_bin, run_cli};
+use fuzzyloc_e2e::client_support::{run_cli, Followers};
 use fuzzyloc_e2e::synth::{Rates, Script, SynthPublisher};
 use fuzzyloc_e2e::{daemon_config, unique_root, Proc, Scratch, WATCHDOG};
 
 const FOLLOWERS: usize = 64;
-
-/// Kills the followers that are still running when the test ends (also on failure).
-struct Followers(Vec<Child>);
-
-impl Drop for Followers {
-    fn drop(&mut self) {
-        for c in &mut self.0 {
-            let _ = c.kill();
-            let _ = c.wait();
-        }
-    }
-}
 
 #[test]
 fn followers_64_plus_status_relocalize_and_belief() {
@@ -43,63 +28,18 @@ fn followers_64_plus_status_relocalize_and_belief() {
     );
     let mut daemon = Proc::daemon(&cfg);
 
-    let (tx, rx) = mpsc::channel::<(usize, String)>();
-    let mut followers = Followers(Vec::new());
-    for i in 0..FOLLOWERS {
-        let mut child = Command::new(fuzzyloc_bin())
-            .env_remove("FUZZYLOC_ROOT")
-            .args(["--root", &root, "--timeout", "60", "pose", "--follow"])
-            .stdin(Stdio::null())
-            .stdout(Stdio::piped())
-            .stderr(Stdio::piped())
-            .spawn()
-            .expect("spawn follower");
-        let out = child.stdout.take().unwrap();
-        let err = child.stderr.take().unwrap();
-        let tx_out = tx.clone();
-        std::thread::spawn(move || {
-            let mut lines = BufReader::new(out).lines().map_while(Result::ok);
-            if let Some(line) = lines.next() {
-                let _ = tx_out.send((i, line));
-            }
-            // Keep reading: a closed pipe would end the follower (broken pipe, exit 0).
-            for _ in lines {}
-        });
-        let tx_err = tx.clone();
-        std::thread::spawn(move || {
-            for l in BufReader::new(err).lines().map_while(Result::ok) {
-                let _ = tx_err.send((i, format!("stderr: {l}")));
-            }
-        });
-        followers.0.push(child);
-    }
-    drop(tx);
+    let mut followers = Followers::spawn(&root, FOLLOWERS, 60);
     // Every follower prints a pose (watchdog).
-    let mut seen = [false; FOLLOWERS];
-    let mut errors = Vec::new();
-    let end = Instant::now() + WATCHDOG;
-    while seen.iter().any(|s| !s) {
-        assert!(
-            Instant::now() < end,
-            "watchdog: {} of {FOLLOWERS} followers printed a pose; errors {errors:?}; daemon:\n{}",
-            seen.iter().filter(|s| **s).count(),
-            daemon.stderr_text()
-        );
-        assert!(
-            daemon.try_status().is_none(),
-            "fuzzylocd exited: {}",
-            daemon.stderr_text()
-        );
-        if let Ok((i, line)) = rx.recv_timeout(Duration::from_millis(200)) {
-            if let Some(e) = line.strip_prefix("stderr: ") {
-                errors.push(format!("{i}: {e}"));
-            } else {
-                assert!(line.starts_with("seq "), "follower {i}: {line}");
-                seen[i] = true;
-            }
-        }
-    }
-    assert!(errors.is_empty(), "followers complained: {errors:?}");
+    followers.wait_all_printed(Instant::now() + WATCHDOG, || {
+        daemon
+            .try_status()
+            .map(|st| format!("fuzzylocd exited ({st}): {}", daemon.stderr_text()))
+    });
+    assert!(
+        followers.errors.is_empty(),
+        "followers complained: {:?}",
+        followers.errors
+    );
 
     // With 64 followers up, the operator still gets status, relocalize and a belief picture.
     // A generous request timeout: 64 followers keep the two cores busy.
@@ -132,7 +72,5 @@ fn followers_64_plus_status_relocalize_and_belief() {
     assert!(png.exists());
 
     // No follower died meanwhile.
-    for (i, c) in followers.0.iter_mut().enumerate() {
-        assert!(c.try_wait().unwrap().is_none(), "follower {i} exited");
-    }
+    followers.assert_running();
 }

@@ -5,73 +5,19 @@
 //! prefix (`FUZZYLOC_IPC_PREFIX`) and a private directory (`FUZZYLOC_IPC_DIR`), so the damage
 //! never reaches another test's processes; every wait is a watchdog.
 
-use std::os::unix::fs::PermissionsExt;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::Command;
 use std::time::{Duration, Instant};
 
 use fuzzyloc_e2e::client_support::{fuzzyloc_bin, run_with_watchdog};
-use fuzzyloc_e2e::{daemon_config, fuzzylocd, unique_root, Proc, Scratch};
+use fuzzyloc_e2e::{daemon_config, fuzzylocd, unique_root, IpcWorld, Proc, Scratch};
 use fuzzyloc_shm::services::{IPC_DIR_ENV, IPC_PREFIX_ENV};
 
 /// The clients' `--timeout`, and the margin the issue allows beyond it.
 const CLIENT_TIMEOUT_S: u64 = 1;
 const MARGIN: Duration = Duration::from_secs(2);
 
-/// A private iceoryx2 world: its prefix and directory, removed (with whatever the processes
-/// left in `/dev/shm` under the prefix) when dropped.
-struct World {
-    prefix: String,
-    dir: tempfile::TempDir,
-}
-
-impl World {
-    fn new(tag: &str) -> World {
-        let dir = tempfile::tempdir().unwrap();
-        std::fs::set_permissions(dir.path(), std::fs::Permissions::from_mode(0o700)).unwrap();
-        World {
-            prefix: format!("fzt{tag}{}_", std::process::id()),
-            dir,
-        }
-    }
-
-    fn env(&self, cmd: &mut Command) {
-        cmd.env(IPC_PREFIX_ENV, &self.prefix)
-            .env(IPC_DIR_ENV, self.dir.path())
-            .env_remove("FUZZYLOC_ROOT");
-    }
-
-    /// The node counter, once a process has made it.
-    fn counter(&self) -> Option<PathBuf> {
-        std::fs::read_dir("/dev/shm").ok()?.flatten().find_map(|e| {
-            let n = e.file_name().to_str()?.to_string();
-            (n.starts_with(&self.prefix) && n.ends_with(".global_mgmt")).then(|| e.path())
-        })
-    }
-
-    fn remove_counter(&self) {
-        if let Some(p) = self.counter() {
-            let _ = std::fs::remove_file(&p).or_else(|_| std::fs::remove_dir_all(&p));
-        }
-    }
-}
-
-impl Drop for World {
-    fn drop(&mut self) {
-        for e in std::fs::read_dir("/dev/shm")
-            .into_iter()
-            .flatten()
-            .flatten()
-        {
-            if e.file_name().to_string_lossy().starts_with(&self.prefix) {
-                let p = e.path();
-                let _ = std::fs::remove_file(&p).or_else(|_| std::fs::remove_dir_all(&p));
-            }
-        }
-    }
-}
-
-fn status(w: &World, root: &str) -> (std::process::Output, Duration) {
+fn status(w: &IpcWorld, root: &str) -> (std::process::Output, Duration) {
     let mut cmd = Command::new(fuzzyloc_bin());
     w.env(&mut cmd);
     cmd.args([
@@ -105,7 +51,7 @@ fn damage(kind: &str, p: &Path) {
 
 #[test]
 fn a_damaged_node_counter_ends_every_process_within_its_timeout_naming_the_file() {
-    let w = World::new("ctr");
+    let w = IpcWorld::new("ctr");
     let root = unique_root("ctr");
     let scratch = Scratch::new();
     let cfg = scratch.write("d.toml", &daemon_config(&root, ""));

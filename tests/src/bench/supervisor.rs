@@ -98,19 +98,7 @@ impl Supervisor {
             .stdout(out)
             .stderr(err)
             .process_group(0);
-        // SAFETY: only async-signal-safe calls between fork and exec (prctl, getppid).
-        unsafe {
-            cmd.pre_exec(|| {
-                if libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGKILL) != 0 {
-                    return Err(std::io::Error::last_os_error());
-                }
-                // The parent may have died between fork and prctl.
-                if libc::getppid() == 1 {
-                    return Err(std::io::Error::other("parent exited"));
-                }
-                Ok(())
-            });
-        }
+        crate::die_with_parent(&mut cmd);
         let child = cmd
             .spawn()
             .with_context(|| format!("starting {}", program.display()))?;
