@@ -136,6 +136,51 @@ fn an_extreme_map_is_a_configuration_error_everywhere() {
     assert!(!e.contains("panicked"), "{e}");
 }
 
+/// The offline commands: a log without a scan, or without enough of them for the subset, and
+/// out-of-range `map build` options are usage errors (exit 2), like an unreadable log.
+#[test]
+fn offline_bad_logs_and_options_exit_2() {
+    let dir = Scratch::new();
+    let empty = dir.write("no-scan.log", "# a log without scans\n");
+    let one = dir.write("one.log", "FLASER 3 1 2 3 0 0 0 0 0 0 1.0 h 1.0\n");
+    let out = dir.path().join("built.toml");
+    let (e, one, out) = (
+        empty.to_str().unwrap(),
+        one.to_str().unwrap(),
+        out.to_str().unwrap(),
+    );
+    let build = ["map", "build", "--out", out, "--carmen"];
+    for (args, needle) in [
+        (
+            vec!["eval", "--map", "office", "--carmen", e],
+            "no front-laser scan",
+        ),
+        ([&build[..], &[e]].concat(), "no front-laser scan"),
+        (vec!["eval", "--map", "office", "--carmen", one], "need 2"),
+        (
+            [&build[..], &[one, "--subset", "odd"]].concat(),
+            "no scan with a pose",
+        ),
+        (
+            [&build[..], &[one, "--uncertainty-m", "5"]].concat(),
+            "--uncertainty-m",
+        ),
+        (
+            [&build[..], &[one, "--max-duplicate-offset-m", "5"]].concat(),
+            "--max-duplicate-offset-m",
+        ),
+    ] {
+        let o = run_cli(None, &args);
+        let err = stderr(&o);
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {err}");
+        assert!(
+            err.contains(needle) && !err.contains("panicked"),
+            "{args:?}: {err}"
+        );
+    }
+    assert!(std::fs::metadata(out).is_err(), "nothing was built");
+}
+
 /// No part of an error message appears twice (an error chain does not repeat its causes).
 fn assert_no_repeats(msg: &str) {
     let parts: Vec<&str> = msg.trim().split(": ").collect();
