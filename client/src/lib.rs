@@ -142,6 +142,11 @@ pub enum ReceiveError {
     Ipc { service: String, detail: String },
 }
 
+/// " (Code)" for a refusal's reason code, nothing when the daemon sent none.
+fn code_suffix(code: &Option<ReasonCode>) -> String {
+    code.map(|c| format!(" ({c:?})")).unwrap_or_default()
+}
+
 /// Why a control request (relocalize, set pose, status, belief snapshot) failed.
 #[derive(Debug, thiserror::Error)]
 pub enum RequestError {
@@ -149,7 +154,7 @@ pub enum RequestError {
     NoDaemon { root: String },
     #[error("invalid {what}: {reason}")]
     InvalidArgument { what: &'static str, reason: String },
-    #[error("the daemon refused {kind:?}: {reason} ({code:?})")]
+    #[error("the daemon refused {kind:?}: {reason}{}", code_suffix(.code))]
     Refused {
         kind: ControlKind,
         code: Option<ReasonCode>,
@@ -1043,6 +1048,27 @@ mod tests {
 
     fn unique_root(tag: &str) -> String {
         format!("clienttest-{tag}-{}-{}", std::process::id(), shm::now_ns())
+    }
+
+    /// A refusal reads as a sentence: the reason code in brackets when the daemon sent one,
+    /// never Rust's `Some(..)` / `None`.
+    #[test]
+    fn a_refusal_names_its_code_without_option_syntax() {
+        let e = RequestError::Refused {
+            kind: ControlKind::SetPose,
+            code: Some(ReasonCode::OutsideMap),
+            reason: "(100, 4) is outside the map".into(),
+        };
+        assert_eq!(
+            e.to_string(),
+            "the daemon refused SetPose: (100, 4) is outside the map (OutsideMap)"
+        );
+        let e = RequestError::Refused {
+            kind: ControlKind::Relocalize,
+            code: None,
+            reason: "busy".into(),
+        };
+        assert_eq!(e.to_string(), "the daemon refused Relocalize: busy");
     }
 
     /// The architecture rule: planners link this crate without the algorithm. Checked on the
