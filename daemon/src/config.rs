@@ -18,16 +18,16 @@
 //!
 //! Documented maxima (issue #14): `lps.capacity` in [1, 4096], `grid.max_cells` at most 2^24,
 //! a map at most 100 000 walls with every coordinate within ±10 km; `laser_mount.x_m`/`y_m`
-//! within ±10 m and `heading_rad` within ±10 rad; `state_sigma_xy_m` in [0.01, 1000] m and
+//! within ±10 m and `heading_deg` within ±360°; `state_sigma_xy_m` in [0.01, 1000] m and
 //! `state_sigma_heading_deg` in [0.1, 180]; `state_file`'s directory must exist.
 //!
 //! [laser_mount]                # the laser's pose in the robot frame              (required)
 //! x_m = 0.0
 //! y_m = 0.0
-//! heading_rad = 0.0
+//! heading_deg = 0.0           # degrees, counter-clockwise
 //!
 //! max_odometry_jump_m = 2.0    # one odometry step above this is rejected        (core default)
-//! max_odometry_jump_rad = 1.047
+//! max_odometry_jump_deg = 60   # degrees                                          (core default)
 //! max_scans_since_seen = 0      # LPS segments older than this many scans are not observed
 //! prior_confirm_scans = 5       # a set pose / saved pose is not localized until this many
 //!                              # scans confirmed it (0 = trusted at once; at most 1000)
@@ -45,12 +45,18 @@
 //! [grid]                       # fuzzyloc_core::grid::GridConfig (cell_size_m = 0.10, ...);
 //!                              # enums as strings:
 //!                              # motion = "per_cell" | "global_shift"
-//! [grid.obs_heading]           # core_extra_rad, support_extra_rad
+//! [grid.obs_heading]           # core_extra_deg, support_extra_deg
 //! [grid.window]                # fuzzyloc_core::grid::WindowConfig
 //! [grid.beams]                 # fuzzyloc_core::grid::BeamConfig (the beam observation)
 //! ```
 //! `fuzzylocd --print-config` prints all keys with their default values. The defaults of the
 //! algorithm sections are those of the core (documented there, with their source).
+//!
+//! Angles are written in degrees and converted to the core's radians when read: an angle is
+//! `…_deg`, an angle per metre `…_deg_per_m`, a length per angle turned `…_per_deg` (per
+//! degree), an angle per angle turned `…_deg_per_deg` (a ratio: the same number as per radian).
+//! The core's `…_rad` field names are refused as keys, naming the `…_deg` key that replaced
+//! them.
 
 use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
@@ -105,6 +111,62 @@ pub enum ConfigError {
         key: String,
         replacement: &'static str,
     },
+    /// A key in the core's radians, refused: the human interface is in degrees.
+    #[error("{path}: key `{key}` was renamed to `{new_key}` ({unit})")]
+    Renamed {
+        path: String,
+        key: String,
+        new_key: String,
+        unit: String,
+    },
+}
+
+/// The unit a human writes an angle quantity in, and its conversion to the core's radians.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Unit {
+    /// Degrees → radians.
+    Deg,
+    /// Degrees per metre → radians per metre.
+    DegPerM,
+    /// Per degree turned → per radian turned.
+    PerDeg,
+    /// Degrees per degree turned = radians per radian turned (a ratio).
+    DegPerDeg,
+}
+
+impl Unit {
+    fn name(self) -> &'static str {
+        match self {
+            Unit::Deg => "degrees",
+            Unit::DegPerM => "degrees per metre",
+            Unit::PerDeg => "per degree turned",
+            Unit::DegPerDeg => "degrees per degree turned",
+        }
+    }
+    /// From the written value to the core's.
+    fn to_core(self) -> fn(f64) -> f64 {
+        match self {
+            Unit::Deg | Unit::DegPerM => f64::to_radians,
+            Unit::PerDeg => f64::to_degrees,
+            Unit::DegPerDeg => |v| v,
+        }
+    }
+    fn core_to_written(self) -> fn(f64) -> f64 {
+        match self {
+            Unit::Deg | Unit::DegPerM => f64::to_degrees,
+            Unit::PerDeg => f64::to_radians,
+            Unit::DegPerDeg => |v| v,
+        }
+    }
+    /// The shortest decimal that reads back to exactly `core` (so `--print-config` parses
+    /// back to the core's defaults bit for bit).
+    fn show(self, core: f64) -> String {
+        let written = self.core_to_written()(core);
+        (0..17)
+            .filter_map(|digits| format!("{written:.digits$e}").parse::<f64>().ok())
+            .find(|v| self.to_core()(*v) == core)
+            .map_or_else(|| format!("{written:?}"), |v| format!("{v:?}"))
+    }
 }
 
 /// The whole daemon configuration.
@@ -239,19 +301,20 @@ impl DaemonConfig {
             .table("laser_mount")?
             .ok_or_else(|| top.missing("laser_mount"))?;
         let mut m = Section::new(path, "laser_mount", mount_table);
+        m.renamed("heading_rad", "heading_deg", Unit::Deg)?;
         let laser_mount = Pose2::new(
             m.f64("x_m")?.ok_or_else(|| m.missing("x_m"))?,
             m.f64("y_m")?.ok_or_else(|| m.missing("y_m"))?,
-            m.f64("heading_rad")?
-                .ok_or_else(|| m.missing("heading_rad"))?,
+            m.deg("heading_deg")?
+                .ok_or_else(|| m.missing("heading_deg"))?,
         );
         for (k, v, limit) in [
             ("x_m", laser_mount.x_m, 10.0),
             ("y_m", laser_mount.y_m, 10.0),
-            ("heading_rad", laser_mount.heading_rad, 10.0),
         ] {
             m.check_range(v, -limit, limit, k)?;
         }
+        m.check_deg_range(laser_mount.heading_rad, -360.0, 360.0, "heading_deg")?;
         m.finish()?;
 
         let mut localizer = LocalizerConfig::new(laser_mount);
@@ -259,8 +322,9 @@ impl DaemonConfig {
             top.check(v > 0.0, "max_odometry_jump_m", "must be > 0")?;
             localizer.max_odometry_jump_m = v;
         }
-        if let Some(v) = top.f64("max_odometry_jump_rad")? {
-            top.check(v > 0.0, "max_odometry_jump_rad", "must be > 0")?;
+        top.renamed("max_odometry_jump_rad", "max_odometry_jump_deg", Unit::Deg)?;
+        if let Some(v) = top.deg("max_odometry_jump_deg")? {
+            top.check(v > 0.0, "max_odometry_jump_deg", "must be > 0 degrees")?;
             localizer.max_odometry_jump_rad = v;
         }
         if let Some(v) = top.u32("max_scans_since_seen")? {
@@ -311,10 +375,11 @@ impl DaemonConfig {
                 )?;
             }
             apply_lps(&mut s, &mut localizer.lps)?;
+            check_lps(&s, &localizer.lps)?;
             s.finish()?;
             localizer.lps.validate().map_err(|e| ConfigError::Invalid {
                 path: path.to_string(),
-                key: format!("lps.{}", e.name),
+                key: format!("lps.{}", user_key(LPS_KEYS, e.name)),
                 reason: e.reason.clone(),
             })?;
         }
@@ -543,6 +608,51 @@ impl<'a> Section<'a> {
     fn f32(&mut self, k: &'a str) -> Result<Option<f32>, ConfigError> {
         Ok(self.f64(k)?.map(|v| v as f32))
     }
+    /// An angle written in degrees, returned in radians.
+    fn deg(&mut self, k: &'a str) -> Result<Option<f64>, ConfigError> {
+        Ok(self.f64(k)?.map(Unit::Deg.to_core()))
+    }
+    /// An angle per metre written in degrees per metre, returned in radians per metre.
+    fn deg_per_m(&mut self, k: &'a str) -> Result<Option<f64>, ConfigError> {
+        Ok(self.f64(k)?.map(Unit::DegPerM.to_core()))
+    }
+    /// A quantity per angle turned written per degree, returned per radian.
+    fn per_deg(&mut self, k: &'a str) -> Result<Option<f64>, ConfigError> {
+        Ok(self.f64(k)?.map(Unit::PerDeg.to_core()))
+    }
+    /// An angle per angle turned: a ratio, the same number in degrees as in radians.
+    fn deg_per_deg(&mut self, k: &'a str) -> Result<Option<f64>, ConfigError> {
+        Ok(self.f64(k)?.map(Unit::DegPerDeg.to_core()))
+    }
+    /// The core's radian name `old` of the key `new`: refused, naming `new` and its unit.
+    fn renamed(&self, old: &str, new: &str, unit: Unit) -> Result<(), ConfigError> {
+        if self.table.contains_key(old) {
+            return Err(ConfigError::Renamed {
+                path: self.path.to_string(),
+                key: self.key(old),
+                new_key: self.key(new),
+                unit: unit.name().to_string(),
+            });
+        }
+        Ok(())
+    }
+    /// An angle `rad` (read from the degrees key `k`) within `[lo, hi]` degrees, or an error
+    /// naming the key and the range in degrees.
+    fn check_deg_range(&self, rad: f64, lo: f64, hi: f64, k: &str) -> Result<(), ConfigError> {
+        if rad >= lo.to_radians() && rad <= hi.to_radians() {
+            Ok(())
+        } else {
+            Err(self.invalid(
+                k,
+                format!(
+                    "must be in [{}, {}] degrees, got {}",
+                    short_number(lo),
+                    short_number(hi),
+                    short_number(rad.to_degrees())
+                ),
+            ))
+        }
+    }
     /// A string that must be one of `choices` (given as `(text, value)`).
     fn choice<T: Copy>(
         &mut self,
@@ -635,22 +745,84 @@ fn dump_key(out: &mut String, key: &str, value: &str, doc: &str) {
     out.push_str(&format!("{kv:<36} # {doc}\n"));
 }
 
-/// Declares, once, the keys of an algorithm section: a reader that applies them and a writer
-/// that prints the defaults with their unit and meaning (`--print-config`). Key = field name;
-/// the doc starts with the unit ("m; …", "rad; …") when the value has one.
-macro_rules! section_fields {
-    ($apply:ident, $dump:ident, $ty:ty { $($kind:ident $field:ident $doc:literal),* $(,)? }) => {
-        fn $apply(s: &mut Section<'_>, c: &mut $ty) -> Result<(), ConfigError> {
-            $( if let Some(v) = s.$kind(stringify!($field))? { c.$field = v; } )*
-            Ok(())
-        }
-        fn $dump(c: &$ty, out: &mut String) {
-            $( dump_key(out, stringify!($field), &format!("{:?}", c.$field), $doc); )*
-        }
+/// The key of a field: its name, or the degrees key given with `as` (the field's radian name
+/// is then refused naming it).
+macro_rules! field_key {
+    ($field:ident) => {
+        stringify!($field)
+    };
+    ($field:ident as $key:ident) => {
+        stringify!($key)
     };
 }
 
-section_fields!(apply_extractor, dump_extractor, ExtractorConfig {
+/// A field's value as written: angles in degrees ([`Unit`]), the rest as they are.
+macro_rules! field_text {
+    (deg, $v:expr) => {
+        Unit::Deg.show($v)
+    };
+    (deg_per_m, $v:expr) => {
+        Unit::DegPerM.show($v)
+    };
+    (per_deg, $v:expr) => {
+        Unit::PerDeg.show($v)
+    };
+    (deg_per_deg, $v:expr) => {
+        Unit::DegPerDeg.show($v)
+    };
+    ($kind:ident, $v:expr) => {
+        format!("{:?}", $v)
+    };
+}
+
+/// Refuses the radian name of a degrees key.
+macro_rules! field_renamed {
+    ($s:ident, $kind:ident, $field:ident) => {};
+    ($s:ident, deg, $field:ident as $key:ident) => {
+        $s.renamed(stringify!($field), stringify!($key), Unit::Deg)?
+    };
+    ($s:ident, deg_per_m, $field:ident as $key:ident) => {
+        $s.renamed(stringify!($field), stringify!($key), Unit::DegPerM)?
+    };
+    ($s:ident, per_deg, $field:ident as $key:ident) => {
+        $s.renamed(stringify!($field), stringify!($key), Unit::PerDeg)?
+    };
+    ($s:ident, deg_per_deg, $field:ident as $key:ident) => {
+        $s.renamed(stringify!($field), stringify!($key), Unit::DegPerDeg)?
+    };
+}
+
+/// Declares, once, the keys of an algorithm section: a reader that applies them, a writer
+/// that prints the defaults with their unit and meaning (`--print-config`), and the table
+/// (field name, key). Key = field name, or for an angle the degrees key given with `as`
+/// (kinds `deg`, `deg_per_m`, `per_deg`, `deg_per_deg`: converted to the core's radians when
+/// read). The doc starts with the unit ("m; …", "degrees; …") when the value has one.
+macro_rules! section_fields {
+    ($apply:ident, $dump:ident, $keys:ident, $ty:ty {
+        $($kind:ident $field:ident $(as $key:ident)? $doc:literal),* $(,)?
+    }) => {
+        fn $apply(s: &mut Section<'_>, c: &mut $ty) -> Result<(), ConfigError> {
+            $( field_renamed!(s, $kind, $field $(as $key)?); )*
+            $( if let Some(v) = s.$kind(field_key!($field $(as $key)?))? { c.$field = v; } )*
+            Ok(())
+        }
+        fn $dump(c: &$ty, out: &mut String) {
+            $( dump_key(out, field_key!($field $(as $key)?), &field_text!($kind, c.$field), $doc); )*
+        }
+        /// (field name, key) of every key of the section.
+        #[allow(dead_code)]
+        const $keys: &[(&str, &str)] = &[ $( (stringify!($field), field_key!($field $(as $key)?)), )* ];
+    };
+}
+
+/// The key of the core's field `name` in a section's table (the name itself if not there).
+fn user_key<'a>(keys: &[(&'a str, &'a str)], name: &'a str) -> &'a str {
+    keys.iter()
+        .find(|(field, _)| *field == name)
+        .map_or(name, |(_, key)| key)
+}
+
+section_fields!(apply_extractor, dump_extractor, EXTRACTOR_KEYS, ExtractorConfig {
     f64 break_distance_m "m; consecutive scan points farther apart than this start a new piece",
     usize min_points "points; fewest points in a line group (IEPF N_min)",
     f64 rho_max_m "m; IEPF split threshold at short range (farthest point from the chord)",
@@ -665,16 +837,16 @@ section_fields!(apply_extractor, dump_extractor, ExtractorConfig {
     f64 min_length_m "m; shortest segment extracted",
 });
 
-section_fields!(apply_lps, dump_lps, LpsConfig {
+section_fields!(apply_lps, dump_lps, LPS_KEYS, LpsConfig {
     usize capacity "segments; most segments the local perceptual state keeps",
     f64 growth_per_m "m per m; ρ core growth per metre travelled",
-    f64 growth_per_rad_per_m "m per rad per m of range; ρ core growth per radian turned",
-    f64 phi_growth_per_rad "rad per rad; φ core growth per radian turned",
+    per_deg growth_per_rad_per_m as growth_per_deg_per_m "m per degree per m of range; ρ core growth per degree turned",
+    deg_per_deg phi_growth_per_rad as phi_growth_deg_per_deg "degrees per degree; φ core growth per degree turned",
     f64 phi_match "similarity in [0, 1]; least φ similarity for two segments to fuse",
     f64 rho_match "similarity in [0, 1]; least ρ similarity for two segments to fuse",
     f64 min_overlap_m "m; least overlap along the line for two segments to fuse (0 = any)",
     u32 max_count "readings; cap of a segment's reading count (old segments stay open to evidence)",
-    f64 clean_max_angle_rad "rad; largest orientation difference of a containment merge",
+    deg clean_max_angle_rad as clean_max_angle_deg "degrees; largest orientation difference of a containment merge",
     f64 clean_containment_tol_m "m; tolerance of the containment test along the line",
     u32 clean_min_points "readings; segments with fewer are deleted",
     f64 clean_min_length_m "m; segments shorter than this are deleted",
@@ -688,7 +860,7 @@ section_fields!(apply_lps, dump_lps, LpsConfig {
     f64 wall_min_distance_m "m; a wall is at least this far from the robot",
 });
 
-section_fields!(apply_grid_scalars, dump_grid_scalars, GridConfig {
+section_fields!(apply_grid_scalars, dump_grid_scalars, GRID_KEYS, GridConfig {
     f64 cell_size_m "m; side of a grid cell",
     f64 border_m "m; margin around the map's bounding box (kept at the floor)",
     usize max_cells "cells; larger grids are refused",
@@ -696,15 +868,15 @@ section_fields!(apply_grid_scalars, dump_grid_scalars, GridConfig {
     f64 min_wall_length_m "m; shorter map walls are never matched (they still occlude)",
     f64 coplanar_occluder_m "m; a wall within this of another's line does not hide it (one surface drawn twice)",
     f32 bias "possibility; floor of every cell",
-    f64 step_translation_m "m; odometry is applied once it adds up to this (or step_rotation_rad)",
-    f64 step_rotation_rad "rad; odometry is applied once it adds up to this (or step_translation_m)",
+    f64 step_translation_m "m; odometry is applied once it adds up to this (or step_rotation_deg)",
+    deg step_rotation_rad as step_rotation_deg "degrees; odometry is applied once it adds up to this (or step_translation_m)",
     f64 blur_per_m "m per m; blur reach per metre travelled",
-    f64 blur_per_rad "m per rad; blur reach per radian turned",
+    per_deg blur_per_rad as blur_per_deg "m per degree; blur reach per degree turned",
     f64 blur_decay_m "m; the blur's possibility falls by e over this distance slipped (1e9 = plateau)",
     f32 blur_edge "possibility; soft edge of every predict step (weight at one cell)",
-    f64 heading_growth_per_rad "rad per rad; heading core growth per radian turned (support: twice)",
-    f64 heading_growth_per_m "rad per m; heading core growth per metre travelled (support: twice)",
-    f64 push_max_core_rad "rad; cells with a wider heading core are not pushed by predict",
+    deg_per_deg heading_growth_per_rad as heading_growth_deg_per_deg "degrees per degree; heading core growth per degree turned (support: twice)",
+    deg_per_m heading_growth_per_m as heading_growth_deg_per_m "degrees per m; heading core growth per metre travelled (support: twice)",
+    deg push_max_core_rad as push_max_core_deg "degrees; cells with a wider heading core are not pushed by predict",
     f64 along_tolerance_m "m; slack fitting a segment inside a wall's visible extent",
     f64 rho_width_scale "ratio; band half-widths are this / 2 times the segment's ρ widths",
     f32 min_consistency "possibility; observations no cell explains this well are skipped (0 = off)",
@@ -720,27 +892,27 @@ section_fields!(apply_grid_scalars, dump_grid_scalars, GridConfig {
     usize threads "threads; of the data-parallel passes (0 = the machine's cores; same result for any)",
 });
 
-section_fields!(apply_window, dump_window, WindowConfig {
+section_fields!(apply_window, dump_window, WINDOW_KEYS, WindowConfig {
     bool enabled "off: every operation covers the whole grid",
     f32 active_margin "possibility; a cell is active when above the floor by this",
     u32 full_pass_every "scans; a full pass at least this often (0 = only when triggered)",
     f64 full_pass_below_reliability "reliability; a full pass on the next scan below this",
 });
 
-section_fields!(apply_beams, dump_beams, BeamConfig {
+section_fields!(apply_beams, dump_beams, BEAM_KEYS, BeamConfig {
     usize beams "beams; used per scan for endpoints and free space (0 = off)",
     f64 fall_m "m; an endpoint's match falls to 0 at this distance from the nearest wall",
     f32 crossing_reliability "reliability; of a beam's free space (a wall across it)",
     f32 endpoint_reliability "reliability; of an endpoint far from every wall (furniture, people)",
     f32 reliability "reliability; of the whole beam observation when every beam is explained",
     f32 independent_beams "beams; the beams are worth this many independent ones",
-    f64 min_travel_m "m; the beams are applied again after this much travel (or min_turn_rad)",
-    f64 min_turn_rad "rad; the beams are applied again after this much turning (or min_travel_m)",
+    f64 min_travel_m "m; the beams are applied again after this much travel (or min_turn_deg)",
+    deg min_turn_rad as min_turn_deg "degrees; the beams are applied again after this much turning (or min_travel_m)",
     f32 full_share "ratio; share of beams a true pose explains; less bounds the reliability",
     f32 min_height "possibility; cells below it are not evaluated",
-    f64 extra_half_span_rad "rad; headings sampled over the cell's core widened by this each side",
-    f64 max_half_span_rad "rad; at most this far either side of a cell's heading",
-    f64 heading_step_rad "rad; spacing of the sampled headings",
+    deg extra_half_span_rad as extra_half_span_deg "degrees; headings sampled over the cell's core widened by this each side",
+    deg max_half_span_rad as max_half_span_deg "degrees; at most this far either side of a cell's heading",
+    deg heading_step_rad as heading_step_deg "degrees; spacing of the sampled headings",
     usize max_poses "poses; above this many cells × headings the scan skips the beams",
 });
 
@@ -776,7 +948,11 @@ fn check_beams(s: &Section<'_>, b: &BeamConfig) -> Result<(), ConfigError> {
         "must be in (0, 1081]",
     )?;
     s.check(b.min_travel_m >= 0.0, "min_travel_m", "must be >= 0")?;
-    s.check(b.min_turn_rad >= 0.0, "min_turn_rad", "must be >= 0")?;
+    s.check(
+        b.min_turn_rad >= 0.0,
+        "min_turn_deg",
+        "must be >= 0 degrees",
+    )?;
     s.check(
         b.full_share > 0.0 && b.full_share <= 1.0,
         "full_share",
@@ -788,22 +964,40 @@ fn check_beams(s: &Section<'_>, b: &BeamConfig) -> Result<(), ConfigError> {
         "must be in [0, 1]",
     )?;
     s.check(
-        b.extra_half_span_rad >= 0.0
-            && b.max_half_span_rad > 0.0
-            && b.max_half_span_rad <= std::f64::consts::PI,
-        "max_half_span_rad",
-        "spans must be >= 0 and the maximum in (0, π]",
+        b.extra_half_span_rad >= 0.0,
+        "extra_half_span_deg",
+        "must be >= 0 degrees",
     )?;
     s.check(
-        b.heading_step_rad > 0.0 && b.heading_step_rad <= std::f64::consts::PI,
-        "heading_step_rad",
-        "must be in (0, π]",
+        b.max_half_span_rad > 0.0 && b.max_half_span_rad <= 180f64.to_radians(),
+        "max_half_span_deg",
+        "must be in (0, 180] degrees",
+    )?;
+    s.check(
+        b.heading_step_rad > 0.0 && b.heading_step_rad <= 180f64.to_radians(),
+        "heading_step_deg",
+        "must be in (0, 180] degrees",
     )?;
     s.check(
         b.max_poses <= 10_000_000,
         "max_poses",
         "must be at most 10 000 000",
     )
+}
+
+/// The angle keys of `[lps]` in degrees, before the core checks the rest in its units.
+fn check_lps(s: &Section<'_>, l: &LpsConfig) -> Result<(), ConfigError> {
+    s.check(
+        l.growth_per_rad_per_m >= 0.0,
+        "growth_per_deg_per_m",
+        "must be >= 0",
+    )?;
+    s.check(
+        l.phi_growth_per_rad >= 0.0,
+        "phi_growth_deg_per_deg",
+        "must be >= 0",
+    )?;
+    s.check_deg_range(l.clean_max_angle_rad, 0.0, 180.0, "clean_max_angle_deg")
 }
 
 const MOTIONS: [(&str, MotionModel); 2] = [
@@ -835,6 +1029,15 @@ fn apply_grid(s: &mut Section<'_>, g: &mut GridConfig) -> Result<(), ConfigError
         s.removed(k, why)?;
     }
     apply_grid_scalars(s, g)?;
+    for (v, k) in [
+        (g.step_rotation_rad, "step_rotation_deg"),
+        (g.blur_per_rad, "blur_per_deg"),
+        (g.heading_growth_per_rad, "heading_growth_deg_per_deg"),
+        (g.heading_growth_per_m, "heading_growth_deg_per_m"),
+        (g.push_max_core_rad, "push_max_core_deg"),
+    ] {
+        s.check(v >= 0.0, k, "must be >= 0")?;
+    }
     s.check(g.cell_size_m > 0.0, "cell_size_m", "must be > 0")?;
     s.check(g.rho_width_scale > 0.0, "rho_width_scale", "must be > 0")?;
     s.check(
@@ -870,21 +1073,28 @@ fn apply_grid(s: &mut Section<'_>, g: &mut GridConfig) -> Result<(), ConfigError
 
 fn obs_heading(s: &mut Section<'_>, o: &mut ObsHeading) -> Result<(), ConfigError> {
     const WHY: &str = "the observation's heading comes from the segment's φ trapezoid widened \
-                       by core_extra_rad / support_extra_rad ([TCS]'s fixed widths lost their \
+                       by core_extra_deg / support_extra_deg ([TCS]'s fixed widths lost their \
                        comparison; docs/decisions.md)";
     for k in ["mode", "core_rad", "support_rad"] {
         s.removed(k, WHY)?;
     }
-    if let Some(v) = s.f64("core_extra_rad")? {
+    s.renamed("core_extra_rad", "core_extra_deg", Unit::Deg)?;
+    s.renamed("support_extra_rad", "support_extra_deg", Unit::Deg)?;
+    if let Some(v) = s.deg("core_extra_deg")? {
         o.core_extra_rad = v;
     }
-    if let Some(v) = s.f64("support_extra_rad")? {
+    if let Some(v) = s.deg("support_extra_deg")? {
         o.support_extra_rad = v;
     }
     s.check(
-        o.core_extra_rad >= 0.0 && o.support_extra_rad >= 0.0,
-        "core_extra_rad",
-        "the extra widths must be >= 0",
+        o.core_extra_rad >= 0.0,
+        "core_extra_deg",
+        "must be >= 0 degrees",
+    )?;
+    s.check(
+        o.support_extra_rad >= 0.0,
+        "support_extra_deg",
+        "must be >= 0 degrees",
     )
 }
 
@@ -908,15 +1118,15 @@ fn dump_grid(g: &GridConfig, out: &mut String) {
     );
     dump_key(
         out,
-        "core_extra_rad",
-        &format!("{:?}", g.obs_heading.core_extra_rad),
-        "rad; added to the segment's φ core",
+        "core_extra_deg",
+        &Unit::Deg.show(g.obs_heading.core_extra_rad),
+        "degrees; added to the segment's φ core",
     );
     dump_key(
         out,
-        "support_extra_rad",
-        &format!("{:?}", g.obs_heading.support_extra_rad),
-        "rad; added to the segment's φ support",
+        "support_extra_deg",
+        &Unit::Deg.show(g.obs_heading.support_extra_rad),
+        "degrees; added to the segment's φ support",
     );
     out.push_str(
         "\n[grid.window]                        # cost in proportion to the belief's extent\n",
@@ -1009,9 +1219,9 @@ pub fn default_config_text() -> String {
     );
     k(
         &mut out,
-        "max_odometry_jump_rad",
-        format!("{:?}", defaults.max_odometry_jump_rad),
-        "rad; one odometry message turning more is refused as absurd",
+        "max_odometry_jump_deg",
+        Unit::Deg.show(defaults.max_odometry_jump_rad),
+        "degrees; one odometry message turning more is refused as absurd",
     );
     k(
         &mut out,
@@ -1042,9 +1252,9 @@ pub fn default_config_text() -> String {
     );
     k(
         &mut out,
-        "heading_rad",
+        "heading_deg",
         "0.0".into(),
-        "rad; counter-clockwise from the robot's forward axis",
+        "degrees; counter-clockwise from the robot's forward axis",
     );
     let c = fuzzyloc_shm::ClientCapacity::default();
     out.push_str("\n[clients]                            # how many clients each service admits, each in [1, 1024]\n");
@@ -1091,7 +1301,7 @@ pub fn default_config_text() -> String {
 mod tests {
     use super::*;
 
-    const MINIMAL: &str = "map = \"office\"\n[laser_mount]\nx_m = 0.1\ny_m = 0\nheading_rad = 0\n";
+    const MINIMAL: &str = "map = \"office\"\n[laser_mount]\nx_m = 0.1\ny_m = 0\nheading_deg = 0\n";
 
     fn parse(text: &str) -> Result<DaemonConfig, ConfigError> {
         DaemonConfig::from_toml_str(text, "test.toml", None)
@@ -1121,8 +1331,8 @@ mod tests {
         let units = [
             "m;",
             "m,",
-            "rad;",
-            "rad per",
+            "degrees;",
+            "degrees per",
             "m per",
             "ms;",
             "s;",
@@ -1173,12 +1383,367 @@ mod tests {
         assert!(keys > 90, "{keys} keys");
     }
 
+    /// Every key the core holds in radians is written in degrees: the radian name is refused
+    /// naming its degrees key and unit.
+    #[test]
+    fn radian_keys_are_refused_naming_their_degrees_key() {
+        let cases = [
+            (
+                "",
+                "max_odometry_jump_rad",
+                "max_odometry_jump_deg",
+                "degrees",
+            ),
+            ("laser_mount", "heading_rad", "heading_deg", "degrees"),
+            (
+                "lps",
+                "growth_per_rad_per_m",
+                "growth_per_deg_per_m",
+                "per degree turned",
+            ),
+            (
+                "lps",
+                "phi_growth_per_rad",
+                "phi_growth_deg_per_deg",
+                "degrees per degree turned",
+            ),
+            (
+                "lps",
+                "clean_max_angle_rad",
+                "clean_max_angle_deg",
+                "degrees",
+            ),
+            ("grid", "step_rotation_rad", "step_rotation_deg", "degrees"),
+            ("grid", "blur_per_rad", "blur_per_deg", "per degree turned"),
+            (
+                "grid",
+                "heading_growth_per_rad",
+                "heading_growth_deg_per_deg",
+                "degrees per degree turned",
+            ),
+            (
+                "grid",
+                "heading_growth_per_m",
+                "heading_growth_deg_per_m",
+                "degrees per metre",
+            ),
+            ("grid", "push_max_core_rad", "push_max_core_deg", "degrees"),
+            (
+                "grid.obs_heading",
+                "core_extra_rad",
+                "core_extra_deg",
+                "degrees",
+            ),
+            (
+                "grid.obs_heading",
+                "support_extra_rad",
+                "support_extra_deg",
+                "degrees",
+            ),
+            ("grid.beams", "min_turn_rad", "min_turn_deg", "degrees"),
+            (
+                "grid.beams",
+                "extra_half_span_rad",
+                "extra_half_span_deg",
+                "degrees",
+            ),
+            (
+                "grid.beams",
+                "max_half_span_rad",
+                "max_half_span_deg",
+                "degrees",
+            ),
+            (
+                "grid.beams",
+                "heading_step_rad",
+                "heading_step_deg",
+                "degrees",
+            ),
+        ];
+        for (section, old, new, unit) in cases {
+            let dotted = |k: &str| {
+                if section.is_empty() {
+                    k.to_string()
+                } else {
+                    format!("{section}.{k}")
+                }
+            };
+            let text = match section {
+                "" => format!("{old} = 0.5\n{MINIMAL}"),
+                "laser_mount" => {
+                    format!("map = \"office\"\n[laser_mount]\nx_m = 0\ny_m = 0\n{old} = 0.5\n")
+                }
+                _ => format!("{MINIMAL}[{section}]\n{old} = 0.5\n"),
+            };
+            let e = parse(&text).unwrap_err();
+            assert_eq!(
+                e,
+                ConfigError::Renamed {
+                    path: "test.toml".into(),
+                    key: dotted(old),
+                    new_key: dotted(new),
+                    unit: unit.into(),
+                },
+                "{old}"
+            );
+            assert_eq!(
+                e.to_string(),
+                format!(
+                    "test.toml: key `{}` was renamed to `{}` ({unit})",
+                    dotted(old),
+                    dotted(new)
+                )
+            );
+            // The degrees key is read in its place.
+            let text = text.replace(&format!("{old} = 0.5"), &format!("{new} = 0.5"));
+            parse(&text).unwrap_or_else(|e| panic!("{new}: {e}"));
+        }
+        // No printed key is in radians, and every renamed key is printed under its new name.
+        let printed = default_config_text();
+        for line in printed.lines() {
+            let key = line.split('=').next().unwrap().trim();
+            assert!(!key.contains("_rad"), "a radian key is printed: {line:?}");
+        }
+        for (_, _, new, _) in cases {
+            assert!(
+                printed.lines().any(|l| l.starts_with(&format!("{new} = "))),
+                "{new} is not printed"
+            );
+        }
+    }
+
+    /// Degrees are converted to the core's radians when read (rates by their unit).
+    #[test]
+    fn degrees_are_converted_to_radians() {
+        let text = "max_odometry_jump_deg = 30\nmap = \"office\"\n[laser_mount]\nx_m = 0\n\
+                    y_m = 0\nheading_deg = 90\n[lps]\ngrowth_per_deg_per_m = 0.001\n\
+                    phi_growth_deg_per_deg = 0.4\nclean_max_angle_deg = 30\n[grid]\n\
+                    step_rotation_deg = 1\nblur_per_deg = 0.002\n\
+                    heading_growth_deg_per_deg = 0.25\nheading_growth_deg_per_m = 3\n\
+                    push_max_core_deg = 60\n[grid.obs_heading]\ncore_extra_deg = 4\n\
+                    support_extra_deg = 16\n[grid.beams]\nmin_turn_deg = 5\n\
+                    extra_half_span_deg = 6\nmax_half_span_deg = 40\nheading_step_deg = 1.5\n";
+        let c = parse(text).unwrap();
+        let l = &c.localizer;
+        assert_eq!(c.laser_mount.heading_rad, std::f64::consts::FRAC_PI_2);
+        assert_eq!(l.laser_mount.heading_rad, std::f64::consts::FRAC_PI_2);
+        assert_eq!(l.max_odometry_jump_rad, 30f64.to_radians());
+        assert_eq!(l.lps.growth_per_rad_per_m, 0.001f64.to_degrees());
+        assert_eq!(l.lps.phi_growth_per_rad, 0.4);
+        assert_eq!(l.lps.clean_max_angle_rad, 30f64.to_radians());
+        let g = &l.grid;
+        assert_eq!(g.step_rotation_rad, 1f64.to_radians());
+        assert_eq!(g.blur_per_rad, 0.002f64.to_degrees());
+        assert_eq!(g.heading_growth_per_rad, 0.25);
+        assert_eq!(g.heading_growth_per_m, 3f64.to_radians());
+        assert_eq!(g.push_max_core_rad, 60f64.to_radians());
+        assert_eq!(g.obs_heading.core_extra_rad, 4f64.to_radians());
+        assert_eq!(g.obs_heading.support_extra_rad, 16f64.to_radians());
+        assert_eq!(g.beams.min_turn_rad, 5f64.to_radians());
+        assert_eq!(g.beams.extra_half_span_rad, 6f64.to_radians());
+        assert_eq!(g.beams.max_half_span_rad, 40f64.to_radians());
+        assert_eq!(g.beams.heading_step_rad, 1.5f64.to_radians());
+    }
+
+    /// The printed defaults read back to the core's defaults bit for bit, and show the degrees
+    /// the core's defaults were written as.
+    #[test]
+    fn printed_angle_defaults_are_the_cores_in_degrees() {
+        let text = default_config_text();
+        let d = LocalizerConfig::new(Pose2::IDENTITY);
+        let c = parse(&text).unwrap();
+        let l = &c.localizer;
+        let bits = |a: f64, b: f64, what: &str| assert_eq!(a.to_bits(), b.to_bits(), "{what}");
+        bits(
+            l.max_odometry_jump_rad,
+            d.max_odometry_jump_rad,
+            "max_odometry_jump",
+        );
+        bits(l.laser_mount.heading_rad, 0.0, "heading");
+        bits(
+            l.lps.growth_per_rad_per_m,
+            d.lps.growth_per_rad_per_m,
+            "growth",
+        );
+        bits(
+            l.lps.phi_growth_per_rad,
+            d.lps.phi_growth_per_rad,
+            "phi_growth",
+        );
+        bits(
+            l.lps.clean_max_angle_rad,
+            d.lps.clean_max_angle_rad,
+            "clean_max_angle",
+        );
+        let (g, dg) = (&l.grid, &d.grid);
+        bits(g.step_rotation_rad, dg.step_rotation_rad, "step_rotation");
+        bits(g.blur_per_rad, dg.blur_per_rad, "blur_per");
+        bits(
+            g.heading_growth_per_rad,
+            dg.heading_growth_per_rad,
+            "heading_growth/rad",
+        );
+        bits(
+            g.heading_growth_per_m,
+            dg.heading_growth_per_m,
+            "heading_growth/m",
+        );
+        bits(g.push_max_core_rad, dg.push_max_core_rad, "push_max_core");
+        bits(
+            g.obs_heading.core_extra_rad,
+            dg.obs_heading.core_extra_rad,
+            "core_extra",
+        );
+        bits(
+            g.obs_heading.support_extra_rad,
+            dg.obs_heading.support_extra_rad,
+            "support_extra",
+        );
+        bits(g.beams.min_turn_rad, dg.beams.min_turn_rad, "min_turn");
+        bits(
+            g.beams.extra_half_span_rad,
+            dg.beams.extra_half_span_rad,
+            "extra_half_span",
+        );
+        bits(
+            g.beams.max_half_span_rad,
+            dg.beams.max_half_span_rad,
+            "max_half_span",
+        );
+        bits(
+            g.beams.heading_step_rad,
+            dg.beams.heading_step_rad,
+            "heading_step",
+        );
+        assert_eq!(*l, d);
+        // The values the core's defaults were written as (`x.to_radians()` in the core).
+        for line in [
+            "heading_deg = 0.0",
+            "clean_max_angle_deg = 45.0",
+            "phi_growth_deg_per_deg = 0.2",
+            "growth_per_deg_per_m = 0.0",
+            "step_rotation_deg = 0.25",
+            "heading_growth_deg_per_deg = 0.3",
+            "heading_growth_deg_per_m = 2.0",
+            "push_max_core_deg = 90.0",
+            "core_extra_deg = 2.0",
+            "support_extra_deg = 15.0",
+            "min_turn_deg = 10.0",
+            "extra_half_span_deg = 5.0",
+            "max_half_span_deg = 45.0",
+            "heading_step_deg = 2.0",
+            // 0.05 m per radian.
+            "blur_per_deg = 0.0008726646259971648",
+            // The core's π/3 is one ulp above 60f64.to_radians(): printed so that it reads back
+            // to π/3 exactly.
+            "max_odometry_jump_deg = 60.00000000000001",
+        ] {
+            assert!(
+                text.lines().any(|l| l.starts_with(&format!("{line} "))),
+                "{line:?} not in the printed defaults"
+            );
+        }
+        let c = parse(&format!("max_odometry_jump_deg = 60\n{MINIMAL}")).unwrap();
+        assert_eq!(c.localizer.max_odometry_jump_rad, 60f64.to_radians());
+    }
+
+    /// Range checks of angle keys name the degrees key and give the limits in degrees.
+    #[test]
+    fn angle_range_errors_are_in_degrees() {
+        let mount = "map = \"office\"\n[laser_mount]\nx_m = 0\ny_m = 0\nheading_deg = 400\n";
+        for (text, key, reason) in [
+            (
+                mount.to_string(),
+                "laser_mount.heading_deg",
+                "must be in [-360, 360] degrees, got 400",
+            ),
+            (
+                format!("max_odometry_jump_deg = 0\n{MINIMAL}"),
+                "max_odometry_jump_deg",
+                "must be > 0 degrees",
+            ),
+            (
+                format!("{MINIMAL}[lps]\nclean_max_angle_deg = 200\n"),
+                "lps.clean_max_angle_deg",
+                "must be in [0, 180] degrees, got 200",
+            ),
+            (
+                format!("{MINIMAL}[lps]\nphi_growth_deg_per_deg = -0.1\n"),
+                "lps.phi_growth_deg_per_deg",
+                "must be >= 0",
+            ),
+            (
+                format!("{MINIMAL}[lps]\ngrowth_per_deg_per_m = -1\n"),
+                "lps.growth_per_deg_per_m",
+                "must be >= 0",
+            ),
+            (
+                format!("{MINIMAL}[grid]\nstep_rotation_deg = -1\n"),
+                "grid.step_rotation_deg",
+                "must be >= 0",
+            ),
+            (
+                format!("{MINIMAL}[grid]\nblur_per_deg = -1\n"),
+                "grid.blur_per_deg",
+                "must be >= 0",
+            ),
+            (
+                format!("{MINIMAL}[grid.beams]\nmax_half_span_deg = 190\n"),
+                "grid.beams.max_half_span_deg",
+                "must be in (0, 180] degrees",
+            ),
+            (
+                format!("{MINIMAL}[grid.beams]\nheading_step_deg = 0\n"),
+                "grid.beams.heading_step_deg",
+                "must be in (0, 180] degrees",
+            ),
+            (
+                format!("{MINIMAL}[grid.beams]\nmin_turn_deg = -5\n"),
+                "grid.beams.min_turn_deg",
+                "must be >= 0 degrees",
+            ),
+            (
+                format!("{MINIMAL}[grid.obs_heading]\nsupport_extra_deg = -5\n"),
+                "grid.obs_heading.support_extra_deg",
+                "must be >= 0 degrees",
+            ),
+        ] {
+            let e = parse(&text).unwrap_err();
+            assert_eq!(
+                e,
+                ConfigError::Invalid {
+                    path: "test.toml".into(),
+                    key: key.into(),
+                    reason: reason.into()
+                },
+                "{key}"
+            );
+        }
+        // The limits themselves are accepted.
+        let c = parse(&format!(
+            "{MINIMAL}[lps]\nclean_max_angle_deg = 180\n[grid.beams]\nmax_half_span_deg = 180\n"
+        ))
+        .unwrap();
+        assert_eq!(c.localizer.lps.clean_max_angle_rad, std::f64::consts::PI);
+        assert_eq!(
+            c.localizer.grid.beams.max_half_span_rad,
+            std::f64::consts::PI
+        );
+        // A core check that surfaces names the user's key.
+        assert_eq!(
+            user_key(LPS_KEYS, "clean_max_angle_rad"),
+            "clean_max_angle_deg"
+        );
+        assert_eq!(user_key(LPS_KEYS, "capacity"), "capacity");
+        assert_eq!(user_key(GRID_KEYS, "blur_per_rad"), "blur_per_deg");
+    }
+
     #[test]
     fn algorithm_keys_are_applied() {
         let text = format!(
             "max_odometry_jump_m = 1.5\n{MINIMAL}[extractor]\nmin_points = 9\n[lps]\ncapacity = 10\n\
              [grid]\ncell_size_m = 0.2\nmotion = \"global_shift\"\n[grid.window]\nenabled = false\n\
-             [grid.obs_heading]\ncore_extra_rad = 0.3\nsupport_extra_rad = 1.9\n\
+             [grid.obs_heading]\ncore_extra_deg = 3\nsupport_extra_deg = 20\n\
              [grid.beams]\nbeams = 12\nmin_travel_m = 0.5\n"
         );
         let c = parse(&text).unwrap();
@@ -1191,8 +1756,8 @@ mod tests {
         assert_eq!(
             l.grid.obs_heading,
             ObsHeading {
-                core_extra_rad: 0.3,
-                support_extra_rad: 1.9
+                core_extra_rad: 3f64.to_radians(),
+                support_extra_rad: 20f64.to_radians()
             }
         );
         assert_eq!((l.grid.beams.beams, l.grid.beams.min_travel_m), (12, 0.5));
@@ -1233,11 +1798,11 @@ mod tests {
         let e = parse(&format!("{MINIMAL}[grid.window]\nenabeld = true\n")).unwrap_err();
         assert!(e.to_string().contains("`grid.window.enabeld`"), "{e}");
         let e = parse(&format!(
-            "{MINIMAL}[grid.obs_heading]\ncore_extra_rad = -1.0\n"
+            "{MINIMAL}[grid.obs_heading]\ncore_extra_deg = -1.0\n"
         ))
         .unwrap_err();
         assert!(
-            matches!(&e, ConfigError::Invalid { key, .. } if key == "grid.obs_heading.core_extra_rad"),
+            matches!(&e, ConfigError::Invalid { key, .. } if key == "grid.obs_heading.core_extra_deg"),
             "{e}"
         );
     }
@@ -1294,7 +1859,7 @@ mod tests {
         assert_eq!(ok.localizer.grid.along_min_fraction, 1.0);
         assert_eq!(ok.localizer.grid.box_margin_cells, 1.0);
         let e = parse("map = \"office\"\n[laser_mount]\nx_m = 0\ny_m = 0\n").unwrap_err();
-        assert!(matches!(&e, ConfigError::Missing { key, .. } if key == "laser_mount.heading_rad"));
+        assert!(matches!(&e, ConfigError::Missing { key, .. } if key == "laser_mount.heading_deg"));
         let e = parse("root = \"a/b\"\nmap = \"office\"\n").unwrap_err();
         assert!(matches!(&e, ConfigError::Invalid { key, .. } if key == "root"));
         let e = parse(&format!("start_from_state = true\n{MINIMAL}")).unwrap_err();
@@ -1316,7 +1881,7 @@ mod tests {
     #[test]
     fn r14_range_and_size_checks_name_the_key() {
         let mount = |x: &str| {
-            format!("map = \"office\"\n[laser_mount]\nx_m = {x}\ny_m = 0\nheading_rad = 0\n")
+            format!("map = \"office\"\n[laser_mount]\nx_m = {x}\ny_m = 0\nheading_deg = 0\n")
         };
         let e = parse(&mount("1e300")).unwrap_err();
         assert!(
@@ -1371,7 +1936,7 @@ mod tests {
         );
         // A fine grid on the basement needs more than a 32 MB budget: refused with the estimate.
         let text = "max_memory_mb = 32\nmap = \"basement\"\n[laser_mount]\nx_m = 0\ny_m = 0\n\
-                    heading_rad = 0\n[grid]\ncell_size_m = 0.05\n";
+                    heading_deg = 0\n[grid]\ncell_size_m = 0.05\n";
         let e = parse(text).unwrap_err();
         assert!(
             matches!(&e, ConfigError::Invalid { key, .. } if key == "max_memory_mb"),
@@ -1403,7 +1968,7 @@ mod tests {
             .set_len(fuzzyloc_core::map::MAX_MAP_TEXT_BYTES as u64 + 1)
             .unwrap();
         let text = format!(
-            "map = {:?}\n[laser_mount]\nx_m = 0\ny_m = 0\nheading_rad = 0\n",
+            "map = {:?}\n[laser_mount]\nx_m = 0\ny_m = 0\nheading_deg = 0\n",
             big.path().display().to_string()
         );
         let e = parse(&text).unwrap_err();

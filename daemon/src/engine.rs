@@ -561,7 +561,7 @@ mod tests {
     use crate::config::DaemonConfig;
 
     fn engine() -> Engine {
-        let text = "map = \"office\"\n[laser_mount]\nx_m = 0\ny_m = 0\nheading_rad = 0\n";
+        let text = "map = \"office\"\n[laser_mount]\nx_m = 0\ny_m = 0\nheading_deg = 0\n";
         Engine::new(DaemonConfig::from_toml_str(text, "t", None).unwrap(), 0).unwrap()
     }
 
