@@ -87,7 +87,7 @@ fn hw_run_values_out_of_range_name_their_key() {
         assert_usage(&hw(&args), &[key, flag]);
     }
     let laser = ["run", "--laser-port", port, "--mount"];
-    for mount in ["0.1,0,nan", "1e300,0,0"] {
+    for mount in ["0.1,0,nan", "1e300,0,0", "0.1,0,400"] {
         let mut args = laser.to_vec();
         args.push(mount);
         let out = hw(&args);
@@ -95,6 +95,85 @@ fn hw_run_values_out_of_range_name_their_key() {
         let err = String::from_utf8_lossy(&out.stderr);
         assert!(err.len() < 300, "no 300-digit numbers: {err}");
     }
+}
+
+/// Angles are degrees: the radian flag and config keys are refused (exit 2) naming their new
+/// name; `--mount` takes degrees.
+#[test]
+fn hw_radian_flags_and_keys_are_refused_naming_the_degrees_ones() {
+    let port = "/nonexistent/fuzzyloc-tty";
+    assert_usage(
+        &hw(&[
+            "run",
+            "--no-laser",
+            "--odometry",
+            "rflex",
+            "--odometry-port",
+            port,
+            "--ticks-per-rad",
+            "37000",
+        ]),
+        &["--ticks-per-rad was renamed to --ticks-per-deg"],
+    );
+    let dir = tempfile::tempdir().unwrap();
+    for (text, msg) in [
+        (
+            "[laser]\nmount = [0.2, 0, 0]\n",
+            "[laser.mount] with x_m, y_m and heading_deg",
+        ),
+        (
+            "[laser.mount]\nheading_rad = 0\n",
+            "renamed to `laser.mount.heading_deg`",
+        ),
+        (
+            "[odometry]\nticks_per_rad = 1\n",
+            "renamed to `odometry.ticks_per_deg`",
+        ),
+    ] {
+        let cfg = dir.path().join("robot.toml");
+        std::fs::write(&cfg, text).unwrap();
+        assert_usage(
+            &hw(&["run", "--config", cfg.to_str().unwrap()]),
+            &[msg, "robot.toml"],
+        );
+    }
+    // --mount's heading in degrees, printed as [laser.mount] heading_deg.
+    let out = hw(&[
+        "run",
+        "--print-config",
+        "--mount",
+        "0.2,0,90",
+        "--ticks-per-deg",
+        "600",
+    ]);
+    assert_eq!(
+        out.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = String::from_utf8(out.stdout).unwrap();
+    let t: toml::Table = text.parse().unwrap();
+    assert_eq!(
+        t["laser"]["mount"]["heading_deg"].as_float(),
+        Some(90.0),
+        "{text}"
+    );
+    assert_eq!(
+        t["odometry"]["ticks_per_deg"].as_float(),
+        Some(600.0),
+        "{text}"
+    );
+    assert_usage(
+        &hw(&[
+            "record",
+            "--carmen",
+            "/tmp/fuzzyloc-never.log",
+            "--mount",
+            "0,0,400",
+        ]),
+        &["HEADING_DEG", "±360°"],
+    );
 }
 
 #[test]

@@ -190,7 +190,7 @@ fn a_recorded_log_reads_back_with_the_published_ranges_poses_and_stamps() {
         "--carmen",
         out.to_str().unwrap(),
         "--mount",
-        "0.2,-0.05,0.1",
+        "0.2,-0.05,6",
         "--max-scans",
         &n.to_string(),
         "--json",
@@ -218,7 +218,8 @@ fn a_recorded_log_reads_back_with_the_published_ranges_poses_and_stamps() {
         (m.x_m - 0.2).abs() < 1e-9 && (m.y_m + 0.05).abs() < 1e-9,
         "{m:?}"
     );
-    assert!((m.heading_rad - 0.1).abs() < 1e-9, "{m:?}");
+    // 6 degrees on the command line, radians in the log.
+    assert!((m.heading_rad - 6f64.to_radians()).abs() < 1e-9, "{m:?}");
     for (ls, s) in log.scans.iter().zip(&samples) {
         // Stamps: seconds with the shortest round-trip digits, back to the nanosecond.
         assert_eq!(ls.scan.stamp_ns, s.stamp_ns);

@@ -105,7 +105,7 @@ impl Default for Scratch {
 pub fn daemon_config(root: &str, extra: &str) -> String {
     format!(
         "root = \"{root}\"\nmap = \"office\"\nbelief_rate_hz = 2.0\n{extra}\n\
-         [laser_mount]\nx_m = {}\ny_m = 0.0\nheading_rad = 0.0\n",
+         [laser_mount]\nx_m = {}\ny_m = 0.0\nheading_deg = 0.0\n",
         synth::LASER_X_M
     )
 }

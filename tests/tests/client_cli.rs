@@ -106,7 +106,7 @@ fn an_extreme_map_is_a_configuration_error_everywhere() {
     let cfg = dir.write(
         "robot.toml",
         &format!(
-            "map = {:?}\n[laser_mount]\nx_m = 0\ny_m = 0\nheading_rad = 0\n",
+            "map = {:?}\n[laser_mount]\nx_m = 0\ny_m = 0\nheading_deg = 0\n",
             map.display().to_string()
         ),
     );

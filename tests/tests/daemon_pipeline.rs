@@ -255,7 +255,7 @@ fn scans_faster_than_a_global_pass_are_skipped_and_counted() {
     let cfg = format!(
         "root = \"{root}\"\nmap = \"basement\"\nbelief_rate_hz = 2.0\n\
          [grid]\ncell_size_m = 0.05\n\
-         [laser_mount]\nx_m = {}\ny_m = 0.0\nheading_rad = 0.0\n",
+         [laser_mount]\nx_m = {}\ny_m = 0.0\nheading_deg = 0.0\n",
         fuzzyloc_e2e::synth::LASER_X_M
     );
     let mut daemon = Proc::daemon(&dir.write("d.toml", &cfg));

@@ -123,12 +123,12 @@ pub fn daemon_config(root: &str, s: &BenchScenario) -> String {
          [laser_mount]\n\
          x_m = {x}\n\
          y_m = {y}\n\
-         heading_rad = {h}\n",
+         heading_deg = {h}\n",
         name = s.name,
         map = s.map_for_daemon,
         x = s.laser_mount.x_m,
         y = s.laser_mount.y_m,
-        h = s.laser_mount.heading_rad,
+        h = s.laser_mount.heading_rad.to_degrees(),
     )
 }
 
@@ -156,7 +156,7 @@ pub fn hw_args(root: &str, s: &BenchScenario, lms: &Path, enc: &Path) -> Vec<Str
         "--mount",
         &m.x_m.to_string(),
         &m.y_m.to_string(),
-        &m.heading_rad.to_string(),
+        &m.heading_rad.to_degrees().to_string(),
         "--odometry",
         &s.bridge_kind,
     ]
@@ -177,8 +177,8 @@ pub fn hw_args(root: &str, s: &BenchScenario, lms: &Path, enc: &Path) -> Vec<Str
             enc.display().to_string(),
             "--ticks-per-m".into(),
             s.rflex_ticks_per_m.to_string(),
-            "--ticks-per-rad".into(),
-            s.rflex_ticks_per_rad.to_string(),
+            "--ticks-per-deg".into(),
+            s.rflex_ticks_per_rad.to_radians().to_string(),
         ]),
         _ => {}
     }
@@ -196,7 +196,7 @@ pub fn record_args(root: &str, s: &BenchScenario, out: &Path) -> Vec<String> {
         "--carmen".into(),
         out.display().to_string(),
         "--mount".into(),
-        format!("{},{},{}", m.x_m, m.y_m, m.heading_rad),
+        format!("{},{},{}", m.x_m, m.y_m, m.heading_rad.to_degrees()),
         "--force".into(),
         "--json".into(),
     ]

@@ -1,8 +1,9 @@
 //! `fuzzyloc eval --config FILE`: localizer parameter overrides in the daemon's TOML format.
 //!
 //! The file holds the algorithm part of a `fuzzylocd` config — `max_odometry_jump_m`,
-//! `max_odometry_jump_rad`, `[extractor]`, `[lps]`, `[grid]`, `[grid.obs_heading]`,
-//! `[grid.window]` (keys = the core's field names; `fuzzylocd --print-config` lists them) — and
+//! `max_odometry_jump_deg`, `[extractor]`, `[lps]`, `[grid]`, `[grid.obs_heading]`,
+//! `[grid.window]` (keys = the core's field names, angles in degrees as `…_deg`;
+//! `fuzzylocd --print-config` lists them) — and
 //! is parsed by the daemon's own reader ([`DaemonConfig::from_toml_str`]), so a profile tried
 //! here runs unchanged in the daemon. The map and the laser mount come from the eval's
 //! arguments and the log, so the file must not set `map`, `laser_mount` or the daemon's
@@ -66,10 +67,13 @@ pub fn localizer_config(
     let mut m = toml::Table::new();
     m.insert("x_m".into(), mount.x_m.into());
     m.insert("y_m".into(), mount.y_m.into());
-    m.insert("heading_rad".into(), mount.heading_rad.into());
+    // Checked in degrees like a daemon config; the log's radians are kept exactly.
+    m.insert("heading_deg".into(), mount.heading_rad.to_degrees().into());
     table.insert("laser_mount".into(), m.into());
     let full = toml::to_string(&table).expect("a TOML table serialises");
-    Ok(DaemonConfig::from_toml_str(&full, path, None)?.localizer)
+    let mut cfg = DaemonConfig::from_toml_str(&full, path, None)?.localizer;
+    cfg.laser_mount = mount;
+    Ok(cfg)
 }
 
 #[cfg(test)]
@@ -105,8 +109,8 @@ rho_width_scale = 2
 snap_offsets = false
 along_min_fraction = 1.0
 [grid.obs_heading]
-core_extra_rad = 0.349
-support_extra_rad = 1.92
+core_extra_deg = 20
+support_extra_deg = 110
 [grid.beams]
 beams = 0
 "#;
@@ -124,8 +128,8 @@ beams = 0
         assert_eq!(
             cfg.grid.obs_heading,
             ObsHeading {
-                core_extra_rad: 0.349,
-                support_extra_rad: 1.92
+                core_extra_rad: 20f64.to_radians(),
+                support_extra_rad: 110f64.to_radians()
             }
         );
         assert_eq!(cfg.grid.beams.beams, 0);
@@ -158,5 +162,21 @@ beams = 0
         );
         let e = localizer_config("[grid", "p.toml", MOUNT).unwrap_err();
         assert!(e.to_string().starts_with("p.toml: not valid TOML"), "{e}");
+        let e = localizer_config("[grid.beams]\nmin_turn_rad = 0.2", "p.toml", MOUNT).unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            "p.toml: key `grid.beams.min_turn_rad` was renamed to `grid.beams.min_turn_deg` \
+             (degrees)"
+        );
+    }
+
+    /// The log's mount is kept exactly (its heading is only range-checked in degrees).
+    #[test]
+    fn the_logs_mount_is_kept_to_the_bit() {
+        let mount = Pose2::new(0.1, -0.02, 0.1);
+        assert_ne!(mount.heading_rad.to_degrees().to_radians(), 0.1);
+        let cfg = localizer_config("max_odometry_jump_deg = 30", "p.toml", mount).unwrap();
+        assert_eq!(cfg.laser_mount, mount);
+        assert_eq!(cfg.max_odometry_jump_rad, 30f64.to_radians());
     }
 }

@@ -42,14 +42,15 @@ pub struct RecordArgs {
     /// Service root: records fuzzyloc/<root>/{scan,odometry,truth}.
     #[arg(long, env = "FUZZYLOC_ROOT", default_value = "default")]
     pub root: String,
-    /// Laser mount on the robot, X_M,Y_M,HEADING_RAD (as `fuzzyloc-hw run --mount`): written
+    /// Laser mount on the robot, X_M,Y_M,HEADING_DEG (metres, metres, degrees; as
+    /// `fuzzyloc-hw run --mount`): written
     /// into the log so that replay and the offline tools place the laser right.
     #[arg(
         long,
         value_delimiter = ',',
         num_args = 1..=3,
         allow_negative_numbers = true,
-        value_name = "X_M,Y_M,HEADING_RAD"
+        value_name = "X_M,Y_M,HEADING_DEG"
     )]
     pub mount: Option<Vec<f64>>,
     /// Stop before the file would grow past this many megabytes (10^6 bytes). Measured on the
@@ -130,11 +131,16 @@ fn validate(a: &RecordArgs) -> Result<Pose2> {
     }
     let mount = match a.mount.as_deref() {
         None => Pose2::IDENTITY,
-        Some([x, y, h]) if [x, y, h].iter().all(|v| v.is_finite() && v.abs() <= 10.0) => {
-            Pose2::new(*x, *y, *h)
+        Some([x, y, h])
+            if [x, y].iter().all(|v| v.is_finite() && v.abs() <= 10.0)
+                && h.is_finite()
+                && h.abs() <= 360.0 =>
+        {
+            Pose2::new(*x, *y, h.to_radians())
         }
         Some(v) => usage_bail!(
-            "--mount needs X_M,Y_M,HEADING_RAD: three finite numbers within ±10, got {v:?}"
+            "--mount needs X_M,Y_M,HEADING_DEG: three finite numbers, x and y within ±10 m, \
+             the heading within ±360°, got {v:?}"
         ),
     };
     if a.carmen.exists() && !a.force {

@@ -51,9 +51,21 @@ pub struct LaserToml {
     pub power_up_wait_s: f64,
     pub allow_config_write: bool,
     pub inter_byte_delay_us: u32,
-    /// Laser pose on the robot: x_m, y_m, heading_rad. Scans are published in the laser frame;
-    /// the daemon applies the mount from its own config (logged here to cross-check).
-    pub mount: [f64; 3],
+    /// Laser pose on the robot (`[laser.mount]`). Scans are published in the laser frame; the
+    /// daemon applies the mount from its own config (logged here to cross-check).
+    pub mount: MountToml,
+}
+
+/// `[laser.mount]`: the laser's pose on the robot, like the daemon's `[laser_mount]`.
+#[derive(Debug, Clone, Copy, Default, Serialize, Deserialize, PartialEq)]
+#[serde(default, deny_unknown_fields)]
+pub struct MountToml {
+    /// Metres forward of the robot's origin.
+    pub x_m: f64,
+    /// Metres to the left.
+    pub y_m: f64,
+    /// Degrees counter-clockwise from the robot's forward axis.
+    pub heading_deg: f64,
 }
 
 impl Default for LaserToml {
@@ -70,7 +82,7 @@ impl Default for LaserToml {
             power_up_wait_s: 0.0,
             allow_config_write: true,
             inter_byte_delay_us: 0,
-            mount: [0.0; 3],
+            mount: MountToml::default(),
         }
     }
 }
@@ -86,8 +98,8 @@ pub struct OdometryToml {
     pub baud: u32,
     /// 0 = the kind's default (4000 arduino, 90810 rflex ATRV-Jr).
     pub ticks_per_m: f64,
-    /// rFLEX rotation ticks per radian (0 = ATRV-Jr 37000).
-    pub ticks_per_rad: f64,
+    /// rFLEX rotation ticks per degree (0 = ATRV-Jr 37000 per radian, 645.77 per degree).
+    pub ticks_per_deg: f64,
     pub track_width_m: f64,
     pub poll_hz: f64,
     pub timeout_ms: u64,
@@ -100,7 +112,7 @@ impl Default for OdometryToml {
             port: PathBuf::from("/dev/ttyACM0"),
             baud: 0,
             ticks_per_m: 0.0,
-            ticks_per_rad: 0.0,
+            ticks_per_deg: 0.0,
             track_width_m: 0.5,
             poll_hz: 10.0,
             timeout_ms: 100,
@@ -147,12 +159,13 @@ pub struct RunArgs {
     /// EEPROM only if it differs.
     #[arg(long)]
     pub units: Option<String>,
-    /// Laser mount on the robot: X_M,Y_M,HEADING_RAD.
+    /// Laser mount on the robot: X_M,Y_M,HEADING_DEG (metres, metres, degrees).
     #[arg(
         long,
         value_delimiter = ',',
         num_args = 1..=3,
-        allow_negative_numbers = true
+        allow_negative_numbers = true,
+        value_name = "X_M,Y_M,HEADING_DEG"
     )]
     pub mount: Option<Vec<f64>>,
     /// Listen this many seconds for the LMS power-on telegram before probing.
@@ -174,8 +187,11 @@ pub struct RunArgs {
     /// (rflex, default ATRV-Jr 90810).
     #[arg(long)]
     pub ticks_per_m: Option<f64>,
-    /// rFLEX rotation ticks per radian (default ATRV-Jr 37000).
+    /// rFLEX rotation ticks per degree (default ATRV-Jr: 37000 per radian, 645.77 per degree).
     #[arg(long)]
+    pub ticks_per_deg: Option<f64>,
+    /// Renamed to --ticks-per-deg: refused naming it.
+    #[arg(long, hide = true, allow_negative_numbers = true)]
     pub ticks_per_rad: Option<f64>,
     /// Effective track width for wheel odometry (paper eq. 1–3), metres (default 0.5).
     #[arg(long)]
@@ -209,14 +225,65 @@ fn parse_variant(s: &str) -> anyhow::Result<(u16, f64)> {
     Ok((a, r))
 }
 
+/// Keys in radians, refused naming the degrees key that replaced them.
+const RENAMED_KEYS: [(&str, &str, &str); 2] = [
+    (
+        "laser.mount.heading_rad",
+        "laser.mount.heading_deg",
+        "degrees",
+    ),
+    (
+        "odometry.ticks_per_rad",
+        "odometry.ticks_per_deg",
+        "rotation ticks per degree",
+    ),
+];
+
+/// Parses a config file's text (`source` names it in errors). Keys in radians are refused
+/// naming their degrees key, and the mount array `[x_m, y_m, heading_rad]` naming its table.
+pub fn parse_config_text(text: &str, source: &Path) -> anyhow::Result<HwToml> {
+    let invalid = || format!("invalid config {}", source.display());
+    let table: toml::Table = text.parse().with_context(invalid)?;
+    let get = |dotted: &str| {
+        let mut v: Option<&toml::Value> = None;
+        for (i, k) in dotted.split('.').enumerate() {
+            v = if i == 0 {
+                table.get(k)
+            } else {
+                v.and_then(|t| t.as_table()).and_then(|t| t.get(k))
+            };
+        }
+        v
+    };
+    if get("laser.mount").is_some_and(toml::Value::is_array) {
+        anyhow::bail!(
+            "{}: key `laser.mount` = [x_m, y_m, heading_rad] was renamed to the table \
+             [laser.mount] with x_m, y_m and heading_deg (degrees)",
+            source.display()
+        );
+    }
+    for (old, new, unit) in RENAMED_KEYS {
+        if get(old).is_some() {
+            anyhow::bail!(
+                "{}: key `{old}` was renamed to `{new}` ({unit})",
+                source.display()
+            );
+        }
+    }
+    toml::from_str(text).with_context(invalid)
+}
+
 /// Loads the file (if any) and applies the flags.
 pub fn effective_config(a: &RunArgs) -> anyhow::Result<HwToml> {
+    anyhow::ensure!(
+        a.ticks_per_rad.is_none(),
+        "--ticks-per-rad was renamed to --ticks-per-deg (rotation ticks per degree)"
+    );
     let mut c = match &a.config {
         Some(p) => {
             let text = std::fs::read_to_string(p)
                 .with_context(|| format!("cannot read config {}", p.display()))?;
-            toml::from_str::<HwToml>(&text)
-                .with_context(|| format!("invalid config {}", p.display()))?
+            parse_config_text(&text, p)?
         }
         None => HwToml::default(),
     };
@@ -242,10 +309,14 @@ pub fn effective_config(a: &RunArgs) -> anyhow::Result<HwToml> {
     if let Some(v) = &a.mount {
         anyhow::ensure!(
             v.len() == 3,
-            "--mount needs X_M,Y_M,HEADING_RAD (three numbers), got {}",
+            "--mount needs X_M,Y_M,HEADING_DEG (three numbers), got {}",
             v.len()
         );
-        l.mount = [v[0], v[1], v[2]];
+        l.mount = MountToml {
+            x_m: v[0],
+            y_m: v[1],
+            heading_deg: v[2],
+        };
     }
     if let Some(v) = a.power_up_wait_s {
         l.power_up_wait_s = v;
@@ -266,8 +337,8 @@ pub fn effective_config(a: &RunArgs) -> anyhow::Result<HwToml> {
     if let Some(v) = a.ticks_per_m {
         o.ticks_per_m = v;
     }
-    if let Some(v) = a.ticks_per_rad {
-        o.ticks_per_rad = v;
+    if let Some(v) = a.ticks_per_deg {
+        o.ticks_per_deg = v;
     }
     if let Some(v) = a.track_width {
         o.track_width_m = v;
@@ -279,19 +350,24 @@ pub fn effective_config(a: &RunArgs) -> anyhow::Result<HwToml> {
 }
 
 /// Range checks of the values no later stage checks; each message names the
-/// config key and its flag. Limits: a mount within 10 m of the robot centre, a track width in
+/// config key and its flag. Limits: a mount within 10 m of the robot centre and its heading
+/// within ±360°, a track width in
 /// (0, 10] m, a poll rate in (0, 1000] Hz, a reply timeout in (0, 60 000] ms, a power-up wait
 /// in [0, 600] s, tick scales finite and >= 0 (0 = the bridge's default).
 pub fn validate(c: &HwToml) -> anyhow::Result<()> {
     let l = &c.laser;
-    for (i, (key, limit)) in [("x_m", 10.0), ("y_m", 10.0), ("heading_rad", 10.0)]
-        .into_iter()
-        .enumerate()
+    let m = &l.mount;
+    for (i, (key, v, limit, unit)) in [
+        ("x_m", m.x_m, 10.0, " m"),
+        ("y_m", m.y_m, 10.0, " m"),
+        ("heading_deg", m.heading_deg, 360.0, "°"),
+    ]
+    .into_iter()
+    .enumerate()
     {
-        let v = l.mount[i];
         anyhow::ensure!(
             v.is_finite() && v.abs() <= limit,
-            "laser.mount ({key}, --mount element {}) must be a finite number within ±{limit}, got {}",
+            "laser.mount.{key} (--mount element {}) must be a finite number within ±{limit}{unit}, got {}",
             i + 1,
             num(v)
         );
@@ -322,7 +398,7 @@ pub fn validate(c: &HwToml) -> anyhow::Result<()> {
     );
     for (key, v) in [
         ("odometry.ticks_per_m (--ticks-per-m)", o.ticks_per_m),
-        ("odometry.ticks_per_rad (--ticks-per-rad)", o.ticks_per_rad),
+        ("odometry.ticks_per_deg (--ticks-per-deg)", o.ticks_per_deg),
     ] {
         anyhow::ensure!(
             v.is_finite() && (0.0..=1e9).contains(&v),
@@ -539,8 +615,9 @@ fn make_source(
                 } else {
                     d.ticks_per_m
                 },
-                ticks_per_rad: if o.ticks_per_rad > 0.0 {
-                    o.ticks_per_rad
+                // Per degree as written, per radian in the bridge.
+                ticks_per_rad: if o.ticks_per_deg > 0.0 {
+                    o.ticks_per_deg.to_degrees()
                 } else {
                     d.ticks_per_rad
                 },
@@ -913,12 +990,6 @@ pub fn run(a: &RunArgs) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// For tests: parse a config file's text.
-#[allow(dead_code)]
-pub fn parse_config_text(text: &str, source: &Path) -> anyhow::Result<HwToml> {
-    toml::from_str(text).with_context(|| format!("invalid config {}", source.display()))
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -955,6 +1026,52 @@ mod tests {
         assert!(format!("{e:#}").contains("bogus"), "{e:#}");
         assert_eq!(parse_variant("180/0.5").unwrap(), (180, 0.5));
         assert!(parse_variant("180").is_err());
+        // The mount and the rFLEX rotation scale are in degrees; the radian keys are refused
+        // naming their new key.
+        let c = parse_config_text(
+            "[laser.mount]\nx_m = 0.2\ny_m = -0.1\nheading_deg = 90\n\
+             [odometry]\nkind = \"rflex\"\nticks_per_deg = 645.7718232379019\n",
+            Path::new("robot.toml"),
+        )
+        .unwrap();
+        assert_eq!(
+            c.laser.mount,
+            MountToml {
+                x_m: 0.2,
+                y_m: -0.1,
+                heading_deg: 90.0
+            }
+        );
+        assert_eq!(c.odometry.ticks_per_deg, 645.7718232379019);
+        validate(&c).unwrap();
+        for (text, msg) in [
+            (
+                "[laser]\nmount = [0.2, 0, 1.57]\n",
+                "robot.toml: key `laser.mount` = [x_m, y_m, heading_rad] was renamed to the table \
+                 [laser.mount] with x_m, y_m and heading_deg (degrees)",
+            ),
+            (
+                "[laser.mount]\nx_m = 0.2\nheading_rad = 1.57\n",
+                "robot.toml: key `laser.mount.heading_rad` was renamed to \
+                 `laser.mount.heading_deg` (degrees)",
+            ),
+            (
+                "[odometry]\nticks_per_rad = 37000\n",
+                "robot.toml: key `odometry.ticks_per_rad` was renamed to \
+                 `odometry.ticks_per_deg` (rotation ticks per degree)",
+            ),
+        ] {
+            let e = parse_config_text(text, Path::new("robot.toml")).unwrap_err();
+            assert_eq!(format!("{e:#}"), msg);
+        }
+        let mut far = HwToml::default();
+        far.laser.mount.heading_deg = 400.0;
+        let e = validate(&far).unwrap_err().to_string();
+        assert_eq!(
+            e,
+            "laser.mount.heading_deg (--mount element 3) must be a finite number within ±360°, \
+             got 400"
+        );
         // The printed default config parses back to itself.
         let d = HwToml::default();
         assert_eq!(
