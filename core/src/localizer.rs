@@ -98,7 +98,8 @@ impl LocalizerConfig {
             lps: LpsConfig::default(),
             grid: GridConfig::default(),
             max_odometry_jump_m: 2.0,
-            max_odometry_jump_rad: std::f64::consts::FRAC_PI_3,
+            // 60°, written as the degrees a config states it in (π/3 is one ulp more).
+            max_odometry_jump_rad: 60f64.to_radians(),
             max_scans_since_seen: 0,
             prior_confirm_scans: 5,
         }

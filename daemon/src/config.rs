@@ -1634,9 +1634,7 @@ mod tests {
             "heading_step_deg = 2.0",
             // 0.05 m per radian.
             "blur_per_deg = 0.0008726646259971648",
-            // The core's π/3 is one ulp above 60f64.to_radians(): printed so that it reads back
-            // to π/3 exactly.
-            "max_odometry_jump_deg = 60.00000000000001",
+            "max_odometry_jump_deg = 60.0",
         ] {
             assert!(
                 text.lines().any(|l| l.starts_with(&format!("{line} "))),
