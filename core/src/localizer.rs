@@ -3,7 +3,10 @@
 //! evaluation are written against: keep them.
 
 use crate::geometry::{Point2, Pose2};
-use crate::grid::{GridBuildError, GridConfig, GridStats, ObserveOutcome, PossibilityGrid};
+use crate::grid::{
+    BuildProgress, GridBuildError, GridConfig, GridParts, GridStats, ObserveOutcome, PartsError,
+    PossibilityGrid,
+};
 use crate::lps::{LocalPerceptualState, LpsConfig};
 use crate::map::Map;
 use crate::odometry::Displacement;
@@ -186,6 +189,10 @@ pub enum LocalizerBuildError {
     InvalidMap { entry: String, reason: String },
     #[error("invalid parameter {name}: {reason}")]
     InvalidParameter { name: &'static str, reason: String },
+    /// Prebuilt grid parts ([`Localizer::from_parts`]) that do not fit the map and the
+    /// configuration, or break an invariant of the build.
+    #[error("prebuilt grid parts refused: {0}")]
+    InvalidParts(PartsError),
 }
 
 impl From<GridBuildError> for LocalizerBuildError {
@@ -198,6 +205,7 @@ impl From<GridBuildError> for LocalizerBuildError {
             GridBuildError::InvalidParameter { name, reason } => {
                 Self::InvalidParameter { name, reason }
             }
+            GridBuildError::InvalidParts(e) => Self::InvalidParts(e),
         }
     }
 }
@@ -273,6 +281,39 @@ fn grid_resets(s: &GridStats) -> u64 {
 
 impl Localizer {
     pub fn new(map: Map, config: LocalizerConfig) -> Result<Localizer, LocalizerBuildError> {
+        Self::with_grid(map, config, PossibilityGrid::new)
+    }
+
+    /// [`Localizer::new`], counting the grid's construction in `progress` as it goes (for a
+    /// thread that shows it while this one builds).
+    pub fn new_with_progress(
+        map: Map,
+        config: LocalizerConfig,
+        progress: &BuildProgress,
+    ) -> Result<Localizer, LocalizerBuildError> {
+        Self::with_grid(map, config, |m, c| {
+            PossibilityGrid::new_with_progress(m, c, progress)
+        })
+    }
+
+    /// The localizer of [`Localizer::new`], with the grid's table and field taken from `parts`
+    /// (of [`PossibilityGrid::parts`] for the same map and grid configuration) instead of
+    /// being built: the same localizer, bit for bit. Parts that do not fit are refused
+    /// ([`LocalizerBuildError::InvalidParts`]).
+    pub fn from_parts(
+        map: Map,
+        config: LocalizerConfig,
+        parts: GridParts,
+    ) -> Result<Localizer, LocalizerBuildError> {
+        Self::with_grid(map, config, |m, c| PossibilityGrid::from_parts(m, c, parts))
+    }
+
+    /// Checks the map and the configuration, then makes the grid with `make_grid`.
+    fn with_grid(
+        map: Map,
+        config: LocalizerConfig,
+        make_grid: impl FnOnce(&Map, &GridConfig) -> Result<PossibilityGrid, GridBuildError>,
+    ) -> Result<Localizer, LocalizerBuildError> {
         if map.walls.is_empty() {
             return Err(LocalizerBuildError::EmptyMap);
         }
@@ -310,7 +351,7 @@ impl Localizer {
                 ),
             });
         }
-        let grid = PossibilityGrid::new(&map, &config.grid)?;
+        let grid = make_grid(&map, &config.grid)?;
         let mut estimate = Estimate {
             hypotheses: Vec::with_capacity(MAX_HYPOTHESES),
             ..Default::default()

@@ -49,6 +49,7 @@ use std::f32::consts::TAU;
 use crate::geometry::Point2;
 use crate::map::Map;
 
+use super::walls::{expect_len, PartsError};
 use super::{run_bands, trapezoid, HeadingTrap, PossibilityGrid, BAND_ROWS};
 use crate::pool::SharedMut;
 
@@ -97,10 +98,10 @@ impl DistanceField {
     /// `None` when the lattice would be too large ([`DistanceField::size_for`]).
     pub fn build(map: &Map, res_m: f64) -> Option<Self> {
         let cap_m = FIELD_CAP_CM as f64 / 100.0;
+        let mut field = Self::lattice(map, res_m)?;
+        let (nx, ny) = (field.nx, field.ny);
         let b = map.bounds();
-        let x0 = b.min_x_m - cap_m;
-        let y0 = b.min_y_m - cap_m;
-        let (nx, ny) = Self::size_for(map, res_m)?;
+        let (x0, y0) = (b.min_x_m - cap_m, b.min_y_m - cap_m);
         let mut cm = vec![FIELD_CAP_CM; nx * ny];
         for w in &map.walls {
             let (ax, ay, bx, by) = (w.a.x, w.a.y, w.b.x, w.b.y);
@@ -125,15 +126,44 @@ impl DistanceField {
                 }
             }
         }
+        field.cm = cm;
+        Some(field)
+    }
+
+    /// The lattice of [`DistanceField::build`] without its distances.
+    fn lattice(map: &Map, res_m: f64) -> Option<Self> {
+        let cap_m = FIELD_CAP_CM as f64 / 100.0;
+        let b = map.bounds();
+        let (nx, ny) = Self::size_for(map, res_m)?;
         Some(Self {
-            x0_m: x0 as f32,
-            y0_m: y0 as f32,
+            x0_m: (b.min_x_m - cap_m) as f32,
+            y0_m: (b.min_y_m - cap_m) as f32,
             inv_res: (1.0 / res_m) as f32,
             res_m: res_m as f32,
             nx,
             ny,
-            cm,
+            cm: Vec::new(),
         })
+    }
+
+    /// The distances, centimetres, row by row (`nx` per row): the field as plain data.
+    pub fn to_parts(&self) -> Vec<u8> {
+        self.cm.clone()
+    }
+
+    /// The field of [`DistanceField::to_parts`] back, for the map and lattice spacing it was
+    /// built for: the lattice comes from them, and the distances must fill it exactly.
+    pub fn from_parts(map: &Map, res_m: f64, cm: Vec<u8>) -> Result<Self, PartsError> {
+        let Some(mut field) = Self::lattice(map, res_m) else {
+            return Err(PartsError::Entry {
+                what: "field",
+                index: 0,
+                reason: "the lattice for this map would be too large",
+            });
+        };
+        expect_len("field", cm.len(), field.nx * field.ny)?;
+        field.cm = cm;
+        Ok(field)
     }
 
     /// The lattice spacing used for a grid of `cell_size_m` cells: half a cell, at least

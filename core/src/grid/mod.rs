@@ -50,6 +50,7 @@
 pub mod beams;
 mod estimate;
 mod observe;
+mod parts;
 mod predict;
 pub mod trapezoid;
 pub mod walls;
@@ -65,9 +66,11 @@ use crate::pool::{SharedMut, Workers};
 use crate::segment::FuzzySegment;
 
 pub use beams::{BeamConfig, BeamOutcome, DistanceField};
+pub use parts::{BuildProgress, GridParts, PARTS_VERSION};
 pub use predict::DilateBand;
 pub use trapezoid::HeadingTrap;
 use walls::{Layout, WallTable, SIDE_BIT, TILE};
+pub use walls::{PartsError, WallTableParts};
 
 /// Heading weights in the estimate fall as `1 / (1 + core / HEADING_PRECISION_RAD)`.
 const HEADING_PRECISION_RAD: f64 = 0.1;
@@ -291,6 +294,9 @@ pub enum GridBuildError {
     EmptyMap,
     #[error("invalid parameter {name}: {reason}")]
     InvalidParameter { name: &'static str, reason: String },
+    /// Prebuilt parts ([`PossibilityGrid::from_parts`]) that do not fit.
+    #[error("prebuilt grid parts refused: {0}")]
+    InvalidParts(#[from] PartsError),
 }
 
 /// What one observation did.
@@ -753,9 +759,14 @@ fn wall_turns(walls: &WallTable, map_uncertainty_m: f64) -> Vec<f32> {
 }
 
 /// The beam observation's distance field over `map`, at the lattice that suits cells of `g`.
-fn beam_field(map: &Map, g: f64) -> Result<DistanceField, GridBuildError> {
+fn beam_field(
+    map: &Map,
+    g: f64,
+    source: parts::FieldSource<'_>,
+) -> Result<DistanceField, GridBuildError> {
     let field_res = DistanceField::resolution_for(g);
-    DistanceField::build(map, field_res).ok_or_else(|| {
+    // Outer `?`: the lattice is too large; the inner result: parts that do not fill it.
+    source.field(map, field_res).ok_or_else(|| {
         invalid(
             "cell_size_m",
             &format!(
@@ -765,12 +776,21 @@ fn beam_field(map: &Map, g: f64) -> Result<DistanceField, GridBuildError> {
                 beams::MAX_FIELD_POINTS
             ),
         )
-    })
+    })?
 }
 
 impl PossibilityGrid {
     /// Builds the grid for `map`: geometry, cell–wall table, total ignorance.
     pub fn new(map: &Map, cfg: &GridConfig) -> Result<Self, GridBuildError> {
+        Self::construct(map, cfg, parts::Source::Build(&BuildProgress::new()))
+    }
+
+    /// [`PossibilityGrid::new`] with the table and the field from `source`.
+    fn construct(
+        map: &Map,
+        cfg: &GridConfig,
+        source: parts::Source<'_>,
+    ) -> Result<Self, GridBuildError> {
         if map.walls.is_empty() {
             return Err(GridBuildError::EmptyMap);
         }
@@ -780,22 +800,14 @@ impl PossibilityGrid {
         // `grid_layout` checked that this product does not overflow.
         let n = width * height;
         let pool = Workers::new(cfg.threads).map_err(|e| invalid("threads", &e.to_string()))?;
-        let walls = WallTable::build(
-            map,
-            &layout,
-            cfg.min_wall_length_m,
-            cfg.max_range_m,
-            0.5 * g,
-            cfg.coplanar_occluder_m,
-            &pool,
-        );
+        let (walls, field_source) = source.table(map, &layout, cfg, &pool)?;
         let map_uncertainty_m = if map.uncertainty_m.is_finite() {
             map.uncertainty_m.max(0.0)
         } else {
             0.0
         };
         let wall_turn_rad = wall_turns(&walls, map_uncertainty_m);
-        let field = beam_field(map, g)?;
+        let field = beam_field(map, g, field_source)?;
         let b = map.bounds();
         let flat = HeadingTrap::flat(cfg.bias);
         let mut grid = PossibilityGrid {

@@ -12,6 +12,8 @@ use crate::geometry::{NormalLine, Point2};
 use crate::map::{Map, Wall};
 use crate::pool::{SharedMut, Workers};
 
+use super::BuildProgress;
+
 /// Side length of a tile, cells.
 pub const TILE: usize = 32;
 
@@ -73,6 +75,59 @@ pub struct WallTable {
     origin_x_m: f64,
     origin_y_m: f64,
     cell_m: f64,
+}
+
+/// A [`WallTable`]'s records as plain data ([`WallTable::to_parts`], [`WallTable::from_parts`]):
+/// what is expensive to build, without what the map and the grid's layout give back.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct WallTableParts {
+    /// Groups of tile `t` are `tile_start[t] .. tile_start[t + 1]` (one entry per tile, plus
+    /// one).
+    pub tile_start: Vec<u32>,
+    /// Per group, its observable wall (index among the map's walls at least `min_wall_m` long,
+    /// in map order).
+    pub group_wall: Vec<u32>,
+    /// Per group, the end of its records; a group's records start where the previous group's
+    /// end.
+    pub group_end: Vec<u32>,
+    /// Per record, [`WallTable::cell`].
+    pub cell: Vec<u16>,
+    /// Per record, [`WallTable::vis`].
+    pub vis: Vec<[u16; 2]>,
+}
+
+/// Why prebuilt parts were refused: they do not fit the map and the configuration, or they
+/// break an invariant of the build.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum PartsError {
+    #[error("{what} has {found} entries, expected {expected}")]
+    Length {
+        what: &'static str,
+        found: usize,
+        expected: usize,
+    },
+    #[error("{what}[{index}] {reason}")]
+    Entry {
+        what: &'static str,
+        index: usize,
+        reason: &'static str,
+    },
+}
+
+pub(crate) fn expect_len(
+    what: &'static str,
+    found: usize,
+    expected: usize,
+) -> Result<(), PartsError> {
+    if found == expected {
+        Ok(())
+    } else {
+        Err(PartsError::Length {
+            what,
+            found,
+            expected,
+        })
+    }
 }
 
 /// The geometry of one (tile, wall) group: decodes its records.
@@ -300,38 +355,33 @@ impl WallTable {
         coplanar_m: f64,
         pool: &Workers,
     ) -> WallTable {
-        let mut t = WallTable {
-            tiles_x: layout.width.div_ceil(TILE),
-            tiles_y: layout.height.div_ceil(TILE),
-            origin_x_m: layout.origin_x_m,
-            origin_y_m: layout.origin_y_m,
-            cell_m: layout.cell_m,
-            ..Default::default()
-        };
-        for (i, w) in map.walls.iter().enumerate() {
-            if w.length_m() < min_wall_m {
-                continue;
-            }
-            let line = w.line();
-            let len = w.length_m();
-            let u = (w.b - w.a) / len;
-            let tdir = line.direction();
-            let (sin_theta, cos_theta) = line.phi_rad.sin_cos();
-            t.walls.push(ObsWall {
-                map_index: i as u32,
-                theta_rad: line.phi_rad,
-                rho_m: line.rho_m,
-                u_dot_t: (u.dot(&tdir)).signum() as f32,
-                length_m: len as f32,
-                sin_theta,
-                cos_theta,
-                ax_m: w.a.x,
-                ay_m: w.a.y,
-                ux: (w.b.x - w.a.x) / len,
-                uy: (w.b.y - w.a.y) / len,
-                vis_q_m: len / u16::MAX as f64,
-            });
-        }
+        let progress = BuildProgress::new();
+        Self::build_with_progress(
+            map,
+            layout,
+            min_wall_m,
+            max_range_m,
+            min_visible_m,
+            coplanar_m,
+            pool,
+            &progress,
+        )
+    }
+
+    /// [`WallTable::build`], counting each finished tile in `progress` (whose total the
+    /// caller set), so that another thread can show how far the build has come.
+    #[allow(clippy::too_many_arguments)]
+    pub fn build_with_progress(
+        map: &Map,
+        layout: &Layout,
+        min_wall_m: f64,
+        max_range_m: f64,
+        min_visible_m: f64,
+        coplanar_m: f64,
+        pool: &Workers,
+        progress: &BuildProgress,
+    ) -> WallTable {
+        let mut t = WallTable::empty(map, layout, min_wall_m);
         let all_occluders: Vec<Occluder> = map.walls.iter().map(Occluder::new).collect();
         // Occluders worth testing per observable wall: those near the wall's range box.
         let occluders: Vec<Vec<usize>> = t
@@ -376,6 +426,7 @@ impl WallTable {
             for tx in 0..tiles_x {
                 ctx.build_tile(tx, ty, out, &mut scratch);
                 out.tile_start.push(out.groups.len() as u32);
+                progress.advance(1);
             }
         });
         t.tile_start.push(0);
@@ -392,6 +443,169 @@ impl WallTable {
             t.vis.extend_from_slice(&row.vis);
         }
         t
+    }
+
+    /// A table without records: the map's observable walls and the grid's geometry.
+    fn empty(map: &Map, layout: &Layout, min_wall_m: f64) -> WallTable {
+        let mut t = WallTable {
+            tiles_x: layout.width.div_ceil(TILE),
+            tiles_y: layout.height.div_ceil(TILE),
+            origin_x_m: layout.origin_x_m,
+            origin_y_m: layout.origin_y_m,
+            cell_m: layout.cell_m,
+            ..Default::default()
+        };
+        for (i, w) in map.walls.iter().enumerate() {
+            if w.length_m() < min_wall_m {
+                continue;
+            }
+            let line = w.line();
+            let len = w.length_m();
+            let u = (w.b - w.a) / len;
+            let tdir = line.direction();
+            let (sin_theta, cos_theta) = line.phi_rad.sin_cos();
+            t.walls.push(ObsWall {
+                map_index: i as u32,
+                theta_rad: line.phi_rad,
+                rho_m: line.rho_m,
+                u_dot_t: (u.dot(&tdir)).signum() as f32,
+                length_m: len as f32,
+                sin_theta,
+                cos_theta,
+                ax_m: w.a.x,
+                ay_m: w.a.y,
+                ux: (w.b.x - w.a.x) / len,
+                uy: (w.b.y - w.a.y) / len,
+                vis_q_m: len / u16::MAX as f64,
+            });
+        }
+        t
+    }
+
+    /// The records as plain data (see [`WallTableParts`]).
+    pub fn to_parts(&self) -> WallTableParts {
+        WallTableParts {
+            tile_start: self.tile_start.clone(),
+            group_wall: self.groups.iter().map(|g| g.wall).collect(),
+            group_end: self.groups.iter().map(|g| g.end).collect(),
+            cell: self.cell.clone(),
+            vis: self.vis.clone(),
+        }
+    }
+
+    /// The table of [`WallTable::to_parts`] back, for the map and layout it was built for.
+    /// The walls and the geometry come from `map`, `layout` and `min_wall_m`; the parts are
+    /// checked against them and against the build's invariants (counts, indices, records inside
+    /// the map's cells, groups sorted by distance), so damaged parts give an error, never a
+    /// table that could index out of bounds. What cannot be checked without building again is
+    /// each record's side and visible extent.
+    pub fn from_parts(
+        parts: WallTableParts,
+        map: &Map,
+        layout: &Layout,
+        min_wall_m: f64,
+    ) -> Result<WallTable, PartsError> {
+        let mut t = WallTable::empty(map, layout, min_wall_m);
+        let WallTableParts {
+            tile_start,
+            group_wall,
+            group_end,
+            cell,
+            vis,
+        } = parts;
+        let n_tiles = t.tiles_x * t.tiles_y;
+        expect_len("tile_start", tile_start.len(), n_tiles + 1)?;
+        expect_len("group_end", group_end.len(), group_wall.len())?;
+        expect_len("vis", vis.len(), cell.len())?;
+        let entry = |what, index, reason| {
+            Err(PartsError::Entry {
+                what,
+                index,
+                reason,
+            })
+        };
+        if tile_start[0] != 0 {
+            return entry("tile_start", 0, "the first tile must start at group 0");
+        }
+        for (i, w) in tile_start.windows(2).enumerate() {
+            if w[1] < w[0] {
+                return entry("tile_start", i + 1, "decreases");
+            }
+        }
+        if tile_start[n_tiles] as usize != group_wall.len() {
+            return entry(
+                "tile_start",
+                n_tiles,
+                "does not end at the number of groups",
+            );
+        }
+        let mut start = 0u32;
+        for (i, (&wall, &end)) in group_wall.iter().zip(&group_end).enumerate() {
+            if wall as usize >= t.walls.len() {
+                return entry("group_wall", i, "names no observable wall of the map");
+            }
+            if end <= start {
+                return entry("group_end", i, "a group must hold at least one record");
+            }
+            t.groups.push(Group { wall, start, end });
+            start = end;
+        }
+        if start as usize != cell.len() {
+            return entry(
+                "group_end",
+                group_end.len(),
+                "does not end at the number of records",
+            );
+        }
+        t.tile_start = tile_start;
+        t.cell = cell;
+        t.vis = vis;
+        t.check_records(layout)?;
+        Ok(t)
+    }
+
+    /// The per-tile and per-record invariants of a build (see [`WallTable::from_parts`]).
+    fn check_records(&self, layout: &Layout) -> Result<(), PartsError> {
+        let (c0, c1, r0, r1) = layout.inner;
+        let entry = |what, index, reason| {
+            Err(PartsError::Entry {
+                what,
+                index,
+                reason,
+            })
+        };
+        for tile in 0..self.tiles_x * self.tiles_y {
+            let (g0, g1) = (
+                self.tile_start[tile] as usize,
+                self.tile_start[tile + 1] as usize,
+            );
+            for (k, g) in self.groups[g0..g1].iter().enumerate() {
+                if k > 0 && g.wall <= self.groups[g0 + k - 1].wall {
+                    return entry("group_wall", g0 + k, "walls of a tile must increase");
+                }
+                let geo = self.geometry(tile, g);
+                let mut prev_m = f32::NEG_INFINITY;
+                for i in g.start as usize..g.end as usize {
+                    let rec = self.cell[i];
+                    if rec & !(SIDE_BIT | 0x3ff) != 0 {
+                        return entry("cell", i, "unused bits are set");
+                    }
+                    let (col, row, _) = geo.cell(rec);
+                    if !(c0..c1).contains(&col) || !(r0..r1).contains(&row) {
+                        return entry("cell", i, "lies outside the map's cells");
+                    }
+                    if self.vis[i][0] > self.vis[i][1] {
+                        return entry("vis", i, "the visible extent ends before it starts");
+                    }
+                    let d_m = geo.dist_m(rec);
+                    if d_m.total_cmp(&prev_m).is_lt() {
+                        return entry("cell", i, "a group's records must be sorted by distance");
+                    }
+                    prev_m = d_m;
+                }
+            }
+        }
+        Ok(())
     }
 
     /// Number of cell–wall records.
