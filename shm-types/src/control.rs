@@ -152,6 +152,8 @@ pub enum ReasonCode {
     InvalidValue,
     /// The daemon failed internally (e.g. could not publish the snapshot).
     Internal,
+    /// The daemon is still building the grid for its map: ask again when it serves.
+    Building,
 }
 
 impl ReasonCode {
@@ -162,6 +164,7 @@ impl ReasonCode {
             ReasonCode::OutsideMap => 2,
             ReasonCode::InvalidValue => 3,
             ReasonCode::Internal => 4,
+            ReasonCode::Building => 5,
         }
     }
     pub const fn from_code(code: u32) -> Option<ReasonCode> {
@@ -171,6 +174,7 @@ impl ReasonCode {
             2 => Some(ReasonCode::OutsideMap),
             3 => Some(ReasonCode::InvalidValue),
             4 => Some(ReasonCode::Internal),
+            5 => Some(ReasonCode::Building),
             _ => None,
         }
     }

@@ -611,6 +611,12 @@ pub const DAEMON_STATE_WAITING: u32 = 1;
 pub const DAEMON_STATE_RUNNING: u32 = 2;
 /// [`DaemonStatus::state`]: no scan for longer than the watchdog (hw silent).
 pub const DAEMON_STATE_NO_INPUT: u32 = 3;
+/// [`DaemonStatus::state`]: the daemon is building the grid for its map (a large map takes
+/// seconds); no pose yet. The build's progress is in the state's upper 16 bits
+/// ([`DaemonStatus::building_permille`]); [`DaemonStatus::state_code`] gives the code alone.
+pub const DAEMON_STATE_BUILDING: u32 = 4;
+/// The bits of [`DaemonStatus::state`] that hold the `DAEMON_STATE_*` code.
+pub const DAEMON_STATE_CODE_MASK: u32 = 0xffff;
 
 /// The daemon's health (`fuzzyloc/<root>/daemon_status`, 1 Hz, and in `GetStatus` replies).
 /// Cycle statistics are over the whole run (log-bucket histogram, ≤ 3 % relative error).
@@ -645,7 +651,9 @@ pub struct DaemonStatus {
     pub heading_rad: f64,
     pub reliability: f64,
     pub localized: u32,
-    /// `DAEMON_STATE_*`.
+    /// `DAEMON_STATE_*` in the lower 16 bits; with [`DAEMON_STATE_BUILDING`], the build's
+    /// progress in per mille in the upper 16 (0 for every other state). The progress rides in
+    /// this field so that the layout, and every reader of `.v1`, stays as it was.
     pub state: u32,
 }
 const _: () = assert!(core::mem::size_of::<DaemonStatus>() == 184);
@@ -653,6 +661,18 @@ const _: () = assert!(core::mem::size_of::<DaemonStatus>() == 184);
 impl DaemonStatus {
     pub fn is_localized(&self) -> bool {
         self.localized != 0
+    }
+    /// The `DAEMON_STATE_*` code, without the build's progress.
+    pub fn state_code(&self) -> u32 {
+        self.state & DAEMON_STATE_CODE_MASK
+    }
+    /// While the daemon builds its grid: how far it has come, per mille (at most 1000).
+    pub fn building_permille(&self) -> Option<u32> {
+        (self.state_code() == DAEMON_STATE_BUILDING).then(|| (self.state >> 16).min(1000))
+    }
+    /// Marks the status as building, `permille` of the way (clamped to 1000).
+    pub fn set_building(&mut self, permille: u32) {
+        self.state = DAEMON_STATE_BUILDING | (permille.min(1000) << 16);
     }
 }
 
@@ -684,6 +704,25 @@ mod tests {
         assert_eq!(names[0], "fuzzyloc.LaserScan.v1");
         assert_eq!(names[2], "fuzzyloc.PoseEstimate.v1");
         assert_eq!(names[3], "fuzzyloc.PoseEstimate.v2");
+    }
+
+    #[test]
+    fn the_build_progress_rides_in_the_state_without_changing_the_other_codes() {
+        let mut s = DaemonStatus {
+            state: DAEMON_STATE_RUNNING,
+            ..Default::default()
+        };
+        assert_eq!(
+            (s.state_code(), s.building_permille()),
+            (DAEMON_STATE_RUNNING, None)
+        );
+        s.set_building(420);
+        assert_eq!(s.state_code(), DAEMON_STATE_BUILDING);
+        assert_eq!(s.building_permille(), Some(420));
+        s.set_building(5000);
+        assert_eq!(s.building_permille(), Some(1000));
+        s.set_building(0);
+        assert_eq!(s.state, DAEMON_STATE_BUILDING);
     }
 
     #[test]
