@@ -13,6 +13,8 @@
 //! state_sigma_xy_m = 0.3       # uncertainty of that start, 1 σ metres            (default 0.3)
 //! state_sigma_heading_deg = 6  # and 1 σ degrees (box ±√3·σ, like set-pose)       (default 6)
 //! state_max_age_s = 120        # a saved pose older than this is not used         (default 120)
+//! cache_dir = "/var/cache/fuzzyloc"  # start-up cache of the built grid (default: systemd's
+//!                              # $CACHE_DIRECTORY if set, else none; "" = none)
 //! max_memory_mb = 2048         # refuse a map/grid whose estimated memory exceeds this
 //!                              # (default 2048, at most 65536)
 //!
@@ -124,6 +126,8 @@ pub struct DaemonConfig {
     pub state_sigma_heading_rad: f64,
     /// A saved pose older than this is not used, seconds.
     pub state_max_age_s: f64,
+    /// Where the start-up cache of the built grid lives (`cache_dir`).
+    pub cache_dir: CacheDir,
     /// How many clients each client-facing service admits (`[clients]`).
     pub clients: fuzzyloc_shm::ClientCapacity,
     /// Most memory the localizer may need, by [`Localizer::estimate_memory`], bytes.
@@ -131,6 +135,35 @@ pub struct DaemonConfig {
     pub laser_mount: LaserMount,
     /// The localizer configuration: laser mount, odometry gate and the algorithm sections.
     pub localizer: LocalizerConfig,
+}
+
+/// The `cache_dir` key: where the start-up cache of the built grid lives
+/// ([`crate::cache`]).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum CacheDir {
+    /// Not set: the directory systemd gives the unit with `CacheDirectory=`
+    /// (`$CACHE_DIRECTORY`) when there is one, else no cache.
+    Default,
+    /// `cache_dir = ""`: no cache.
+    Off,
+    /// `cache_dir = "/absolute/path"`.
+    At(PathBuf),
+}
+
+impl CacheDir {
+    /// The directory to use, given `$CACHE_DIRECTORY` (systemd lists one per
+    /// `CacheDirectory=` entry, colon-separated: the first is used).
+    pub fn resolve(&self, cache_directory_env: Option<&std::ffi::OsStr>) -> Option<PathBuf> {
+        match self {
+            CacheDir::Off => None,
+            CacheDir::At(p) => Some(p.clone()),
+            CacheDir::Default => {
+                let env = cache_directory_env?.to_str()?;
+                let first = env.split(':').next().unwrap_or("");
+                (!first.is_empty()).then(|| PathBuf::from(first))
+            }
+        }
+    }
 }
 
 impl DaemonConfig {
@@ -204,6 +237,17 @@ impl DaemonConfig {
                 return Err(top.invalid("state_file", format!("{} is a directory", f.display())));
             }
         }
+        let cache_dir = match top.string("cache_dir")? {
+            None => CacheDir::Default,
+            Some(d) if d.is_empty() => CacheDir::Off,
+            Some(d) if Path::new(&d).is_absolute() => CacheDir::At(PathBuf::from(d)),
+            Some(d) => {
+                return Err(top.invalid(
+                    "cache_dir",
+                    format!("{d:?} must be an absolute path (\"\" for no cache)"),
+                ))
+            }
+        };
         let save_pose_period_s = top.f64("save_pose_period_s")?.unwrap_or(5.0);
         top.check(
             save_pose_period_s >= 0.1,
@@ -389,6 +433,7 @@ impl DaemonConfig {
             state_sigma_xy_m,
             state_sigma_heading_rad: sigma_deg.to_radians(),
             state_max_age_s,
+            cache_dir,
             max_memory_bytes,
             clients,
             laser_mount,
@@ -995,6 +1040,7 @@ pub fn default_config_text() -> String {
         "120.0".into(),
         "s; an older saved pose is not used",
     );
+    out.push_str("# cache_dir = \"/var/cache/fuzzyloc\"      # path; start-up cache of the built grid (default: $CACHE_DIRECTORY from systemd's CacheDirectory=, else none; \"\" = none)\n");
     k(
         &mut out,
         "max_memory_mb",
@@ -1171,6 +1217,35 @@ mod tests {
             }
         }
         assert!(keys > 90, "{keys} keys");
+    }
+
+    #[test]
+    fn the_cache_dir_is_absolute_empty_for_none_or_systemds() {
+        assert_eq!(parse(MINIMAL).unwrap().cache_dir, CacheDir::Default);
+        let c = parse(&format!("cache_dir = \"/var/cache/x\"\n{MINIMAL}")).unwrap();
+        assert_eq!(c.cache_dir, CacheDir::At(PathBuf::from("/var/cache/x")));
+        let c = parse(&format!("cache_dir = \"\"\n{MINIMAL}")).unwrap();
+        assert_eq!(c.cache_dir, CacheDir::Off);
+        let e = parse(&format!("cache_dir = \"cache\"\n{MINIMAL}")).unwrap_err();
+        assert!(
+            matches!(&e, ConfigError::Invalid { key, .. } if key == "cache_dir"),
+            "{e}"
+        );
+        assert!(e.to_string().contains("absolute path"), "{e}");
+        let env = |s: &str| Some(std::ffi::OsString::from(s));
+        let d = CacheDir::Default;
+        assert_eq!(d.resolve(None), None);
+        assert_eq!(
+            d.resolve(env("/var/cache/fuzzyloc:/var/cache/other").as_deref()),
+            Some(PathBuf::from("/var/cache/fuzzyloc"))
+        );
+        assert_eq!(d.resolve(env("").as_deref()), None);
+        assert_eq!(
+            CacheDir::Off.resolve(env("/var/cache/fuzzyloc").as_deref()),
+            None
+        );
+        let at = CacheDir::At(PathBuf::from("/c"));
+        assert_eq!(at.resolve(env("/d").as_deref()), Some(PathBuf::from("/c")));
     }
 
     #[test]

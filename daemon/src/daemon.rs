@@ -17,8 +17,16 @@ use iceoryx2::prelude::*;
 use iceoryx2::waitset::WaitSetAttachmentError;
 use tracing::{debug, error, info, warn};
 
+use std::sync::Arc;
+
+use fuzzyloc_core::grid::BuildProgress;
+use fuzzyloc_core::localizer::LocalizerBuildError;
+use fuzzyloc_core::Localizer;
+
 use crate::belief::{self, GridShape};
-use crate::engine::Engine;
+use crate::cache::{self, GridCache};
+use crate::config::DaemonConfig;
+use crate::engine::{Building, Engine};
 use crate::state::SavedPose;
 
 /// Why the daemon stopped with an error (exit code 1).
@@ -33,6 +41,31 @@ pub enum RunError {
     Service(#[from] ServiceError),
     #[error("waitset: {0}")]
     WaitSet(String),
+    /// The localizer cannot be built for this configuration (exit code 2).
+    #[error("cannot build the localizer: {0}")]
+    Build(#[from] LocalizerBuildError),
+    #[error("the grid build failed: {0}")]
+    BuildThread(String),
+}
+
+impl RunError {
+    /// The exit code: 2 for a configuration the localizer cannot be built for, else 1.
+    pub fn exit_code(&self) -> u8 {
+        match self {
+            RunError::Build(_) => 2,
+            _ => 1,
+        }
+    }
+}
+
+/// The ports that exist from the start, while the grid is still being built: the control
+/// server (the single-daemon lock) and the status.
+struct EarlyPorts {
+    server: Server<Ipc, ControlRequest, (), ControlResponse, ()>,
+    control_listener: Listener<Ipc>,
+    reply_notifier: Notifier<Ipc>,
+    status: TopicPublisher<DaemonStatus>,
+    control: Control,
 }
 
 /// All ports, made once at start; the WaitSet and its guards borrow them inside [`run`].
@@ -125,9 +158,13 @@ pub fn force_clean(root: &Root) -> Result<Vec<String>, RunError> {
     Ok(removed)
 }
 
-fn open_ports(node: &Node<Ipc>, root: &Root, engine: &Engine) -> Result<Ports, RunError> {
+fn open_early_ports(
+    node: &Node<Ipc>,
+    root: &Root,
+    config: &DaemonConfig,
+) -> Result<EarlyPorts, RunError> {
     // The control server first: it is the single-daemon lock (max one server per root).
-    let cap = &engine.config.clients;
+    let cap = &config.clients;
     let control = services::control_with(node, root, cap)?;
     let server = control.rpc.server_builder().create().map_err(|e| {
         let detail = format!("{e:?}");
@@ -159,12 +196,28 @@ fn open_ports(node: &Node<Ipc>, root: &Root, engine: &Engine) -> Result<Ports, R
         .notifier_builder()
         .create()
         .map_err(|e| port_err(&control.name, "notifier", format!("{e:?}")))?;
+    let status = services::daemon_status_with(node, root, cap)?.publisher()?;
+    Ok(EarlyPorts {
+        server,
+        control_listener,
+        reply_notifier,
+        status,
+        control,
+    })
+}
+
+fn open_ports(
+    node: &Node<Ipc>,
+    root: &Root,
+    engine: &Engine,
+    early: EarlyPorts,
+) -> Result<Ports, RunError> {
+    let cap = &engine.config.clients;
     let scans = services::scan(node, root)?.subscriber(Some(4))?;
     let odometry = services::odometry(node, root)?.subscriber(Some(64))?;
     let pose = services::pose_with(node, root, cap)?.publisher()?;
     let pose_v2 = services::pose_v2_with(node, root, cap)?.publisher()?;
     let lps = services::lps_with(node, root, cap)?.publisher()?;
-    let status = services::daemon_status_with(node, root, cap)?.publisher()?;
     let belief = match belief::grid_shape(&engine.localizer) {
         Some(shape) => {
             let p = services::belief_with(node, root, cap)?.belief_publisher(shape.n_floats())?;
@@ -181,18 +234,117 @@ fn open_ports(node: &Node<Ipc>, root: &Root, engine: &Engine) -> Result<Ports, R
         pose,
         pose_v2,
         lps,
-        status,
+        status: early.status,
         belief,
-        server,
-        control_listener,
-        reply_notifier,
-        _control: control,
+        server: early.server,
+        control_listener: early.control_listener,
+        reply_notifier: early.reply_notifier,
+        _control: early.control,
     })
 }
 
-/// Runs the daemon until SIGINT/SIGTERM (Ok) or a fatal error.
-pub fn run(mut engine: Engine) -> Result<(), RunError> {
-    let root = Root::new(&engine.config.root)?;
+/// Builds the localizer (from `cache` when it holds valid parts) on a thread of its own while
+/// this one answers status requests and publishes the status, "building" with the progress.
+/// `None` when SIGINT/SIGTERM came first (the build is abandoned with the process; a cache
+/// being written is only ever a temporary file until its rename).
+fn build_while_serving(
+    early: &EarlyPorts,
+    config: &DaemonConfig,
+    cache: Option<GridCache>,
+    started_ns: u64,
+) -> Result<Option<(Localizer, Building)>, RunError> {
+    let progress = Arc::new(BuildProgress::new());
+    let build = {
+        let (config, progress) = (config.clone(), Arc::clone(&progress));
+        std::thread::Builder::new()
+            .name("grid-build".into())
+            .spawn(move || cache::localizer(&config, cache.as_ref(), &progress, true))
+            .map_err(|e| RunError::BuildThread(format!("cannot start its thread: {e}")))?
+    };
+    let mut building = Building::new(config, started_ns);
+    let waitset = WaitSetBuilder::new()
+        .create::<Ipc>()
+        .map_err(|e| RunError::WaitSet(format!("{e:?}")))?;
+    let ws_err = |e: WaitSetAttachmentError| RunError::WaitSet(format!("{e:?}"));
+    let control_guard = waitset
+        .attach_notification(&early.control_listener)
+        .map_err(ws_err)?;
+    // The build's end is seen on this tick (a thread cannot wake a WaitSet): at most 20 ms late.
+    let poll = waitset
+        .attach_interval(Duration::from_millis(20))
+        .map_err(ws_err)?;
+    let tick = waitset
+        .attach_interval(Duration::from_secs(1))
+        .map_err(ws_err)?;
+    let publish = |building: &mut Building| {
+        let st = building.status(now_ns(), progress.fraction());
+        if let Err(e) = early.status.send_copy(st) {
+            warn!("status while building: {e}");
+        }
+    };
+    publish(&mut building);
+    let result = waitset.wait_and_process(|id| {
+        if id.has_event_from(&control_guard) {
+            let _ = early.control_listener.try_wait(|_| {});
+            answer_while_building(early, &mut building, &progress);
+        }
+        if id.has_event_from(&tick) {
+            publish(&mut building);
+        }
+        let _ = id.has_event_from(&poll);
+        if build.is_finished() {
+            CallbackProgression::Stop
+        } else {
+            CallbackProgression::Continue
+        }
+    });
+    if let Err(e) = result {
+        return Err(RunError::WaitSet(format!("{e:?}")));
+    }
+    if !build.is_finished() {
+        info!("stopped while building the grid");
+        return Ok(None);
+    }
+    match build.join() {
+        Ok(Ok((localizer, _origin))) => Ok(Some((localizer, building))),
+        Ok(Err(e)) => Err(RunError::Build(e)),
+        Err(_) => Err(RunError::BuildThread("it panicked".to_string())),
+    }
+}
+
+/// Answers every pending request while the grid is being built ([`Building::handle_request`]).
+fn answer_while_building(early: &EarlyPorts, building: &mut Building, progress: &BuildProgress) {
+    loop {
+        let active = match early.server.receive() {
+            Ok(Some(a)) => a,
+            Ok(None) => break,
+            Err(e) => {
+                warn!("control receive: {e:?}");
+                break;
+            }
+        };
+        let req = *active.payload();
+        let resp = building.handle_request(&req, now_ns(), progress.fraction());
+        debug!(
+            "request {:?} (id {}) while building: {}",
+            req.kind(),
+            req.request_id,
+            resp.reason_str()
+        );
+        if let Err(e) = active.send_copy(resp) {
+            warn!("control reply: {e:?}");
+        }
+        if let Err(e) = early.reply_notifier.notify() {
+            warn!("control reply notify: {e:?}");
+        }
+    }
+}
+
+/// Runs the daemon until SIGINT/SIGTERM (Ok) or a fatal error: takes the root, builds the
+/// localizer (answering `status` meanwhile; from `cache` when it can), then serves.
+pub fn run(config: DaemonConfig, cache: Option<GridCache>) -> Result<(), RunError> {
+    let started_ns = now_ns();
+    let root = Root::new(&config.root)?;
     let name = node_name(&root);
     let node = services::create_node(&name)?;
     let cleaned = node.try_cleanup_dead_nodes();
@@ -208,7 +360,19 @@ pub fn run(mut engine: Engine) -> Result<(), RunError> {
             pid: Some(pid),
         });
     }
-    let ports = open_ports(&node, &root, &engine)?;
+    let early = open_early_ports(&node, &root, &config)?;
+    info!(
+        "fuzzylocd on root \"{root}\": building the grid for map {:?} ({} walls)",
+        config.map_source,
+        config.map.walls.len()
+    );
+    let Some((localizer, building)) = build_while_serving(&early, &config, cache, started_ns)?
+    else {
+        return Ok(());
+    };
+    let mut engine = Engine::with_localizer(config, localizer, started_ns);
+    engine.continue_from(&building);
+    let ports = open_ports(&node, &root, &engine, early)?;
 
     if engine.config.start_from_state {
         if let Some(path) = engine.config.state_file.clone() {

@@ -107,6 +107,71 @@ impl std::fmt::Debug for Engine {
     }
 }
 
+/// The daemon while it builds the grid (no localizer yet): its status and its answers.
+#[derive(Debug, Clone)]
+pub struct Building {
+    started_ns: u64,
+    budget_ns: u64,
+    status_seq: u64,
+    requests: u64,
+}
+
+impl Building {
+    pub fn new(config: &DaemonConfig, started_ns: u64) -> Building {
+        Building {
+            started_ns,
+            budget_ns: config.budget_ns,
+            status_seq: 0,
+            requests: 0,
+        }
+    }
+
+    /// The status sample at `now_ns`, with the build `fraction` done: state building, no pose,
+    /// nothing counted yet.
+    pub fn status(&mut self, now_ns: u64, fraction: f64) -> DaemonStatus {
+        self.status_seq += 1;
+        let mut st = DaemonStatus {
+            stamp_ns: now_ns,
+            seq: self.status_seq,
+            uptime_ns: now_ns.saturating_sub(self.started_ns),
+            budget_ns: self.budget_ns,
+            requests: self.requests,
+            ..Default::default()
+        };
+        st.set_building((fraction.clamp(0.0, 1.0) * 1000.0) as u32);
+        st
+    }
+
+    /// The answer to a request while building: the status for `GetStatus`; every other
+    /// request is refused with [`ReasonCode::Building`] (there is no belief to change yet).
+    pub fn handle_request(
+        &mut self,
+        req: &ControlRequest,
+        now_ns: u64,
+        fraction: f64,
+    ) -> ControlResponse {
+        self.requests += 1;
+        let pct = (fraction.clamp(0.0, 1.0) * 100.0).floor();
+        let mut r = match req.kind() {
+            Some(ControlKind::GetStatus) => {
+                ControlResponse::new(req, ReasonCode::Ok, &format!("building the grid, {pct} %"))
+            }
+            None => ControlResponse::new(
+                req,
+                ReasonCode::UnknownKind,
+                &format!("unknown request kind {}", req.kind),
+            ),
+            Some(_) => ControlResponse::new(
+                req,
+                ReasonCode::Building,
+                &format!("the daemon is building the grid ({pct} %): ask again when it serves"),
+            ),
+        };
+        r.status = self.status(now_ns, fraction);
+        r
+    }
+}
+
 /// Converts a shared-memory scan into the core's form, reusing `out`'s buffers. NaN, ≤ 0 and
 /// max-range beams are marked invalid.
 pub fn scan_from_shm(s: &LaserScan, out: &mut Scan) -> Result<(), ScanRejected> {
@@ -133,7 +198,13 @@ pub fn scan_from_shm(s: &LaserScan, out: &mut Scan) -> Result<(), ScanRejected> 
 impl Engine {
     pub fn new(config: DaemonConfig, now_ns: u64) -> Result<Engine, LocalizerBuildError> {
         let localizer = Localizer::new(config.map.clone(), config.localizer_config())?;
-        Ok(Engine {
+        Ok(Self::with_localizer(config, localizer, now_ns))
+    }
+
+    /// The engine around a localizer built for `config` (by [`crate::cache::localizer`]),
+    /// started at `started_ns`.
+    pub fn with_localizer(config: DaemonConfig, localizer: Localizer, started_ns: u64) -> Engine {
+        Engine {
             config,
             localizer,
             odometry: OdometryTracker::new(),
@@ -147,7 +218,7 @@ impl Engine {
             lps: Box::default(),
             last_scan_seq: None,
             skipped_since_pose: 0,
-            started_ns: now_ns,
+            started_ns,
             last_scan_ns: None,
             status_seq: 0,
             last_reliable: None,
@@ -156,7 +227,14 @@ impl Engine {
             scan_localized: 0,
             stale_done: false,
             catch_up: None,
-        })
+        }
+    }
+
+    /// Takes over the status numbering and the request count of the build phase, so that
+    /// subscribers see one sequence.
+    pub fn continue_from(&mut self, building: &Building) {
+        self.status_seq = building.status_seq;
+        self.stats.requests = building.requests;
     }
 
     /// Buffers one odometry sample (bad ones are counted and dropped).
@@ -634,6 +712,41 @@ mod tests {
         let st = e.status(10_000_000_000);
         assert_eq!(st.state, DAEMON_STATE_NO_INPUT);
         assert_eq!(st.seq, 2);
+    }
+
+    #[test]
+    fn while_building_status_is_answered_and_other_requests_wait() {
+        let text = "map = \"office\"\n[laser_mount]\nx_m = 0\ny_m = 0\nheading_rad = 0\n";
+        let config = DaemonConfig::from_toml_str(text, "t", None).unwrap();
+        let mut b = Building::new(&config, 1_000);
+        let st = b.status(501_000, 0.426);
+        assert_eq!(st.state_code(), fuzzyloc_shm::DAEMON_STATE_BUILDING);
+        assert_eq!(st.building_permille(), Some(426));
+        assert_eq!((st.seq, st.uptime_ns, st.scans_seen), (1, 500_000, 0));
+        assert_eq!(st.budget_ns, 18_000_000);
+        let r = b.handle_request(&ControlRequest::new(ControlKind::GetStatus, 7), 2_000, 0.5);
+        assert!(r.is_accepted());
+        assert_eq!(r.reason_str(), "building the grid, 50 %");
+        assert_eq!(r.status.building_permille(), Some(500));
+        let r = b.handle_request(&ControlRequest::new(ControlKind::Relocalize, 8), 3_000, 0.5);
+        assert!(!r.is_accepted());
+        assert_eq!(r.reason_code(), Some(ReasonCode::Building));
+        assert!(
+            r.reason_str().contains("building the grid (50 %)"),
+            "{}",
+            r.reason_str()
+        );
+        assert_eq!(r.request_id, 8);
+        // The engine that follows goes on with the same status numbers and request count.
+        let mut e = Engine::new(config, 1_000).unwrap();
+        e.continue_from(&b);
+        let st = e.status(4_000);
+        assert_eq!(
+            (st.seq, st.requests),
+            (4, 2),
+            "three samples while building"
+        );
+        assert_eq!(st.state, DAEMON_STATE_WAITING);
     }
 
     /// Issue #14 item 10: after the last scan, the published pose and the status lose their

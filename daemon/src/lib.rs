@@ -7,6 +7,7 @@
 //! See `daemon/README.md` for running it, the measurements and the systemd unit.
 
 pub mod belief;
+pub mod cache;
 pub mod config;
 pub mod daemon;
 pub mod engine;

@@ -5,9 +5,10 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use clap::Parser;
-use fuzzyloc_daemon::config::default_config_text;
-use fuzzyloc_daemon::engine::Engine;
-use fuzzyloc_daemon::{force_clean, run, DaemonConfig};
+use fuzzyloc_core::grid::BuildProgress;
+use fuzzyloc_daemon::cache::GridCache;
+use fuzzyloc_daemon::config::{default_config_text, CacheDir};
+use fuzzyloc_daemon::{force_clean, run, DaemonConfig, RunError};
 
 /// The fuzzyloc localizer daemon: subscribes to laser scans and odometry of one robot
 /// (iceoryx2 services `fuzzyloc/<root>/scan` and `/odometry`), runs the fuzzy-segment
@@ -63,24 +64,43 @@ fn main() -> ExitCode {
         }
         config.root = root;
     }
-    let engine = match Engine::new(config, fuzzyloc_shm::now_ns()) {
-        Ok(e) => e,
-        Err(e) => {
-            eprintln!("fuzzylocd: bad configuration: {}: {e}", path.display());
-            return ExitCode::from(2);
-        }
-    };
     // Where iceoryx2's files go is configuration too: refuse an untrusted directory at once.
     if let Err(e) = fuzzyloc_shm::services::ipc_config() {
         eprintln!("fuzzylocd: {e}");
         return ExitCode::from(2);
     }
+    // And so is where the grid cache lives.
+    let cache_env = std::env::var_os("CACHE_DIRECTORY");
+    let cache = match config.cache_dir.resolve(cache_env.as_deref()) {
+        None => None,
+        Some(dir) => match GridCache::open(&dir, &config.root) {
+            Ok(c) => Some(c),
+            Err(e) => {
+                let from = match config.cache_dir {
+                    CacheDir::Default => " (from $CACHE_DIRECTORY)",
+                    _ => "",
+                };
+                eprintln!("fuzzylocd: cache_dir{from} {e}");
+                return ExitCode::from(2);
+            }
+        },
+    };
     if args.check {
-        println!("{}: ok", path.display());
-        return ExitCode::SUCCESS;
+        // Builds the localizer (or takes it from the cache), but writes nothing.
+        let progress = BuildProgress::new();
+        return match fuzzyloc_daemon::cache::localizer(&config, cache.as_ref(), &progress, false) {
+            Ok(_) => {
+                println!("{}: ok", path.display());
+                ExitCode::SUCCESS
+            }
+            Err(e) => {
+                eprintln!("fuzzylocd: bad configuration: {}: {e}", path.display());
+                ExitCode::from(2)
+            }
+        };
     }
     if args.force_clean {
-        let root = fuzzyloc_shm::Root::new(&engine.config.root).expect("validated root");
+        let root = fuzzyloc_shm::Root::new(&config.root).expect("validated root");
         match force_clean(&root) {
             Ok(removed) if removed.is_empty() => tracing::info!("--force-clean: nothing to remove"),
             Ok(removed) => tracing::info!("--force-clean removed {}", removed.join(", ")),
@@ -90,11 +110,15 @@ fn main() -> ExitCode {
             }
         }
     }
-    match run(engine) {
+    match run(config, cache) {
         Ok(()) => ExitCode::SUCCESS,
+        Err(RunError::Build(e)) => {
+            eprintln!("fuzzylocd: bad configuration: {}: {e}", path.display());
+            ExitCode::from(2)
+        }
         Err(e) => {
             eprintln!("fuzzylocd: {e}");
-            ExitCode::from(1)
+            ExitCode::from(e.exit_code())
         }
     }
 }
