@@ -470,7 +470,9 @@ impl Observer {
     }
 
     /// Like [`Observer::request`], re-sent every second until answered (a request sent before
-    /// the daemon's server exists is never delivered), up to [`WATCHDOG`].
+    /// the daemon's server exists is never delivered) by a daemon that serves, up to
+    /// [`WATCHDOG`]: while the daemon builds its grid it answers "building", and the request
+    /// is sent again.
     pub fn request_until_served(
         &mut self,
         req: fuzzyloc_shm::ControlRequest,
@@ -478,7 +480,12 @@ impl Observer {
         let until = Instant::now() + WATCHDOG;
         while Instant::now() < until {
             if let Some(r) = self.request(req, Duration::from_secs(1)) {
-                return Some(r);
+                let building = r.status.building_permille().is_some()
+                    || r.reason_code() == Some(fuzzyloc_shm::ReasonCode::Building);
+                if !building {
+                    return Some(r);
+                }
+                std::thread::sleep(Duration::from_millis(20));
             }
         }
         None

@@ -581,11 +581,20 @@ fn transform_json(t: fuzzyloc_client::Transform2) -> serde_json::Value {
 }
 
 fn state_name(s: &DaemonStatus) -> &'static str {
-    match s.state {
+    match s.state_code() {
         fuzzyloc_client::shm::DAEMON_STATE_WAITING => "waiting for the first scan",
         fuzzyloc_client::shm::DAEMON_STATE_RUNNING => "running",
         fuzzyloc_client::shm::DAEMON_STATE_NO_INPUT => "no input (hw silent)",
+        fuzzyloc_client::shm::DAEMON_STATE_BUILDING => "building the grid",
         _ => "unknown",
+    }
+}
+
+/// The state for people: with the build's progress while the daemon builds its grid.
+fn state_text(s: &DaemonStatus) -> String {
+    match s.building_permille() {
+        Some(pm) => format!("{}, {} %", state_name(s), pm / 10),
+        None => state_name(s).to_string(),
     }
 }
 
@@ -595,7 +604,8 @@ fn status_json(s: &DaemonStatus) -> serde_json::Value {
         "stamp_ns": s.stamp_ns,
         "uptime_s": num(s.uptime_ns as f64 * 1e-9),
         "state": state_name(s),
-        "state_code": s.state,
+        "state_code": s.state_code(),
+        "build_percent": s.building_permille().map(|pm| num(pm as f64 / 10.0)),
         "cycle_p50_ms": num(s.cycle_p50_ns as f64 * 1e-6),
         "cycle_p99_ms": num(s.cycle_p99_ns as f64 * 1e-6),
         "cycle_max_ms": num(s.cycle_max_ns as f64 * 1e-6),
@@ -620,12 +630,20 @@ fn status_json(s: &DaemonStatus) -> serde_json::Value {
 }
 
 fn status_lines(s: &DaemonStatus) -> Vec<String> {
+    let state = format!(
+        "state       {} (up {:.1} s)",
+        state_text(s),
+        s.uptime_ns as f64 * 1e-9
+    );
+    if s.building_permille().is_some() {
+        // No pose and no counts yet: only the state says something.
+        return vec![
+            state,
+            "            the daemon answers, and serves poses once the grid is built".to_string(),
+        ];
+    }
     vec![
-        format!(
-            "state       {} (up {:.1} s)",
-            state_name(s),
-            s.uptime_ns as f64 * 1e-9
-        ),
+        state,
         format!(
             "pose        x {:.3} m  y {:.3} m  heading {:.1}°  reliability {:.3}  {}",
             s.x_m,
