@@ -18,9 +18,9 @@
 //! length (truncated) or checksum (corrupt) is a [`Miss`], and so are parts that core refuses
 //! ([`Localizer::from_parts`] checks them against the map and the build's invariants). A miss is
 //! logged with its reason and the parts are built and written again, atomically (a temporary
-//! file in the same directory, then a rename).
+//! file in the same directory, then a rename), on a thread of their own while the daemon serves.
 
-use std::fs::{File, OpenOptions};
+use std::fs::OpenOptions;
 use std::io::{Read, Write};
 use std::os::unix::fs::{MetadataExt, OpenOptionsExt};
 use std::path::{Path, PathBuf};
@@ -236,8 +236,10 @@ impl GridCache {
         Ok(bytes)
     }
 
-    /// Writes `parts` for `key`, atomically: a temporary file beside the cache file, flushed
-    /// to disk, then renamed over it. Returns the bytes written.
+    /// Writes `parts` for `key`, atomically: a temporary file beside the cache file, renamed
+    /// over it once written, so a reader sees the old file or the new one, never a part. It is
+    /// not flushed to disk (a large table would stall on a busy disk): a file that a power cut
+    /// damages fails its checksum and is built again. Returns the bytes written.
     pub fn store(&self, parts: GridParts, key: u64) -> std::io::Result<usize> {
         let bytes = encode(parts, key).map_err(std::io::Error::other)?;
         let name = self.file.file_name().unwrap_or_default().to_string_lossy();
@@ -252,13 +254,8 @@ impl GridCache {
             .custom_flags(libc::O_NOFOLLOW)
             .open(&tmp)?;
         f.write_all(&bytes)?;
-        f.sync_all()?;
         drop(f);
         std::fs::rename(&tmp, &self.file)?;
-        // The rename itself survives a power cut once the directory is flushed too.
-        if let Some(dir) = self.file.parent() {
-            let _ = File::open(dir).and_then(|d| d.sync_all());
-        }
         Ok(bytes.len())
     }
 }
@@ -371,53 +368,95 @@ pub enum Origin {
     Built,
 }
 
+/// The daemon's localizer, where it came from, and the thread writing the cache when it was
+/// built (the daemon serves meanwhile; joining it is for tests and tools).
+#[derive(Debug)]
+pub struct Loaded {
+    pub localizer: Localizer,
+    pub origin: Origin,
+    pub writing: Option<std::thread::JoinHandle<()>>,
+}
+
 /// The daemon's localizer: from `cache` when it holds valid parts for this map and grid
 /// configuration, else built (counting the work in `progress`) and, when `write`, stored in
-/// the cache for the next start. Cache problems are logged and never fatal; an error is a
-/// localizer that cannot be built at all (a configuration problem).
+/// the cache for the next start, on a thread of its own. Cache problems are logged and never
+/// fatal; an error is a localizer that cannot be built at all (a configuration problem).
 pub fn localizer(
     config: &DaemonConfig,
     cache: Option<&GridCache>,
     progress: &BuildProgress,
     write: bool,
-) -> Result<(Localizer, Origin), LocalizerBuildError> {
+) -> Result<Loaded, LocalizerBuildError> {
     let key = key(config);
     if let Some(c) = cache {
         let t0 = Instant::now();
         match c.load(config, key) {
-            Ok(loc) => {
+            Ok(localizer) => {
                 info!(
                     "grid from the cache {} in {:.0} ms",
                     c.path().display(),
                     t0.elapsed().as_secs_f64() * 1e3
                 );
-                return Ok((loc, Origin::Cache));
+                return Ok(Loaded {
+                    localizer,
+                    origin: Origin::Cache,
+                    writing: None,
+                });
             }
             Err(Miss::Absent) => info!("no grid cache at {} yet: building", c.path().display()),
             Err(e) => warn!("grid cache {}: {e}; building again", c.path().display()),
         }
     }
     let t0 = Instant::now();
-    let loc =
+    let localizer =
         Localizer::new_with_progress(config.map.clone(), config.localizer_config(), progress)?;
     info!(
         "grid built in {:.0} ms ({} cell-wall records)",
         t0.elapsed().as_secs_f64() * 1e3,
-        loc.grid().wall_table().len()
+        localizer.grid().wall_table().len()
     );
-    if let (Some(c), true) = (cache, write) {
-        let t0 = Instant::now();
-        match c.store(loc.grid().parts(), key) {
-            Ok(n) => info!(
-                "grid cache written: {} ({:.1} MB) in {:.0} ms",
-                c.path().display(),
-                n as f64 / 1e6,
-                t0.elapsed().as_secs_f64() * 1e3
-            ),
-            Err(e) => warn!("cannot write the grid cache {}: {e}", c.path().display()),
+    let writing = match (cache, write) {
+        (Some(c), true) => write_in_background(c.clone(), localizer.grid().parts(), key),
+        _ => None,
+    };
+    Ok(Loaded {
+        localizer,
+        origin: Origin::Built,
+        writing,
+    })
+}
+
+/// Stores `parts` on a thread of its own (encoding and flushing a large table takes a fifth of
+/// a second that serving need not wait for); logs the outcome.
+fn write_in_background(
+    cache: GridCache,
+    parts: GridParts,
+    key: u64,
+) -> Option<std::thread::JoinHandle<()>> {
+    let spawned = std::thread::Builder::new()
+        .name("grid-cache-write".into())
+        .spawn(move || {
+            let t0 = Instant::now();
+            match cache.store(parts, key) {
+                Ok(n) => info!(
+                    "grid cache written: {} ({:.1} MB) in {:.0} ms",
+                    cache.path().display(),
+                    n as f64 / 1e6,
+                    t0.elapsed().as_secs_f64() * 1e3
+                ),
+                Err(e) => warn!(
+                    "cannot write the grid cache {}: {e}",
+                    cache.path().display()
+                ),
+            }
+        });
+    match spawned {
+        Ok(h) => Some(h),
+        Err(e) => {
+            warn!("cannot start the grid cache writer: {e}");
+            None
         }
     }
-    Ok((loc, Origin::Built))
 }
 
 #[cfg(test)]
@@ -490,18 +529,21 @@ mod tests {
     fn same_through_the_cache(config: &DaemonConfig, start: Pose2) {
         let (_tmp, cache) = cache_dir();
         let p = BuildProgress::new();
-        let (first, origin) = localizer(config, Some(&cache), &p, true).unwrap();
-        assert_eq!(origin, Origin::Built);
+        let first = localizer(config, Some(&cache), &p, true).unwrap();
+        assert_eq!(first.origin, Origin::Built);
         assert_eq!(p.fraction(), 1.0);
+        first.writing.expect("a writer").join().unwrap();
+        let first = first.localizer;
         let mode = std::fs::metadata(cache.path())
             .unwrap()
             .permissions()
             .mode()
             & 0o777;
         assert_eq!(mode, 0o600);
-        let (second, origin) =
-            localizer(config, Some(&cache), &BuildProgress::new(), true).unwrap();
-        assert_eq!(origin, Origin::Cache);
+        let second = localizer(config, Some(&cache), &BuildProgress::new(), true).unwrap();
+        assert_eq!(second.origin, Origin::Cache);
+        assert!(second.writing.is_none());
+        let second = second.localizer;
         assert_eq!(second.grid().parts(), first.grid().parts());
         let a = drive(built(config), config, start);
         let b = drive(second, config, start);
@@ -559,8 +601,9 @@ mod tests {
         std::fs::write(cache.path(), &bytes).unwrap();
         let miss = cache.load(config, key(config)).unwrap_err();
         // And the daemon's path builds again, and mends the file.
-        let (_, origin) = localizer(config, Some(&cache), &BuildProgress::new(), true).unwrap();
-        assert_eq!(origin, Origin::Built, "{miss}");
+        let rebuilt = localizer(config, Some(&cache), &BuildProgress::new(), true).unwrap();
+        assert_eq!(rebuilt.origin, Origin::Built, "{miss}");
+        rebuilt.writing.expect("a writer").join().unwrap();
         assert!(
             cache.load(config, key(config)).is_ok(),
             "rewritten after {miss}"
@@ -662,7 +705,7 @@ mod tests {
         let c = config("office", "");
         let (tmp, cache) = cache_dir();
         // Larger than any cache: refused by its size, before it is read (a sparse file).
-        let f = File::create(cache.path()).unwrap();
+        let f = std::fs::File::create(cache.path()).unwrap();
         f.set_len(MAX_FILE_BYTES as u64 + 1).unwrap();
         let m = cache.load(&c, key(&c)).unwrap_err();
         assert!(matches!(m, Miss::TooLarge { .. }), "{m}");

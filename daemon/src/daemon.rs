@@ -14,7 +14,7 @@ use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::server::Server;
 use iceoryx2::prelude::*;
-use iceoryx2::waitset::WaitSetAttachmentError;
+use iceoryx2::waitset::{WaitSetAttachmentError, WaitSetRunResult};
 use tracing::{debug, error, info, warn};
 
 use std::sync::Arc;
@@ -206,18 +206,40 @@ fn open_early_ports(
     })
 }
 
+/// The data ports, which need no localizer: opened while the grid is built (iceoryx2 takes
+/// tens of milliseconds per service).
+struct DataPorts {
+    scans: TopicSubscriber<LaserScan>,
+    odometry: TopicSubscriber<OdometrySample>,
+    pose: TopicPublisher<PoseEstimate>,
+    pose_v2: TopicPublisher<PoseEstimateV2>,
+    lps: TopicPublisher<LpsSegments>,
+}
+
+fn open_data_ports(
+    node: &Node<Ipc>,
+    root: &Root,
+    config: &DaemonConfig,
+) -> Result<DataPorts, RunError> {
+    let cap = &config.clients;
+    Ok(DataPorts {
+        scans: services::scan(node, root)?.subscriber(Some(4))?,
+        odometry: services::odometry(node, root)?.subscriber(Some(64))?,
+        pose: services::pose_with(node, root, cap)?.publisher()?,
+        pose_v2: services::pose_v2_with(node, root, cap)?.publisher()?,
+        lps: services::lps_with(node, root, cap)?.publisher()?,
+    })
+}
+
+/// Every port, once the localizer is built (the belief's size is its grid's).
 fn open_ports(
     node: &Node<Ipc>,
     root: &Root,
     engine: &Engine,
     early: EarlyPorts,
+    data: DataPorts,
 ) -> Result<Ports, RunError> {
     let cap = &engine.config.clients;
-    let scans = services::scan(node, root)?.subscriber(Some(4))?;
-    let odometry = services::odometry(node, root)?.subscriber(Some(64))?;
-    let pose = services::pose_with(node, root, cap)?.publisher()?;
-    let pose_v2 = services::pose_v2_with(node, root, cap)?.publisher()?;
-    let lps = services::lps_with(node, root, cap)?.publisher()?;
     let belief = match belief::grid_shape(&engine.localizer) {
         Some(shape) => {
             let p = services::belief_with(node, root, cap)?.belief_publisher(shape.n_floats())?;
@@ -229,11 +251,11 @@ fn open_ports(
         }
     };
     Ok(Ports {
-        scans,
-        odometry,
-        pose,
-        pose_v2,
-        lps,
+        scans: data.scans,
+        odometry: data.odometry,
+        pose: data.pose,
+        pose_v2: data.pose_v2,
+        lps: data.lps,
         status: early.status,
         belief,
         server: early.server,
@@ -245,14 +267,17 @@ fn open_ports(
 
 /// Builds the localizer (from `cache` when it holds valid parts) on a thread of its own while
 /// this one answers status requests and publishes the status, "building" with the progress.
-/// `None` when SIGINT/SIGTERM came first (the build is abandoned with the process; a cache
-/// being written is only ever a temporary file until its rename).
+/// The data ports are opened meanwhile. `None` when SIGINT/SIGTERM came first (the build is
+/// abandoned with the process; a cache being written is only ever a temporary file until its
+/// rename).
 fn build_while_serving(
+    node: &Node<Ipc>,
+    root: &Root,
     early: &EarlyPorts,
     config: &DaemonConfig,
     cache: Option<GridCache>,
     started_ns: u64,
-) -> Result<Option<(Localizer, Building)>, RunError> {
+) -> Result<Option<(Localizer, Building, DataPorts)>, RunError> {
     let progress = Arc::new(BuildProgress::new());
     let build = {
         let (config, progress) = (config.clone(), Arc::clone(&progress));
@@ -283,6 +308,7 @@ fn build_while_serving(
         }
     };
     publish(&mut building);
+    let data = open_data_ports(node, root, config)?;
     let result = waitset.wait_and_process(|id| {
         if id.has_event_from(&control_guard) {
             let _ = early.control_listener.try_wait(|_| {});
@@ -298,15 +324,21 @@ fn build_while_serving(
             CallbackProgression::Continue
         }
     });
-    if let Err(e) = result {
-        return Err(RunError::WaitSet(format!("{e:?}")));
-    }
-    if !build.is_finished() {
+    let stopped = match result {
+        Ok(r) => matches!(
+            r,
+            WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt
+        ),
+        Err(e) => return Err(RunError::WaitSet(format!("{e:?}"))),
+    };
+    // A signal in the same wake-up as the build's end still stops: iceoryx2 reports it once.
+    if stopped || !build.is_finished() {
         info!("stopped while building the grid");
         return Ok(None);
     }
     match build.join() {
-        Ok(Ok((localizer, _origin))) => Ok(Some((localizer, building))),
+        // A cache writer still running goes on beside the serving daemon.
+        Ok(Ok(loaded)) => Ok(Some((loaded.localizer, building, data))),
         Ok(Err(e)) => Err(RunError::Build(e)),
         Err(_) => Err(RunError::BuildThread("it panicked".to_string())),
     }
@@ -347,6 +379,11 @@ pub fn run(config: DaemonConfig, cache: Option<GridCache>) -> Result<(), RunErro
     let root = Root::new(&config.root)?;
     let name = node_name(&root);
     let node = services::create_node(&name)?;
+    // iceoryx2 installs its SIGINT/SIGTERM handler on first use: now, so that a stop during the
+    // grid build is a clean one (otherwise it would kill the process until the first wait).
+    if node.wait(Duration::ZERO).is_err() {
+        return Ok(());
+    }
     let cleaned = node.try_cleanup_dead_nodes();
     if cleaned.cleanups > 0 || cleaned.failed_cleanups > 0 {
         info!(
@@ -366,13 +403,14 @@ pub fn run(config: DaemonConfig, cache: Option<GridCache>) -> Result<(), RunErro
         config.map_source,
         config.map.walls.len()
     );
-    let Some((localizer, building)) = build_while_serving(&early, &config, cache, started_ns)?
+    let Some((localizer, building, data)) =
+        build_while_serving(&node, &root, &early, &config, cache, started_ns)?
     else {
         return Ok(());
     };
     let mut engine = Engine::with_localizer(config, localizer, started_ns);
     engine.continue_from(&building);
-    let ports = open_ports(&node, &root, &engine, early)?;
+    let ports = open_ports(&node, &root, &engine, early, data)?;
 
     if engine.config.start_from_state {
         if let Some(path) = engine.config.state_file.clone() {

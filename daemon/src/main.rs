@@ -29,7 +29,8 @@ struct Args {
     /// Override the config's `root` (the robot name in service names).
     #[arg(long, value_name = "NAME")]
     root: Option<String>,
-    /// Validate the configuration (and build the localizer), then exit.
+    /// Validate the configuration (and build the localizer, or take it from the grid cache;
+    /// nothing is written), then exit.
     #[arg(long)]
     check: bool,
     /// Print a complete configuration with every default value and exit.

@@ -2,13 +2,13 @@
 //! `fuzzyloc status` with "building the grid, n %" and publishes that state with its progress;
 //! then it serves and writes the grid cache, and the next start takes the grid from the cache.
 //! A damaged cache is rebuilt, and a stop during the build is clean. States are asserted, never
-//! times: the build of the 100 m floor's grid on one thread takes seconds on any machine, a
-//! status answer milliseconds.
+//! times: the build of the 100 m floor's grid on one thread with a 12 m laser range takes seconds
+//! on any machine (2.5 s on the project's), a status answer milliseconds.
 
 use std::path::Path;
 
-use fuzzyloc_e2e::client_support::run_cli;
-use fuzzyloc_e2e::{unique_root, wait_for, Observer, Proc, Scratch, WATCHDOG};
+use fuzzyloc_e2e::client_support::{fuzzyloc_bin, run_cli};
+use fuzzyloc_e2e::{fuzzylocd, unique_root, wait_for, Observer, Proc, Scratch, WATCHDOG};
 use fuzzyloc_shm::{DaemonStatus, DAEMON_STATE_BUILDING, DAEMON_STATE_WAITING};
 
 /// A square floor of `n × n` rooms of 10 m, each wall piece with a 1 m door (as the grid
@@ -42,7 +42,7 @@ fn floor_map_toml(n: usize) -> String {
 fn config(root: &str, map: &Path, cache_dir: &Path) -> String {
     format!(
         "root = {root:?}\nmap = {:?}\ncache_dir = {:?}\n[laser_mount]\nx_m = 0.0\ny_m = 0.0\n\
-         heading_rad = 0.0\n[grid]\nthreads = 1\n",
+         heading_rad = 0.0\n[grid]\nthreads = 1\nmax_range_m = 12.0\n",
         map.display().to_string(),
         cache_dir.display().to_string()
     )
@@ -80,6 +80,8 @@ fn a_daemon_building_a_large_grid_says_so_and_then_starts_from_its_cache() {
     let cfg = dir.write("d.toml", &config(&root, &map, &cache));
     let cache_file = cache.join(format!("grid-{root}.bin"));
 
+    // Both binaries built first: a build would outlast the grid's.
+    let _ = (fuzzylocd(), fuzzyloc_bin());
     // Cold: subscribed before the daemon starts, so its first status sample is seen.
     let obs = Observer::new(&root);
     let mut d = Proc::daemon(&cfg);
@@ -118,6 +120,7 @@ fn a_daemon_building_a_large_grid_says_so_and_then_starts_from_its_cache() {
     );
     let log = wait_for("the cache to be written", || {
         let log = d.stderr_text();
+        assert!(!log.contains("cannot write the grid cache"), "{log}");
         log.contains("grid cache written").then_some(log)
     });
     assert!(log.contains("no grid cache at"), "{log}");
@@ -127,7 +130,9 @@ fn a_daemon_building_a_large_grid_says_so_and_then_starts_from_its_cache() {
     d.signal(libc::SIGTERM);
     assert_eq!(d.wait_timeout(WATCHDOG).and_then(|s| s.code()), Some(0));
 
-    // Warm: the grid comes from the cache.
+    // Warm: the grid comes from the cache. (A new subscriber: the old one still holds the first
+    // daemon's later samples.)
+    let obs = Observer::new(&root);
     let mut d = Proc::daemon(&cfg);
     let serving = until_serving(&obs, &mut d);
     assert_eq!(serving.state_code(), DAEMON_STATE_WAITING, "{serving:?}");
@@ -143,6 +148,7 @@ fn a_daemon_building_a_large_grid_says_so_and_then_starts_from_its_cache() {
     let n = bytes.len();
     bytes[n / 2] ^= 0x40;
     std::fs::write(&cache_file, &bytes).unwrap();
+    let obs = Observer::new(&root);
     let mut d = Proc::daemon(&cfg);
     wait_for("the cache to be refused", || {
         assert!(d.try_status().is_none(), "daemon died: {}", d.stderr_text());
@@ -152,7 +158,13 @@ fn a_daemon_building_a_large_grid_says_so_and_then_starts_from_its_cache() {
     assert_eq!(building.state_code(), DAEMON_STATE_BUILDING, "{building:?}");
     assert!(d.stderr_text().contains("corrupt"), "{}", d.stderr_text());
     d.signal(libc::SIGTERM);
-    assert_eq!(d.wait_timeout(WATCHDOG).and_then(|s| s.code()), Some(0));
+    let st = d.wait_timeout(WATCHDOG);
+    assert_eq!(
+        st.and_then(|s| s.code()),
+        Some(0),
+        "{st:?}: {}",
+        d.stderr_text()
+    );
     assert!(
         d.stderr_text().contains("stopped while building the grid"),
         "{}",
