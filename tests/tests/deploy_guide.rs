@@ -91,6 +91,7 @@ impl Robot {
             ("/dev/ttyACM0", "dev/ttyACM0"),
             ("/etc/fuzzyloc", "etc/fuzzyloc"),
             ("/var/lib/fuzzyloc", "var/lib/fuzzyloc"),
+            ("/var/cache/fuzzyloc", "var/cache/fuzzyloc"),
             ("/tmp/fuzzyloc", "tmp/fuzzyloc"),
             ("/run/fuzzyloc", "run/fuzzyloc"),
         ] {
@@ -142,6 +143,14 @@ fn start_unit(name: &str, robot: &Robot, bin_dir: &Path) -> Proc {
         .unwrap_or_else(|| panic!("{name}.service: ExecStart not in /usr/local/bin: {program}"));
     let mut cmd = Command::new(bin_dir.join(program));
     cmd.args(words).env_remove("FUZZYLOC_ROOT");
+    // CacheDirectory=NAME: systemd makes /var/cache/NAME (mode 0755) and passes it.
+    if let Some(name) = unit.lines().find_map(|l| l.strip_prefix("CacheDirectory=")) {
+        let dir = robot.path(&format!("/var/cache/{name}"));
+        use std::os::unix::fs::PermissionsExt;
+        std::fs::set_permissions(&dir, std::fs::Permissions::from_mode(0o755))
+            .unwrap_or_else(|e| panic!("{}: {e}", dir.display()));
+        cmd.env("CACHE_DIRECTORY", dir);
+    }
     for env in unit.lines().filter_map(|l| l.strip_prefix("Environment=")) {
         // systemd: space-separated K=V assignments.
         for kv in env.split_whitespace() {
