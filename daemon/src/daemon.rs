@@ -372,17 +372,15 @@ fn answer_while_building(early: &EarlyPorts, building: &mut Building, progress: 
     }
 }
 
-/// Runs the daemon until SIGINT/SIGTERM (Ok) or a fatal error: takes the root, builds the
-/// localizer (answering `status` meanwhile; from `cache` when it can), then serves.
-pub fn run(config: DaemonConfig, cache: Option<GridCache>) -> Result<(), RunError> {
-    let started_ns = now_ns();
-    let root = Root::new(&config.root)?;
-    let name = node_name(&root);
+/// The daemon's node for `root`, after the dead nodes' cleanup; refused while another daemon
+/// serves the root. `None` when a stop was requested already.
+fn daemon_node(root: &Root) -> Result<Option<Node<Ipc>>, RunError> {
+    let name = node_name(root);
     let node = services::create_node(&name)?;
     // iceoryx2 installs its SIGINT/SIGTERM handler on first use: now, so that a stop during the
     // grid build is a clean one (otherwise it would kill the process until the first wait).
     if node.wait(Duration::ZERO).is_err() {
-        return Ok(());
+        return Ok(None);
     }
     let cleaned = node.try_cleanup_dead_nodes();
     if cleaned.cleanups > 0 || cleaned.failed_cleanups > 0 {
@@ -397,6 +395,17 @@ pub fn run(config: DaemonConfig, cache: Option<GridCache>) -> Result<(), RunErro
             pid: Some(pid),
         });
     }
+    Ok(Some(node))
+}
+
+/// Runs the daemon until SIGINT/SIGTERM (Ok) or a fatal error: takes the root, builds the
+/// localizer (answering `status` meanwhile; from `cache` when it can), then serves.
+pub fn run(config: DaemonConfig, cache: Option<GridCache>) -> Result<(), RunError> {
+    let started_ns = now_ns();
+    let root = Root::new(&config.root)?;
+    let Some(node) = daemon_node(&root)? else {
+        return Ok(());
+    };
     let early = open_early_ports(&node, &root, &config)?;
     info!(
         "fuzzylocd on root \"{root}\": building the grid for map {:?} ({} walls)",
@@ -412,23 +421,7 @@ pub fn run(config: DaemonConfig, cache: Option<GridCache>) -> Result<(), RunErro
     engine.continue_from(&building);
     let ports = open_ports(&node, &root, &engine, early, data)?;
 
-    if engine.config.start_from_state {
-        if let Some(path) = engine.config.state_file.clone() {
-            match SavedPose::load(&path) {
-                Ok(saved) => match engine.start_from(&saved, crate::state::unix_now_s()) {
-                    Ok(()) => info!(
-                        "starting from the saved pose ({:.2}, {:.2}, {:.1}°) of {}",
-                        saved.x_m,
-                        saved.y_m,
-                        saved.heading_rad.to_degrees(),
-                        path.display()
-                    ),
-                    Err(e) => warn!("not using the saved pose: {e}; starting from ignorance"),
-                },
-                Err(e) => warn!("no usable saved pose ({e}); starting from ignorance"),
-            }
-        }
-    }
+    start_from_saved(&mut engine);
 
     info!(
         "fuzzylocd serving root \"{root}\" with map {:?} ({} walls), budget {:.1} ms",
@@ -539,16 +532,7 @@ pub fn run(config: DaemonConfig, cache: Option<GridCache>) -> Result<(), RunErro
         }
     });
     save_state(&engine, &mut saved_pose);
-    let st = engine.status(now_ns());
-    info!(
-        "stopping: {} scans processed, {} skipped, cycle p50 {:.2} ms p99 {:.2} ms, overhead p99 {:.1} µs, {} overruns",
-        st.scans_processed,
-        st.scans_skipped,
-        st.cycle_p50_ns as f64 / 1e6,
-        st.cycle_p99_ns as f64 / 1e6,
-        st.overhead_p99_ns as f64 / 1e3,
-        st.overruns
-    );
+    log_stop(&mut engine);
     if let Some(e) = fatal {
         return Err(e);
     }
@@ -559,6 +543,41 @@ pub fn run(config: DaemonConfig, cache: Option<GridCache>) -> Result<(), RunErro
         }
         Err(e) => Err(RunError::WaitSet(format!("{e:?}"))),
     }
+}
+
+/// With `start_from_state`, starts from the saved pose when it is usable (logged either way).
+fn start_from_saved(engine: &mut Engine) {
+    if engine.config.start_from_state {
+        if let Some(path) = engine.config.state_file.clone() {
+            match SavedPose::load(&path) {
+                Ok(saved) => match engine.start_from(&saved, crate::state::unix_now_s()) {
+                    Ok(()) => info!(
+                        "starting from the saved pose ({:.2}, {:.2}, {:.1}°) of {}",
+                        saved.x_m,
+                        saved.y_m,
+                        saved.heading_rad.to_degrees(),
+                        path.display()
+                    ),
+                    Err(e) => warn!("not using the saved pose: {e}; starting from ignorance"),
+                },
+                Err(e) => warn!("no usable saved pose ({e}); starting from ignorance"),
+            }
+        }
+    }
+}
+
+/// The run's summary in the log.
+fn log_stop(engine: &mut Engine) {
+    let st = engine.status(now_ns());
+    info!(
+        "stopping: {} scans processed, {} skipped, cycle p50 {:.2} ms p99 {:.2} ms, overhead p99 {:.1} µs, {} overruns",
+        st.scans_processed,
+        st.scans_skipped,
+        st.cycle_p50_ns as f64 / 1e6,
+        st.cycle_p99_ns as f64 / 1e6,
+        st.overhead_p99_ns as f64 / 1e3,
+        st.overruns
+    );
 }
 
 fn drain_odometry(ports: &Ports, engine: &mut Engine) {
