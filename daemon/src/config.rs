@@ -282,34 +282,8 @@ impl DaemonConfig {
             "scan_timeout_ms",
             "must be at least 10",
         )?;
-        let state_file = top.string("state_file")?.map(PathBuf::from);
-        if let Some(f) = &state_file {
-            // Checked once here instead of failing at every save period.
-            let dir = match f.parent() {
-                Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
-                _ => PathBuf::from("."),
-            };
-            if !dir.is_dir() {
-                return Err(top.invalid(
-                    "state_file",
-                    format!("its directory {} does not exist", dir.display()),
-                ));
-            }
-            if f.is_dir() {
-                return Err(top.invalid("state_file", format!("{} is a directory", f.display())));
-            }
-        }
-        let cache_dir = match top.string("cache_dir")? {
-            None => CacheDir::Default,
-            Some(d) if d.is_empty() => CacheDir::Off,
-            Some(d) if Path::new(&d).is_absolute() => CacheDir::At(PathBuf::from(d)),
-            Some(d) => {
-                return Err(top.invalid(
-                    "cache_dir",
-                    format!("{d:?} must be an absolute path (\"\" for no cache)"),
-                ))
-            }
-        };
+        let state_file = read_state_file(&mut top)?;
+        let cache_dir = read_cache_dir(&mut top)?;
         let save_pose_period_s = top.f64("save_pose_period_s")?.unwrap_or(5.0);
         top.check(
             save_pose_period_s >= 0.1,
@@ -341,25 +315,7 @@ impl DaemonConfig {
             "max_memory_mb",
         )?;
 
-        let mount_table = top
-            .table("laser_mount")?
-            .ok_or_else(|| top.missing("laser_mount"))?;
-        let mut m = Section::new(path, "laser_mount", mount_table);
-        m.renamed("heading_rad", "heading_deg", Unit::Deg)?;
-        let laser_mount = Pose2::new(
-            m.f64("x_m")?.ok_or_else(|| m.missing("x_m"))?,
-            m.f64("y_m")?.ok_or_else(|| m.missing("y_m"))?,
-            m.deg("heading_deg")?
-                .ok_or_else(|| m.missing("heading_deg"))?,
-        );
-        for (k, v, limit) in [
-            ("x_m", laser_mount.x_m, 10.0),
-            ("y_m", laser_mount.y_m, 10.0),
-        ] {
-            m.check_range(v, -limit, limit, k)?;
-        }
-        m.check_deg_range(laser_mount.heading_rad, -360.0, 360.0, "heading_deg")?;
-        m.finish()?;
+        let laser_mount = read_laser_mount(&mut top, path)?;
 
         let mut localizer = LocalizerConfig::new(laser_mount);
         if let Some(v) = top.f64("max_odometry_jump_m")? {
@@ -378,113 +334,11 @@ impl DaemonConfig {
             top.check_range(v as f64, 0.0, 1000.0, "prior_confirm_scans")?;
             localizer.prior_confirm_scans = v;
         }
-        let mut clients = fuzzyloc_shm::ClientCapacity::default();
-        if let Some(t) = top.table("clients")? {
-            let mut s = Section::new(path, "clients", t);
-            let c = &mut clients;
-            for (k, slot) in [
-                ("pose_subscribers", &mut c.pose_subscribers),
-                ("status_subscribers", &mut c.status_subscribers),
-                ("lps_subscribers", &mut c.lps_subscribers),
-                ("belief_subscribers", &mut c.belief_subscribers),
-                ("control_clients", &mut c.control_clients),
-            ] {
-                if let Some(v) = s.usize(k)? {
-                    s.check_range(v as f64, 1.0, fuzzyloc_shm::MAX_CLIENT_CAPACITY as f64, k)?;
-                    *slot = v;
-                }
-            }
-            s.finish()?;
-        }
-        if let Some(t) = top.table("extractor")? {
-            let mut s = Section::new(path, "extractor", t);
-            apply_extractor(&mut s, &mut localizer.extractor)?;
-            s.finish()?;
-            localizer
-                .extractor
-                .validate()
-                .map_err(|e| ConfigError::Invalid {
-                    path: path.to_string(),
-                    key: format!("extractor.{}", e.name),
-                    reason: e.reason.clone(),
-                })?;
-        }
-        if let Some(t) = top.table("lps")? {
-            let mut s = Section::new(path, "lps", t);
-            for k in ["max_translation_m", "max_rotation_rad"] {
-                s.removed(
-                    k,
-                    "any gap between two scans widens the local perceptual state instead of \
-                     clearing it (docs/decisions.md)",
-                )?;
-            }
-            apply_lps(&mut s, &mut localizer.lps)?;
-            check_lps(&s, &localizer.lps)?;
-            s.finish()?;
-            localizer.lps.validate().map_err(|e| ConfigError::Invalid {
-                path: path.to_string(),
-                key: format!("lps.{}", user_key(LPS_KEYS, e.name)),
-                reason: e.reason.clone(),
-            })?;
-        }
-        if let Some(t) = top.table("grid")? {
-            let mut s = Section::new(path, "grid", t);
-            apply_grid(&mut s, &mut localizer.grid)?;
-            if let Some(w) = s.table("window")? {
-                let mut ws = Section::new(path, "grid.window", w);
-                apply_window(&mut ws, &mut localizer.grid.window)?;
-                ws.finish()?;
-            }
-            if let Some(b) = s.table("beams")? {
-                let mut bs = Section::new(path, "grid.beams", b);
-                apply_beams(&mut bs, &mut localizer.grid.beams)?;
-                check_beams(&bs, &localizer.grid.beams)?;
-                bs.finish()?;
-            }
-            if let Some(o) = s.table("obs_heading")? {
-                let mut os = Section::new(path, "grid.obs_heading", o);
-                obs_heading(&mut os, &mut localizer.grid.obs_heading)?;
-                os.finish()?;
-            }
-            s.finish()?;
-        }
+        let clients = read_clients(&mut top, path)?;
+        apply_algorithm_sections(&mut top, path, &mut localizer)?;
         top.finish()?;
-        let invalid = |key: &str, reason: String| ConfigError::Invalid {
-            path: path.to_string(),
-            key: key.to_string(),
-            reason,
-        };
-        if localizer.grid.max_cells > MAX_CELLS_LIMIT {
-            return Err(invalid(
-                "grid.max_cells",
-                format!(
-                    "must be at most {MAX_CELLS_LIMIT}, got {}",
-                    localizer.grid.max_cells
-                ),
-            ));
-        }
-        if localizer.grid.threads > MAX_GRID_THREADS {
-            return Err(invalid(
-                "grid.threads",
-                format!(
-                    "must be at most {MAX_GRID_THREADS} (0 = the machine's cores), got {}",
-                    localizer.grid.threads
-                ),
-            ));
-        }
-        // Estimated before anything is allocated (`--check` included).
         let max_memory_bytes = max_memory_mb << 20;
-        let need = Localizer::estimate_memory(&map, &localizer);
-        if need.total_bytes > max_memory_bytes {
-            return Err(invalid(
-                "max_memory_mb",
-                format!(
-                    "the localizer for this map would need {need}, more than max_memory_mb = \
-                     {max_memory_mb}: use a coarser grid.cell_size_m, a smaller map or a \
-                     larger max_memory_mb"
-                ),
-            ));
-        }
+        check_limits(path, &map, &localizer, max_memory_bytes)?;
         Ok(DaemonConfig {
             root,
             map_source,
@@ -505,6 +359,199 @@ impl DaemonConfig {
             localizer,
         })
     }
+}
+
+/// `state_file`, checked once here instead of failing at every save period.
+fn read_state_file(top: &mut Section<'_>) -> Result<Option<PathBuf>, ConfigError> {
+    let state_file = top.string("state_file")?.map(PathBuf::from);
+    if let Some(f) = &state_file {
+        let dir = match f.parent() {
+            Some(d) if !d.as_os_str().is_empty() => d.to_path_buf(),
+            _ => PathBuf::from("."),
+        };
+        if !dir.is_dir() {
+            return Err(top.invalid(
+                "state_file",
+                format!("its directory {} does not exist", dir.display()),
+            ));
+        }
+        if f.is_dir() {
+            return Err(top.invalid("state_file", format!("{} is a directory", f.display())));
+        }
+    }
+    Ok(state_file)
+}
+
+/// `cache_dir`: unset = the default, `""` = no cache, otherwise an absolute path.
+fn read_cache_dir(top: &mut Section<'_>) -> Result<CacheDir, ConfigError> {
+    Ok(match top.string("cache_dir")? {
+        None => CacheDir::Default,
+        Some(d) if d.is_empty() => CacheDir::Off,
+        Some(d) if Path::new(&d).is_absolute() => CacheDir::At(PathBuf::from(d)),
+        Some(d) => {
+            return Err(top.invalid(
+                "cache_dir",
+                format!("{d:?} must be an absolute path (\"\" for no cache)"),
+            ))
+        }
+    })
+}
+
+/// `[laser_mount]` (required): within 10 m of the robot centre, heading in degrees.
+fn read_laser_mount(top: &mut Section<'_>, path: &str) -> Result<Pose2, ConfigError> {
+    let mount_table = top
+        .table("laser_mount")?
+        .ok_or_else(|| top.missing("laser_mount"))?;
+    let mut m = Section::new(path, "laser_mount", mount_table);
+    m.renamed("heading_rad", "heading_deg", Unit::Deg)?;
+    let laser_mount = Pose2::new(
+        m.f64("x_m")?.ok_or_else(|| m.missing("x_m"))?,
+        m.f64("y_m")?.ok_or_else(|| m.missing("y_m"))?,
+        m.deg("heading_deg")?
+            .ok_or_else(|| m.missing("heading_deg"))?,
+    );
+    for (k, v, limit) in [
+        ("x_m", laser_mount.x_m, 10.0),
+        ("y_m", laser_mount.y_m, 10.0),
+    ] {
+        m.check_range(v, -limit, limit, k)?;
+    }
+    m.check_deg_range(laser_mount.heading_rad, -360.0, 360.0, "heading_deg")?;
+    m.finish()?;
+    Ok(laser_mount)
+}
+
+/// `[clients]`: each service's capacity.
+fn read_clients(
+    top: &mut Section<'_>,
+    path: &str,
+) -> Result<fuzzyloc_shm::ClientCapacity, ConfigError> {
+    let mut clients = fuzzyloc_shm::ClientCapacity::default();
+    if let Some(t) = top.table("clients")? {
+        let mut s = Section::new(path, "clients", t);
+        let c = &mut clients;
+        for (k, slot) in [
+            ("pose_subscribers", &mut c.pose_subscribers),
+            ("status_subscribers", &mut c.status_subscribers),
+            ("lps_subscribers", &mut c.lps_subscribers),
+            ("belief_subscribers", &mut c.belief_subscribers),
+            ("control_clients", &mut c.control_clients),
+        ] {
+            if let Some(v) = s.usize(k)? {
+                s.check_range(v as f64, 1.0, fuzzyloc_shm::MAX_CLIENT_CAPACITY as f64, k)?;
+                *slot = v;
+            }
+        }
+        s.finish()?;
+    }
+    Ok(clients)
+}
+
+/// The algorithm's sections: `[extractor]`, `[lps]`, `[grid]` and its subtables.
+fn apply_algorithm_sections(
+    top: &mut Section<'_>,
+    path: &str,
+    localizer: &mut LocalizerConfig,
+) -> Result<(), ConfigError> {
+    if let Some(t) = top.table("extractor")? {
+        let mut s = Section::new(path, "extractor", t);
+        apply_extractor(&mut s, &mut localizer.extractor)?;
+        s.finish()?;
+        localizer
+            .extractor
+            .validate()
+            .map_err(|e| ConfigError::Invalid {
+                path: path.to_string(),
+                key: format!("extractor.{}", e.name),
+                reason: e.reason.clone(),
+            })?;
+    }
+    if let Some(t) = top.table("lps")? {
+        let mut s = Section::new(path, "lps", t);
+        for k in ["max_translation_m", "max_rotation_rad"] {
+            s.removed(
+                k,
+                "any gap between two scans widens the local perceptual state instead of \
+                 clearing it (docs/decisions.md)",
+            )?;
+        }
+        apply_lps(&mut s, &mut localizer.lps)?;
+        check_lps(&s, &localizer.lps)?;
+        s.finish()?;
+        localizer.lps.validate().map_err(|e| ConfigError::Invalid {
+            path: path.to_string(),
+            key: format!("lps.{}", user_key(LPS_KEYS, e.name)),
+            reason: e.reason.clone(),
+        })?;
+    }
+    if let Some(t) = top.table("grid")? {
+        let mut s = Section::new(path, "grid", t);
+        apply_grid(&mut s, &mut localizer.grid)?;
+        if let Some(w) = s.table("window")? {
+            let mut ws = Section::new(path, "grid.window", w);
+            apply_window(&mut ws, &mut localizer.grid.window)?;
+            ws.finish()?;
+        }
+        if let Some(b) = s.table("beams")? {
+            let mut bs = Section::new(path, "grid.beams", b);
+            apply_beams(&mut bs, &mut localizer.grid.beams)?;
+            check_beams(&bs, &localizer.grid.beams)?;
+            bs.finish()?;
+        }
+        if let Some(o) = s.table("obs_heading")? {
+            let mut os = Section::new(path, "grid.obs_heading", o);
+            obs_heading(&mut os, &mut localizer.grid.obs_heading)?;
+            os.finish()?;
+        }
+        s.finish()?;
+    }
+    Ok(())
+}
+
+/// Size limits, and the memory the localizer would need, before anything is allocated.
+fn check_limits(
+    path: &str,
+    map: &Map,
+    localizer: &LocalizerConfig,
+    max_memory_bytes: u64,
+) -> Result<(), ConfigError> {
+    let invalid = |key: &str, reason: String| ConfigError::Invalid {
+        path: path.to_string(),
+        key: key.to_string(),
+        reason,
+    };
+    if localizer.grid.max_cells > MAX_CELLS_LIMIT {
+        return Err(invalid(
+            "grid.max_cells",
+            format!(
+                "must be at most {MAX_CELLS_LIMIT}, got {}",
+                localizer.grid.max_cells
+            ),
+        ));
+    }
+    if localizer.grid.threads > MAX_GRID_THREADS {
+        return Err(invalid(
+            "grid.threads",
+            format!(
+                "must be at most {MAX_GRID_THREADS} (0 = the machine's cores), got {}",
+                localizer.grid.threads
+            ),
+        ));
+    }
+    // Estimated before anything is allocated (`--check` included).
+    let need = Localizer::estimate_memory(map, localizer);
+    if need.total_bytes > max_memory_bytes {
+        let max_memory_mb = max_memory_bytes >> 20;
+        return Err(invalid(
+            "max_memory_mb",
+            format!(
+                "the localizer for this map would need {need}, more than max_memory_mb = \
+                 {max_memory_mb}: use a coarser grid.cell_size_m, a smaller map or a \
+                 larger max_memory_mb"
+            ),
+        ));
+    }
+    Ok(())
 }
 
 fn load_map(source: &str, path: &str, base_dir: Option<&Path>) -> Result<Map, ConfigError> {
@@ -1184,156 +1231,25 @@ fn dump_grid(g: &GridConfig, out: &mut String) {
 /// A complete config with every key at its default (for `--print-config`), each with its unit
 /// and meaning.
 pub fn default_config_text() -> String {
-    let defaults = LocalizerConfig::new(Pose2::IDENTITY);
     let mut out = String::from(
         "# fuzzylocd configuration: every key with its default value, its unit and what it does.\n",
     );
-    let k = |out: &mut String, key: &str, value: String, doc: &str| dump_key(out, key, &value, doc);
-    k(
-        &mut out,
-        "root",
-        "\"default\"".into(),
-        "service root (robot name): services are fuzzyloc/<root>/...",
-    );
-    k(
-        &mut out,
-        "map",
-        "\"office\"".into(),
-        "required; a built-in name or the path of a map .toml",
-    );
-    k(
-        &mut out,
-        "budget_ms",
-        "18.0".into(),
-        "ms; a cycle longer than this counts as an overrun",
-    );
-    k(
-        &mut out,
-        "belief_rate_hz",
-        "1.0".into(),
-        "Hz; belief snapshots published (0 = only on request)",
-    );
-    k(
-        &mut out,
-        "scan_timeout_ms",
-        "500".into(),
-        "ms; no scan for this long: status says the input is silent",
-    );
-    out.push_str("# state_file = \"/var/lib/fuzzyloc/default.pose\"   # path; where the pose is saved (its directory must exist)\n");
-    k(
-        &mut out,
-        "save_pose_period_s",
-        "5.0".into(),
-        "s; the pose is saved this often",
-    );
-    k(
-        &mut out,
-        "start_from_state",
-        "false".into(),
-        "start from the saved pose (a prior to confirm), not from ignorance",
-    );
-    k(
-        &mut out,
-        "state_sigma_xy_m",
-        "0.3".into(),
-        "m, 1 sigma; position uncertainty of a saved pose",
-    );
-    k(
-        &mut out,
-        "state_sigma_heading_deg",
-        "6.0".into(),
-        "degrees, 1 sigma; heading uncertainty of a saved pose",
-    );
-    k(
-        &mut out,
-        "state_max_age_s",
-        "120.0".into(),
-        "s; an older saved pose is not used",
-    );
-    out.push_str("# cache_dir = \"/var/cache/fuzzyloc\"      # path; start-up cache of the built grid (default: $CACHE_DIRECTORY from systemd's CacheDirectory=, else none; \"\" = none)\n");
-    k(
-        &mut out,
-        "max_memory_mb",
-        "2048".into(),
-        "MB; a map and grid estimated to need more are refused",
-    );
-    k(
-        &mut out,
-        "max_odometry_jump_m",
-        format!("{:?}", defaults.max_odometry_jump_m),
-        "m; one odometry message moving more is refused as absurd",
-    );
-    k(
-        &mut out,
-        "max_odometry_jump_deg",
-        Unit::Deg.show(defaults.max_odometry_jump_rad),
-        "degrees; one odometry message turning more is refused as absurd",
-    );
-    k(
-        &mut out,
-        "max_scans_since_seen",
-        format!("{:?}", defaults.max_scans_since_seen),
-        "scans; LPS walls seen at most this long ago feed the grid (0 = this scan's)",
-    );
-    k(
-        &mut out,
-        "prior_confirm_scans",
-        format!("{:?}", defaults.prior_confirm_scans),
-        "scans; a given pose is localized after this many confirming scans (0 = at once)",
-    );
+    dump_service_keys(&mut out);
     out.push_str(
         "\n[laser_mount]                        # required: the laser's pose on the robot\n",
     );
-    k(
-        &mut out,
-        "x_m",
-        "0.0".into(),
-        "m; forward of the robot's origin",
-    );
-    k(
-        &mut out,
-        "y_m",
-        "0.0".into(),
-        "m; to the left of the robot's origin",
-    );
-    k(
-        &mut out,
-        "heading_deg",
-        "0.0".into(),
-        "degrees; counter-clockwise from the robot's forward axis",
-    );
-    let c = fuzzyloc_shm::ClientCapacity::default();
-    out.push_str("\n[clients]                            # how many clients each service admits, each in [1, 1024]\n");
-    k(
-        &mut out,
-        "pose_subscribers",
-        c.pose_subscribers.to_string(),
-        "clients; of the pose",
-    );
-    k(
-        &mut out,
-        "status_subscribers",
-        c.status_subscribers.to_string(),
-        "clients; of the status",
-    );
-    k(
-        &mut out,
-        "lps_subscribers",
-        c.lps_subscribers.to_string(),
-        "clients; of the local perceptual state",
-    );
-    k(
-        &mut out,
-        "belief_subscribers",
-        c.belief_subscribers.to_string(),
-        "clients; of the belief snapshots",
-    );
-    k(
-        &mut out,
-        "control_clients",
-        c.control_clients.to_string(),
-        "clients; of the control service (relocalize, set-pose)",
-    );
+    let mount: [(&str, String, &str); 3] = [
+        ("x_m", "0.0".into(), "m; forward of the robot's origin"),
+        ("y_m", "0.0".into(), "m; to the left of the robot's origin"),
+        (
+            "heading_deg",
+            "0.0".into(),
+            "degrees; counter-clockwise from the robot's forward axis",
+        ),
+    ];
+    dump_keys(&mut out, &mount);
+    dump_clients(&mut out);
+    let defaults = LocalizerConfig::new(Pose2::IDENTITY);
     out.push_str("\n[extractor]                          # scan → line segments (IEPF, orthogonal fit, fuzzy ρ)\n");
     dump_extractor(&defaults.extractor, &mut out);
     out.push_str("\n[lps]                                # the local perceptual state: segments fused over time\n");
@@ -1341,6 +1257,137 @@ pub fn default_config_text() -> String {
     out.push_str("\n[grid]                               # the possibility grid: predict, observe, update, estimate\n");
     dump_grid(&defaults.grid, &mut out);
     out
+}
+
+fn dump_keys(out: &mut String, keys: &[(&str, String, &str)]) {
+    for (key, value, doc) in keys {
+        dump_key(out, key, value, doc);
+    }
+}
+
+/// The top-level keys: the service, the saved pose, the limits.
+fn dump_service_keys(out: &mut String) {
+    let defaults = LocalizerConfig::new(Pose2::IDENTITY);
+    let service: [(&str, String, &str); 5] = [
+        (
+            "root",
+            "\"default\"".into(),
+            "service root (robot name): services are fuzzyloc/<root>/...",
+        ),
+        (
+            "map",
+            "\"office\"".into(),
+            "required; a built-in name or the path of a map .toml",
+        ),
+        (
+            "budget_ms",
+            "18.0".into(),
+            "ms; a cycle longer than this counts as an overrun",
+        ),
+        (
+            "belief_rate_hz",
+            "1.0".into(),
+            "Hz; belief snapshots published (0 = only on request)",
+        ),
+        (
+            "scan_timeout_ms",
+            "500".into(),
+            "ms; no scan for this long: status says the input is silent",
+        ),
+    ];
+    dump_keys(out, &service);
+    out.push_str("# state_file = \"/var/lib/fuzzyloc/default.pose\"   # path; where the pose is saved (its directory must exist)\n");
+    let saved_pose: [(&str, String, &str); 5] = [
+        (
+            "save_pose_period_s",
+            "5.0".into(),
+            "s; the pose is saved this often",
+        ),
+        (
+            "start_from_state",
+            "false".into(),
+            "start from the saved pose (a prior to confirm), not from ignorance",
+        ),
+        (
+            "state_sigma_xy_m",
+            "0.3".into(),
+            "m, 1 sigma; position uncertainty of a saved pose",
+        ),
+        (
+            "state_sigma_heading_deg",
+            "6.0".into(),
+            "degrees, 1 sigma; heading uncertainty of a saved pose",
+        ),
+        (
+            "state_max_age_s",
+            "120.0".into(),
+            "s; an older saved pose is not used",
+        ),
+    ];
+    dump_keys(out, &saved_pose);
+    out.push_str("# cache_dir = \"/var/cache/fuzzyloc\"      # path; start-up cache of the built grid (default: $CACHE_DIRECTORY from systemd's CacheDirectory=, else none; \"\" = none)\n");
+    let limits: [(&str, String, &str); 5] = [
+        (
+            "max_memory_mb",
+            "2048".into(),
+            "MB; a map and grid estimated to need more are refused",
+        ),
+        (
+            "max_odometry_jump_m",
+            format!("{:?}", defaults.max_odometry_jump_m),
+            "m; one odometry message moving more is refused as absurd",
+        ),
+        (
+            "max_odometry_jump_deg",
+            Unit::Deg.show(defaults.max_odometry_jump_rad),
+            "degrees; one odometry message turning more is refused as absurd",
+        ),
+        (
+            "max_scans_since_seen",
+            format!("{:?}", defaults.max_scans_since_seen),
+            "scans; LPS walls seen at most this long ago feed the grid (0 = this scan's)",
+        ),
+        (
+            "prior_confirm_scans",
+            format!("{:?}", defaults.prior_confirm_scans),
+            "scans; a given pose is localized after this many confirming scans (0 = at once)",
+        ),
+    ];
+    dump_keys(out, &limits);
+}
+
+/// `[clients]`: each service's capacity.
+fn dump_clients(out: &mut String) {
+    let c = fuzzyloc_shm::ClientCapacity::default();
+    out.push_str("\n[clients]                            # how many clients each service admits, each in [1, 1024]\n");
+    let clients: [(&str, String, &str); 5] = [
+        (
+            "pose_subscribers",
+            c.pose_subscribers.to_string(),
+            "clients; of the pose",
+        ),
+        (
+            "status_subscribers",
+            c.status_subscribers.to_string(),
+            "clients; of the status",
+        ),
+        (
+            "lps_subscribers",
+            c.lps_subscribers.to_string(),
+            "clients; of the local perceptual state",
+        ),
+        (
+            "belief_subscribers",
+            c.belief_subscribers.to_string(),
+            "clients; of the belief snapshots",
+        ),
+        (
+            "control_clients",
+            c.control_clients.to_string(),
+            "clients; of the control service (relocalize, set-pose)",
+        ),
+    ];
+    dump_keys(out, &clients);
 }
 
 #[cfg(test)]
