@@ -18,7 +18,7 @@
 //! max_memory_mb = 2048         # refuse a map/grid whose estimated memory exceeds this
 //!                              # (default 2048, at most 65536)
 //!
-//! Documented maxima (issue #14): `lps.capacity` in [1, 4096], `grid.max_cells` at most 2^24,
+//! Documented maxima: `lps.capacity` in [1, 4096], `grid.max_cells` at most 2^24,
 //! a map at most 100 000 walls with every coordinate within ±10 km; `laser_mount.x_m`/`y_m`
 //! within ±10 m and `heading_deg` within ±360°; `state_sigma_xy_m` in [0.01, 1000] m and
 //! `state_sigma_heading_deg` in [0.1, 180]; `state_file`'s directory must exist.
@@ -574,7 +574,7 @@ fn load_map(source: &str, path: &str, base_dir: Option<&Path>) -> Result<Map, Co
             file = dir.join(file);
         }
     }
-    // A huge file is refused by its size, before it is read (issue #14 item 6).
+    // A huge file is refused by its size, before it is read.
     if let Ok(md) = std::fs::metadata(&file) {
         let max = fuzzyloc_core::map::MAX_MAP_TEXT_BYTES as u64;
         if md.len() > max {
@@ -1996,10 +1996,10 @@ mod tests {
         assert!(matches!(e, ConfigError::Syntax { .. }));
     }
 
-    /// Issue #14 items 6 and 9: out-of-range values are refused naming the key, with short
+    /// Out-of-range values are refused naming the key, with short
     /// numbers; memory is estimated before anything is allocated.
     #[test]
-    fn r14_range_and_size_checks_name_the_key() {
+    fn range_and_size_checks_name_the_key() {
         let mount = |x: &str| {
             format!("map = \"office\"\n[laser_mount]\nx_m = {x}\ny_m = 0\nheading_deg = 0\n")
         };

@@ -435,8 +435,8 @@ pub fn run(config: DaemonConfig, cache: Option<GridCache>) -> Result<(), RunErro
         .map_err(|e| RunError::WaitSet(format!("{e:?}")))?;
     let ws_err = |e: WaitSetAttachmentError| RunError::WaitSet(format!("{e:?}"));
     let scan_timeout = Duration::from_millis(engine.config.scan_timeout_ms);
-    // Woken at least every 200 ms without scans, so that a stale pose decays in time (issue
-    // #14 item 10) whatever `scan_timeout_ms` is; the warning still waits for the timeout.
+    // Woken at least every 200 ms without scans, so that a stale pose decays in time
+    // whatever `scan_timeout_ms` is; the warning still waits for the timeout.
     let scan_guard = waitset
         .attach_deadline(
             &ports.scans.listener,

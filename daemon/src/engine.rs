@@ -26,7 +26,7 @@ const _: () = assert!(
 );
 
 /// No scan for this long (since the last one was received): the published pose and status are
-/// stale, reported not localized, and their reliability starts to decay (issue #14 item 10).
+/// stale, reported not localized, and their reliability starts to decay.
 /// Twice the 5 Hz period of an LMS at 38 400 baud, so a scan that is merely late does not count.
 pub const STALE_AFTER_NS: u64 = 400_000_000;
 /// ... reaching 0 at this age: below any localized threshold within 1 s of the last scan.
@@ -749,10 +749,10 @@ mod tests {
         assert_eq!(st.state, DAEMON_STATE_WAITING);
     }
 
-    /// Issue #14 item 10: after the last scan, the published pose and the status lose their
+    /// After the last scan, the published pose and the status lose their
     /// confidence: not localized after 0.4 s, reliability 0 at 1 s; a new scan restores it.
     #[test]
-    fn r14_reliability_decays_while_no_scan_arrives() {
+    fn reliability_decays_while_no_scan_arrives() {
         let ms = 1_000_000u64;
         let mut e = engine();
         let t0 = 5_000 * ms;
@@ -818,11 +818,11 @@ mod tests {
         assert_eq!(p.flags & POSE_FLAG_NO_ODOMETRY, 0);
     }
 
-    /// Issue #15 item 2: the v2 message carries the odometry pose at the scan's stamp (so
+    /// The v2 message carries the odometry pose at the scan's stamp (so
     /// that map→odom ∘ odom = pose) and a symmetric covariance with a positive diagonal; its
     /// v1 part is what v1 readers get.
     #[test]
-    fn r15_pose_v2_carries_covariance_and_the_odometry_pose() {
+    fn pose_v2_carries_covariance_and_the_odometry_pose() {
         let mut e = engine();
         let (p, _) = e.process_scan(&scan(1, 1_000), 0, || 0).unwrap();
         assert_eq!(p.odom_valid, 0, "no odometry yet");
@@ -900,11 +900,11 @@ mod tests {
         assert!(r.is_accepted());
     }
 
-    /// Issue #15 item 5: set-pose sigmas are 1 σ, as AMCL's initial pose: a pose set with σ
+    /// Set-pose sigmas are 1 σ, as AMCL's initial pose: a pose set with σ
     /// is published back with a position σ of at least σ, wider only by the grid's fixed band
     /// (top threshold, box margin, one cell), for a small and a large σ alike.
     #[test]
-    fn r15_a_pose_set_with_sigma_is_published_with_about_that_sigma() {
+    fn a_pose_set_with_sigma_is_published_with_about_that_sigma() {
         let mut e = engine();
         let b = e.localizer.map().bounds();
         let (cx, cy) = (0.5 * (b.min_x_m + b.max_x_m), 0.5 * (b.min_y_m + b.max_y_m));
@@ -931,10 +931,10 @@ mod tests {
         }
     }
 
-    /// Issue #14 item 9: set-pose numbers out of their documented ranges are refused, naming
+    /// Set-pose numbers out of their documented ranges are refused, naming
     /// the field, without 300-digit numbers; the edges of the ranges are accepted.
     #[test]
-    fn r14_set_pose_sigmas_and_heading_are_range_checked() {
+    fn set_pose_sigmas_and_heading_are_range_checked() {
         let mut e = engine();
         let b = e.localizer.map().bounds();
         let (cx, cy) = (0.5 * (b.min_x_m + b.max_x_m), 0.5 * (b.min_y_m + b.max_y_m));
@@ -983,11 +983,11 @@ mod tests {
             .contains("basement"));
     }
 
-    /// Issue #14 item 3: a saved pose is used only when recent (it carries its time), is a
+    /// A saved pose is used only when recent (it carries its time), is a
     /// prior (not localized before the scans confirm it), and is moved by the odometry of the
     /// time the daemon was down when the same hw process kept publishing.
     #[test]
-    fn r14_a_saved_pose_is_a_recent_prior_moved_by_the_odometry_since() {
+    fn a_saved_pose_is_a_recent_prior_moved_by_the_odometry_since() {
         let saved = SavedPose {
             map: "office".into(),
             x_m: 2.0,

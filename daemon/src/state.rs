@@ -5,8 +5,7 @@ use std::io::Write;
 use std::path::Path;
 
 /// A saved pose (world frame), the map it belongs to, when it was saved and the odometry of
-/// that moment (issue #14 item 3: a restart must know how old the pose is and how far the
-/// robot moved since).
+/// that moment: a restart must know how old the pose is and how far the robot moved since.
 #[derive(Debug, Clone, PartialEq)]
 pub struct SavedPose {
     pub map: String,
