@@ -238,7 +238,11 @@ impl Proc {
     /// Starts `fuzzylocd --config <config>`.
     pub fn daemon(config: &Path) -> Proc {
         let mut cmd = Command::new(fuzzylocd());
-        cmd.arg("--config").arg(config).env("FUZZYLOC_LOG", "info");
+        // A CI runner under systemd may set $CACHE_DIRECTORY: the test daemons keep out of it.
+        cmd.arg("--config")
+            .arg(config)
+            .env("FUZZYLOC_LOG", "info")
+            .env_remove("CACHE_DIRECTORY");
         Proc::spawn("fuzzylocd", cmd)
     }
 

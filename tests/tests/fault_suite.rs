@@ -120,11 +120,9 @@ impl Watchdog {
         let guard = StepGuard(&self.current);
         let out = f(until);
         drop(guard);
+        // Every wait inside the step ends at `until` with its own message; the time is only
+        // reported (the watchdog thread ends a step that hangs).
         let took = t0.elapsed();
-        assert!(
-            took <= limit,
-            "watchdog: step `{name}` took {took:?}, past its deadline of {limit:?}"
-        );
         eprintln!(
             "fault suite: step `{name}` done in {:.1} s",
             took.as_secs_f64()
@@ -548,7 +546,7 @@ fn hw_config(root: &str, lms: &std::path::Path, enc: &std::path::Path) -> String
     format!(
         "root = {root:?}\n\
          [laser]\nport = {lms:?}\nbaud = 38400\nangle_deg = 180\nresolution_deg = 1.0\n\
-         units = \"mm\"\nmount = [{lx}, 0.0, 0.0]\n\
+         units = \"mm\"\n[laser.mount]\nx_m = {lx}\ny_m = 0.0\nheading_deg = 0.0\n\
          [odometry]\nkind = \"arduino\"\nport = {enc:?}\nticks_per_m = 4000.0\n\
          track_width_m = 0.55\n",
         lms = lms.display().to_string(),

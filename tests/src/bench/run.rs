@@ -809,7 +809,7 @@ mod tests {
         assert_eq!(after("--laser-port"), "/d/lms0");
         assert_eq!(after("--variant"), "180/0.5");
         assert_eq!(after("--odometry"), "rflex");
-        assert_eq!(after("--ticks-per-rad"), "37000");
+        assert_eq!(after("--ticks-per-deg"), 37000f64.to_radians().to_string());
         assert_eq!(after("--mount"), "0.2");
         assert_eq!(variant_arg(100, 25), "100/0.25");
         assert_eq!(variant_arg(180, 100), "180/1");
