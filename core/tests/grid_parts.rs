@@ -37,42 +37,6 @@ fn floor(n: usize) -> Map {
     Map::new(format!("floor{side}"), walls)
 }
 
-/// Per scan: the estimate's pose, reliability, flags and hypotheses, and a digest of the belief.
-type Trace = Vec<(u64, u64, u64, u64, bool, usize, u64)>;
-
-/// Drives `loc` along `truth` with simulated odometry and scans of `map`.
-fn drive(mut loc: Localizer, map: &Map, truth: &[Pose2]) -> Trace {
-    let mut odo = Odometer::new(3);
-    let mut laser = Laser::new(4);
-    let mut out = Vec::new();
-    for k in 1..truth.len() {
-        loc.handle_odometry(odo.measure(&truth[k - 1], &truth[k]))
-            .unwrap();
-        if k % SCAN_EVERY == 0 {
-            loc.handle_scan(&laser.scan(map, &truth[k], k as u64));
-            let e = loc.estimate();
-            let digest = loc
-                .grid()
-                .heights()
-                .iter()
-                .zip(loc.grid().centres_rad())
-                .fold(0u64, |acc, (h, c)| {
-                    acc.rotate_left(7) ^ u64::from(h.to_bits()) ^ (u64::from(c.to_bits()) << 32)
-                });
-            out.push((
-                e.pose.x_m.to_bits(),
-                e.pose.y_m.to_bits(),
-                e.pose.heading_rad.to_bits(),
-                e.reliability.to_bits(),
-                e.localized,
-                e.hypotheses.len(),
-                digest,
-            ));
-        }
-    }
-    out
-}
-
 fn same_localizer_from_parts(map: Map, cfg: LocalizerConfig, truth: &[Pose2]) {
     let progress = BuildProgress::new();
     let built = Localizer::new_with_progress(map.clone(), cfg.clone(), &progress).unwrap();

@@ -4,7 +4,7 @@
 #![allow(dead_code)]
 
 use fuzzyloc_core::geometry::{angle_diff, Point2, Pose2};
-use fuzzyloc_core::{Displacement, Map, Scan};
+use fuzzyloc_core::{Displacement, Localizer, Map, Scan};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
@@ -120,6 +120,42 @@ impl Laser {
         }
         Scan::from_ranges(stamp_ns, start, inc, MAX_RANGE_M, ranges)
     }
+}
+
+/// Per scan: the estimate's pose, reliability, flags and hypotheses, and a digest of the belief.
+pub type Trace = Vec<(u64, u64, u64, u64, bool, usize, u64)>;
+
+/// Drives `loc` along `truth` with simulated odometry and scans of `map`.
+pub fn drive(mut loc: Localizer, map: &Map, truth: &[Pose2]) -> Trace {
+    let mut odo = Odometer::new(3);
+    let mut laser = Laser::new(4);
+    let mut out = Vec::new();
+    for k in 1..truth.len() {
+        loc.handle_odometry(odo.measure(&truth[k - 1], &truth[k]))
+            .unwrap();
+        if k % SCAN_EVERY == 0 {
+            loc.handle_scan(&laser.scan(map, &truth[k], k as u64));
+            let e = loc.estimate();
+            let digest = loc
+                .grid()
+                .heights()
+                .iter()
+                .zip(loc.grid().centres_rad())
+                .fold(0u64, |acc, (h, c)| {
+                    acc.rotate_left(7) ^ u64::from(h.to_bits()) ^ (u64::from(c.to_bits()) << 32)
+                });
+            out.push((
+                e.pose.x_m.to_bits(),
+                e.pose.y_m.to_bits(),
+                e.pose.heading_rad.to_bits(),
+                e.reliability.to_bits(),
+                e.localized,
+                e.hypotheses.len(),
+                digest,
+            ));
+        }
+    }
+    out
 }
 
 /// Position and heading error of an estimate against the truth.

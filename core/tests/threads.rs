@@ -10,12 +10,12 @@ use fuzzyloc_core::{Localizer, LocalizerConfig};
 use sim::*;
 
 /// Per scan: the estimate's pose, width, reliability and flags, and a digest of the belief.
-fn run(threads: usize) -> Vec<(u64, u64, u64, u64, bool, usize, u64)> {
+fn run(threads: usize) -> Trace {
     let map = fuzzyloc_core::map::builtin("office").unwrap();
     let mut cfg = LocalizerConfig::new(mount());
     cfg.grid.cell_size_m = 0.05;
     cfg.grid.threads = threads;
-    let mut loc = Localizer::new(map.clone(), cfg).unwrap();
+    let loc = Localizer::new(map.clone(), cfg).unwrap();
     let cells = loc.grid().width() * loc.grid().height();
     assert!(
         cells > 40_000,
@@ -27,35 +27,7 @@ fn run(threads: usize) -> Vec<(u64, u64, u64, u64, bool, usize, u64)> {
         0.4,
         0.8,
     );
-    let mut odo = Odometer::new(3);
-    let mut laser = Laser::new(4);
-    let mut out = Vec::new();
-    for k in 1..truth.len() {
-        loc.handle_odometry(odo.measure(&truth[k - 1], &truth[k]))
-            .unwrap();
-        if k % SCAN_EVERY == 0 {
-            loc.handle_scan(&laser.scan(&map, &truth[k], k as u64));
-            let e = loc.estimate();
-            let digest = loc
-                .grid()
-                .heights()
-                .iter()
-                .zip(loc.grid().centres_rad())
-                .fold(0u64, |acc, (h, c)| {
-                    acc.rotate_left(7) ^ u64::from(h.to_bits()) ^ (u64::from(c.to_bits()) << 32)
-                });
-            out.push((
-                e.pose.x_m.to_bits(),
-                e.pose.y_m.to_bits(),
-                e.pose.heading_rad.to_bits(),
-                e.reliability.to_bits(),
-                e.localized,
-                e.hypotheses.len(),
-                digest,
-            ));
-        }
-    }
-    out
+    drive(loc, &map, &truth)
 }
 
 #[test]
