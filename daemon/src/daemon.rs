@@ -346,8 +346,26 @@ fn build_while_serving(
 
 /// Answers every pending request while the grid is being built ([`Building::handle_request`]).
 fn answer_while_building(early: &EarlyPorts, building: &mut Building, progress: &BuildProgress) {
+    serve_pending(&early.server, &early.reply_notifier, |req| {
+        let resp = building.handle_request(req, now_ns(), progress.fraction());
+        debug!(
+            "request {:?} (id {}) while building: {}",
+            req.kind(),
+            req.request_id,
+            resp.reason_str()
+        );
+        resp
+    });
+}
+
+/// Answers every pending control request with `answer`, and wakes the clients once per reply.
+fn serve_pending(
+    server: &Server<Ipc, ControlRequest, (), ControlResponse, ()>,
+    reply_notifier: &Notifier<Ipc>,
+    mut answer: impl FnMut(&ControlRequest) -> ControlResponse,
+) {
     loop {
-        let active = match early.server.receive() {
+        let active = match server.receive() {
             Ok(Some(a)) => a,
             Ok(None) => break,
             Err(e) => {
@@ -355,18 +373,11 @@ fn answer_while_building(early: &EarlyPorts, building: &mut Building, progress: 
                 break;
             }
         };
-        let req = *active.payload();
-        let resp = building.handle_request(&req, now_ns(), progress.fraction());
-        debug!(
-            "request {:?} (id {}) while building: {}",
-            req.kind(),
-            req.request_id,
-            resp.reason_str()
-        );
+        let resp = answer(active.payload());
         if let Err(e) = active.send_copy(resp) {
             warn!("control reply: {e:?}");
         }
-        if let Err(e) = early.reply_notifier.notify() {
+        if let Err(e) = reply_notifier.notify() {
             warn!("control reply notify: {e:?}");
         }
     }
@@ -668,22 +679,13 @@ fn publish_result(engine: &mut Engine, r: Result<(), fuzzyloc_shm::services::Sen
 }
 
 fn on_requests(ports: &Ports, engine: &mut Engine) -> Result<(), RunError> {
-    loop {
-        let active = match ports.server.receive() {
-            Ok(Some(a)) => a,
-            Ok(None) => break,
-            Err(e) => {
-                warn!("control receive: {e:?}");
-                break;
-            }
-        };
-        let req = *active.payload();
-        let (mut resp, snapshot) = engine.handle_request(&req, now_ns());
+    serve_pending(&ports.server, &ports.reply_notifier, |req| {
+        let (mut resp, snapshot) = engine.handle_request(req, now_ns());
         if snapshot {
             match publish_belief(ports, engine) {
                 Ok(seq) => resp.belief_seq = seq,
                 Err(e) => {
-                    resp = ControlResponse::new(&req, fuzzyloc_shm::ReasonCode::Internal, &e);
+                    resp = ControlResponse::new(req, fuzzyloc_shm::ReasonCode::Internal, &e);
                     resp.status = engine.status(now_ns());
                 }
             }
@@ -699,13 +701,8 @@ fn on_requests(ports: &Ports, engine: &mut Engine) -> Result<(), RunError> {
             },
             resp.reason_str()
         );
-        if let Err(e) = active.send_copy(resp) {
-            warn!("control reply: {e:?}");
-        }
-        if let Err(e) = ports.reply_notifier.notify() {
-            warn!("control reply notify: {e:?}");
-        }
-    }
+        resp
+    });
     Ok(())
 }
 
