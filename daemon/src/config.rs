@@ -48,6 +48,7 @@
 //!                              # enums as strings:
 //!                              # motion = "per_cell" | "global_shift"
 //! [grid.obs_heading]           # core_extra_deg, support_extra_deg
+//! [grid.discount]              # fuzzyloc_core::grid::WallDiscount (wall observations discounted by reliability)
 //! [grid.window]                # fuzzyloc_core::grid::WindowConfig
 //! [grid.beams]                 # fuzzyloc_core::grid::BeamConfig (the beam observation)
 //! ```
@@ -63,7 +64,9 @@
 use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
 
-use fuzzyloc_core::grid::{BeamConfig, GridConfig, MotionModel, ObsHeading, WindowConfig};
+use fuzzyloc_core::grid::{
+    BeamConfig, GridConfig, MotionModel, ObsHeading, WallDiscount, WindowConfig,
+};
 use fuzzyloc_core::localizer::MAX_CELLS_LIMIT;
 
 /// Most grid worker threads a config may ask for.
@@ -497,6 +500,12 @@ fn apply_algorithm_sections(
             apply_beams(&mut bs, &mut localizer.grid.beams)?;
             check_beams(&bs, &localizer.grid.beams)?;
             bs.finish()?;
+        }
+        if let Some(d) = s.table("discount")? {
+            let mut ds = Section::new(path, "grid.discount", d);
+            apply_discount(&mut ds, &mut localizer.grid.discount)?;
+            check_discount(&ds, &localizer.grid.discount)?;
+            ds.finish()?;
         }
         if let Some(o) = s.table("obs_heading")? {
             let mut os = Section::new(path, "grid.obs_heading", o);
@@ -1008,6 +1017,36 @@ section_fields!(apply_beams, dump_beams, BEAM_KEYS, BeamConfig {
     usize max_poses "poses; above this many cells × headings the scan skips the beams",
 });
 
+section_fields!(apply_discount, dump_discount, DISCOUNT_KEYS, WallDiscount {
+    f32 min_reliability "reliability; of a short wall segment seen once (1 with max = 1: the paper's update)",
+    f32 max_reliability "reliability; of a long wall seen in many scans (a cell it does not explain keeps 1 − this)",
+    f64 full_length_m "m; a segment this long counts as fully long",
+    u32 full_observations "scans; a wall seen in this many scans counts as fully confirmed",
+});
+
+fn check_discount(s: &Section<'_>, d: &WallDiscount) -> Result<(), ConfigError> {
+    s.check(
+        d.min_reliability > 0.0 && d.min_reliability <= 1.0,
+        "min_reliability",
+        "must be in (0, 1]",
+    )?;
+    s.check(
+        d.max_reliability >= d.min_reliability && d.max_reliability <= 1.0,
+        "max_reliability",
+        "must be in [min_reliability, 1]",
+    )?;
+    s.check(
+        d.full_length_m > 0.0 && d.full_length_m.is_finite(),
+        "full_length_m",
+        "must be a positive number of metres",
+    )?;
+    s.check(
+        d.full_observations >= 1,
+        "full_observations",
+        "must be at least 1 scan",
+    )
+}
+
 fn check_beams(s: &Section<'_>, b: &BeamConfig) -> Result<(), ConfigError> {
     s.check(
         b.beams <= 1081,
@@ -1220,6 +1259,10 @@ fn dump_grid(g: &GridConfig, out: &mut String) {
         &Unit::Deg.show(g.obs_heading.support_extra_rad),
         "degrees; added to the segment's φ support",
     );
+    out.push_str(
+        "\n[grid.discount]                      # wall observations discounted by their reliability\n",
+    );
+    dump_discount(&g.discount, out);
     out.push_str(
         "\n[grid.window]                        # cost in proportion to the belief's extent\n",
     );
@@ -1970,6 +2013,25 @@ mod tests {
                 "{line}: {e}"
             );
         }
+        for (line, key) in [
+            ("min_reliability = 0", "grid.discount.min_reliability"),
+            ("max_reliability = 0.2", "grid.discount.max_reliability"),
+            ("full_length_m = 0", "grid.discount.full_length_m"),
+            ("full_observations = 0", "grid.discount.full_observations"),
+        ] {
+            let e = parse(&format!("{MINIMAL}[grid.discount]\n{line}\n")).unwrap_err();
+            assert!(
+                matches!(&e, ConfigError::Invalid { key: k, .. } if k == key),
+                "{line}: {e}"
+            );
+        }
+        // The paper's update: every wall observation fully reliable.
+        let paper = parse(&format!(
+            "{MINIMAL}[grid.discount]\nmin_reliability = 1.0\nmax_reliability = 1.0\n"
+        ))
+        .unwrap();
+        assert_eq!(paper.localizer.grid.discount.min_reliability, 1.0);
+        assert_eq!(paper.localizer.grid.discount.max_reliability, 1.0);
         let ok = parse(&format!(
             "{MINIMAL}[grid]\nalong_min_fraction = 1.0\n\
              box_margin_cells = 1\ncoplanar_occluder_m = 0\n"

@@ -96,6 +96,52 @@ pub struct ObsHeading {
     pub support_extra_rad: f64,
 }
 
+/// [ENG] Discounting of the wall observations by their reliability `r` (possibility theory's
+/// standard for a source that may be wrong; Saffiotti & Wesley 1996): the observation's
+/// distribution becomes `max(S, 1 − r)`, so a cell it does not explain keeps `(1 − r)` of its
+/// possibility instead of falling to the floor. `r` grows linearly from `min_reliability` to
+/// `max_reliability` with the product of the segment's length (full at `full_length_m`) and
+/// the scans that saw it (full at `full_observations`): a short piece seen once may be
+/// furniture, a long wall seen in many scans rarely is. `min = max = 1` is the [PAPER] update
+/// (every unexplained cell to the floor).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct WallDiscount {
+    pub min_reliability: f32,
+    pub max_reliability: f32,
+    pub full_length_m: f64,
+    pub full_observations: u32,
+}
+
+impl WallDiscount {
+    /// No discount: the [PAPER] update.
+    pub const NONE: WallDiscount = WallDiscount {
+        min_reliability: 1.0,
+        max_reliability: 1.0,
+        full_length_m: 1.0,
+        full_observations: 1,
+    };
+
+    /// The reliability `r` of one wall observation.
+    pub fn reliability(&self, seg: &FuzzySegment) -> f32 {
+        let q_len = (seg.length_m() / self.full_length_m.max(1e-9)).clamp(0.0, 1.0);
+        let q_obs = (f64::from(seg.n_observations) / f64::from(self.full_observations.max(1)))
+            .clamp(0.0, 1.0);
+        let (lo, hi) = (self.min_reliability, self.max_reliability);
+        (lo + (hi - lo) * (q_len * q_obs) as f32).clamp(0.0, 1.0)
+    }
+}
+
+impl Default for WallDiscount {
+    fn default() -> Self {
+        Self {
+            min_reliability: 0.3,
+            max_reliability: 0.9,
+            full_length_m: 3.0,
+            full_observations: 5,
+        }
+    }
+}
+
 /// Active-window settings (cost in proportion to the belief's extent).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct WindowConfig {
@@ -179,6 +225,7 @@ pub struct GridConfig {
     /// leaves them in place instead of pushing them along an arbitrary centre.
     pub push_max_core_rad: f64,
     pub obs_heading: ObsHeading,
+    pub discount: WallDiscount,
     /// Slack when fitting the observed segment inside a wall's visible extent, metres.
     pub along_tolerance_m: f64,
     /// Band cross-section: half-widths are `rho_width_scale/2` times the segment's full ρ
@@ -266,6 +313,7 @@ impl Default for GridConfig {
                 core_extra_rad: 2f64.to_radians(),
                 support_extra_rad: 15f64.to_radians(),
             },
+            discount: WallDiscount::default(),
             along_tolerance_m: 0.5,
             rho_width_scale: 1.0,
             min_consistency: 0.7,
@@ -609,7 +657,7 @@ pub struct PossibilityGrid {
     band_touched: Vec<Vec<u32>>,
     band_results: Vec<(usize, bool)>,
     /// Per band of tile rows: the maxima of h and b of the update's product.
-    band_maxima: Vec<(f32, f32)>,
+    band_maxima: Vec<(f32, f32, f32)>,
     // Connected components.
     comp_stamp: Vec<u32>,
     comp_epoch: u32,
@@ -840,7 +888,7 @@ impl PossibilityGrid {
                 .map(|_| Vec::with_capacity(TILE * width))
                 .collect(),
             band_results: vec![(0, false); walls.tiles_y],
-            band_maxima: vec![(0.0, 0.0); walls.tiles_y],
+            band_maxima: vec![(0.0, 0.0, 0.0); walls.tiles_y],
             comp_stamp: vec![0; n],
             comp_epoch: 0,
             stack: Vec::with_capacity(n),

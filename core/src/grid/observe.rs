@@ -24,6 +24,9 @@ impl PossibilityGrid {
             self.stats.observations_unmatched += 1;
             return ObserveOutcome::NoCandidate;
         }
+        // Discounting by the observation's reliability r: the observation's distribution is
+        // max(S, 1 − r), so a cell it does not explain keeps (1 − r) of its possibility.
+        let keep = 1.0 - cfg.discount.reliability(seg);
         let g = self.g;
         let bias = cfg.bias;
         let k = 0.5 * cfg.rho_width_scale;
@@ -102,7 +105,7 @@ impl PossibilityGrid {
         }
         // Pass 1: the product on the touched cells, into the scratch (with their offsets,
         // before pass 2 overwrites the window), per band of tile rows.
-        let (hmax, bmax) = self.product_pass(bias);
+        let (hmax, bmax, hmax_disc) = self.product_pass(bias, keep);
         if hmax < self.cfg.min_consistency {
             self.stats.observations_rejected += 1;
             self.scan_rejected += 1;
@@ -125,11 +128,18 @@ impl PossibilityGrid {
                 n_cells: 0,
             };
         }
-        // Pass 2: write the window, normalised.
-        let shift = 1.0 - hmax;
+        // Pass 2: write the window, normalised (additively: the conflict 1 − H becomes
+        // ignorance). Discounted, the top is also bounded below by what the unexplained cells
+        // keep, and so is the floor.
+        let top = if keep > 0.0 {
+            hmax_disc.max(keep * self.window_max_h())
+        } else {
+            hmax
+        };
+        let shift = 1.0 - top;
+        let floor = ((self.floor_h * keep).max(bias) + shift).min(1.0);
         self.last_shift = shift;
-        let floor = (bias + shift).min(1.0);
-        self.write_pass(shift, floor, bias, snap_offsets);
+        self.write_pass(shift, floor, bias, snap_offsets, keep);
         self.floor_h = floor;
         let n = self.touched.len() as u32;
         ObserveOutcome::Applied {
@@ -244,7 +254,7 @@ impl PossibilityGrid {
     /// Pass 1 of the update: the product of each touched cell with its candidate union, into
     /// the scratch, and the cells' offsets saved there; returns the maxima of h and b (maxima:
     /// the same for any band split).
-    fn product_pass(&mut self, bias: f32) -> (f32, f32) {
+    fn product_pass(&mut self, bias: f32, keep: f32) -> (f32, f32, f32) {
         let (ty0, n_bands) = self.obs_bands();
         let w = self.width;
         let n = self.width * self.height;
@@ -257,28 +267,48 @@ impl PossibilityGrid {
             let (a, b) = (ty * TILE * w, ((ty + 1) * TILE * w).min(n));
             // SAFETY: band k writes the scratch of its own tile row and its own maxima only.
             let (mut out, m) = unsafe { (scratch.range(a, b), &mut maxima.range(k, k + 1)[0]) };
-            let (mut hmax, mut bmax) = (bias, bias);
+            let (mut hmax, mut bmax, mut hdisc) = (bias, bias, bias);
             for &idx in &touched[k] {
                 let i = idx as usize;
-                let r = front.get(i).intersect(&out.get(i), bias);
+                let g = front.get(i);
+                let mut r = g.intersect(&out.get(i), bias);
+                hmax = hmax.max(r.h);
+                bmax = bmax.max(r.b);
+                if keep > 0.0 && r.h < keep * g.h {
+                    // G · max(S, 1 − r) is the larger of G · S and (1 − r) · G; one
+                    // trapezoid keeps the larger (their hull would widen the heading).
+                    r = g.scaled(keep, bias);
+                }
+                hdisc = hdisc.max(r.h);
                 out.set(i, r);
                 out.ox[i - a] = front.ox[i];
                 out.oy[i - a] = front.oy[i];
-                hmax = hmax.max(r.h);
-                bmax = bmax.max(r.b);
             }
-            *m = (hmax, bmax);
+            *m = (hmax, bmax, hdisc);
         };
         run_bands(&self.pool, large(self.touched.len()), n_bands, &band);
         self.band_maxima[..n_bands]
             .iter()
-            .fold((bias, bias), |(h, b), &(bh, bb)| (h.max(bh), b.max(bb)))
+            .fold((bias, bias, bias), |(h, b, d), &(bh, bb, bd)| {
+                (h.max(bh), b.max(bb), d.max(bd))
+            })
+    }
+
+    /// The largest height of the window's cells.
+    fn window_max_h(&self) -> f32 {
+        let win = self.window;
+        let mut m = self.floor_h;
+        for r in win.r0..win.r1 {
+            let row = &self.front.h[r * self.width + win.c0..r * self.width + win.c1];
+            m = row.iter().fold(m, |m, &h| m.max(h));
+        }
+        m
     }
 
     /// Pass 2 of the update: the window's rows not yet flat at the new floor are filled with
     /// it, then the touched cells get their normalised product (and their offsets, snapped onto
     /// the observed distance), per band of tile rows.
-    fn write_pass(&mut self, shift: f32, floor: f32, bias: f32, snap_offsets: bool) {
+    fn write_pass(&mut self, shift: f32, floor: f32, bias: f32, snap_offsets: bool, keep: f32) {
         let (ty0, n_bands) = self.obs_bands();
         let win = self.window;
         let (w, height) = (self.width, self.height);
@@ -297,7 +327,15 @@ impl PossibilityGrid {
             // Rows already flat at the new floor (the usual case once converged: H = 1, so the
             // floor does not move) are skipped; the others are filled once.
             for r in ra.max(win.r0)..rb.min(win.r1) {
-                if rf[r - ra] != floor {
+                if keep > 0.0 && rf[r - ra].is_nan() {
+                    // Discounted: the cells no candidate explains keep (1 − r) of theirs.
+                    for i in r * w + win.c0..r * w + win.c1 {
+                        let t = f.get(i).scaled(keep, bias);
+                        let h = (t.h + shift).min(1.0);
+                        let b = (t.b + shift).min(h);
+                        f.set(i, HeadingTrap { h, b, ..t }.clamped(bias));
+                    }
+                } else if rf[r - ra] != floor {
                     f.fill(r * w + win.c0, r * w + win.c1, flat);
                     rf[r - ra] = floor;
                 }

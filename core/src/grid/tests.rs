@@ -23,6 +23,15 @@ fn grid(map: &Map) -> PossibilityGrid {
     PossibilityGrid::new(map, &GridConfig::default()).unwrap()
 }
 
+/// The sensor model's own shape shows without the discount: every cell it does not explain
+/// goes to the floor (the paper's update).
+fn undiscounted() -> GridConfig {
+    GridConfig {
+        discount: WallDiscount::NONE,
+        ..Default::default()
+    }
+}
+
 fn est(g: &mut PossibilityGrid) -> Estimate {
     let mut e = Estimate {
         hypotheses: Vec::with_capacity(MAX_HYPOTHESES),
@@ -510,7 +519,7 @@ fn observation_makes_a_band_at_the_segment_distance_on_both_sides_of_walls() {
     // Two rooms sharing a wall at x = 4: the shared wall is seen from both sides.
     let mut m = room(8.0, 4.0);
     m.walls.push(Wall::new(4.0, 0.0, 4.0, 4.0));
-    let mut g = grid(&m);
+    let mut g = PossibilityGrid::new(&m, &undiscounted()).unwrap();
     g.begin_scan();
     // A wall straight ahead (φ = 0) at 1.5 m, 1 m long.
     let out = g.observe(&seg(1.5, 0.0, 0.5));
@@ -562,7 +571,7 @@ fn the_along_wall_test_needs_the_configured_fraction_of_the_segment_on_the_wall(
     for (fraction, half_len, matched) in cases {
         let cfg = GridConfig {
             along_min_fraction: fraction,
-            ..Default::default()
+            ..undiscounted()
         };
         let mut g = PossibilityGrid::new(&m, &cfg).unwrap();
         g.begin_scan();
@@ -594,7 +603,7 @@ fn the_maps_uncertainty_widens_the_band_by_as_much() {
     m.walls.push(Wall::new(4.0, 0.0, 4.0, 4.0));
     for (u, at_02, at_035) in [(0.0, false, false), (0.2, true, false)] {
         let map = m.clone().with_uncertainty(u);
-        let mut g = grid(&map);
+        let mut g = PossibilityGrid::new(&map, &undiscounted()).unwrap();
         g.begin_scan();
         g.observe(&seg(1.5, 0.0, 0.5));
         let h = |g: &PossibilityGrid, x: f64| {
@@ -1005,4 +1014,101 @@ fn the_band_lies_at_rho_from_the_wall_whatever_the_segments_position_along_it() 
     assert!(w > 0.0, "no cell at full height");
     let peak = sum / w;
     assert!((peak - (4.0 - rho)).abs() <= 0.06, "band at y = {peak}");
+}
+
+#[test]
+fn a_discounted_observation_keeps_what_it_does_not_explain() {
+    // Two rooms sharing the wall x = 4. Cell A at (2.5, 2.0) facing +x sees that wall 1.5 m
+    // ahead; cell B at (2.0, 2.0), also facing +x, sees no wall at 1.5 m in any direction.
+    let mut m = room(8.0, 4.0);
+    m.walls.push(Wall::new(4.0, 0.0, 4.0, 4.0));
+    let s = seg(1.5, 0.0, 0.5);
+    let belief = HeadingTrap {
+        h: 1.0,
+        c: 0.0,
+        core: 0.1,
+        support: 1.0,
+        b: 0.01,
+    };
+    let discount = WallDiscount::default();
+    let r = discount.reliability(&s);
+    assert!(
+        r > discount.min_reliability && r < discount.max_reliability,
+        "r {r}"
+    );
+    for (cfg_discount, b_expected) in [(discount, 1.0 - r), (WallDiscount::NONE, 0.01)] {
+        let cfg = GridConfig {
+            discount: cfg_discount,
+            ..Default::default()
+        };
+        let mut g = PossibilityGrid::new(&m, &cfg).unwrap();
+        paint(&mut g, &[((2.5, 2.0), belief), ((2.0, 2.0), belief)]);
+        g.begin_scan();
+        let out = g.observe(&s);
+        assert!(matches!(out, ObserveOutcome::Applied { .. }), "{out:?}");
+        let at = |g: &PossibilityGrid, x: f64| {
+            let (c, row) = g.cell_at(x, 2.0).unwrap();
+            g.cell(c, row)
+        };
+        // A explains it fully: still the top, nothing to normalise.
+        assert!((at(&g, 2.5).h - 1.0).abs() < 1e-6);
+        // B keeps (1 − r) of its possibility and its heading (the paper: the floor).
+        let b = at(&g, 2.0);
+        assert!(
+            (b.h - b_expected).abs() < 1e-4,
+            "B {b:?}, expected {b_expected}"
+        );
+        if cfg_discount != WallDiscount::NONE {
+            assert!(b.c.abs() < 1e-6 && (b.core - 0.1).abs() < 1e-6, "{b:?}");
+        }
+        // A cell that was at the floor stays there.
+        assert!(at(&g, 6.0).h <= 0.01 + 1e-6);
+    }
+}
+
+#[test]
+fn a_discounted_observation_is_still_gated_on_its_own_consistency() {
+    // Only cell B (2 m from every wall) is possible: a wall seen 1.5 m ahead explains no
+    // possible cell. Discounting does not make it consistent: it is rejected and the belief
+    // is untouched.
+    let mut m = room(8.0, 4.0);
+    m.walls.push(Wall::new(4.0, 0.0, 4.0, 4.0));
+    let mut g = grid(&m);
+    let belief = HeadingTrap {
+        h: 1.0,
+        c: 0.0,
+        core: 0.1,
+        support: 1.0,
+        b: 0.01,
+    };
+    paint(&mut g, &[((2.0, 2.0), belief)]);
+    g.begin_scan();
+    let out = g.observe(&seg(1.5, 0.0, 0.5));
+    assert!(
+        matches!(
+            out,
+            ObserveOutcome::Rejected { .. } | ObserveOutcome::NoCandidate
+        ),
+        "{out:?}"
+    );
+    let (c, r) = g.cell_at(2.0, 2.0).unwrap();
+    assert_eq!(g.cell(c, r), belief);
+}
+
+proptest! {
+    #[test]
+    fn the_wall_reliability_grows_with_length_and_observations_within_its_bounds(
+        half_len in 0.05f64..5.0, n in 1u32..40, extra_len in 0.0f64..2.0, extra_n in 0u32..10,
+    ) {
+        let d = WallDiscount::default();
+        let mut s = seg(2.0, 0.3, half_len);
+        s.n_observations = n;
+        let r = d.reliability(&s);
+        prop_assert!(r >= d.min_reliability - 1e-6 && r <= d.max_reliability + 1e-6);
+        let mut longer = seg(2.0, 0.3, half_len + extra_len);
+        longer.n_observations = n + extra_n;
+        prop_assert!(d.reliability(&longer) >= r - 1e-6);
+        // The paper's update: every observation fully reliable.
+        prop_assert_eq!(WallDiscount::NONE.reliability(&s), 1.0);
+    }
 }

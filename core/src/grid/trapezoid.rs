@@ -125,6 +125,17 @@ impl HeadingTrap {
         self
     }
 
+    /// The trapezoid with its heights scaled by `k` (the heading shape kept), clamped.
+    #[inline]
+    pub fn scaled(&self, k: f32, bias: f32) -> HeadingTrap {
+        HeadingTrap {
+            h: self.h * k,
+            b: self.b * k,
+            ..*self
+        }
+        .clamped(bias)
+    }
+
     /// True when the trapezoid carries no heading information.
     #[inline]
     pub fn is_flat(&self) -> bool {
