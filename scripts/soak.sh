@@ -11,7 +11,7 @@ OUT=${2:-reports/soak-$(date -u +%Y%m%d-%H%M%S)}
 WARMUP_S=60
 cd "$(dirname "$0")/.."
 
-cargo build --release -p fuzzyloc-e2e -p fuzzyloc-hw -p fuzzyloc-daemon --bins
+cargo build --release -p fuzzyloc-e2e -p fuzzyloc-emu -p fuzzyloc-hw -p fuzzyloc-daemon --bins
 TARGET=${CARGO_TARGET_DIR:-target}
 BENCH="$TARGET/release/fuzzyloc-bench"
 

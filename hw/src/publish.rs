@@ -11,7 +11,7 @@ use fuzzyloc_shm::iceoryx2::prelude::Node;
 use fuzzyloc_shm::services::{self, Ipc, Root, SendError, ServiceError, TopicPublisher};
 use fuzzyloc_shm::{HwStatus, LaserScan, OdometrySample as ShmOdometry, Truth, MAX_BEAMS};
 
-use crate::odometry::{DeadReckoner, OdometrySample};
+use fuzzyloc_codecs::odometry::{DeadReckoner, OdometrySample};
 
 pub use fuzzyloc_shm::OdometrySource as OdometryKind;
 
@@ -298,7 +298,7 @@ impl TruthPublisher {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::odometry::Motion;
+    use fuzzyloc_codecs::odometry::Motion;
 
     fn root(tag: &str) -> Root {
         Root::new(&format!("h3-test-{tag}-{}", std::process::id())).unwrap()

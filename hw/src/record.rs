@@ -1,6 +1,6 @@
 //! Recording live samples as a CARMEN log (`fuzzyloc-hw record`), sans-IO: the binary feeds
 //! scans, odometry and truth as they come out of shared memory together with the time it took
-//! them ([`Pairing`]), and writes what comes out through [`crate::carmen::CarmenWriter`]
+//! them ([`Pairing`]), and writes what comes out through [`fuzzyloc_carmen::CarmenWriter`]
 //! ([`write_scan`]) into a [`SizedSink`] that keeps the file under its size limit.
 //!
 //! **Pairing.** Scans, odometry and truth come from different publishers at different rates
@@ -23,7 +23,7 @@ use std::io::{self, Write};
 
 use fuzzyloc_core::geometry::{angle_diff, wrap_angle, Pose2};
 
-use crate::carmen::{CarmenWriter, LaserConfig};
+use fuzzyloc_carmen::{CarmenWriter, LaserConfig};
 
 /// One scan as received.
 #[derive(Debug, Clone, PartialEq)]
@@ -480,7 +480,7 @@ impl<W: Write> SizedSink<W> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::carmen::{CarmenLog, ReadConfig};
+    use fuzzyloc_carmen::{CarmenLog, ReadConfig};
 
     fn scan(seq: u64, stamp_ns: u64) -> RecScan {
         RecScan {

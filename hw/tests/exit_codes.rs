@@ -1,6 +1,6 @@
-//! Every usage or configuration error of `fuzzyloc-hw` and
-//! `fuzzyloc-emu` exits 2 (README: 0 ok, 1 runtime failure, 2 usage), before any device or
-//! service is opened, with a message that names the key or flag.
+//! Every usage or configuration error of `fuzzyloc-hw` exits 2 (README: 0 ok, 1 runtime
+//! failure, 2 usage), before any device or service is opened, with a message that names the key
+//! or flag. `fuzzyloc-emu`'s are checked beside it (hw/emu/tests/exit_codes.rs).
 
 use std::process::{Command, Output};
 
@@ -10,13 +10,6 @@ fn hw(args: &[&str]) -> Output {
         .env("FUZZYLOC_ROOT", "exit-codes-never-used")
         .output()
         .expect("run fuzzyloc-hw")
-}
-
-fn emu(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_fuzzyloc-emu"))
-        .args(args)
-        .output()
-        .expect("run fuzzyloc-emu")
 }
 
 /// Asserts exit code 2 and a single-line message containing every one of `needles`.
@@ -208,13 +201,11 @@ fn hw_replay_usage_errors_exit_2() {
 }
 
 #[test]
-fn hw_decode_and_emu_usage_errors_exit_2() {
+fn hw_decode_usage_errors_exit_2() {
     assert_usage(
         &hw(&["decode", "lms", "/nonexistent/capture.hex"]),
         &["capture.hex"],
     );
-    assert_usage(&emu(&["--crc-rate", "2", "--no-truth"]), &["--crc-rate"]);
-    assert_usage(&emu(&["--scenario", "/nonexistent/s.toml"]), &["s.toml"]);
 }
 
 #[test]

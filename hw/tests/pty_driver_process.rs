@@ -4,22 +4,22 @@
 //! that the 1 Hz status counts, and that SIGTERM stops the process cleanly (it leaves continuous
 //! mode on its way out).
 
-mod sick_common;
+mod lms_pty;
 
 use std::io::Read;
-use std::os::fd::{AsRawFd, FromRawFd, OwnedFd};
-use std::path::{Path, PathBuf};
+use std::os::fd::OwnedFd;
+use std::path::Path;
 use std::process::{Child, Command, ExitStatus, Stdio};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
-use fuzzyloc_hw::sick::protocol::{Command as LmsCommand, OperatingMode, Units, Variant};
+use fuzzyloc_codecs::sick::protocol::{Command as LmsCommand, OperatingMode, Units, Variant};
 use fuzzyloc_shm::iceoryx2::prelude::Node;
 use fuzzyloc_shm::services::{self, Ipc, Root, TopicSubscriber};
 use fuzzyloc_shm::{HwStatus, LaserScan, OdometrySample};
-use sick_common::FakeLms;
+use lms_pty::{openpty_raw, read_fd, write_fd, FakeLms, PtyLms};
 
 /// The tests of this file run one at a time. Pseudo-terminal numbers are reused as soon as
 /// both ends close, and the replug test closes and reopens its device while the other test's
@@ -30,76 +30,6 @@ static SERIAL: Mutex<()> = Mutex::new(());
 fn one_at_a_time() -> std::sync::MutexGuard<'static, ()> {
     // A failed test poisons the lock; the next one still runs alone.
     SERIAL.lock().unwrap_or_else(|e| e.into_inner())
-}
-
-fn openpty_raw() -> (OwnedFd, OwnedFd, PathBuf) {
-    let (mut m, mut s) = (-1, -1);
-    // SAFETY: libc calls on fds we own; termios is filled by tcgetattr before use.
-    unsafe {
-        assert_eq!(
-            libc::openpty(
-                &mut m,
-                &mut s,
-                std::ptr::null_mut(),
-                std::ptr::null(),
-                std::ptr::null()
-            ),
-            0
-        );
-        // Not inherited by the spawned process, or an "unplug" could never close the master.
-        libc::fcntl(m, libc::F_SETFD, libc::FD_CLOEXEC);
-        libc::fcntl(s, libc::F_SETFD, libc::FD_CLOEXEC);
-        let mut t: libc::termios = std::mem::zeroed();
-        libc::tcgetattr(s, &mut t);
-        libc::cfmakeraw(&mut t);
-        libc::tcsetattr(s, libc::TCSANOW, &t);
-        let name = std::ffi::CStr::from_ptr(libc::ttyname(s))
-            .to_string_lossy()
-            .into_owned();
-        (
-            OwnedFd::from_raw_fd(m),
-            OwnedFd::from_raw_fd(s),
-            PathBuf::from(name),
-        )
-    }
-}
-
-fn speed(fd: &OwnedFd) -> u32 {
-    // SAFETY: TCGETS2 fills a termios2 we own.
-    unsafe {
-        let mut t: libc::termios2 = std::mem::zeroed();
-        if libc::ioctl(fd.as_raw_fd(), libc::TCGETS2, &mut t) != 0 {
-            return 0;
-        }
-        t.c_ospeed
-    }
-}
-
-fn write_fd(fd: &OwnedFd, b: &[u8]) {
-    let mut off = 0;
-    while off < b.len() {
-        // SAFETY: write from a live slice.
-        let n = unsafe { libc::write(fd.as_raw_fd(), b[off..].as_ptr().cast(), b.len() - off) };
-        if n <= 0 {
-            return; // the process closed its side
-        }
-        off += n as usize;
-    }
-}
-
-fn read_fd(fd: &OwnedFd, timeout_ms: i32, buf: &mut [u8]) -> usize {
-    let mut p = libc::pollfd {
-        fd: fd.as_raw_fd(),
-        events: libc::POLLIN,
-        revents: 0,
-    };
-    // SAFETY: poll/read on an fd we own into a live buffer.
-    unsafe {
-        if libc::poll(&mut p, 1, timeout_ms) <= 0 || p.revents & libc::POLLIN == 0 {
-            return 0;
-        }
-        libc::read(fd.as_raw_fd(), buf.as_mut_ptr().cast(), buf.len()).max(0) as usize
-    }
 }
 
 /// The scripted LMS peer on `master`: answers the process's telegrams at the baud rate it has
@@ -115,35 +45,9 @@ fn spawn_lms_peer(
         let _keep = slave;
         let mut lms = FakeLms::new(Units::Millimetres);
         lms.variant = Variant::A180_R100;
-        let mut buf = [0u8; 2048];
-        let mut next = Instant::now();
-        let mut stopping_since = None;
-        loop {
-            if stop.load(Ordering::Relaxed) {
-                // Serve until the process's last command (leave continuous mode) is read,
-                // not for a fixed moment: the test asserts it arrived. A watchdog bounds it.
-                let since = *stopping_since.get_or_insert_with(Instant::now);
-                if !lms.streaming || since.elapsed() > Duration::from_secs(10) {
-                    break;
-                }
-            }
-            let n = read_fd(&master, 2, &mut buf);
-            let host = speed(&master);
-            if n > 0 && host == lms.baud.bits_per_s() {
-                for (_, b) in lms.receive(&buf[..n]) {
-                    write_fd(&master, &b);
-                }
-            }
-            if lms.streaming && Instant::now() >= next {
-                next += Duration::from_millis(20);
-                if host == lms.baud.bits_per_s() {
-                    let mut f = Vec::new();
-                    sent.lock().unwrap().push(lms.scan(&mut f));
-                    write_fd(&master, &f);
-                }
-            }
-        }
-        lms
+        let mut peer = PtyLms::new(lms, Duration::from_millis(20));
+        peer.serve(&master, &stop, &sent);
+        peer.lms
     })
 }
 
@@ -389,14 +293,12 @@ fn hw_process_reconnects_after_the_device_comes_back() {
             (stop.clone(), unplugged.clone(), scans_after_replug.clone());
         let link = link.clone();
         std::thread::spawn(move || {
-            let mut lms = FakeLms::new(Units::Millimetres);
+            let mut peer = PtyLms::new(FakeLms::new(Units::Millimetres), Duration::from_millis(20));
             let mut dev = Some((m1, s1));
-            let mut buf = [0u8; 2048];
-            let mut next = Instant::now();
             let mut replugged = false;
             let t0 = Instant::now();
             while !stop.load(Ordering::Relaxed) {
-                if !replugged && lms.scans_sent >= 20 && dev.is_some() {
+                if !replugged && peer.lms.scans_sent >= 20 && dev.is_some() {
                     drop(dev.take()); // unplug: both ends closed, the process sees a hangup
                     std::fs::remove_file(&link).unwrap();
                     unplugged.store(true, Ordering::Relaxed);
@@ -405,26 +307,11 @@ fn hw_process_reconnects_after_the_device_comes_back() {
                     std::os::unix::fs::symlink(&p, &link).unwrap();
                     dev = Some((m, s));
                     replugged = true;
-                    lms.streaming = false; // the adapter lost what was in flight
+                    peer.lms.streaming = false; // the adapter lost what was in flight
                 }
                 let Some((m, _)) = &dev else { continue };
-                let n = read_fd(m, 2, &mut buf);
-                let host = speed(m);
-                if n > 0 && host == lms.baud.bits_per_s() {
-                    for (_, b) in lms.receive(&buf[..n]) {
-                        write_fd(m, &b);
-                    }
-                }
-                if lms.streaming && Instant::now() >= next {
-                    next = Instant::now() + Duration::from_millis(20);
-                    if host == lms.baud.bits_per_s() {
-                        let mut f = Vec::new();
-                        lms.scan(&mut f);
-                        write_fd(m, &f);
-                        if replugged {
-                            after.fetch_add(1, Ordering::Relaxed);
-                        }
-                    }
+                if peer.step(m).is_some() && replugged {
+                    after.fetch_add(1, Ordering::Relaxed);
                 }
                 assert!(t0.elapsed() < Duration::from_secs(40), "peer ran too long");
             }

@@ -11,8 +11,8 @@ use std::process::{Child, Command, ExitStatus, Stdio};
 use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
+use fuzzyloc_carmen::{CarmenLog, ReadConfig};
 use fuzzyloc_core::geometry::{wrap_angle, Pose2};
-use fuzzyloc_hw::carmen::{CarmenLog, ReadConfig};
 use fuzzyloc_hw::publish::{OdometryKind, OdometryPublisher, ScanPublisher, TruthPublisher};
 use fuzzyloc_shm::iceoryx2::prelude::SignalHandlingMode;
 use fuzzyloc_shm::services::{self, Root};

@@ -2,7 +2,7 @@
 
 use std::process::Command as Process;
 
-use fuzzyloc_hw::sick::protocol::*;
+use fuzzyloc_codecs::sick::protocol::*;
 use serde_json::Value;
 
 fn decode(kind: &str, file: &std::path::Path, extra: &[&str]) -> (bool, Vec<Value>, String) {

@@ -1,5 +1,5 @@
 //! The localizer's accuracy guards, in virtual time: the bench's office and basement scenarios
-//! (hw/scenarios/) simulated by `hw::sim` — the same simulation the emulator plays, and what
+//! (hw/scenarios/) simulated by `fuzzyloc-sim` — the same simulation the emulator plays, and what
 //! `fuzzyloc-emu --export-carmen` writes — and fed straight to `fuzzyloc_core::Localizer` by
 //! `fuzzyloc eval`'s library (`fuzzyloc_cli::offline::eval`: global start, the log's odometry).
 //! No process, pty or clock is involved, so the numbers are the same on every machine and every
@@ -12,12 +12,12 @@
 //! `cargo test -p fuzzyloc-e2e --test accuracy_virtual_time -- --nocapture` and update the
 //! table; a bound may only become looser with a reason in the commit.
 
+use fuzzyloc_carmen::{CarmenLog, ReadConfig};
 use fuzzyloc_cli::offline::eval::{evaluate, EvalConfig, Evaluation, Mode};
 use fuzzyloc_core::localizer::{Localizer, LocalizerConfig};
-use fuzzyloc_hw::carmen::{CarmenLog, ReadConfig};
-use fuzzyloc_hw::sim::export::{simulate_run, to_carmen, RunSampling};
-use fuzzyloc_hw::sim::scenario::Scenario;
-use fuzzyloc_hw::sim::Simulation;
+use fuzzyloc_sim::export::{simulate_run, to_carmen, RunSampling};
+use fuzzyloc_sim::scenario::Scenario;
+use fuzzyloc_sim::Simulation;
 
 const OFFICE: &str = include_str!("../../hw/scenarios/office.toml");
 const BASEMENT: &str = include_str!("../../hw/scenarios/basement.toml");

@@ -11,7 +11,7 @@ use std::process::Command;
 use std::sync::OnceLock;
 
 use fuzzyloc_e2e::bench::scenarios::{BenchScenario, BUILTIN};
-use fuzzyloc_hw::sim::Scenario;
+use fuzzyloc_sim::Scenario;
 
 #[test]
 fn builtin_scenarios_parse_in_the_emulator_and_their_paths_are_clear() {
@@ -243,7 +243,7 @@ fn shortened_office_run_writes_the_report_its_details_and_the_figures() {
 /// process published with the emulator's truth, and the offline evaluation reads it.
 #[test]
 fn shortened_office_run_keeps_its_carmen_log_and_eval_reads_it() {
-    use fuzzyloc_hw::carmen::{CarmenLog, ReadConfig};
+    use fuzzyloc_carmen::{CarmenLog, ReadConfig};
     let run = office_run();
     let details = run_json(run);
     let path = run.dir.join("run.log.gz");

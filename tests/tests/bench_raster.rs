@@ -7,7 +7,7 @@ use std::path::Path;
 
 use fuzzyloc_core::map::{builtin, Map, Wall};
 use fuzzyloc_e2e::bench::scenarios::BenchScenario;
-use fuzzyloc_hw::sim::Scenario;
+use fuzzyloc_sim::Scenario;
 
 fn scenario_dir() -> &'static Path {
     Path::new(concat!(env!("CARGO_MANIFEST_DIR"), "/../hw/scenarios"))

@@ -180,7 +180,7 @@ fn built_binaries(blocks: &[Block]) -> PathBuf {
     }
     assert_eq!(bins.len(), 3, "build block: {}", build.text);
     let mut bin_dir = None;
-    for (p, b) in bins.iter().chain([&("fuzzyloc-hw", "fuzzyloc-emu")]) {
+    for (p, b) in bins.iter().chain([&("fuzzyloc-emu", "fuzzyloc-emu")]) {
         let path = workspace_bin(p, b);
         bin_dir = Some(path.parent().unwrap().to_path_buf());
     }

@@ -460,7 +460,7 @@ impl Pipeline {
     }
 
     fn start_emu(&mut self, until: Instant) {
-        let mut cmd = Command::new(workspace_bin("fuzzyloc-hw", "fuzzyloc-emu"));
+        let mut cmd = Command::new(workspace_bin("fuzzyloc-emu", "fuzzyloc-emu"));
         cmd.arg("--scenario")
             .arg(&self.scenario)
             .env("RUST_LOG", "info");
@@ -1144,7 +1144,7 @@ fn device_cases(dir: &Scratch) -> Vec<Case> {
         "[robot]\nstart = [1.0, 4.0, 0.0]\nwaypoints = []\nspeeed_m_s = 1.0\n",
     );
     let hw = || workspace_bin("fuzzyloc-hw", "fuzzyloc-hw");
-    let emu = workspace_bin("fuzzyloc-hw", "fuzzyloc-emu");
+    let emu = workspace_bin("fuzzyloc-emu", "fuzzyloc-emu");
     vec![
         case(
             "hw config: unknown key",
@@ -1275,7 +1275,7 @@ fn malformed_files(until: Instant) {
 fn fault_suite() {
     // Built before the clock starts (CI has built them already).
     for (p, b) in [
-        ("fuzzyloc-hw", "fuzzyloc-emu"),
+        ("fuzzyloc-emu", "fuzzyloc-emu"),
         ("fuzzyloc-hw", "fuzzyloc-hw"),
         ("fuzzyloc-daemon", "fuzzylocd"),
         ("fuzzyloc-cli", "fuzzyloc"),

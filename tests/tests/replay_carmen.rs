@@ -6,12 +6,12 @@ use std::path::Path;
 use std::process::Command;
 use std::time::{Duration, Instant};
 
+use fuzzyloc_carmen::{CarmenLog, CarmenWriter, ReadConfig};
 use fuzzyloc_core::geometry::{angle_diff, Point2, Pose2};
 use fuzzyloc_core::map::builtin;
 use fuzzyloc_e2e::{
     daemon_config, synth, unique_root, workspace_bin, Observer, Proc, Scratch, WATCHDOG,
 };
-use fuzzyloc_hw::carmen::{CarmenLog, CarmenWriter, ReadConfig};
 use fuzzyloc_shm::services;
 
 /// A drive along the office corridor: 361-beam FLASER scans every 0.1 m from a laser mounted

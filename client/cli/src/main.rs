@@ -278,7 +278,7 @@ fn main() -> ExitCode {
         Err(e) => {
             eprintln!("fuzzyloc: error: {e:#}");
             // 2 for a usage or configuration error (a bad map, log or profile), else 1.
-            ExitCode::from(fuzzyloc_hw::usage::exit_code(&e))
+            ExitCode::from(fuzzyloc_exit::exit_code(&e))
         }
     }
 }
@@ -697,7 +697,7 @@ fn cmd_status(client: &mut Client, a: &StatusArgs) -> Result<()> {
 
 /// A built-in map name or a TOML file; errors are usage errors (exit code 2).
 fn load_map(spec: &str) -> Result<Map> {
-    use fuzzyloc_hw::usage::UsageResultExt;
+    use fuzzyloc_exit::UsageResultExt;
     load_map_inner(spec).usage()
 }
 

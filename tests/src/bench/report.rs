@@ -23,7 +23,7 @@ pub struct HwCounters {
     /// Every counter of the last `HwStatus` sample, by field name.
     pub all: BTreeMap<String, u64>,
     /// Scans the hw process lost and counted (its `dropped`: queue full, CRC errors, garbage,
-    /// unplugged cable; see fuzzyloc_hw::sick::session::SessionCounters::scans_missed).
+    /// unplugged cable; see fuzzyloc_codecs::sick::session::SessionCounters::scans_missed).
     pub scans_dropped_counted: u64,
 }
 

@@ -202,7 +202,7 @@ pub fn record_args(root: &str, s: &BenchScenario, out: &Path) -> Vec<String> {
     ]
 }
 
-/// Command-line arguments of `fuzzyloc-emu` (flags: hw/src/bin/fuzzyloc-emu.rs).
+/// Command-line arguments of `fuzzyloc-emu` (flags: hw/emu/src/bin/fuzzyloc-emu.rs).
 pub fn emu_args(
     root: &str,
     scenario_file: &Path,
@@ -287,10 +287,9 @@ impl Progress {
 /// The scenario the options name and the run's duration, checked. These are usage errors
 /// (exit code 2): a scenario that cannot be read, a flag out of range.
 fn checked_options(opts: &RunOptions) -> Result<(BenchScenario, f64)> {
-    let scenario =
-        fuzzyloc_hw::usage::UsageResultExt::usage(BenchScenario::resolve(&opts.scenario))?;
+    let scenario = fuzzyloc_exit::UsageResultExt::usage(BenchScenario::resolve(&opts.scenario))?;
     if !(opts.speed.is_finite() && opts.speed > 0.0 && opts.speed <= 5.0) {
-        fuzzyloc_hw::usage_bail!("--speed must be in (0, 5], got {}", opts.speed);
+        fuzzyloc_exit::usage_bail!("--speed must be in (0, 5], got {}", opts.speed);
     }
     let duration_s = opts.duration_s.unwrap_or(if scenario.duration_s > 0.0 {
         scenario.duration_s
@@ -298,7 +297,7 @@ fn checked_options(opts: &RunOptions) -> Result<(BenchScenario, f64)> {
         60.0
     });
     if !(duration_s.is_finite() && duration_s >= 3.0) {
-        fuzzyloc_hw::usage_bail!("--duration must be at least 3 s, got {duration_s}");
+        fuzzyloc_exit::usage_bail!("--duration must be at least 3 s, got {duration_s}");
     }
     Ok((scenario, duration_s))
 }

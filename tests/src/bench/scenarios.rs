@@ -1,7 +1,7 @@
 //! The bench's scenarios: the built-in ones (embedded, so `fuzzyloc-bench office` works from any
 //! directory), scenario files, and what the bench itself needs to know of a scenario (the map,
 //! the laser, the encoder bridge, the timed events). The emulator parses the full format
-//! (hw/src/sim/scenario.rs); the bench reads only these keys, and writes the run's copy with
+//! (hw/sim/src/scenario.rs); the bench reads only these keys, and writes the run's copy with
 //! its private device paths, service root, duration and speed.
 
 use std::path::{Path, PathBuf};
@@ -198,7 +198,7 @@ impl BenchScenario {
         };
         // The emulator's own parser: the scenario must be valid for it, and its world (the map's
         // clutter plus the scenario's) is what the figures draw.
-        let mut full = fuzzyloc_hw::sim::Scenario::from_toml_str(text, origin)
+        let mut full = fuzzyloc_sim::Scenario::from_toml_str(text, origin)
             .map_err(|e| anyhow::anyhow!("{e}"))?;
         full.base_dir = base_dir.map(Path::to_path_buf);
         let world_map = full.world().map_err(|e| anyhow::anyhow!("{e}"))?.map;

@@ -42,7 +42,7 @@ use fuzzyloc_e2e::bench::scenarios::BUILTIN;
 #[command(name = "fuzzyloc-bench", version, verbatim_doc_comment)]
 struct Args {
     /// A built-in scenario (office, basement, office-kidnap, office-faults) or a scenario file
-    /// (format: hw/src/sim/scenario.rs).
+    /// (format: hw/sim/src/scenario.rs).
     #[arg(required_unless_present = "list")]
     scenario: Option<String>,
     /// Report folder [default: reports/<scenario>-<UTC timestamp>].
@@ -135,7 +135,7 @@ fn main() -> ExitCode {
         }
         Err(e) => {
             eprintln!("fuzzyloc-bench: {e:#}");
-            ExitCode::from(fuzzyloc_hw::usage::exit_code(&e))
+            ExitCode::from(fuzzyloc_exit::exit_code(&e))
         }
     }
 }

@@ -22,11 +22,11 @@
 
 use std::time::Instant;
 
+use fuzzyloc_carmen::{CarmenLog, SkidSteerNoise, SyntheticOdometry};
 use fuzzyloc_core::covariance::{pose_covariance, PoseCovariance};
 use fuzzyloc_core::geometry::{angle_diff, Pose2};
 use fuzzyloc_core::localizer::{Estimate, Localizer};
 use fuzzyloc_core::odometry::Displacement;
-use fuzzyloc_hw::carmen::{CarmenLog, SkidSteerNoise, SyntheticOdometry};
 
 /// Which odometry feeds the localizer.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]

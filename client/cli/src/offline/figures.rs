@@ -5,8 +5,8 @@
 use std::path::Path;
 
 use anyhow::{Context, Result};
+use fuzzyloc_carmen::CarmenLog;
 use fuzzyloc_core::map::Map;
-use fuzzyloc_hw::carmen::CarmenLog;
 use image::RgbaImage;
 
 use super::eval::Evaluation;

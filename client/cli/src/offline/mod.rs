@@ -25,10 +25,10 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::{bail, Context, Result};
+use fuzzyloc_carmen::{CarmenLog, ReadConfig};
 use fuzzyloc_core::localizer::{Localizer, LocalizerConfig};
 use fuzzyloc_core::map::{builtin, Map, BUILTIN_MAPS};
-use fuzzyloc_hw::carmen::{CarmenLog, ReadConfig};
-use fuzzyloc_hw::usage::{UsageError, UsageResultExt};
+use fuzzyloc_exit::{UsageError, UsageResultExt};
 
 use self::eval::{EvalConfig, Mode, OdometryKind};
 use self::mapbuild::{MapBuildConfig, MapBuilder};
@@ -285,7 +285,7 @@ pub fn load_log(path: &Path) -> Result<CarmenLog> {
     }
     if log.scans.is_empty() {
         // A log without scans is a bad input file, like an unreadable one (exit code 2).
-        fuzzyloc_hw::usage_bail!(
+        fuzzyloc_exit::usage_bail!(
             "{}: no front-laser scan (FLASER, ROBOTLASER1, RAWLASER1) in {} lines",
             path.display(),
             log.n_lines
@@ -330,19 +330,19 @@ fn build_map(a: &MapBuildArgs) -> Result<()> {
     // Options first: a bad one should not cost a log's parse and a whole build.
     if let Some(u) = a.uncertainty_m {
         if !(u.is_finite() && (0.0..=1.0).contains(&u)) {
-            fuzzyloc_hw::usage_bail!("--uncertainty-m {u}: must be a number of metres in [0, 1]");
+            fuzzyloc_exit::usage_bail!("--uncertainty-m {u}: must be a number of metres in [0, 1]");
         }
     }
     let d = a.max_duplicate_offset_m;
     if !(d.is_finite() && (0.0..=1.0).contains(&d)) {
-        fuzzyloc_hw::usage_bail!(
+        fuzzyloc_exit::usage_bail!(
             "--max-duplicate-offset-m {d}: must be a number of metres in [0, 1] (0 keeps every wall)"
         );
     }
     let log = load_log(&a.carmen)?;
     let idx = a.subset.select(&log);
     if idx.is_empty() {
-        fuzzyloc_hw::usage_bail!(
+        fuzzyloc_exit::usage_bail!(
             "{}: the subset {} has no scan with a pose",
             a.carmen.display(),
             a.subset.name()
@@ -464,7 +464,7 @@ pub fn run_eval(a: &EvalArgs) -> Result<()> {
         idx.truncate(n);
     }
     if idx.len() < 2 {
-        fuzzyloc_hw::usage_bail!(
+        fuzzyloc_exit::usage_bail!(
             "{}: the subset {} has {} scan(s) with a pose, need 2",
             a.carmen.display(),
             a.subset.name(),

@@ -4,7 +4,7 @@
 use std::path::PathBuf;
 
 use anyhow::{Context, Result};
-use fuzzyloc_hw::usage::UsageResultExt;
+use fuzzyloc_exit::UsageResultExt;
 use fuzzyloc_mapio::{ExportConfig, ExtractConfig};
 
 use super::load_map;
@@ -83,7 +83,7 @@ pub struct MapExportArgs {
 
 fn check_range(name: &str, v: f64, lo: f64, hi: f64, unit: &str) -> Result<()> {
     if !(v.is_finite() && v >= lo && v <= hi) {
-        fuzzyloc_hw::usage_bail!("--{name} {v}: must be {unit} in [{lo}, {hi}]");
+        fuzzyloc_exit::usage_bail!("--{name} {v}: must be {unit} in [{lo}, {hi}]");
     }
     Ok(())
 }

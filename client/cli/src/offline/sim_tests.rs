@@ -2,11 +2,11 @@
 //! office, exact odometry): the offline evaluation end to end, through the real localizer.
 
 use super::eval::{evaluate, EvalConfig};
+use fuzzyloc_carmen::{CarmenLog, CarmenWriter, ReadConfig};
 use fuzzyloc_core::geometry::{Point2, Pose2};
 use fuzzyloc_core::localizer::Localizer;
 use fuzzyloc_core::localizer::LocalizerConfig;
 use fuzzyloc_core::map::builtin;
-use fuzzyloc_hw::carmen::{CarmenLog, CarmenWriter, ReadConfig};
 
 /// A CARMEN log of a drive through the built-in office, written with the project's own
 /// writer: ray-cast 361-beam scans every 0.1 m, exact odometry, truth in FLASER.

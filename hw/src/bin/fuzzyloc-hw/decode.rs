@@ -5,9 +5,9 @@ use std::io::Write;
 use std::path::PathBuf;
 
 use anyhow::Context;
-use fuzzyloc_hw::arduino;
-use fuzzyloc_hw::rflex::{self, Message, PacketDeframer, PacketEvent};
-use fuzzyloc_hw::sick::protocol::{self as lms, DeframeEvent, Deframer, DeframerConfig, Reply};
+use fuzzyloc_codecs::arduino;
+use fuzzyloc_codecs::rflex::{self, Message, PacketDeframer, PacketEvent};
+use fuzzyloc_codecs::sick::protocol::{self as lms, DeframeEvent, Deframer, DeframerConfig, Reply};
 use serde_json::{json, Value};
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -88,7 +88,7 @@ fn load(args: &DecodeArgs) -> anyhow::Result<Vec<u8>> {
 
 pub fn run(args: &DecodeArgs) -> anyhow::Result<()> {
     // The capture is named on the command line: unreadable or bad hex is a usage error.
-    let bytes = fuzzyloc_hw::usage::UsageResultExt::usage(load(args))?;
+    let bytes = fuzzyloc_exit::UsageResultExt::usage(load(args))?;
     let stdout = std::io::stdout();
     let mut out = std::io::BufWriter::new(stdout.lock());
     let mut emit = |v: Value| -> anyhow::Result<()> {

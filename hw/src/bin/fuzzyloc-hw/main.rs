@@ -75,7 +75,7 @@ fn main() -> ExitCode {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("fuzzyloc-hw: error: {e:#}");
-            ExitCode::from(fuzzyloc_hw::usage::exit_code(&e))
+            ExitCode::from(fuzzyloc_exit::exit_code(&e))
         }
     }
 }

@@ -15,14 +15,14 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use anyhow::{bail, Context, Result};
+use fuzzyloc_carmen::CarmenWriter;
 use fuzzyloc_core::geometry::Pose2;
-use fuzzyloc_hw::carmen::CarmenWriter;
+use fuzzyloc_exit::usage_bail;
+use fuzzyloc_exit::{num, UsageResultExt};
 use fuzzyloc_hw::record::{
     robot_pose_source, write_header, write_scan, Paired, Pairing, PairingConfig, RecScan,
     SinkError, SizedSink, Stamped,
 };
-use fuzzyloc_hw::usage::{num, UsageResultExt};
-use fuzzyloc_hw::usage_bail;
 use fuzzyloc_shm::iceoryx2::prelude::SignalHandlingMode;
 use fuzzyloc_shm::services::{self, Root, TopicSubscriber};
 use fuzzyloc_shm::{now_ns, LaserScan, OdometrySample, Truth};

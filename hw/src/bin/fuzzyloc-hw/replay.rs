@@ -23,13 +23,13 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result};
+use fuzzyloc_carmen::{CarmenLog, LogScan, ReadConfig, SkidSteerNoise, SyntheticOdometry};
 use fuzzyloc_core::geometry::Pose2;
-use fuzzyloc_hw::carmen::{CarmenLog, LogScan, ReadConfig, SkidSteerNoise, SyntheticOdometry};
+use fuzzyloc_exit::usage_bail;
+use fuzzyloc_exit::{num, UsageResultExt};
 use fuzzyloc_hw::publish::{
     OdometryKind, OdometryPublisher, ScanPublisher, StatusPublisher, TruthPublisher,
 };
-use fuzzyloc_hw::usage::{num, UsageResultExt};
-use fuzzyloc_hw::usage_bail;
 use fuzzyloc_shm::iceoryx2::prelude::{Node, SignalHandlingMode};
 use fuzzyloc_shm::services::{self, Ipc, Root};
 use fuzzyloc_shm::{now_ns, HwStatus, HW_DEVICE_LASER, HW_DEVICE_ODOMETRY};

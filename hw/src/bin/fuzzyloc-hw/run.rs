@@ -16,15 +16,15 @@ use std::thread::JoinHandle;
 use std::time::Duration;
 
 use anyhow::Context;
-use fuzzyloc_hw::arduino::{ArduinoConfig, ArduinoSource};
-use fuzzyloc_hw::odometry::{OdometryDriver, OdometryEvent, OdometrySample, OdometrySource};
+use fuzzyloc_codecs::arduino::{ArduinoConfig, ArduinoSource};
+use fuzzyloc_codecs::odometry::{OdometryEvent, OdometrySample, OdometrySource};
+use fuzzyloc_codecs::rflex::{RflexConfig, RflexSource};
+use fuzzyloc_codecs::sick::protocol::{Baud, MeasuringMode, Units, Variant};
+use fuzzyloc_codecs::sick::session::{LmsScan, Session, SessionConfig, SessionEvent};
+use fuzzyloc_exit::{num, UsageResultExt};
+use fuzzyloc_hw::driver::{LmsDriver, OdometryDriver};
 use fuzzyloc_hw::publish::{OdometryKind, OdometryPublisher, ScanPublisher, StatusPublisher};
-use fuzzyloc_hw::rflex::{RflexConfig, RflexSource};
 use fuzzyloc_hw::serial::{Backoff, SerialLink, SerialOptions};
-use fuzzyloc_hw::sick::driver::LmsDriver;
-use fuzzyloc_hw::sick::protocol::{Baud, MeasuringMode, Units, Variant};
-use fuzzyloc_hw::sick::session::{LmsScan, Session, SessionConfig, SessionEvent};
-use fuzzyloc_hw::usage::{num, UsageResultExt};
 use fuzzyloc_shm::iceoryx2::prelude::SignalHandlingMode;
 use fuzzyloc_shm::services::{self, Root};
 use fuzzyloc_shm::{now_ns, HwStatus, HW_DEVICE_LASER, HW_DEVICE_ODOMETRY};
@@ -738,7 +738,9 @@ fn enabled_devices(
         Some(make_source(&cfg.odometry).usage()?)
     };
     if session_cfg.is_none() && odo.is_none() {
-        fuzzyloc_hw::usage_bail!("nothing to run: the laser is disabled and odometry kind is none");
+        fuzzyloc_exit::usage_bail!(
+            "nothing to run: the laser is disabled and odometry kind is none"
+        );
     }
     Ok((session_cfg, odo))
 }
