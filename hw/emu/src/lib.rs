@@ -329,7 +329,9 @@ impl Emulator {
             BridgeKind::Rflex => Some((
                 Bridge::Rflex(RflexEmulator::new(
                     b.dist_ticks_per_m,
-                    b.angle_ticks_per_rad,
+                    // Per radian, as the rFLEX codec counts (and as the device process converts
+                    // its `odometry.ticks_per_deg`).
+                    b.angle_ticks_per_deg.to_degrees(),
                     faults,
                     s.seed ^ 0x5A,
                 )),

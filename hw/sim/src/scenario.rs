@@ -79,7 +79,8 @@
 //! kind = "arduino"          # "arduino" (ros_arduino_bridge, 57600), "rflex" (115200) or "none"
 //! path = "/tmp/fuzzyloc/enc0"   # `--encoders PATH` overrides; "" = none
 //! dist_ticks_per_m = 90810.0    # rFLEX translation ticks per metre (default: ATRV-Jr 90810)
-//! angle_ticks_per_rad = 37000.0 # rFLEX rotation ticks per radian (default: ATRV-Jr 37000)
+//! angle_ticks_per_deg = 645.7718232379019 # rFLEX rotation ticks per degree (default: ATRV-Jr,
+//!                               # 37000 per radian)
 //! byte_drop_rate = 0.0
 //! garbage_bursts_per_min = 0.0
 //! garbage_burst_len = 32
@@ -145,8 +146,37 @@ pub enum ScenarioError {
         path: PathBuf,
         error: std::io::Error,
     },
+    /// A key that was renamed (angles are degrees): names the key that replaced it.
+    #[error("{source_name}: key `{key}` was renamed to `{new_key}` ({meaning})")]
+    Renamed {
+        source_name: String,
+        key: &'static str,
+        new_key: &'static str,
+        meaning: &'static str,
+    },
     #[error(transparent)]
     Map(#[from] MapLoadError),
+}
+
+/// Keys renamed when angles became degrees: (old, new, what the new one holds). A scenario that
+/// still has the old key is refused naming the new one, not with "unknown field".
+const RENAMED_KEYS: [(&str, &str, &str); 1] = [(
+    "encoder_bridge.angle_ticks_per_rad",
+    "encoder_bridge.angle_ticks_per_deg",
+    "rFLEX rotation ticks per degree",
+)];
+
+/// The first renamed key `text` still has, if it is a TOML table at all (a syntax error is
+/// left to the typed parse, which reports it).
+fn renamed_key(text: &str) -> Option<(&'static str, &'static str, &'static str)> {
+    let table: toml::Table = text.parse().ok()?;
+    RENAMED_KEYS.into_iter().find(|(old, _, _)| {
+        let (section, key) = old.split_once('.').expect("a dotted key");
+        table
+            .get(section)
+            .and_then(toml::Value::as_table)
+            .is_some_and(|t| t.contains_key(key))
+    })
 }
 
 /// A scenario file (see the module documentation for the format).
@@ -252,7 +282,8 @@ pub struct EncoderBridge {
     pub kind: BridgeKind,
     pub path: PathBuf,
     pub dist_ticks_per_m: f64,
-    pub angle_ticks_per_rad: f64,
+    /// rFLEX rotation ticks per degree of body rotation.
+    pub angle_ticks_per_deg: f64,
     pub byte_drop_rate: f64,
     pub garbage_bursts_per_min: f64,
     pub garbage_burst_len: usize,
@@ -264,7 +295,8 @@ impl Default for EncoderBridge {
             kind: BridgeKind::Arduino,
             path: PathBuf::new(),
             dist_ticks_per_m: 90810.0,
-            angle_ticks_per_rad: 37000.0,
+            // The ATRV-Jr's 37000 ticks per radian (converts back to exactly 37000).
+            angle_ticks_per_deg: 37000f64.to_radians(),
             byte_drop_rate: 0.0,
             garbage_bursts_per_min: 0.0,
             garbage_burst_len: default_burst(),
@@ -402,6 +434,14 @@ impl Event {
 impl Scenario {
     /// Parses and validates a scenario. `source` names the origin in errors.
     pub fn from_toml_str(text: &str, source: &str) -> Result<Scenario, ScenarioError> {
+        if let Some((key, new_key, meaning)) = renamed_key(text) {
+            return Err(ScenarioError::Renamed {
+                source_name: source.into(),
+                key,
+                new_key,
+                meaning,
+            });
+        }
         let mut s: Scenario = toml::from_str(text).map_err(|e| ScenarioError::Toml {
             source_name: source.into(),
             message: e.to_string(),
@@ -506,8 +546,8 @@ impl Scenario {
                 s.encoder_bridge.dist_ticks_per_m,
             ),
             (
-                "encoder_bridge.angle_ticks_per_rad",
-                s.encoder_bridge.angle_ticks_per_rad,
+                "encoder_bridge.angle_ticks_per_deg",
+                s.encoder_bridge.angle_ticks_per_deg,
             ),
         ] {
             if !(v.is_finite() && v > 0.0) {
@@ -689,6 +729,16 @@ mod tests {
         let e = Scenario::from_toml_str(&format!("{MINIMAL}[lms]\nbuad = 9600\n"), "s.toml")
             .unwrap_err();
         assert!(e.to_string().contains("unknown field `buad`"), "{e}");
+        let e = Scenario::from_toml_str(
+            &format!("{MINIMAL}[encoder_bridge]\nangle_ticks_per_rad = 37000\n"),
+            "s.toml",
+        )
+        .unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            "s.toml: key `encoder_bridge.angle_ticks_per_rad` was renamed to \
+             `encoder_bridge.angle_ticks_per_deg` (rFLEX rotation ticks per degree)"
+        );
         let e = Scenario::from_toml_str(&format!("{MINIMAL}[world]\nmap = \"attic\"\n"), "s.toml")
             .unwrap_err();
         assert!(

@@ -178,7 +178,7 @@ pub fn hw_args(root: &str, s: &BenchScenario, lms: &Path, enc: &Path) -> Vec<Str
             "--ticks-per-m".into(),
             s.rflex_ticks_per_m.to_string(),
             "--ticks-per-deg".into(),
-            s.rflex_ticks_per_rad.to_radians().to_string(),
+            s.rflex_ticks_per_deg.to_string(),
         ]),
         _ => {}
     }
