@@ -1,0 +1,42 @@
+#!/usr/bin/env bash
+# Architecture invariants of the layers around core (ARCHITECTURE.md), checked on the normal
+# (non-dev) dependency tree, transitively. Fails naming the package and the offending crate.
+# - fuzzyloc-codecs is sans-IO: no serial port, no IPC, no libc/nix, no async runtime.
+# - fuzzyloc-carmen and fuzzyloc-sim are plain data and models: no serial port, no IPC.
+# - The libraries use typed errors and leave logging setup, arguments and signals to binaries:
+#   none of anyhow, clap, tracing-subscriber, ctrlc in codecs, carmen or sim.
+# - Consumers of CARMEN or the simulator (the fuzzyloc CLI, the bench) link no serial port.
+# - fuzzyloc-client never depends on core (planners link only shm-types and iceoryx2).
+set -euo pipefail
+cd "$(dirname "$0")/.."
+bad=0
+
+# forbid PACKAGE WHY CRATE...: fails if PACKAGE depends on any CRATE.
+forbid() {
+  local pkg=$1 why=$2
+  shift 2
+  local tree
+  tree=$(cargo tree -p "$pkg" -e normal --prefix none --format '{p}' | awk '{print $1}' | sort -u)
+  for forbidden in "$@"; do
+    if grep -qx "$forbidden" <<<"$tree"; then
+      echo "$pkg depends on '$forbidden': forbidden by ARCHITECTURE.md ($why)" >&2
+      bad=1
+    fi
+  done
+}
+
+io="serialport iceoryx2 iceoryx2-bb-posix libc nix mio tokio async-std smol"
+bin_only="anyhow clap tracing-subscriber ctrlc"
+# shellcheck disable=SC2086 # the lists are word lists on purpose
+{
+  forbid fuzzyloc-codecs "codecs are sans-IO" $io
+  forbid fuzzyloc-carmen "CARMEN links no device I/O" serialport iceoryx2
+  forbid fuzzyloc-sim "the simulator links no device I/O" serialport iceoryx2
+  for lib in fuzzyloc-codecs fuzzyloc-carmen fuzzyloc-sim; do
+    forbid "$lib" "binary-only dependency in a library" $bin_only
+  done
+  forbid fuzzyloc-cli "a CARMEN consumer links no serial port" serialport
+  forbid fuzzyloc-e2e "a simulator consumer links no serial port" serialport
+  forbid fuzzyloc-client "the client library never depends on core" fuzzyloc-core
+}
+exit $bad
