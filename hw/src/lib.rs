@@ -4,7 +4,7 @@
 
 /// Blocking drivers: the LMS session and an odometry source bound to a serial link.
 pub mod driver;
-/// iceoryx2 publishers shared by `fuzzyloc-hw`, replay and the emulator.
+/// iceoryx2 publishers shared by `fuzzyloc-hw run` and `fuzzyloc-hw replay`.
 pub mod publish;
 /// Recording live scans, odometry and truth as a CARMEN log (`fuzzyloc-hw record`).
 pub mod record;

@@ -1,5 +1,5 @@
 //! iceoryx2 publishers for scans, odometry, hw status and truth, shared by the `fuzzyloc-hw`
-//! process, the CARMEN replay and the emulator. Each publish writes the sample in place in shared
+//! process and the CARMEN replay (the emulator publishes its truth itself). Each publish writes the sample in place in shared
 //! memory (no 4 KB copy on the stack), sends it and then notifies the matching event service
 //! (publish-subscribe alone never wakes a subscriber). Services come from
 //! `fuzzyloc_shm::services`, the one place that fixes their QoS.
