@@ -1,7 +1,7 @@
 //! iceoryx2 publishers for scans, odometry, hw status and truth, shared by the `fuzzyloc-hw`
-//! process and the CARMEN replay (the emulator publishes its truth itself). Each publish writes the sample in place in shared
-//! memory (no 4 KB copy on the stack), sends it and then notifies the matching event service
-//! (publish-subscribe alone never wakes a subscriber). Services come from
+//! process and the CARMEN replay (the emulator publishes its truth itself). Each publish writes
+//! the sample in place in shared memory (no 4 KB copy on the stack), sends it and then notifies
+//! the matching event service (publish-subscribe alone never wakes a subscriber). Services come from
 //! `fuzzyloc_shm::services`, the one place that fixes their QoS.
 //!
 //! Sequence numbers start at 1 (0 means "none" in consumers) and increase by one per sample.
