@@ -1,5 +1,5 @@
-//! SICK LMS 2xx codec against the shared protocol vectors (bytes carried here as literals), plus
-//! the negative and resync cases of hw-protocols.md §7.2.
+//! SICK LMS 2xx codec against protocol vectors (bytes carried here as literals), plus negative
+//! and resync cases.
 
 use fuzzyloc_codecs::sick::protocol::*;
 

@@ -2,7 +2,7 @@
 //! are built and parsed with the protocol codec (`fuzzyloc_codecs::sick::protocol`); this module holds only
 //! the device's behaviour.
 //!
-//! Behaviour (hw-protocols.md §1–§3):
+//! Behaviour:
 //! * Power-up: silent for `power_up_delay`, then the 0x90 power-on telegram at 9600 baud, in
 //!   request mode (0x25) with the configured variant and units.
 //! * Every command with a good CRC is answered with `0x06` (ACK) and its reply; a telegram with a
@@ -13,7 +13,7 @@
 //! * `0x20 0x24`: streams `0xB0` scans: whenever the line is idle the newest complete scan goes
 //!   out ([`fuzzyloc_sim::ScanScheduler`]), so the rate is the mirror rate limited by the baud.
 //! * `0x3B`: supported variants accepted (`BB 01`), others refused (`BB 00` + the active one). A
-//!   variant change while streaming stops the stream (the real device's quirk, §2.3).
+//!   variant change while streaming stops the stream (the real device's quirk).
 //! * `0x77` only in installation mode; units (block E 0/1) and measuring mode (block D) take
 //!   effect and persist across power cycles like the EEPROM; otherwise `F7 00`.
 //! * `0x10`: `0x91`, then a restart (9600, a new 0x90).
@@ -30,7 +30,7 @@ use fuzzyloc_codecs::sick::protocol::{
 };
 use fuzzyloc_sim::{RangeUnit, ScanScheduler, SimScan, Simulation};
 
-/// The real power-on text of an LMS200-30106 (§3.3).
+/// The real power-on text of an LMS200-30106.
 pub const POWER_ON_TEXT: &[u8] = b"LMS200;301063;V02.10 ";
 
 /// Settings of the emulated LMS.

@@ -1,6 +1,6 @@
 //! Pseudo-terminals with stable symlinks (like socat's `link=`), and the host side's termios
-//! speed read back from the master (hw-protocols.md §5.4: the master sees the speed the host set
-//! on the slave, which is how the emulator notices a baud mismatch).
+//! speed read back from the master (the master sees the speed the host set on the slave, which
+//! is how the emulator notices a baud mismatch).
 
 use std::fs;
 use std::io;

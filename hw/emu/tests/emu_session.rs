@@ -1,7 +1,8 @@
 //! The emulated LMS against the real driver state machine (`sick::session::Session`), in
 //! virtual time: no pty, no clock, fully deterministic. Covers initialisation from power-up
 //! through baud detection and switching into continuous mode, exact scan delivery, CRC
-//! corruption, a power cycle, and the §2.8 scan rates computed from the pacing model.
+//! corruption, a power cycle, and the scan rates (wire time, mirror) computed from the pacing
+//! model.
 
 use fuzzyloc_codecs::sick::protocol::{
     decode_reply, encode, Baud, Command, DeframeEvent, Deframer, DeframerConfig, ModeSwitchResult,
@@ -322,8 +323,8 @@ fn streamed_rate_hz(baud: Baud, variant: Variant) -> (f64, usize) {
 }
 
 #[test]
-fn scan_rates_match_section_2_8_within_5_percent() {
-    // hw-protocols.md §2.8: 181 values (372 B) → ≤10.3 Hz at 38400, 75 Hz (mirror) at 500000;
+fn scan_rates_match_the_wire_time_and_the_mirror_within_5_percent() {
+    // At 10 bits a byte: 181 values (372 B) → ≤10.3 Hz at 38400, 75 Hz (mirror) at 500000;
     // 361 values (732 B) → ≤5.2 Hz at 38400, 37.5 Hz (two interlaced sweeps) at 500000.
     for (baud, variant, table_hz) in [
         (Baud::B38400, Variant::A180_R100, 10.3),
@@ -333,7 +334,7 @@ fn scan_rates_match_section_2_8_within_5_percent() {
     ] {
         let (hz, delivered) = streamed_rate_hz(baud, variant);
         eprintln!(
-            "{:?} {} values: emulated {hz:.2} Hz, delivered {:.2} Hz, §2.8 {table_hz} Hz",
+            "{:?} {} values: emulated {hz:.2} Hz, delivered {:.2} Hz, expected {table_hz} Hz",
             baud,
             variant.n_values(),
             delivered as f64 / 8.0

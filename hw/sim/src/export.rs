@@ -32,7 +32,7 @@ pub struct RunSampling {
     pub variant: LmsVariant,
     pub unit: RangeUnit,
     pub measuring_mode: u8,
-    /// Serial baud that limits the scan rate (§2.8); the scan sizes are those of 0xB0 telegrams.
+    /// Serial baud that limits the scan rate; the scan sizes are those of 0xB0 telegrams.
     pub baud: u32,
     pub duration_s: f64,
 }

@@ -1,6 +1,6 @@
 //! The SICK LMS 2xx sensor model: ray casting from the laser's mounting pose, range noise,
-//! dropouts, the reserved range codes, units and variants (hw-protocols.md §2.3–2.4), and the
-//! scan timing of the spinning mirror (§2.8).
+//! dropouts, the reserved range codes, units and variants, and the scan timing of the spinning
+//! mirror.
 
 use fuzzyloc_core::geometry::{Point2, Pose2};
 use rand::{Rng, SeedableRng};
@@ -299,7 +299,7 @@ impl LaserModel {
     }
 }
 
-/// When complete scans exist and which one the transmitter sends next (§2.8).
+/// When complete scans exist and which one the transmitter sends next.
 ///
 /// The mirror completes scan `k` at `origin + (k+1)·period`. Whenever the serial line is idle
 /// in continuous mode, the LMS sends the most recent complete scan it has not sent yet, or
@@ -307,7 +307,7 @@ impl LaserModel {
 /// multiple of the period (180°/1° at 38400 baud: 372 B take 96.9 ms → 10.3 Hz, Player's
 /// observed "10 Hz"), and at 500000 baud it is the mirror rate (75 Hz, 37.5 Hz). The acquisition
 /// time of the sent scan is its completion time, which may be up to one period before it starts
-/// on the wire. (§2.8's alternative, "one scan every ceil(t_tx/period)·period", would give
+/// on the wire. (The alternative model, "one scan every ceil(t_tx/period)·period", would give
 /// 9.4 Hz, 6 % below the observed 10 Hz.)
 #[derive(Debug, Clone)]
 pub struct ScanScheduler {

@@ -6,7 +6,7 @@
 //!
 //! Layout (both directions): `STX ADR LEN_lo LEN_hi CMD data… [STATUS] CRC_lo CRC_hi`, where `LEN`
 //! counts `CMD` through the status byte (host→LMS telegrams have no status byte) and the CRC covers
-//! `STX` through the status byte. See `docs` in hw/README.md and the design reference for sources.
+//! `STX` through the status byte.
 
 use thiserror::Error;
 

@@ -5,7 +5,7 @@
 //! [`Session::next_deadline_ns`] passes, and executes the [`Action`]s it pops in order
 //! (write bytes, change the host UART rate, discard pending input, deliver a scan, log an event).
 //!
-//! Initialisation (hw-protocols.md §6):
+//! Initialisation:
 //! 1. Listen at the first configured rate for up to `power_up_wait_ms` for the `0x90` power-on
 //!    telegram (or any valid telegram).
 //! 2. Probe: at each configured rate, send `20 25` (request mode) and wait for `A0`; any valid
