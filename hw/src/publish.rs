@@ -1,7 +1,7 @@
 //! iceoryx2 publishers for scans, odometry, hw status and truth, shared by the `fuzzyloc-hw`
-//! process, the CARMEN replay and the emulator. Each publish writes the sample in place in shared
-//! memory (no 4 KB copy on the stack), sends it and then notifies the matching event service
-//! (publish-subscribe alone never wakes a subscriber). Services come from
+//! process and the CARMEN replay (the emulator publishes its truth itself). Each publish writes
+//! the sample in place in shared memory (no 4 KB copy on the stack), sends it and then notifies
+//! the matching event service (publish-subscribe alone never wakes a subscriber). Services come from
 //! `fuzzyloc_shm::services`, the one place that fixes their QoS.
 //!
 //! Sequence numbers start at 1 (0 means "none" in consumers) and increase by one per sample.
@@ -11,7 +11,7 @@ use fuzzyloc_shm::iceoryx2::prelude::Node;
 use fuzzyloc_shm::services::{self, Ipc, Root, SendError, ServiceError, TopicPublisher};
 use fuzzyloc_shm::{HwStatus, LaserScan, OdometrySample as ShmOdometry, Truth, MAX_BEAMS};
 
-use crate::odometry::{DeadReckoner, OdometrySample};
+use fuzzyloc_codecs::odometry::{DeadReckoner, OdometrySample};
 
 pub use fuzzyloc_shm::OdometrySource as OdometryKind;
 
@@ -298,7 +298,7 @@ impl TruthPublisher {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::odometry::Motion;
+    use fuzzyloc_codecs::odometry::Motion;
 
     fn root(tag: &str) -> Root {
         Root::new(&format!("h3-test-{tag}-{}", std::process::id())).unwrap()

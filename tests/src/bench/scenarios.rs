@@ -1,7 +1,7 @@
 //! The bench's scenarios: the built-in ones (embedded, so `fuzzyloc-bench office` works from any
 //! directory), scenario files, and what the bench itself needs to know of a scenario (the map,
 //! the laser, the encoder bridge, the timed events). The emulator parses the full format
-//! (hw/src/sim/scenario.rs); the bench reads only these keys, and writes the run's copy with
+//! (hw/sim/src/scenario.rs); the bench reads only these keys, and writes the run's copy with
 //! its private device paths, service root, duration and speed.
 
 use std::path::{Path, PathBuf};
@@ -78,7 +78,7 @@ pub struct BenchScenario {
     pub ticks_per_m: f64,
     pub track_width_m: f64,
     pub rflex_ticks_per_m: f64,
-    pub rflex_ticks_per_rad: f64,
+    pub rflex_ticks_per_deg: f64,
     pub duration_s: f64,
     pub power_up_delay_s: f64,
     pub crc_corruption_rate: f64,
@@ -198,7 +198,7 @@ impl BenchScenario {
         };
         // The emulator's own parser: the scenario must be valid for it, and its world (the map's
         // clutter plus the scenario's) is what the figures draw.
-        let mut full = fuzzyloc_hw::sim::Scenario::from_toml_str(text, origin)
+        let mut full = fuzzyloc_sim::Scenario::from_toml_str(text, origin)
             .map_err(|e| anyhow::anyhow!("{e}"))?;
         full.base_dir = base_dir.map(Path::to_path_buf);
         let world_map = full.world().map_err(|e| anyhow::anyhow!("{e}"))?.map;
@@ -233,12 +233,7 @@ impl BenchScenario {
                 90810.0,
                 origin,
             )?,
-            rflex_ticks_per_rad: num(
-                &table,
-                &["encoder_bridge", "angle_ticks_per_rad"],
-                37000.0,
-                origin,
-            )?,
+            rflex_ticks_per_deg: full.encoder_bridge.angle_ticks_per_deg,
             duration_s: num(&table, &["duration_s"], 0.0, origin)?,
             power_up_delay_s: num(&table, &["lms", "power_up_delay_s"], 0.5, origin)?,
             crc_corruption_rate: num(&table, &["lms", "crc_corruption_rate"], 0.0, origin)?,
