@@ -1,6 +1,6 @@
 //! Scenario: the bench's office loop (hw/scenarios/office.toml: corridor east, into room B, west
 //! along the room and back, out and west; 720° of turning in place per lap) with the emulator's
-//! "very unreliable" skid-steer encoder model (hw/src/sim/encoders.rs defaults: right wheel 1 %
+//! "very unreliable" skid-steer encoder model (hw/sim/src/encoders.rs defaults: right wheel 1 %
 //! larger, turn slip 8 % ± 10 % drawn per turn, drive slip ± 2 % per leg). Tracking from a known
 //! start must hold through the turns.
 
