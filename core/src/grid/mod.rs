@@ -656,7 +656,7 @@ pub struct PossibilityGrid {
     /// floor candidates and dead tiles (observe's parallel candidate pass).
     band_touched: Vec<Vec<u32>>,
     band_results: Vec<(usize, bool)>,
-    /// Per band of tile rows: the maxima of h and b of the update's product.
+    /// Per band of tile rows: the maxima of the update's product (h, b, and h discounted).
     band_maxima: Vec<(f32, f32, f32)>,
     // Connected components.
     comp_stamp: Vec<u32>,
@@ -736,6 +736,22 @@ fn check_config(cfg: &GridConfig) -> Result<(), GridBuildError> {
     }
     if !(cfg.blur_edge >= 0.0 && cfg.blur_edge < 1.0) {
         return Err(invalid("blur_edge", "must be in [0, 1)"));
+    }
+    let d = &cfg.discount;
+    if !(d.min_reliability > 0.0 && d.min_reliability <= 1.0) {
+        return Err(invalid("discount.min_reliability", "must be in (0, 1]"));
+    }
+    if !(d.max_reliability >= d.min_reliability && d.max_reliability <= 1.0) {
+        return Err(invalid(
+            "discount.max_reliability",
+            "must be in [min_reliability, 1]",
+        ));
+    }
+    if !(d.full_length_m > 0.0 && d.full_length_m.is_finite()) || d.full_observations == 0 {
+        return Err(invalid(
+            "discount.full_length_m",
+            "full_length_m must be a positive length and full_observations at least 1",
+        ));
     }
     Ok(())
 }

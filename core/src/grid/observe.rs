@@ -251,10 +251,12 @@ impl PossibilityGrid {
         (ty0, ty1 - ty0 + 1)
     }
 
-    /// Pass 1 of the update: the product of each touched cell with its candidate union, into
-    /// the scratch, and the cells' offsets saved there; returns the maxima of h and b (maxima:
-    /// the same for any band split).
+    /// Pass 1 of the update: the product of each touched cell with its candidate union (with
+    /// `keep = 1 − r` > 0: discounted, `max(S, keep)`), into the scratch, and the cells'
+    /// offsets saved there; returns the maxima of the undiscounted h and b (the gate's
+    /// consistency) and of the discounted h (maxima: the same for any band split).
     fn product_pass(&mut self, bias: f32, keep: f32) -> (f32, f32, f32) {
+        let keep_floor = (keep * self.floor_h).max(bias);
         let (ty0, n_bands) = self.obs_bands();
         let w = self.width;
         let n = self.width * self.height;
@@ -274,10 +276,15 @@ impl PossibilityGrid {
                 let mut r = g.intersect(&out.get(i), bias);
                 hmax = hmax.max(r.h);
                 bmax = bmax.max(r.b);
-                if keep > 0.0 && r.h < keep * g.h {
-                    // G · max(S, 1 − r) is the larger of G · S and (1 − r) · G; one
-                    // trapezoid keeps the larger (their hull would widen the heading).
-                    r = g.scaled(keep, bias);
+                if keep > 0.0 {
+                    if r.h < keep * g.h {
+                        // G · max(S, 1 − r) is the larger of G · S and (1 − r) · G; one
+                        // trapezoid keeps the larger (their hull would widen the heading).
+                        r = g.scaled(keep, bias);
+                    } else {
+                        // Never below what a cell nothing explains keeps (the floor).
+                        r.b = r.b.max(keep_floor).min(r.h);
+                    }
                 }
                 hdisc = hdisc.max(r.h);
                 out.set(i, r);
@@ -305,9 +312,10 @@ impl PossibilityGrid {
         m
     }
 
-    /// Pass 2 of the update: the window's rows not yet flat at the new floor are filled with
-    /// it, then the touched cells get their normalised product (and their offsets, snapped onto
-    /// the observed distance), per band of tile rows.
+    /// Pass 2 of the update: the window's cells no candidate explains get the new floor (rows
+    /// flat at the old floor are filled; with `keep = 1 − r` > 0 the other rows' cells keep
+    /// `keep` of their heights, normalised), then the touched cells get their normalised
+    /// product (and their offsets, snapped onto the observed distance), per band of tile rows.
     fn write_pass(&mut self, shift: f32, floor: f32, bias: f32, snap_offsets: bool, keep: f32) {
         let (ty0, n_bands) = self.obs_bands();
         let win = self.window;
@@ -328,12 +336,25 @@ impl PossibilityGrid {
             // floor does not move) are skipped; the others are filled once.
             for r in ra.max(win.r0)..rb.min(win.r1) {
                 if keep > 0.0 && rf[r - ra].is_nan() {
-                    // Discounted: the cells no candidate explains keep (1 − r) of theirs.
+                    // Discounted: the cells no candidate explains keep (1 − r) of theirs. A
+                    // row that ends flat at the floor is flagged so again (skipped next time).
+                    let mut flat_row = true;
                     for i in r * w + win.c0..r * w + win.c1 {
                         let t = f.get(i).scaled(keep, bias);
                         let h = (t.h + shift).min(1.0);
                         let b = (t.b + shift).min(h);
-                        f.set(i, HeadingTrap { h, b, ..t }.clamped(bias));
+                        let t = HeadingTrap { h, b, ..t }.clamped(bias);
+                        if t == flat {
+                            // As a filled row: a flat cell has no sub-cell position.
+                            f.ox[i - a] = 0.0;
+                            f.oy[i - a] = 0.0;
+                        } else {
+                            flat_row = false;
+                        }
+                        f.set(i, t);
+                    }
+                    if flat_row {
+                        rf[r - ra] = floor;
                     }
                 } else if rf[r - ra] != floor {
                     f.fill(r * w + win.c0, r * w + win.c1, flat);

@@ -1068,9 +1068,45 @@ fn a_discounted_observation_keeps_what_it_does_not_explain() {
 
 #[test]
 fn a_discounted_observation_is_still_gated_on_its_own_consistency() {
-    // Only cell B (2 m from every wall) is possible: a wall seen 1.5 m ahead explains no
-    // possible cell. Discounting does not make it consistent: it is rejected and the belief
-    // is untouched.
+    // Cell A (2.5, 2.0) sees the divider x = 4 at 1.5 m when facing +x, but its belief faces
+    // 60° off with a wide support: the segment explains it at about 0.3 only. Discounted with
+    // r = 0.1 the observation would keep 0.9 everywhere; the gate asks the undiscounted
+    // consistency, rejects it, and the belief is untouched.
+    let mut m = room(8.0, 4.0);
+    m.walls.push(Wall::new(4.0, 0.0, 4.0, 4.0));
+    let cfg = GridConfig {
+        discount: WallDiscount {
+            min_reliability: 0.1,
+            max_reliability: 0.1,
+            ..WallDiscount::default()
+        },
+        ..Default::default()
+    };
+    let mut g = PossibilityGrid::new(&m, &cfg).unwrap();
+    let belief = HeadingTrap {
+        h: 1.0,
+        c: 60f32.to_radians(),
+        core: 0.1,
+        support: 3.0,
+        b: 0.01,
+    };
+    paint(&mut g, &[((2.5, 2.0), belief)]);
+    g.begin_scan();
+    match g.observe(&seg(1.5, 0.0, 0.5)) {
+        ObserveOutcome::Rejected { consistency } => {
+            assert!(consistency > 0.2 && consistency < 0.5, "{consistency}");
+        }
+        other => panic!("expected a rejection, got {other:?}"),
+    }
+    let (c, r) = g.cell_at(2.5, 2.0).unwrap();
+    assert_eq!(g.cell(c, r), belief);
+}
+
+#[test]
+fn after_a_conflict_no_cell_falls_below_what_an_unexplained_cell_keeps() {
+    // A raised floor (0.3, after conflicting evidence) and a wide belief: every cell of the
+    // window, explained or not, keeps at least (1 − r) of the old floor plus the shift, and
+    // the floor outside the window follows the same rule.
     let mut m = room(8.0, 4.0);
     m.walls.push(Wall::new(4.0, 0.0, 4.0, 4.0));
     let mut g = grid(&m);
@@ -1079,20 +1115,38 @@ fn a_discounted_observation_is_still_gated_on_its_own_consistency() {
         c: 0.0,
         core: 0.1,
         support: 1.0,
-        b: 0.01,
+        b: 0.3,
     };
-    paint(&mut g, &[((2.0, 2.0), belief)]);
+    paint(&mut g, &[((2.5, 2.0), belief), ((2.0, 2.0), belief)]);
+    let floor0 = 0.3;
+    for r in g.inner.r0..g.inner.r1 {
+        for c in g.inner.c0..g.inner.c1 {
+            let i = r * g.width + c;
+            if g.front.h[i] <= g.cfg.bias {
+                g.front.set_flat(i, floor0);
+            }
+        }
+    }
+    g.floor_h = floor0;
     g.begin_scan();
-    let out = g.observe(&seg(1.5, 0.0, 0.5));
+    let s = seg(1.5, 0.0, 0.5);
+    let keep = 1.0 - g.cfg.discount.reliability(&s);
+    assert!(matches!(g.observe(&s), ObserveOutcome::Applied { .. }));
+    // A explains it fully at heading 0: the top stays 1, no shift.
+    let (c, r) = g.cell_at(2.5, 2.0).unwrap();
+    assert!((g.cell(c, r).h - 1.0).abs() < 1e-6);
+    let lowest = keep * floor0;
     assert!(
-        matches!(
-            out,
-            ObserveOutcome::Rejected { .. } | ObserveOutcome::NoCandidate
-        ),
-        "{out:?}"
+        (g.floor_height() - lowest).abs() < 1e-5,
+        "{}",
+        g.floor_height()
     );
-    let (c, r) = g.cell_at(2.0, 2.0).unwrap();
-    assert_eq!(g.cell(c, r), belief);
+    for r in g.inner.r0..g.inner.r1 {
+        for c in g.inner.c0..g.inner.c1 {
+            let t = g.cell(c, r);
+            assert!(t.b >= lowest - 1e-5, "({c}, {r}): {t:?}");
+        }
+    }
 }
 
 proptest! {
