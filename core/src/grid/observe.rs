@@ -340,10 +340,7 @@ impl PossibilityGrid {
                     // row that ends flat at the floor is flagged so again (skipped next time).
                     let mut flat_row = true;
                     for i in r * w + win.c0..r * w + win.c1 {
-                        let t = f.get(i).scaled(keep, bias);
-                        let h = (t.h + shift).min(1.0);
-                        let b = (t.b + shift).min(h);
-                        let t = HeadingTrap { h, b, ..t }.clamped(bias);
+                        let t = f.get(i).scaled_then_shifted(keep, shift, bias);
                         if t == flat {
                             // As a filled row: a flat cell has no sub-cell position.
                             f.ox[i - a] = 0.0;

@@ -136,6 +136,19 @@ impl HeadingTrap {
         .clamped(bias)
     }
 
+    /// [`HeadingTrap::scaled`] by `k`, then `shift` added to both heights (the additive
+    /// normalisation), clamped: the same result for a clamped trapezoid, without re-wrapping
+    /// its centre (the hot loop of a discounted update).
+    #[inline]
+    pub fn scaled_then_shifted(&self, k: f32, shift: f32, bias: f32) -> HeadingTrap {
+        let h = ((self.h * k).max(bias) + shift).min(1.0);
+        let b = ((self.b * k).max(bias) + shift).min(h);
+        if h - b <= FLAT_EPS {
+            return HeadingTrap::flat(h);
+        }
+        HeadingTrap { h, b, ..*self }
+    }
+
     /// True when the trapezoid carries no heading information.
     #[inline]
     pub fn is_flat(&self) -> bool {
@@ -371,6 +384,20 @@ mod tests {
     }
 
     proptest! {
+        #[test]
+        fn scaled_then_shifted_is_scaled_shifted_and_clamped(
+            t in arb_trap(), k in 0.0f32..1.0, shift in 0.0f32..0.99,
+        ) {
+            let s = t.scaled(k, B);
+            let slow = HeadingTrap {
+                h: (s.h + shift).min(1.0),
+                b: (s.b + shift).min((s.h + shift).min(1.0)),
+                ..s
+            }
+            .clamped(B);
+            prop_assert_eq!(t.scaled_then_shifted(k, shift, B), slow);
+        }
+
         #[test]
         fn faithful_envelope_dominates_in_the_core(g in arb_trap(), s in arb_trap()) {
             prop_assume!(g.support <= PI || s.support <= PI);
