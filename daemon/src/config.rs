@@ -1025,26 +1025,8 @@ section_fields!(apply_discount, dump_discount, DISCOUNT_KEYS, WallDiscount {
 });
 
 fn check_discount(s: &Section<'_>, d: &WallDiscount) -> Result<(), ConfigError> {
-    s.check(
-        d.min_reliability > 0.0 && d.min_reliability <= 1.0,
-        "min_reliability",
-        "must be in (0, 1]",
-    )?;
-    s.check(
-        d.max_reliability >= d.min_reliability && d.max_reliability <= 1.0,
-        "max_reliability",
-        "must be in [min_reliability, 1]",
-    )?;
-    s.check(
-        d.full_length_m > 0.0 && d.full_length_m.is_finite(),
-        "full_length_m",
-        "must be a positive number of metres",
-    )?;
-    s.check(
-        d.full_observations >= 1,
-        "full_observations",
-        "must be at least 1 scan",
-    )
+    d.validate()
+        .map_err(|(key, reason)| s.invalid(key, reason.to_string()))
 }
 
 fn check_beams(s: &Section<'_>, b: &BeamConfig) -> Result<(), ConfigError> {

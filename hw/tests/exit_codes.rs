@@ -4,27 +4,15 @@
 
 use std::process::{Command, Output};
 
+mod usage;
+use usage::assert_usage;
+
 fn hw(args: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_fuzzyloc-hw"))
         .args(args)
         .env("FUZZYLOC_ROOT", "exit-codes-never-used")
         .output()
         .expect("run fuzzyloc-hw")
-}
-
-/// Asserts exit code 2 and a single-line message containing every one of `needles`.
-fn assert_usage(out: &Output, needles: &[&str]) {
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert_eq!(out.status.code(), Some(2), "stderr: {err}");
-    for n in needles {
-        assert!(err.contains(n), "{n:?} missing from: {err}");
-    }
-    assert!(!err.contains("panicked"), "{err}");
-    // No part of the message appears twice.
-    let parts: Vec<&str> = err.trim().split(": ").collect();
-    for (i, a) in parts.iter().enumerate() {
-        assert!(!parts[i + 1..].contains(a), "{a:?} repeats in {err:?}");
-    }
 }
 
 #[test]

@@ -667,13 +667,7 @@ impl PossibilityGrid {
     fn normalise_window(&mut self) {
         let win = self.window;
         let w = self.width;
-        let mut hmax = self.floor_h;
-        for r in win.r0..win.r1 {
-            for &h in &self.front.h[r * w + win.c0..r * w + win.c1] {
-                hmax = hmax.max(h);
-            }
-        }
-        let shift = 1.0 - hmax;
+        let shift = 1.0 - self.window_max_h();
         if shift <= 1e-6 {
             return;
         }

@@ -129,6 +129,24 @@ impl WallDiscount {
         let (lo, hi) = (self.min_reliability, self.max_reliability);
         (lo + (hi - lo) * (q_len * q_obs) as f32).clamp(0.0, 1.0)
     }
+
+    /// The first field out of its range, with the reason (the grid and the daemon's config
+    /// reader both refuse it).
+    pub fn validate(&self) -> Result<(), (&'static str, &'static str)> {
+        if !(self.min_reliability > 0.0 && self.min_reliability <= 1.0) {
+            return Err(("min_reliability", "must be in (0, 1]"));
+        }
+        if !(self.max_reliability >= self.min_reliability && self.max_reliability <= 1.0) {
+            return Err(("max_reliability", "must be in [min_reliability, 1]"));
+        }
+        if !(self.full_length_m > 0.0 && self.full_length_m.is_finite()) {
+            return Err(("full_length_m", "must be a positive number of metres"));
+        }
+        if self.full_observations == 0 {
+            return Err(("full_observations", "must be at least 1 scan"));
+        }
+        Ok(())
+    }
 }
 
 impl Default for WallDiscount {
@@ -737,21 +755,11 @@ fn check_config(cfg: &GridConfig) -> Result<(), GridBuildError> {
     if !(cfg.blur_edge >= 0.0 && cfg.blur_edge < 1.0) {
         return Err(invalid("blur_edge", "must be in [0, 1)"));
     }
-    let d = &cfg.discount;
-    if !(d.min_reliability > 0.0 && d.min_reliability <= 1.0) {
-        return Err(invalid("discount.min_reliability", "must be in (0, 1]"));
-    }
-    if !(d.max_reliability >= d.min_reliability && d.max_reliability <= 1.0) {
-        return Err(invalid(
-            "discount.max_reliability",
-            "must be in [min_reliability, 1]",
-        ));
-    }
-    if !(d.full_length_m > 0.0 && d.full_length_m.is_finite()) || d.full_observations == 0 {
-        return Err(invalid(
-            "discount.full_length_m",
-            "full_length_m must be a positive length and full_observations at least 1",
-        ));
+    if let Err((field, reason)) = cfg.discount.validate() {
+        return Err(GridBuildError::InvalidParameter {
+            name: "discount",
+            reason: format!("{field} {reason}"),
+        });
     }
     Ok(())
 }

@@ -302,7 +302,7 @@ impl PossibilityGrid {
     }
 
     /// The largest height of the window's cells.
-    fn window_max_h(&self) -> f32 {
+    pub(super) fn window_max_h(&self) -> f32 {
         let win = self.window;
         let mut m = self.floor_h;
         for r in win.r0..win.r1 {

@@ -41,15 +41,20 @@ fn est(g: &mut PossibilityGrid) -> Estimate {
     e
 }
 
-/// Everything at the floor except the given cells.
+/// Everything at the floor (the bias) except the given cells.
 fn paint(g: &mut PossibilityGrid, cells: &[((f64, f64), HeadingTrap)]) {
-    let inner = g.inner;
     let bias = g.cfg.bias;
+    paint_on_floor(g, bias, cells);
+}
+
+/// Everything at `floor` except the given cells.
+fn paint_on_floor(g: &mut PossibilityGrid, floor: f32, cells: &[((f64, f64), HeadingTrap)]) {
+    let inner = g.inner;
     for r in inner.r0..inner.r1 {
         for c in inner.c0..inner.c1 {
             let i = r * g.width + c;
-            g.front.set_flat(i, bias);
-            g.back.set_flat(i, bias);
+            g.front.set_flat(i, floor);
+            g.back.set_flat(i, floor);
         }
     }
     for &((x, y), t) in cells {
@@ -58,7 +63,7 @@ fn paint(g: &mut PossibilityGrid, cells: &[((f64, f64), HeadingTrap)]) {
     }
     g.window = inner;
     g.active = Some(inner);
-    g.floor_h = bias;
+    g.floor_h = floor;
     g.force_full = true;
     g.row_floor.fill(f32::NAN);
 }
@@ -1117,17 +1122,12 @@ fn after_a_conflict_no_cell_falls_below_what_an_unexplained_cell_keeps() {
         support: 1.0,
         b: 0.3,
     };
-    paint(&mut g, &[((2.5, 2.0), belief), ((2.0, 2.0), belief)]);
     let floor0 = 0.3;
-    for r in g.inner.r0..g.inner.r1 {
-        for c in g.inner.c0..g.inner.c1 {
-            let i = r * g.width + c;
-            if g.front.h[i] <= g.cfg.bias {
-                g.front.set_flat(i, floor0);
-            }
-        }
-    }
-    g.floor_h = floor0;
+    paint_on_floor(
+        &mut g,
+        floor0,
+        &[((2.5, 2.0), belief), ((2.0, 2.0), belief)],
+    );
     g.begin_scan();
     let s = seg(1.5, 0.0, 0.5);
     let keep = 1.0 - g.cfg.discount.reliability(&s);
