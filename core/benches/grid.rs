@@ -15,7 +15,7 @@ use criterion::{black_box, criterion_group, criterion_main, BatchSize, Criterion
 use fuzzyloc_core::geometry::{Point2, Pose2};
 use fuzzyloc_core::grid::{GridConfig, PossibilityGrid};
 use fuzzyloc_core::localizer::Estimate;
-use fuzzyloc_core::map::{self, Map, Wall};
+use fuzzyloc_core::map::{self, Map};
 use fuzzyloc_core::odometry::Displacement;
 use fuzzyloc_core::scan::Scan;
 use fuzzyloc_core::segment::{ExtractorConfig, FuzzySegment, SegmentExtractor};
@@ -44,29 +44,9 @@ fn segments(map: &Map, pose: &Pose2) -> Vec<FuzzySegment> {
     out
 }
 
-/// A square floor of `n × n` rooms of 10 m with a 1 m door in every wall piece, at a varying
-/// place.
-fn floor(n: usize) -> Map {
-    let side = 10.0 * n as f64;
-    let mut walls = vec![
-        Wall::new(0.0, 0.0, side, 0.0),
-        Wall::new(side, 0.0, side, side),
-        Wall::new(side, side, 0.0, side),
-        Wall::new(0.0, side, 0.0, 0.0),
-    ];
-    for k in 1..n {
-        let c = k as f64 * 10.0;
-        for s in 0..n {
-            let a = s as f64 * 10.0;
-            let d = 2.0 + ((k * 7 + s * 3) % 6) as f64;
-            walls.push(Wall::new(c, a, c, a + d));
-            walls.push(Wall::new(c, a + d + 1.0, c, a + 10.0));
-            walls.push(Wall::new(a, c, a + d, c));
-            walls.push(Wall::new(a + d + 1.0, c, a + 10.0, c));
-        }
-    }
-    Map::new(format!("floor{side}"), walls)
-}
+#[path = "../tests/floor/mod.rs"]
+mod floor;
+use floor::floor;
 
 struct Case {
     grid: PossibilityGrid,
