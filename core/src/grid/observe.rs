@@ -60,8 +60,17 @@ impl PossibilityGrid {
             phi: seg.phi_rad,
             inv_g: (1.0 / g) as f32,
             bias,
-            floor_is_bias: self.floor_h <= bias + 1e-7,
-            bias_floor: bias + 1e-7,
+            // The floor is not a candidate. Discounted, evidence would otherwise sort the
+            // floor: an unexplained cell keeps (1 − r) of it and one in a band all of it, so
+            // a place explained at the floor overtakes a poorly consistent true pose within
+            // two or three observations (Freiburg 079, turning in a room with 1–2 walls per
+            // scan, after the normalisation lifted the floor to 0.3–0.5). The floor is the
+            // possibility of being anywhere else, one value for the whole map (cells outside
+            // the window hold it implicitly), so a floor cell stays at the floor. The paper's
+            // update (no discount) keeps its own rule: a floor cell is skipped only while the
+            // floor is the bias, where the product cannot move it anyway.
+            skip_floor: keep > 0.0 || self.floor_h <= bias + 1e-7,
+            floor_cut: self.floor_h + 1e-7,
         };
 
         self.epoch = self.epoch.wrapping_add(1);
@@ -69,10 +78,9 @@ impl PossibilityGrid {
             self.stamp.fill(0);
             self.epoch = 1;
         }
-        // While the floor is the bias, a cell at the floor stays there whatever the candidate:
-        // a tile whose cells all are at the floor is skipped whole (most of a full pass).
-        if p.floor_is_bias {
-            self.mark_live_tiles(p.bias_floor);
+        // A tile whose cells all are at the floor is skipped whole (most of a full pass).
+        if p.skip_floor {
+            self.mark_live_tiles(p.floor_cut);
         }
         let (mut skipped_floor, dead_tiles) = self.candidates(&p, false);
         if self.touched.is_empty() && skipped_floor == 0 && dead_tiles {
@@ -83,7 +91,7 @@ impl PossibilityGrid {
         self.scan_attempted += 1;
         let snap_offsets = self.cfg.snap_offsets;
         if self.touched.is_empty() && skipped_floor > 0 {
-            // Only cells at the floor could explain it: a total conflict (H = bias).
+            // Only floor cells could explain it: a total conflict with the belief (H = bias).
             if bias < self.cfg.min_consistency {
                 self.stats.observations_rejected += 1;
                 self.scan_rejected += 1;
@@ -217,7 +225,7 @@ impl PossibilityGrid {
             out.touched.clear();
             let (mut skipped, mut dead) = (0usize, false);
             for tx in tx0..=tx1 {
-                let live = !p.floor_is_bias || tile_live[ty * ctx.walls.tiles_x + tx];
+                let live = !p.skip_floor || tile_live[ty * ctx.walls.tiles_x + tx];
                 dead |= !live;
                 if live != dead_only {
                     skipped += observe_tile(&ctx, p, &mut out, tx, ty, dead_only);
@@ -491,9 +499,8 @@ fn observe_tile(
             if on_wall < p.min_on_wall - 1e-4 {
                 continue;
             }
-            // A floor cell stays at the floor whatever the candidate (bias · μ ≤ bias,
-            // then clamped): skip it while the floor is the bias itself.
-            if p.floor_is_bias && ctx.front.h[idx] <= p.bias_floor {
+            // A floor cell stays at the floor whatever the candidate (see `skip_floor`).
+            if p.skip_floor && ctx.front.h[idx] <= p.floor_cut {
                 skipped_floor += 1;
                 continue;
             }
@@ -568,6 +575,7 @@ pub(super) struct BandParams {
     phi: f64,
     inv_g: f32,
     bias: f32,
-    floor_is_bias: bool,
-    bias_floor: f32,
+    /// Cells at or below `floor_cut` (the floor) are not candidates.
+    skip_floor: bool,
+    floor_cut: f32,
 }

@@ -1149,6 +1149,55 @@ fn after_a_conflict_no_cell_falls_below_what_an_unexplained_cell_keeps() {
     }
 }
 
+#[test]
+fn discounted_evidence_does_not_sort_the_floor() {
+    // A raised floor (0.3) and one belief cell A that explains the segment. Cell C at the
+    // floor also lies in the segment's band (the divider x = 4 at 1.5 m facing +x), cell D in
+    // none. Discounted, both stay at the floor: the floor is one value for the whole map, and
+    // a place explained at the floor must not climb over a poorly consistent belief. The
+    // paper's update (no discount) keeps its rule: C ends above D.
+    let mut m = room(8.0, 4.0);
+    m.walls.push(Wall::new(4.0, 0.0, 4.0, 4.0));
+    let belief = HeadingTrap {
+        h: 1.0,
+        c: 0.0,
+        core: 0.1,
+        support: 1.0,
+        b: 0.3,
+    };
+    let s = seg(1.5, 0.0, 0.5);
+    for discounted in [true, false] {
+        let cfg = if discounted {
+            GridConfig::default()
+        } else {
+            undiscounted()
+        };
+        let mut g = PossibilityGrid::new(&m, &cfg).unwrap();
+        paint_on_floor(&mut g, 0.3, &[((2.5, 2.0), belief)]);
+        g.begin_scan();
+        assert!(matches!(g.observe(&s), ObserveOutcome::Applied { .. }));
+        let at = |x: f64, y: f64| {
+            let (c, r) = g.cell_at(x, y).unwrap();
+            g.cell(c, r)
+        };
+        assert!((at(2.5, 2.0).h - 1.0).abs() < 1e-6);
+        let (c_in_band, d_no_band) = (at(2.5, 1.0), at(3.0, 2.0));
+        if discounted {
+            let floor = g.floor_height();
+            assert!(floor < 0.3, "{floor}");
+            for (name, t) in [("C", c_in_band), ("D", d_no_band)] {
+                assert!(
+                    (t.h - floor).abs() < 1e-6 && t.core >= TAU,
+                    "{name}: {t:?}, floor {floor}"
+                );
+            }
+        } else {
+            assert!((c_in_band.h - 0.3).abs() < 1e-3, "C {c_in_band:?}");
+            assert!(d_no_band.h <= 0.01 + 1e-6, "D {d_no_band:?}");
+        }
+    }
+}
+
 proptest! {
     #[test]
     fn the_wall_reliability_grows_with_length_and_observations_within_its_bounds(
