@@ -25,6 +25,19 @@ pub struct HeadingTrap {
 /// `a` wrapped to `[0, 2π)`.
 #[inline]
 pub fn wrap_positive(a: f32) -> f32 {
+    // The hot loops pass angles within a turn of [0, 2π): there `rem_euclid` is one
+    // subtraction or addition, exact for [2π, 4π) (Sterbenz) and the same rounding as
+    // `rem_euclid`'s own `r + 2π` below 0. Skipping the `fmod` is 2 % of a global pass.
+    if (0.0..TAU).contains(&a) {
+        return a;
+    }
+    if (TAU..2.0 * TAU).contains(&a) {
+        return a - TAU;
+    }
+    if a < 0.0 && a > -TAU {
+        let r = a + TAU;
+        return if r >= TAU { 0.0 } else { r };
+    }
     let r = a.rem_euclid(TAU);
     if r >= TAU {
         0.0
@@ -383,7 +396,40 @@ mod tests {
             })
     }
 
+    #[test]
+    fn wrap_positive_at_the_edges_of_its_fast_paths() {
+        let next_down = |x: f32| f32::from_bits(x.to_bits() - 1);
+        for a in [
+            0.0,
+            -0.0,
+            TAU,
+            next_down(TAU),
+            2.0 * TAU,
+            next_down(2.0 * TAU),
+            -TAU,
+            f32::from_bits(0x8000_0001),
+            -1e-9,
+            1e-9,
+            -next_down(TAU),
+            100.0,
+            -100.0,
+        ] {
+            let r = a.rem_euclid(TAU);
+            let slow = if r >= TAU { 0.0 } else { r };
+            assert_eq!(wrap_positive(a).to_bits(), slow.to_bits(), "{a}");
+            assert!((0.0..TAU).contains(&wrap_positive(a)), "{a}");
+        }
+        assert!(wrap_positive(f32::NAN).is_nan());
+    }
+
     proptest! {
+        #[test]
+        fn wrap_positive_is_rem_euclid_bit_for_bit(a in -40.0f32..40.0) {
+            let r = a.rem_euclid(TAU);
+            let slow = if r >= TAU { 0.0 } else { r };
+            prop_assert_eq!(wrap_positive(a).to_bits(), slow.to_bits());
+        }
+
         #[test]
         fn scaled_then_shifted_is_scaled_shifted_and_clamped(
             t in arb_trap(), k in 0.0f32..1.0, shift in 0.0f32..0.99,
