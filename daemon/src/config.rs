@@ -18,21 +18,9 @@
 //! max_memory_mb = 2048         # refuse a map/grid whose estimated memory exceeds this
 //!                              # (default 2048, at most 65536)
 //!
-//! Documented maxima: `lps.capacity` in [1, 4096], `grid.max_cells` at most 2^24,
-//! a map at most 100 000 walls with every coordinate within ±10 km; `laser_mount.x_m`/`y_m`
-//! within ±10 m and `heading_deg` within ±360°; `state_sigma_xy_m` in [0.01, 1000] m and
-//! `state_sigma_heading_deg` in [0.1, 180]; `state_file`'s directory must exist.
-//!
-//! [laser_mount]                # the laser's pose in the robot frame              (required)
-//! x_m = 0.0
-//! y_m = 0.0
-//! heading_deg = 0.0           # degrees, counter-clockwise
-//!
-//! max_odometry_jump_m = 2.0    # one odometry step above this is rejected        (core default)
-//! max_odometry_jump_deg = 60   # degrees                                          (core default)
-//! max_scans_since_seen = 0      # LPS segments older than this many scans are not observed
-//! prior_confirm_scans = 5       # a set pose / saved pose is not localized until this many
-//!                              # scans confirmed it (0 = trusted at once; at most 1000)
+//! Documented maxima: a map at most 100 000 walls with every coordinate within ±10 km;
+//! `state_sigma_xy_m` in [0.01, 1000] m and `state_sigma_heading_deg` in [0.1, 180];
+//! `state_file`'s directory must exist.
 //!
 //! [clients]                    # how many clients each service admits, each in [1, 1024]
 //! pose_subscribers = 128       # `pose` subscribers (followers, planners)        (default 128)
@@ -41,138 +29,28 @@
 //! belief_subscribers = 8       # `belief` subscribers (viewers)                   (default 8)
 //! control_clients = 128        # clients sending requests (status, relocalize)   (default 128)
 //!                              # Clients take a request slot only when they send a request.
-//!
-//! [extractor]                  # fuzzyloc_core::segment::ExtractorConfig, field names as keys
-//! [lps]                        # fuzzyloc_core::lps::LpsConfig, field names as keys
-//! [grid]                       # fuzzyloc_core::grid::GridConfig (cell_size_m = 0.10, ...);
-//!                              # enums as strings:
-//!                              # motion = "per_cell" | "global_shift"
-//! [grid.obs_heading]           # core_extra_deg, support_extra_deg
-//! [grid.discount]              # fuzzyloc_core::grid::WallDiscount (wall observations discounted by reliability)
-//! [grid.window]                # fuzzyloc_core::grid::WindowConfig
-//! [grid.beams]                 # fuzzyloc_core::grid::BeamConfig (the beam observation)
 //! ```
-//! `fuzzylocd --print-config` prints all keys with their default values. The defaults of the
-//! algorithm sections are those of the core (documented there, with their source).
+//! and the localizer's keys, read by `fuzzyloc-config` (its crate docs list them):
+//! `[laser_mount]` (required here), `max_odometry_jump_m`, `max_odometry_jump_deg`,
+//! `max_scans_since_seen`, `prior_confirm_scans`, `[extractor]`, `[lps]`, `[grid]` and its
+//! subtables, angles in degrees.
 //!
-//! Angles are written in degrees and converted to the core's radians when read: an angle is
-//! `…_deg`, an angle per metre `…_deg_per_m`, a length per angle turned `…_per_deg` (per
-//! degree), an angle per angle turned `…_deg_per_deg` (a ratio: the same number as per radian).
-//! The core's `…_rad` field names are refused as keys, naming the `…_deg` key that replaced
-//! them.
+//! `fuzzylocd --print-config` prints all keys with their default values. Every key is read
+//! with the same [`Section`] reader: unknown keys are refused by their dotted path with a typo
+//! hint, wrong types and out-of-range values name the key.
 
-use std::collections::BTreeSet;
 use std::path::{Path, PathBuf};
 
-use fuzzyloc_core::grid::{
-    BeamConfig, GridConfig, MotionModel, ObsHeading, WallDiscount, WindowConfig,
-};
-use fuzzyloc_core::localizer::MAX_CELLS_LIMIT;
-
-/// Most grid worker threads a config may ask for.
-const MAX_GRID_THREADS: usize = 64;
-use fuzzyloc_core::lps::LpsConfig;
+use fuzzyloc_config::{dump_key, Section};
 use fuzzyloc_core::map::{builtin, BUILTIN_MAPS};
-use fuzzyloc_core::segment::ExtractorConfig;
-use fuzzyloc_core::{LaserMount, Localizer, LocalizerConfig, Map, Pose2};
-use fuzzyloc_shm::{short_number, SET_POSE_SIGMA_HEADING_RAD, SET_POSE_SIGMA_XY_M};
+use fuzzyloc_core::{LaserMount, Localizer, LocalizerConfig, Map};
+use fuzzyloc_shm::{SET_POSE_SIGMA_HEADING_RAD, SET_POSE_SIGMA_XY_M};
+
+/// Why a configuration was refused: the reader's error, shared with the algorithm's keys.
+pub use fuzzyloc_config::ConfigError;
 
 /// Largest accepted `max_memory_mb`.
 pub const MAX_MEMORY_MB: u64 = 65_536;
-
-/// Why a configuration was refused. Every variant names the key (dotted path) or the file.
-#[derive(Debug, Clone, PartialEq, thiserror::Error)]
-pub enum ConfigError {
-    #[error("{path}: cannot read: {reason}")]
-    Read { path: String, reason: String },
-    #[error("{path}: not valid TOML: {reason}")]
-    Syntax { path: String, reason: String },
-    #[error("{path}: unknown key `{key}`{hint}")]
-    UnknownKey {
-        path: String,
-        key: String,
-        hint: String,
-    },
-    #[error("{path}: key `{key}` must be {expected}, found {found}")]
-    WrongType {
-        path: String,
-        key: String,
-        expected: &'static str,
-        found: String,
-    },
-    #[error("{path}: missing required key `{key}`")]
-    Missing { path: String, key: String },
-    #[error("{path}: key `{key}`: {reason}")]
-    Invalid {
-        path: String,
-        key: String,
-        reason: String,
-    },
-    #[error("{path}: key `map`: {reason}")]
-    Map { path: String, reason: String },
-    #[error("{path}: key `{key}` was removed: {replacement}")]
-    Removed {
-        path: String,
-        key: String,
-        replacement: &'static str,
-    },
-    /// A key in the core's radians, refused: the human interface is in degrees.
-    #[error("{path}: key `{key}` was renamed to `{new_key}` ({unit})")]
-    Renamed {
-        path: String,
-        key: String,
-        new_key: String,
-        unit: String,
-    },
-}
-
-/// The unit a human writes an angle quantity in, and its conversion to the core's radians.
-#[derive(Debug, Clone, Copy, PartialEq)]
-enum Unit {
-    /// Degrees → radians.
-    Deg,
-    /// Degrees per metre → radians per metre.
-    DegPerM,
-    /// Per degree turned → per radian turned.
-    PerDeg,
-    /// Degrees per degree turned = radians per radian turned (a ratio).
-    DegPerDeg,
-}
-
-impl Unit {
-    fn name(self) -> &'static str {
-        match self {
-            Unit::Deg => "degrees",
-            Unit::DegPerM => "degrees per metre",
-            Unit::PerDeg => "per degree turned",
-            Unit::DegPerDeg => "degrees per degree turned",
-        }
-    }
-    /// From the written value to the core's.
-    fn to_core(self) -> fn(f64) -> f64 {
-        match self {
-            Unit::Deg | Unit::DegPerM => f64::to_radians,
-            Unit::PerDeg => f64::to_degrees,
-            Unit::DegPerDeg => |v| v,
-        }
-    }
-    fn core_to_written(self) -> fn(f64) -> f64 {
-        match self {
-            Unit::Deg | Unit::DegPerM => f64::to_degrees,
-            Unit::PerDeg => f64::to_radians,
-            Unit::DegPerDeg => |v| v,
-        }
-    }
-    /// The shortest decimal that reads back to exactly `core` (so `--print-config` parses
-    /// back to the core's defaults bit for bit).
-    fn show(self, core: f64) -> String {
-        let written = self.core_to_written()(core);
-        (0..17)
-            .filter_map(|digits| format!("{written:.digits$e}").parse::<f64>().ok())
-            .find(|v| self.to_core()(*v) == core)
-            .map_or_else(|| format!("{written:?}"), |v| format!("{v:?}"))
-    }
-}
 
 /// The whole daemon configuration.
 #[derive(Debug, Clone)]
@@ -254,12 +132,7 @@ impl DaemonConfig {
         path: &str,
         base_dir: Option<&Path>,
     ) -> Result<DaemonConfig, ConfigError> {
-        let table: toml::Table =
-            text.parse()
-                .map_err(|e: toml::de::Error| ConfigError::Syntax {
-                    path: path.to_string(),
-                    reason: e.message().to_string(),
-                })?;
+        let table = fuzzyloc_config::parse_table(text, path)?;
         let mut top = Section::new(path, "", &table);
         let root = top.string("root")?.unwrap_or_else(|| "default".to_string());
         if let Err(e) = fuzzyloc_shm::Root::new(&root) {
@@ -318,30 +191,17 @@ impl DaemonConfig {
             "max_memory_mb",
         )?;
 
-        let laser_mount = read_laser_mount(&mut top, path)?;
-
+        let laser_mount = fuzzyloc_config::read_laser_mount(&mut top)?;
         let mut localizer = LocalizerConfig::new(laser_mount);
-        if let Some(v) = top.f64("max_odometry_jump_m")? {
-            top.check(v > 0.0, "max_odometry_jump_m", "must be > 0")?;
-            localizer.max_odometry_jump_m = v;
-        }
-        top.renamed("max_odometry_jump_rad", "max_odometry_jump_deg", Unit::Deg)?;
-        if let Some(v) = top.deg("max_odometry_jump_deg")? {
-            top.check(v > 0.0, "max_odometry_jump_deg", "must be > 0 degrees")?;
-            localizer.max_odometry_jump_rad = v;
-        }
-        if let Some(v) = top.u32("max_scans_since_seen")? {
-            localizer.max_scans_since_seen = v;
-        }
-        if let Some(v) = top.u32("prior_confirm_scans")? {
-            top.check_range(v as f64, 0.0, 1000.0, "prior_confirm_scans")?;
-            localizer.prior_confirm_scans = v;
-        }
+        // The algorithm's top-level keys, then `[clients]`, then the algorithm's sections: the
+        // order in which keys are read decides which of several errors is reported.
+        fuzzyloc_config::apply_top_level_keys(&mut top, &mut localizer)?;
         let clients = read_clients(&mut top, path)?;
-        apply_algorithm_sections(&mut top, path, &mut localizer)?;
+        fuzzyloc_config::apply_sections(&mut top, &mut localizer)?;
         top.finish()?;
         let max_memory_bytes = max_memory_mb << 20;
-        check_limits(path, &map, &localizer, max_memory_bytes)?;
+        fuzzyloc_config::check_limits(path, &localizer)?;
+        check_memory(path, &map, &localizer, max_memory_bytes)?;
         Ok(DaemonConfig {
             root,
             map_source,
@@ -400,30 +260,6 @@ fn read_cache_dir(top: &mut Section<'_>) -> Result<CacheDir, ConfigError> {
     })
 }
 
-/// `[laser_mount]` (required): within 10 m of the robot centre, heading in degrees.
-fn read_laser_mount(top: &mut Section<'_>, path: &str) -> Result<Pose2, ConfigError> {
-    let mount_table = top
-        .table("laser_mount")?
-        .ok_or_else(|| top.missing("laser_mount"))?;
-    let mut m = Section::new(path, "laser_mount", mount_table);
-    m.renamed("heading_rad", "heading_deg", Unit::Deg)?;
-    let laser_mount = Pose2::new(
-        m.f64("x_m")?.ok_or_else(|| m.missing("x_m"))?,
-        m.f64("y_m")?.ok_or_else(|| m.missing("y_m"))?,
-        m.deg("heading_deg")?
-            .ok_or_else(|| m.missing("heading_deg"))?,
-    );
-    for (k, v, limit) in [
-        ("x_m", laser_mount.x_m, 10.0),
-        ("y_m", laser_mount.y_m, 10.0),
-    ] {
-        m.check_range(v, -limit, limit, k)?;
-    }
-    m.check_deg_range(laser_mount.heading_rad, -360.0, 360.0, "heading_deg")?;
-    m.finish()?;
-    Ok(laser_mount)
-}
-
 /// `[clients]`: each service's capacity.
 fn read_clients(
     top: &mut Section<'_>,
@@ -450,115 +286,26 @@ fn read_clients(
     Ok(clients)
 }
 
-/// The algorithm's sections: `[extractor]`, `[lps]`, `[grid]` and its subtables.
-fn apply_algorithm_sections(
-    top: &mut Section<'_>,
-    path: &str,
-    localizer: &mut LocalizerConfig,
-) -> Result<(), ConfigError> {
-    if let Some(t) = top.table("extractor")? {
-        let mut s = Section::new(path, "extractor", t);
-        apply_extractor(&mut s, &mut localizer.extractor)?;
-        s.finish()?;
-        localizer
-            .extractor
-            .validate()
-            .map_err(|e| ConfigError::Invalid {
-                path: path.to_string(),
-                key: format!("extractor.{}", e.name),
-                reason: e.reason.clone(),
-            })?;
-    }
-    if let Some(t) = top.table("lps")? {
-        let mut s = Section::new(path, "lps", t);
-        for k in ["max_translation_m", "max_rotation_rad"] {
-            s.removed(
-                k,
-                "any gap between two scans widens the local perceptual state instead of \
-                 clearing it (docs/decisions.md)",
-            )?;
-        }
-        apply_lps(&mut s, &mut localizer.lps)?;
-        check_lps(&s, &localizer.lps)?;
-        s.finish()?;
-        localizer.lps.validate().map_err(|e| ConfigError::Invalid {
-            path: path.to_string(),
-            key: format!("lps.{}", user_key(LPS_KEYS, e.name)),
-            reason: e.reason.clone(),
-        })?;
-    }
-    if let Some(t) = top.table("grid")? {
-        let mut s = Section::new(path, "grid", t);
-        apply_grid(&mut s, &mut localizer.grid)?;
-        if let Some(w) = s.table("window")? {
-            let mut ws = Section::new(path, "grid.window", w);
-            apply_window(&mut ws, &mut localizer.grid.window)?;
-            ws.finish()?;
-        }
-        if let Some(b) = s.table("beams")? {
-            let mut bs = Section::new(path, "grid.beams", b);
-            apply_beams(&mut bs, &mut localizer.grid.beams)?;
-            check_beams(&bs, &localizer.grid.beams)?;
-            bs.finish()?;
-        }
-        if let Some(d) = s.table("discount")? {
-            let mut ds = Section::new(path, "grid.discount", d);
-            apply_discount(&mut ds, &mut localizer.grid.discount)?;
-            check_discount(&ds, &localizer.grid.discount)?;
-            ds.finish()?;
-        }
-        if let Some(o) = s.table("obs_heading")? {
-            let mut os = Section::new(path, "grid.obs_heading", o);
-            obs_heading(&mut os, &mut localizer.grid.obs_heading)?;
-            os.finish()?;
-        }
-        s.finish()?;
-    }
-    Ok(())
-}
-
-/// Size limits, and the memory the localizer would need, before anything is allocated.
-fn check_limits(
+/// The memory the localizer would need, estimated before anything is allocated (`--check`
+/// included).
+fn check_memory(
     path: &str,
     map: &Map,
     localizer: &LocalizerConfig,
     max_memory_bytes: u64,
 ) -> Result<(), ConfigError> {
-    let invalid = |key: &str, reason: String| ConfigError::Invalid {
-        path: path.to_string(),
-        key: key.to_string(),
-        reason,
-    };
-    if localizer.grid.max_cells > MAX_CELLS_LIMIT {
-        return Err(invalid(
-            "grid.max_cells",
-            format!(
-                "must be at most {MAX_CELLS_LIMIT}, got {}",
-                localizer.grid.max_cells
-            ),
-        ));
-    }
-    if localizer.grid.threads > MAX_GRID_THREADS {
-        return Err(invalid(
-            "grid.threads",
-            format!(
-                "must be at most {MAX_GRID_THREADS} (0 = the machine's cores), got {}",
-                localizer.grid.threads
-            ),
-        ));
-    }
-    // Estimated before anything is allocated (`--check` included).
     let need = Localizer::estimate_memory(map, localizer);
     if need.total_bytes > max_memory_bytes {
         let max_memory_mb = max_memory_bytes >> 20;
-        return Err(invalid(
-            "max_memory_mb",
-            format!(
+        return Err(ConfigError::Invalid {
+            path: path.to_string(),
+            key: "max_memory_mb".to_string(),
+            reason: format!(
                 "the localizer for this map would need {need}, more than max_memory_mb = \
                  {max_memory_mb}: use a coarser grid.cell_size_m, a smaller map or a \
                  larger max_memory_mb"
             ),
-        ));
+        });
     }
     Ok(())
 }
@@ -608,651 +355,6 @@ fn load_map(source: &str, path: &str, base_dir: Option<&Path>) -> Result<Map, Co
     })
 }
 
-/// One TOML table being read; remembers which keys were used so leftovers can be refused.
-struct Section<'a> {
-    path: &'a str,
-    prefix: &'static str,
-    table: &'a toml::Table,
-    used: BTreeSet<&'a str>,
-    /// Every key asked for (present or not): the known keys, for typo hints.
-    asked: Vec<&'a str>,
-}
-
-impl<'a> Section<'a> {
-    fn new(path: &'a str, prefix: &'static str, table: &'a toml::Table) -> Self {
-        Section {
-            path,
-            prefix,
-            table,
-            used: BTreeSet::new(),
-            asked: Vec::new(),
-        }
-    }
-    fn key(&self, k: &str) -> String {
-        if self.prefix.is_empty() {
-            k.to_string()
-        } else {
-            format!("{}.{k}", self.prefix)
-        }
-    }
-    fn get(&mut self, k: &'a str) -> Option<&'a toml::Value> {
-        self.asked.push(k);
-        let v = self.table.get(k);
-        if v.is_some() {
-            self.used.insert(k);
-        }
-        v
-    }
-    fn wrong(&self, k: &str, expected: &'static str, v: &toml::Value) -> ConfigError {
-        ConfigError::WrongType {
-            path: self.path.to_string(),
-            key: self.key(k),
-            expected,
-            found: format!("{} `{v}`", v.type_str()),
-        }
-    }
-    /// A key that no longer exists: refused with what replaced it.
-    fn removed(&self, k: &str, replacement: &'static str) -> Result<(), ConfigError> {
-        if self.table.contains_key(k) {
-            return Err(ConfigError::Removed {
-                path: self.path.to_string(),
-                key: self.key(k),
-                replacement,
-            });
-        }
-        Ok(())
-    }
-    fn missing(&self, k: &str) -> ConfigError {
-        ConfigError::Missing {
-            path: self.path.to_string(),
-            key: self.key(k),
-        }
-    }
-    fn invalid(&self, k: &str, reason: String) -> ConfigError {
-        ConfigError::Invalid {
-            path: self.path.to_string(),
-            key: self.key(k),
-            reason,
-        }
-    }
-    fn check(&self, ok: bool, k: &str, reason: &str) -> Result<(), ConfigError> {
-        if ok {
-            Ok(())
-        } else {
-            Err(self.invalid(k, reason.to_string()))
-        }
-    }
-    /// `v` within `[lo, hi]`, or an error naming the key and the range (numbers kept short).
-    fn check_range(&self, v: f64, lo: f64, hi: f64, k: &str) -> Result<(), ConfigError> {
-        if v >= lo && v <= hi {
-            Ok(())
-        } else {
-            Err(self.invalid(
-                k,
-                format!(
-                    "must be in [{}, {}], got {}",
-                    short_number(lo),
-                    short_number(hi),
-                    short_number(v)
-                ),
-            ))
-        }
-    }
-    fn f64(&mut self, k: &'a str) -> Result<Option<f64>, ConfigError> {
-        match self.get(k) {
-            None => Ok(None),
-            Some(toml::Value::Float(f)) if f.is_finite() => Ok(Some(*f)),
-            Some(toml::Value::Integer(i)) => Ok(Some(*i as f64)),
-            Some(v) => Err(self.wrong(k, "a finite number", v)),
-        }
-    }
-    fn f32(&mut self, k: &'a str) -> Result<Option<f32>, ConfigError> {
-        Ok(self.f64(k)?.map(|v| v as f32))
-    }
-    /// An angle written in degrees, returned in radians.
-    fn deg(&mut self, k: &'a str) -> Result<Option<f64>, ConfigError> {
-        Ok(self.f64(k)?.map(Unit::Deg.to_core()))
-    }
-    /// An angle per metre written in degrees per metre, returned in radians per metre.
-    fn deg_per_m(&mut self, k: &'a str) -> Result<Option<f64>, ConfigError> {
-        Ok(self.f64(k)?.map(Unit::DegPerM.to_core()))
-    }
-    /// A quantity per angle turned written per degree, returned per radian.
-    fn per_deg(&mut self, k: &'a str) -> Result<Option<f64>, ConfigError> {
-        Ok(self.f64(k)?.map(Unit::PerDeg.to_core()))
-    }
-    /// An angle per angle turned: a ratio, the same number in degrees as in radians.
-    fn deg_per_deg(&mut self, k: &'a str) -> Result<Option<f64>, ConfigError> {
-        Ok(self.f64(k)?.map(Unit::DegPerDeg.to_core()))
-    }
-    /// The core's radian name `old` of the key `new`: refused, naming `new` and its unit.
-    fn renamed(&self, old: &str, new: &str, unit: Unit) -> Result<(), ConfigError> {
-        if self.table.contains_key(old) {
-            return Err(ConfigError::Renamed {
-                path: self.path.to_string(),
-                key: self.key(old),
-                new_key: self.key(new),
-                unit: unit.name().to_string(),
-            });
-        }
-        Ok(())
-    }
-    /// An angle `rad` (read from the degrees key `k`) within `[lo, hi]` degrees, or an error
-    /// naming the key and the range in degrees.
-    fn check_deg_range(&self, rad: f64, lo: f64, hi: f64, k: &str) -> Result<(), ConfigError> {
-        if rad >= lo.to_radians() && rad <= hi.to_radians() {
-            Ok(())
-        } else {
-            Err(self.invalid(
-                k,
-                format!(
-                    "must be in [{}, {}] degrees, got {}",
-                    short_number(lo),
-                    short_number(hi),
-                    short_number(rad.to_degrees())
-                ),
-            ))
-        }
-    }
-    /// A string that must be one of `choices` (given as `(text, value)`).
-    fn choice<T: Copy>(
-        &mut self,
-        k: &'a str,
-        choices: &[(&str, T)],
-    ) -> Result<Option<T>, ConfigError> {
-        let Some(v) = self.string(k)? else {
-            return Ok(None);
-        };
-        match choices.iter().find(|(name, _)| *name == v) {
-            Some((_, t)) => Ok(Some(*t)),
-            None => {
-                let names: Vec<String> = choices.iter().map(|(n, _)| format!("{n:?}")).collect();
-                Err(self.invalid(k, format!("{v:?} is not one of {}", names.join(", "))))
-            }
-        }
-    }
-    fn u64(&mut self, k: &'a str) -> Result<Option<u64>, ConfigError> {
-        match self.get(k) {
-            None => Ok(None),
-            Some(toml::Value::Integer(i)) if *i >= 0 => Ok(Some(*i as u64)),
-            Some(v) => Err(self.wrong(k, "a non-negative integer", v)),
-        }
-    }
-    fn u32(&mut self, k: &'a str) -> Result<Option<u32>, ConfigError> {
-        match self.u64(k)? {
-            None => Ok(None),
-            Some(v) => u32::try_from(v)
-                .map(Some)
-                .map_err(|_| self.invalid(k, "too large".into())),
-        }
-    }
-    fn usize(&mut self, k: &'a str) -> Result<Option<usize>, ConfigError> {
-        Ok(self.u32(k)?.map(|v| v as usize))
-    }
-    fn bool(&mut self, k: &'a str) -> Result<Option<bool>, ConfigError> {
-        match self.get(k) {
-            None => Ok(None),
-            Some(toml::Value::Boolean(b)) => Ok(Some(*b)),
-            Some(v) => Err(self.wrong(k, "true or false", v)),
-        }
-    }
-    fn string(&mut self, k: &'a str) -> Result<Option<String>, ConfigError> {
-        match self.get(k) {
-            None => Ok(None),
-            Some(toml::Value::String(s)) => Ok(Some(s.clone())),
-            Some(v) => Err(self.wrong(k, "a string", v)),
-        }
-    }
-    fn table(&mut self, k: &'a str) -> Result<Option<&'a toml::Table>, ConfigError> {
-        match self.get(k) {
-            None => Ok(None),
-            Some(toml::Value::Table(t)) => Ok(Some(t)),
-            Some(v) => Err(self.wrong(k, "a table", v)),
-        }
-    }
-    /// Refuses the first key that was not read.
-    fn finish(self) -> Result<(), ConfigError> {
-        match self.table.keys().find(|k| !self.used.contains(k.as_str())) {
-            None => Ok(()),
-            Some(k) => Err(ConfigError::UnknownKey {
-                path: self.path.to_string(),
-                key: self.key(k),
-                hint: self
-                    .asked
-                    .iter()
-                    .find(|c| close(c, k))
-                    .map(|c| format!(" (did you mean `{}`?)", self.key(c)))
-                    .unwrap_or_default(),
-            }),
-        }
-    }
-}
-
-/// A typo hint: same length ±1 and at most 2 differing positions after aligning the prefix.
-fn close(a: &str, b: &str) -> bool {
-    if a.len().abs_diff(b.len()) > 1 {
-        return false;
-    }
-    let common = a.bytes().zip(b.bytes()).take_while(|(x, y)| x == y).count();
-    let ra: Vec<u8> = a.bytes().rev().collect();
-    let rb: Vec<u8> = b.bytes().rev().collect();
-    let tail = ra.iter().zip(rb.iter()).take_while(|(x, y)| x == y).count();
-    common + tail + 2 >= a.len().max(b.len())
-}
-
-/// One line of `--print-config`: `key = value`, then its unit and meaning as a comment.
-fn dump_key(out: &mut String, key: &str, value: &str, doc: &str) {
-    let kv = format!("{key} = {value}");
-    out.push_str(&format!("{kv:<36} # {doc}\n"));
-}
-
-/// The key of a field: its name, or the degrees key given with `as` (the field's radian name
-/// is then refused naming it).
-macro_rules! field_key {
-    ($field:ident) => {
-        stringify!($field)
-    };
-    ($field:ident as $key:ident) => {
-        stringify!($key)
-    };
-}
-
-/// A field's value as written: angles in degrees ([`Unit`]), the rest as they are.
-macro_rules! field_text {
-    (deg, $v:expr) => {
-        Unit::Deg.show($v)
-    };
-    (deg_per_m, $v:expr) => {
-        Unit::DegPerM.show($v)
-    };
-    (per_deg, $v:expr) => {
-        Unit::PerDeg.show($v)
-    };
-    (deg_per_deg, $v:expr) => {
-        Unit::DegPerDeg.show($v)
-    };
-    ($kind:ident, $v:expr) => {
-        format!("{:?}", $v)
-    };
-}
-
-/// Refuses the radian name of a degrees key.
-macro_rules! field_renamed {
-    ($s:ident, $kind:ident, $field:ident) => {};
-    ($s:ident, deg, $field:ident as $key:ident) => {
-        $s.renamed(stringify!($field), stringify!($key), Unit::Deg)?
-    };
-    ($s:ident, deg_per_m, $field:ident as $key:ident) => {
-        $s.renamed(stringify!($field), stringify!($key), Unit::DegPerM)?
-    };
-    ($s:ident, per_deg, $field:ident as $key:ident) => {
-        $s.renamed(stringify!($field), stringify!($key), Unit::PerDeg)?
-    };
-    ($s:ident, deg_per_deg, $field:ident as $key:ident) => {
-        $s.renamed(stringify!($field), stringify!($key), Unit::DegPerDeg)?
-    };
-}
-
-/// Declares, once, the keys of an algorithm section: a reader that applies them, a writer
-/// that prints the defaults with their unit and meaning (`--print-config`), and the table
-/// (field name, key). Key = field name, or for an angle the degrees key given with `as`
-/// (kinds `deg`, `deg_per_m`, `per_deg`, `deg_per_deg`: converted to the core's radians when
-/// read). The doc starts with the unit ("m; …", "degrees; …") when the value has one.
-macro_rules! section_fields {
-    ($apply:ident, $dump:ident, $keys:ident, $ty:ty {
-        $($kind:ident $field:ident $(as $key:ident)? $doc:literal),* $(,)?
-    }) => {
-        fn $apply(s: &mut Section<'_>, c: &mut $ty) -> Result<(), ConfigError> {
-            $( field_renamed!(s, $kind, $field $(as $key)?); )*
-            $( if let Some(v) = s.$kind(field_key!($field $(as $key)?))? { c.$field = v; } )*
-            Ok(())
-        }
-        fn $dump(c: &$ty, out: &mut String) {
-            $( dump_key(out, field_key!($field $(as $key)?), &field_text!($kind, c.$field), $doc); )*
-        }
-        /// (field name, key) of every key of the section.
-        #[allow(dead_code)]
-        const $keys: &[(&str, &str)] = &[ $( (stringify!($field), field_key!($field $(as $key)?)), )* ];
-    };
-}
-
-/// The key of the core's field `name` in a section's table (the name itself if not there).
-fn user_key<'a>(keys: &[(&'a str, &'a str)], name: &'a str) -> &'a str {
-    keys.iter()
-        .find(|(field, _)| *field == name)
-        .map_or(name, |(_, key)| key)
-}
-
-section_fields!(apply_extractor, dump_extractor, EXTRACTOR_KEYS, ExtractorConfig {
-    f64 break_distance_m "m; consecutive scan points farther apart than this start a new piece",
-    usize min_points "points; fewest points in a line group (IEPF N_min)",
-    f64 rho_max_m "m; IEPF split threshold at short range (farthest point from the chord)",
-    f64 rho_max_per_m "m per m of range; the split threshold grows with range: max(rho_max_m, this · r)",
-    f64 fit_core_quantile "probability; Student's t quantile of the ρ fit factor's core width",
-    f64 fit_support_quantile "probability; Student's t quantile of the ρ fit factor's support width",
-    f64 range_core_m "m; laser range factor, full core width (about 1σ of the range noise)",
-    f64 range_support_m "m; laser range factor, full support width (about 3σ)",
-    f64 dead_reckoning_core_m "m; dead-reckoning factor of ρ, full core width",
-    f64 dead_reckoning_support_m "m; dead-reckoning factor of ρ, full support width",
-    f64 min_rho_width_m "m; narrowest ρ core (collinear points give a zero fit width)",
-    f64 min_length_m "m; shortest segment extracted",
-});
-
-section_fields!(apply_lps, dump_lps, LPS_KEYS, LpsConfig {
-    usize capacity "segments; most segments the local perceptual state keeps",
-    f64 growth_per_m "m per m; ρ core growth per metre travelled",
-    per_deg growth_per_rad_per_m as growth_per_deg_per_m "m per degree per m of range; ρ core growth per degree turned",
-    deg_per_deg phi_growth_per_rad as phi_growth_deg_per_deg "degrees per degree; φ core growth per degree turned",
-    f64 phi_match "similarity in [0, 1]; least φ similarity for two segments to fuse",
-    f64 rho_match "similarity in [0, 1]; least ρ similarity for two segments to fuse",
-    f64 min_overlap_m "m; least overlap along the line for two segments to fuse (0 = any)",
-    u32 max_count "readings; cap of a segment's reading count (old segments stay open to evidence)",
-    deg clean_max_angle_rad as clean_max_angle_deg "degrees; largest orientation difference of a containment merge",
-    f64 clean_containment_tol_m "m; tolerance of the containment test along the line",
-    u32 clean_min_points "readings; segments with fewer are deleted",
-    f64 clean_min_length_m "m; segments shorter than this are deleted",
-    f64 clean_shape_factor "ratio; a segment must be longer than 2 · ρ support · this",
-    u32 forget_after_scans "scans; a segment not seen for longer is forgotten",
-    f64 forget_support_m "m; a segment whose ρ support grew wider is forgotten",
-    f64 wall_min_length_m "m; a wall (observed by the grid) is at least this long",
-    u32 wall_min_points "readings; a wall has at least this many readings",
-    f64 wall_max_support_m "m; a wall's ρ support is at most this wide",
-    u32 wall_min_observations "scans; a wall was seen in at least this many scans",
-    f64 wall_min_distance_m "m; a wall is at least this far from the robot",
-});
-
-section_fields!(apply_grid_scalars, dump_grid_scalars, GRID_KEYS, GridConfig {
-    f64 cell_size_m "m; side of a grid cell",
-    f64 border_m "m; margin around the map's bounding box (kept at the floor)",
-    usize max_cells "cells; larger grids are refused",
-    f64 max_range_m "m; laser range used for visibility: farther walls never match a cell",
-    f64 min_wall_length_m "m; shorter map walls are never matched (they still occlude)",
-    f64 coplanar_occluder_m "m; a wall within this of another's line does not hide it (one surface drawn twice)",
-    f32 bias "possibility; floor of every cell",
-    f64 step_translation_m "m; odometry is applied once it adds up to this (or step_rotation_deg)",
-    deg step_rotation_rad as step_rotation_deg "degrees; odometry is applied once it adds up to this (or step_translation_m)",
-    f64 blur_per_m "m per m; blur reach per metre travelled",
-    per_deg blur_per_rad as blur_per_deg "m per degree; blur reach per degree turned",
-    f64 blur_decay_m "m; the blur's possibility falls by e over this distance slipped (1e9 = plateau)",
-    f32 blur_edge "possibility; soft edge of every predict step (weight at one cell)",
-    deg_per_deg heading_growth_per_rad as heading_growth_deg_per_deg "degrees per degree; heading core growth per degree turned (support: twice)",
-    deg_per_m heading_growth_per_m as heading_growth_deg_per_m "degrees per m; heading core growth per metre travelled (support: twice)",
-    deg push_max_core_rad as push_max_core_deg "degrees; cells with a wider heading core are not pushed by predict",
-    f64 along_tolerance_m "m; slack fitting a segment inside a wall's visible extent",
-    f64 rho_width_scale "ratio; band half-widths are this / 2 times the segment's ρ widths",
-    f32 min_consistency "possibility; observations no cell explains this well are skipped (0 = off)",
-    bool rejected_scans_lower_reliability "a scan whose observations were all rejected lowers the reliability",
-    u32 reset_after_rejected_scans "scans; this many all-rejected full-pass scans reset to ignorance",
-    bool snap_offsets "an applied observation moves each cell's sub-cell position onto the observed distance",
-    bool disjoint_candidates_pick_best "candidates with disjoint headings: keep the one the belief supports",
-    f32 along_min_fraction "ratio; share of the segment that must lie on the wall's visible extent",
-    f32 top_threshold "possibility; cells above it form the top region (estimate, box)",
-    f32 box_margin_cells "cells; the box extends this far beyond the top region",
-    f64 localized_quality "ratio; localized needs one hypothesis and reliability · focus ≥ this",
-    bool pose_from_best_hypothesis "with several hypotheses, the pose is the best one's (not the centre of all)",
-    usize threads "threads; of the data-parallel passes (0 = the machine's cores; same result for any)",
-});
-
-section_fields!(apply_window, dump_window, WINDOW_KEYS, WindowConfig {
-    bool enabled "off: every operation covers the whole grid",
-    f32 active_margin "possibility; a cell is active when above the floor by this",
-    u32 full_pass_every "scans; a full pass at least this often (0 = only when triggered)",
-    f64 full_pass_below_reliability "reliability; a full pass on the next scan below this",
-});
-
-section_fields!(apply_beams, dump_beams, BEAM_KEYS, BeamConfig {
-    usize beams "beams; used per scan for endpoints and free space (0 = off)",
-    f64 fall_m "m; an endpoint's match falls to 0 at this distance from the nearest wall",
-    f32 crossing_reliability "reliability; of a beam's free space (a wall across it)",
-    f32 endpoint_reliability "reliability; of an endpoint far from every wall (furniture, people)",
-    f32 reliability "reliability; of the whole beam observation when every beam is explained",
-    f32 independent_beams "beams; the beams are worth this many independent ones",
-    f64 min_travel_m "m; the beams are applied again after this much travel (or min_turn_deg)",
-    deg min_turn_rad as min_turn_deg "degrees; the beams are applied again after this much turning (or min_travel_m)",
-    f32 full_share "ratio; share of beams a true pose explains; less bounds the reliability",
-    f32 min_height "possibility; cells below it are not evaluated",
-    deg extra_half_span_rad as extra_half_span_deg "degrees; headings sampled over the cell's core widened by this each side",
-    deg max_half_span_rad as max_half_span_deg "degrees; at most this far either side of a cell's heading",
-    deg heading_step_rad as heading_step_deg "degrees; spacing of the sampled headings",
-    usize max_poses "poses; above this many cells × headings the scan skips the beams",
-});
-
-section_fields!(apply_discount, dump_discount, DISCOUNT_KEYS, WallDiscount {
-    f32 min_reliability "reliability; of a short wall segment seen once (1 with max = 1: the paper's update)",
-    f32 max_reliability "reliability; of a long wall seen in many scans (a cell it does not explain keeps 1 − this)",
-    f64 full_length_m "m; a segment this long counts as fully long",
-    u32 full_observations "scans; a wall seen in this many scans counts as fully confirmed",
-});
-
-fn check_discount(s: &Section<'_>, d: &WallDiscount) -> Result<(), ConfigError> {
-    d.validate()
-        .map_err(|(key, reason)| s.invalid(key, reason.to_string()))
-}
-
-fn check_beams(s: &Section<'_>, b: &BeamConfig) -> Result<(), ConfigError> {
-    s.check(
-        b.beams <= 1081,
-        "beams",
-        "must be at most 1081 (a scan's beams)",
-    )?;
-    s.check(
-        b.fall_m > 0.0 && b.fall_m <= 2.0,
-        "fall_m",
-        "must be in (0, 2] metres",
-    )?;
-    s.check(
-        (0.0..=1.0).contains(&b.crossing_reliability),
-        "crossing_reliability",
-        "must be in [0, 1]",
-    )?;
-    s.check(
-        (0.0..=1.0).contains(&b.endpoint_reliability),
-        "endpoint_reliability",
-        "must be in [0, 1]",
-    )?;
-    s.check(
-        (0.0..=1.0).contains(&b.reliability),
-        "reliability",
-        "must be in [0, 1]",
-    )?;
-    s.check(
-        b.independent_beams > 0.0 && b.independent_beams <= 1081.0,
-        "independent_beams",
-        "must be in (0, 1081]",
-    )?;
-    s.check(b.min_travel_m >= 0.0, "min_travel_m", "must be >= 0")?;
-    s.check(
-        b.min_turn_rad >= 0.0,
-        "min_turn_deg",
-        "must be >= 0 degrees",
-    )?;
-    s.check(
-        b.full_share > 0.0 && b.full_share <= 1.0,
-        "full_share",
-        "must be in (0, 1]",
-    )?;
-    s.check(
-        (0.0..=1.0).contains(&b.min_height),
-        "min_height",
-        "must be in [0, 1]",
-    )?;
-    s.check(
-        b.extra_half_span_rad >= 0.0,
-        "extra_half_span_deg",
-        "must be >= 0 degrees",
-    )?;
-    s.check(
-        b.max_half_span_rad > 0.0 && b.max_half_span_rad <= 180f64.to_radians(),
-        "max_half_span_deg",
-        "must be in (0, 180] degrees",
-    )?;
-    s.check(
-        b.heading_step_rad > 0.0 && b.heading_step_rad <= 180f64.to_radians(),
-        "heading_step_deg",
-        "must be in (0, 180] degrees",
-    )?;
-    s.check(
-        b.max_poses <= 10_000_000,
-        "max_poses",
-        "must be at most 10 000 000",
-    )
-}
-
-/// The angle keys of `[lps]` in degrees, before the core checks the rest in its units.
-fn check_lps(s: &Section<'_>, l: &LpsConfig) -> Result<(), ConfigError> {
-    s.check(
-        l.growth_per_rad_per_m >= 0.0,
-        "growth_per_deg_per_m",
-        "must be >= 0",
-    )?;
-    s.check(
-        l.phi_growth_per_rad >= 0.0,
-        "phi_growth_deg_per_deg",
-        "must be >= 0",
-    )?;
-    s.check_deg_range(l.clean_max_angle_rad, 0.0, 180.0, "clean_max_angle_deg")
-}
-
-const MOTIONS: [(&str, MotionModel); 2] = [
-    ("per_cell", MotionModel::PerCell),
-    ("global_shift", MotionModel::GlobalShift),
-];
-
-/// Keys of earlier versions, refused with what replaced them.
-const REMOVED_GRID_KEYS: [(&str, &str); 3] = [
-    (
-        "envelope",
-        "the product is always kept as the faithful outer envelope (the tight envelope lost \
-         its comparison; docs/decisions.md)",
-    ),
-    (
-        "normalisation",
-        "normalisation is always additive (the divide variant lost its comparison; \
-         docs/decisions.md)",
-    ),
-    (
-        "rho_phi_coupling",
-        "the band lies at ρ from the wall ([PAPER]); the coupling made the belief \
-         overconfident (docs/decisions.md)",
-    ),
-];
-
-fn apply_grid(s: &mut Section<'_>, g: &mut GridConfig) -> Result<(), ConfigError> {
-    for (k, why) in REMOVED_GRID_KEYS {
-        s.removed(k, why)?;
-    }
-    apply_grid_scalars(s, g)?;
-    for (v, k) in [
-        (g.step_rotation_rad, "step_rotation_deg"),
-        (g.blur_per_rad, "blur_per_deg"),
-        (g.heading_growth_per_rad, "heading_growth_deg_per_deg"),
-        (g.heading_growth_per_m, "heading_growth_deg_per_m"),
-        (g.push_max_core_rad, "push_max_core_deg"),
-    ] {
-        s.check(v >= 0.0, k, "must be >= 0")?;
-    }
-    s.check(g.cell_size_m > 0.0, "cell_size_m", "must be > 0")?;
-    s.check(g.rho_width_scale > 0.0, "rho_width_scale", "must be > 0")?;
-    s.check(
-        g.blur_decay_m > 0.0,
-        "blur_decay_m",
-        "must be > 0 metres (1e9: the full-strength plateau)",
-    )?;
-    s.check(
-        (0.0..=1.0).contains(&g.along_min_fraction),
-        "along_min_fraction",
-        "must be in [0, 1]",
-    )?;
-    s.check(
-        g.box_margin_cells >= 0.0,
-        "box_margin_cells",
-        "must be >= 0",
-    )?;
-    s.check(
-        (0.0..=1.0).contains(&g.coplanar_occluder_m),
-        "coplanar_occluder_m",
-        "must be in [0, 1] metres",
-    )?;
-    s.check(
-        (0.0..=1.0).contains(&g.min_consistency),
-        "min_consistency",
-        "must be in [0, 1]",
-    )?;
-    if let Some(v) = s.choice("motion", &MOTIONS)? {
-        g.motion = v;
-    }
-    Ok(())
-}
-
-fn obs_heading(s: &mut Section<'_>, o: &mut ObsHeading) -> Result<(), ConfigError> {
-    const WHY: &str = "the observation's heading comes from the segment's φ trapezoid widened \
-                       by core_extra_deg / support_extra_deg ([TCS]'s fixed widths lost their \
-                       comparison; docs/decisions.md)";
-    for k in ["mode", "core_rad", "support_rad"] {
-        s.removed(k, WHY)?;
-    }
-    s.renamed("core_extra_rad", "core_extra_deg", Unit::Deg)?;
-    s.renamed("support_extra_rad", "support_extra_deg", Unit::Deg)?;
-    if let Some(v) = s.deg("core_extra_deg")? {
-        o.core_extra_rad = v;
-    }
-    if let Some(v) = s.deg("support_extra_deg")? {
-        o.support_extra_rad = v;
-    }
-    s.check(
-        o.core_extra_rad >= 0.0,
-        "core_extra_deg",
-        "must be >= 0 degrees",
-    )?;
-    s.check(
-        o.support_extra_rad >= 0.0,
-        "support_extra_deg",
-        "must be >= 0 degrees",
-    )
-}
-
-fn name_of<T: PartialEq + Copy>(choices: &[(&'static str, T)], v: T) -> &'static str {
-    choices
-        .iter()
-        .find(|(_, t)| *t == v)
-        .map_or("?", |(n, _)| n)
-}
-
-fn dump_grid(g: &GridConfig, out: &mut String) {
-    dump_grid_scalars(g, out);
-    dump_key(
-        out,
-        "motion",
-        &format!("{:?}", name_of(&MOTIONS, g.motion)),
-        "per_cell (each cell moves along its own heading) or global_shift (the paper's)",
-    );
-    out.push_str(
-        "\n[grid.obs_heading]                   # heading of an observation's candidates\n",
-    );
-    dump_key(
-        out,
-        "core_extra_deg",
-        &Unit::Deg.show(g.obs_heading.core_extra_rad),
-        "degrees; added to the segment's φ core",
-    );
-    dump_key(
-        out,
-        "support_extra_deg",
-        &Unit::Deg.show(g.obs_heading.support_extra_rad),
-        "degrees; added to the segment's φ support",
-    );
-    out.push_str(
-        "\n[grid.discount]                      # wall observations discounted by their reliability\n",
-    );
-    dump_discount(&g.discount, out);
-    out.push_str(
-        "\n[grid.window]                        # cost in proportion to the belief's extent\n",
-    );
-    dump_window(&g.window, out);
-    out.push_str("\n[grid.beams]                         # the scan's endpoints and free space against the map\n");
-    dump_beams(&g.beams, out);
-}
-
 /// A complete config with every key at its default (for `--print-config`), each with its unit
 /// and meaning.
 pub fn default_config_text() -> String {
@@ -1260,27 +362,10 @@ pub fn default_config_text() -> String {
         "# fuzzylocd configuration: every key with its default value, its unit and what it does.\n",
     );
     dump_service_keys(&mut out);
-    out.push_str(
-        "\n[laser_mount]                        # required: the laser's pose on the robot\n",
-    );
-    let mount: [(&str, String, &str); 3] = [
-        ("x_m", "0.0".into(), "m; forward of the robot's origin"),
-        ("y_m", "0.0".into(), "m; to the left of the robot's origin"),
-        (
-            "heading_deg",
-            "0.0".into(),
-            "degrees; counter-clockwise from the robot's forward axis",
-        ),
-    ];
-    dump_keys(&mut out, &mount);
+    fuzzyloc_config::dump_top_level_keys(&mut out);
+    fuzzyloc_config::dump_laser_mount(&mut out);
     dump_clients(&mut out);
-    let defaults = LocalizerConfig::new(Pose2::IDENTITY);
-    out.push_str("\n[extractor]                          # scan → line segments (IEPF, orthogonal fit, fuzzy ρ)\n");
-    dump_extractor(&defaults.extractor, &mut out);
-    out.push_str("\n[lps]                                # the local perceptual state: segments fused over time\n");
-    dump_lps(&defaults.lps, &mut out);
-    out.push_str("\n[grid]                               # the possibility grid: predict, observe, update, estimate\n");
-    dump_grid(&defaults.grid, &mut out);
+    fuzzyloc_config::dump_sections(&mut out);
     out
 }
 
@@ -1290,9 +375,8 @@ fn dump_keys(out: &mut String, keys: &[(&str, String, &str)]) {
     }
 }
 
-/// The top-level keys: the service, the saved pose, the limits.
+/// The service's top-level keys: the service, the saved pose, the memory limit.
 fn dump_service_keys(out: &mut String) {
-    let defaults = LocalizerConfig::new(Pose2::IDENTITY);
     let service: [(&str, String, &str); 5] = [
         (
             "root",
@@ -1351,34 +435,12 @@ fn dump_service_keys(out: &mut String) {
     ];
     dump_keys(out, &saved_pose);
     out.push_str("# cache_dir = \"/var/cache/fuzzyloc\"      # path; start-up cache of the built grid (default: $CACHE_DIRECTORY from systemd's CacheDirectory=, else none; \"\" = none)\n");
-    let limits: [(&str, String, &str); 5] = [
-        (
-            "max_memory_mb",
-            "2048".into(),
-            "MB; a map and grid estimated to need more are refused",
-        ),
-        (
-            "max_odometry_jump_m",
-            format!("{:?}", defaults.max_odometry_jump_m),
-            "m; one odometry message moving more is refused as absurd",
-        ),
-        (
-            "max_odometry_jump_deg",
-            Unit::Deg.show(defaults.max_odometry_jump_rad),
-            "degrees; one odometry message turning more is refused as absurd",
-        ),
-        (
-            "max_scans_since_seen",
-            format!("{:?}", defaults.max_scans_since_seen),
-            "scans; LPS walls seen at most this long ago feed the grid (0 = this scan's)",
-        ),
-        (
-            "prior_confirm_scans",
-            format!("{:?}", defaults.prior_confirm_scans),
-            "scans; a given pose is localized after this many confirming scans (0 = at once)",
-        ),
-    ];
-    dump_keys(out, &limits);
+    dump_key(
+        out,
+        "max_memory_mb",
+        "2048",
+        "MB; a map and grid estimated to need more are refused",
+    );
 }
 
 /// `[clients]`: each service's capacity.
@@ -1418,11 +480,24 @@ fn dump_clients(out: &mut String) {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use fuzzyloc_core::grid::{MotionModel, ObsHeading};
+    use fuzzyloc_core::Pose2;
 
     const MINIMAL: &str = "map = \"office\"\n[laser_mount]\nx_m = 0.1\ny_m = 0\nheading_deg = 0\n";
 
     fn parse(text: &str) -> Result<DaemonConfig, ConfigError> {
         DaemonConfig::from_toml_str(text, "test.toml", None)
+    }
+
+    /// The reader formats numbers in messages by shm's rule, like the rest of the daemon.
+    #[test]
+    fn the_readers_short_numbers_are_shms() {
+        for v in [0.0, 1e-4, 2.5, -7.25, 1e6, 1e300, f64::NAN, f64::INFINITY] {
+            assert_eq!(
+                fuzzyloc_config::short_number(v),
+                fuzzyloc_shm::short_number(v)
+            );
+        }
     }
 
     #[test]
@@ -1845,13 +920,6 @@ mod tests {
             c.localizer.grid.beams.max_half_span_rad,
             std::f64::consts::PI
         );
-        // A core check that surfaces names the user's key.
-        assert_eq!(
-            user_key(LPS_KEYS, "clean_max_angle_rad"),
-            "clean_max_angle_deg"
-        );
-        assert_eq!(user_key(LPS_KEYS, "capacity"), "capacity");
-        assert_eq!(user_key(GRID_KEYS, "blur_per_rad"), "blur_per_deg");
     }
 
     #[test]
