@@ -1,31 +1,29 @@
 //! `fuzzyloc eval --config FILE`: localizer parameter overrides in the daemon's TOML format.
 //!
 //! The file holds the algorithm part of a `fuzzylocd` config — `max_odometry_jump_m`,
-//! `max_odometry_jump_deg`, `[extractor]`, `[lps]`, `[grid]`, `[grid.obs_heading]`,
-//! `[grid.window]` (keys = the core's field names, angles in degrees as `…_deg`;
-//! `fuzzylocd --print-config` lists them) — and
-//! is parsed by the daemon's own reader ([`DaemonConfig::from_toml_str`]), so a profile tried
-//! here runs unchanged in the daemon. The map and the laser mount come from the eval's
-//! arguments and the log, so the file must not set `map`, `laser_mount` or the daemon's
-//! service keys.
+//! `max_odometry_jump_deg`, `max_scans_since_seen`, `prior_confirm_scans`, `[extractor]`,
+//! `[lps]`, `[grid]` and its subtables (keys = the core's field names, angles in degrees as
+//! `…_deg`; `fuzzylocd --print-config` lists them) — and is read by the daemon's reader of
+//! those keys ([`fuzzyloc_config::read_profile`]), so a profile tried here runs unchanged in
+//! the daemon. The map and the laser mount come from the eval's arguments and the log, so the
+//! file must not set `map`, `laser_mount` or the daemon's service keys.
 
+use fuzzyloc_config::ConfigError;
 use fuzzyloc_core::localizer::LocalizerConfig;
 use fuzzyloc_core::scan::LaserMount;
-use fuzzyloc_daemon::config::DaemonConfig;
 
 /// Why a profile was refused; every variant names the file and the key.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum ProfileError {
-    #[error("{path}: not valid TOML: {reason}")]
-    Syntax { path: String, reason: String },
     #[error("{path}: key `{key}` is not an algorithm parameter (the eval sets it itself)")]
     NotAlgorithm { path: String, key: String },
     #[error(transparent)]
-    Daemon(#[from] fuzzyloc_daemon::ConfigError),
+    Config(#[from] ConfigError),
 }
 
-/// Top-level keys of a daemon config that are not algorithm parameters.
-const NOT_ALGORITHM: [&str; 14] = [
+/// Top-level keys of a daemon config that are not algorithm parameters: refused with a
+/// message that says so, instead of as unknown keys.
+const NOT_ALGORITHM: [&str; 15] = [
     "root",
     "map",
     "laser_mount",
@@ -38,6 +36,7 @@ const NOT_ALGORITHM: [&str; 14] = [
     "state_sigma_xy_m",
     "state_sigma_heading_deg",
     "state_max_age_s",
+    "cache_dir",
     "max_memory_mb",
     "clients",
 ];
@@ -48,32 +47,14 @@ pub fn localizer_config(
     path: &str,
     mount: LaserMount,
 ) -> Result<LocalizerConfig, ProfileError> {
-    let mut table: toml::Table =
-        text.parse()
-            .map_err(|e: toml::de::Error| ProfileError::Syntax {
-                path: path.to_string(),
-                reason: e.message().to_string(),
-            })?;
-    for key in NOT_ALGORITHM {
-        if table.contains_key(key) {
-            return Err(ProfileError::NotAlgorithm {
-                path: path.to_string(),
-                key: key.to_string(),
-            });
-        }
+    let table = fuzzyloc_config::parse_table(text, path)?;
+    if let Some(key) = NOT_ALGORITHM.iter().find(|k| table.contains_key(**k)) {
+        return Err(ProfileError::NotAlgorithm {
+            path: path.to_string(),
+            key: key.to_string(),
+        });
     }
-    // The daemon reader needs a map and a mount: a built-in map (never used) and the log's.
-    table.insert("map".into(), "office".into());
-    let mut m = toml::Table::new();
-    m.insert("x_m".into(), mount.x_m.into());
-    m.insert("y_m".into(), mount.y_m.into());
-    // Checked in degrees like a daemon config; the log's radians are kept exactly.
-    m.insert("heading_deg".into(), mount.heading_rad.to_degrees().into());
-    table.insert("laser_mount".into(), m.into());
-    let full = toml::to_string(&table).expect("a TOML table serialises");
-    let mut cfg = DaemonConfig::from_toml_str(&full, path, None)?.localizer;
-    cfg.laser_mount = mount;
-    Ok(cfg)
+    Ok(fuzzyloc_config::read_profile(&table, path, mount)?)
 }
 
 #[cfg(test)]
