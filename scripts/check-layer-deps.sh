@@ -7,6 +7,9 @@
 #   none of anyhow, clap, tracing-subscriber, ctrlc in codecs, carmen or sim.
 # - Consumers of CARMEN or the simulator (the fuzzyloc CLI, the bench) link no serial port.
 # - fuzzyloc-client never depends on core (planners link only shm-types and iceoryx2).
+# - No sideways edge between the daemon and the CLI: neither depends on the other; both read the
+#   localizer's keys with fuzzyloc-config, which depends on fuzzyloc-core, toml and thiserror
+#   only (so no device I/O, no IPC and no binary-only crate).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bad=0
@@ -25,6 +28,20 @@ forbid() {
   done
 }
 
+# only PACKAGE WHY CRATE...: fails if PACKAGE's direct normal dependencies are not all CRATEs.
+only() {
+  local pkg=$1 why=$2
+  shift 2
+  local direct
+  direct=$(cargo tree -p "$pkg" -e normal --depth 1 --prefix none --format '{p}' | awk 'NR > 1 {print $1}' | sort -u)
+  for dep in $direct; do
+    if ! printf '%s\n' "$@" | grep -qx "$dep"; then
+      echo "$pkg depends on '$dep': forbidden by ARCHITECTURE.md ($why)" >&2
+      bad=1
+    fi
+  done
+}
+
 io="serialport iceoryx2 iceoryx2-bb-posix libc nix mio tokio async-std smol"
 bin_only="anyhow clap tracing-subscriber ctrlc"
 # shellcheck disable=SC2086 # the lists are word lists on purpose
@@ -38,5 +55,11 @@ bin_only="anyhow clap tracing-subscriber ctrlc"
   forbid fuzzyloc-cli "a CARMEN consumer links no serial port" serialport
   forbid fuzzyloc-e2e "a simulator consumer links no serial port" serialport
   forbid fuzzyloc-client "the client library never depends on core" fuzzyloc-core
+  forbid fuzzyloc-cli "the CLI never depends on the daemon" fuzzyloc-daemon
+  forbid fuzzyloc-daemon "the daemon never depends on the CLI" fuzzyloc-cli fuzzyloc-client
+  only fuzzyloc-config "the config reader stands on core, toml and thiserror only" \
+    fuzzyloc-core toml thiserror
+  forbid fuzzyloc-config "the config reader links no device I/O" $io
+  forbid fuzzyloc-config "binary-only dependency in a library" $bin_only
 }
 exit $bad
