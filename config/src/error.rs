@@ -35,9 +35,12 @@ pub enum ConfigError {
         key: String,
         reason: String,
     },
-    /// The `map` key names no map that can be loaded.
-    #[error("{path}: key `map`: {reason}")]
-    Map { path: String, reason: String },
+    /// The `map` key names no map that can be loaded ([`fuzzyloc_core::map::resolve`]).
+    #[error("{path}: key `map`: {error}")]
+    Map {
+        path: String,
+        error: fuzzyloc_core::map::MapResolveError,
+    },
     /// A key of an earlier version, refused with what replaced it.
     #[error("{path}: key `{key}` was removed: {replacement}")]
     Removed {

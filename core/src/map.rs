@@ -11,8 +11,11 @@
 //! ]
 //! ```
 //! Parsing a string is not I/O: the caller reads the file and passes its name for errors.
+//! [`resolve`] is the one rule for a map named by a user: a built-in name or a file.
 
 use std::fmt;
+use std::io::Read;
+use std::path::{Path, PathBuf};
 
 use crate::geometry::{NormalLine, Point2, Vector2};
 
@@ -469,6 +472,69 @@ pub fn builtin(name: &str) -> Option<Map> {
     Some(Map::from_toml_str(text, &format!("builtin:{name}")).expect("built-in map parses"))
 }
 
+/// Why [`resolve`] found no map: each variant names what was tried.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum MapResolveError {
+    /// Not a built-in name, and not written like a map file either (no `/`, no `.toml`).
+    #[error("{spec:?} is neither a built-in map ({}) nor a .toml file path", BUILTIN_MAPS.join(", "))]
+    Unknown { spec: String },
+    /// The file could not be opened or read, or is not UTF-8 text.
+    #[error("cannot read {}: {reason}", file.display())]
+    Read { file: PathBuf, reason: String },
+    /// The file holds more than [`MAX_MAP_TEXT_BYTES`].
+    #[error("{} is more than the {} MB a map may have", file.display(), MAX_MAP_TEXT_BYTES >> 20)]
+    TooLarge { file: PathBuf },
+    /// The file's text is not a valid map (the error names the file and the entry).
+    #[error(transparent)]
+    Parse(#[from] MapLoadError),
+}
+
+/// The one rule for a map named by a user (a config's `map`, a command's `--map` or `MAP`): a
+/// built-in name ([`BUILTIN_MAPS`]) is that map; anything else must be written like a map file
+/// (it contains a `/` or ends in `.toml`), and a relative path is taken relative to `base_dir`
+/// (the config file's directory; `None`: the working directory). A file named like a built-in
+/// map is therefore read as `./office`, not `office`.
+///
+/// The crate does no I/O of its own: `open` opens the file (`std::fs::File::open`; a test can
+/// hand it bytes), and at most [`MAX_MAP_TEXT_BYTES`] + 1 bytes are read from it, so a huge
+/// file (or a device) is refused without being read whole.
+pub fn resolve<R: std::io::Read>(
+    spec: &str,
+    base_dir: Option<&Path>,
+    open: impl FnOnce(PathBuf) -> std::io::Result<R>,
+) -> Result<Map, MapResolveError> {
+    if let Some(m) = builtin(spec) {
+        return Ok(m);
+    }
+    if !(spec.contains('/') || spec.ends_with(".toml")) {
+        return Err(MapResolveError::Unknown {
+            spec: spec.to_string(),
+        });
+    }
+    let file = match base_dir {
+        Some(dir) if Path::new(spec).is_relative() => dir.join(spec),
+        _ => PathBuf::from(spec),
+    };
+    let read_error = |reason: String| MapResolveError::Read {
+        file: file.clone(),
+        reason,
+    };
+    let mut bytes = Vec::new();
+    open(file.clone())
+        .and_then(|r| {
+            r.take(MAX_MAP_TEXT_BYTES as u64 + 1)
+                .read_to_end(&mut bytes)
+        })
+        .map_err(|e| read_error(e.to_string()))?;
+    if bytes.len() > MAX_MAP_TEXT_BYTES {
+        return Err(MapResolveError::TooLarge { file });
+    }
+    // The words of `std::fs::read_to_string`'s refusal.
+    let text = String::from_utf8(bytes)
+        .map_err(|_| read_error("stream did not contain valid UTF-8".to_string()))?;
+    Ok(Map::from_toml_str(&text, &file.display().to_string())?)
+}
+
 fn numbers(v: &toml::Value, n: usize) -> Result<Vec<f64>, String> {
     let arr = v
         .as_array()
@@ -681,5 +747,76 @@ mod tests {
         let b = builtin("basement").unwrap().bounds();
         assert!((b.width_m() - 15.3).abs() < 0.05 && (b.height_m() - 42.6).abs() < 0.05);
         assert!(builtin("nowhere").is_none());
+    }
+
+    /// A reader of `text` that records the path it was opened for.
+    fn opener<'a>(
+        text: &'a [u8],
+        opened: &'a std::cell::RefCell<Option<PathBuf>>,
+    ) -> impl FnOnce(PathBuf) -> std::io::Result<&'a [u8]> {
+        move |p| {
+            *opened.borrow_mut() = Some(p);
+            Ok(text)
+        }
+    }
+
+    #[test]
+    fn a_built_in_name_wins_and_a_file_must_look_like_one() {
+        let opened = std::cell::RefCell::new(None);
+        let office = resolve("office", Some(Path::new("/etc")), opener(b"", &opened)).unwrap();
+        assert_eq!(office, builtin("office").unwrap());
+        assert_eq!(*opened.borrow(), None, "a built-in name opens no file");
+        let e = resolve("atlantis", None, opener(b"", &opened)).unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            "\"atlantis\" is neither a built-in map (office, basement) nor a .toml file path"
+        );
+        assert_eq!(*opened.borrow(), None);
+        let text = b"walls = [[0, 0, 4, 0]]\n";
+        for (spec, base, file) in [
+            ("room.toml", Some("/etc/robot"), "/etc/robot/room.toml"),
+            ("maps/room", Some("/etc/robot"), "/etc/robot/maps/room"),
+            ("/srv/room.toml", Some("/etc/robot"), "/srv/room.toml"),
+            ("./office", None, "./office"),
+            ("room.toml", None, "room.toml"),
+        ] {
+            let m = resolve(spec, base.map(Path::new), opener(text, &opened)).unwrap();
+            assert_eq!(m.walls, vec![Wall::new(0.0, 0.0, 4.0, 0.0)], "{spec}");
+            assert_eq!(opened.borrow().as_deref(), Some(Path::new(file)), "{spec}");
+        }
+    }
+
+    #[test]
+    fn a_file_that_is_no_map_is_refused_naming_the_file() {
+        let opened = std::cell::RefCell::new(None);
+        let missing = |_: PathBuf| -> std::io::Result<&[u8]> {
+            Err(std::io::Error::new(
+                std::io::ErrorKind::NotFound,
+                "no such file",
+            ))
+        };
+        let e = resolve("/m/room.toml", None, missing).unwrap_err();
+        assert!(
+            matches!(&e, MapResolveError::Read { file, .. } if file == Path::new("/m/room.toml")),
+            "{e}"
+        );
+        assert_eq!(e.to_string(), "cannot read /m/room.toml: no such file");
+        let e = resolve("/m/room.toml", None, opener(b"\xff\xfe", &opened)).unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            "cannot read /m/room.toml: stream did not contain valid UTF-8"
+        );
+        let e = resolve("/m/room.toml", None, opener(b"walls = 3\n", &opened)).unwrap_err();
+        assert!(
+            matches!(&e, MapResolveError::Parse(p) if p.source == "/m/room.toml"),
+            "{e}"
+        );
+        // A huge file is refused after reading one byte more than a map may have.
+        let huge = std::io::repeat(b' ').take(u64::MAX);
+        let e = resolve("/dev/zero.toml", None, |_| Ok(huge)).unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            "/dev/zero.toml is more than the 64 MB a map may have"
+        );
     }
 }

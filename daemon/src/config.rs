@@ -2,8 +2,9 @@
 //!
 //! ```toml
 //! root = "robot1"              # service root: services are fuzzyloc/<root>/...  (default "default")
-//! map = "office"               # a built-in map name (office, basement) or a map TOML file path,
-//!                              # relative paths are relative to the config file   (required)
+//! map = "office"               # a built-in map name (office, basement) or a map file path
+//!                              # (fuzzyloc_core::map::resolve; relative to the config file)
+//!                              #                                                  (required)
 //! budget_ms = 18.0             # cycle budget; slower cycles count as overruns    (default 18)
 //! belief_rate_hz = 1.0         # belief snapshots per second, 0 = only on request (default 1)
 //! scan_timeout_ms = 500        # no scan for this long → state "no input", logged (default 500)
@@ -42,7 +43,6 @@
 use std::path::{Path, PathBuf};
 
 use fuzzyloc_config::{dump_key, Section};
-use fuzzyloc_core::map::{builtin, BUILTIN_MAPS};
 use fuzzyloc_core::{LaserMount, Localizer, LocalizerConfig, Map};
 use fuzzyloc_shm::{SET_POSE_SIGMA_HEADING_RAD, SET_POSE_SIGMA_XY_M};
 
@@ -139,7 +139,12 @@ impl DaemonConfig {
             return Err(top.invalid("root", e.to_string()));
         }
         let map_source = top.string("map")?.ok_or_else(|| top.missing("map"))?;
-        let map = load_map(&map_source, path, base_dir)?;
+        let map = fuzzyloc_core::map::resolve(&map_source, base_dir, std::fs::File::open).map_err(
+            |error| ConfigError::Map {
+                path: path.to_string(),
+                error,
+            },
+        )?;
         let budget_ms = top.f64("budget_ms")?.unwrap_or(18.0);
         top.check(
             budget_ms > 0.0 && budget_ms < 10_000.0,
@@ -308,51 +313,6 @@ fn check_memory(
         });
     }
     Ok(())
-}
-
-fn load_map(source: &str, path: &str, base_dir: Option<&Path>) -> Result<Map, ConfigError> {
-    if let Some(m) = builtin(source) {
-        return Ok(m);
-    }
-    let looks_like_file = source.contains('/') || source.ends_with(".toml");
-    if !looks_like_file {
-        return Err(ConfigError::Map {
-            path: path.to_string(),
-            reason: format!(
-                "{source:?} is neither a built-in map ({}) nor a .toml file path",
-                BUILTIN_MAPS.join(", ")
-            ),
-        });
-    }
-    let mut file = PathBuf::from(source);
-    if file.is_relative() {
-        if let Some(dir) = base_dir {
-            file = dir.join(file);
-        }
-    }
-    // A huge file is refused by its size, before it is read.
-    if let Ok(md) = std::fs::metadata(&file) {
-        let max = fuzzyloc_core::map::MAX_MAP_TEXT_BYTES as u64;
-        if md.len() > max {
-            return Err(ConfigError::Map {
-                path: path.to_string(),
-                reason: format!(
-                    "{} is {} MB, more than the {} MB a map may have",
-                    file.display(),
-                    md.len() >> 20,
-                    max >> 20
-                ),
-            });
-        }
-    }
-    let text = std::fs::read_to_string(&file).map_err(|e| ConfigError::Map {
-        path: path.to_string(),
-        reason: format!("cannot read {}: {e}", file.display()),
-    })?;
-    Map::from_toml_str(&text, &file.display().to_string()).map_err(|e| ConfigError::Map {
-        path: path.to_string(),
-        reason: e.to_string(),
-    })
 }
 
 /// A complete config with every key at its default (for `--print-config`), each with its unit
