@@ -18,7 +18,7 @@ use fuzzyloc_client::{
     BeliefSnapshot, Client, ClientBuilder, DaemonStatus, LpsSegments, PoseEstimateV2, ReceiveError,
     SetPose,
 };
-use fuzzyloc_core::map::{builtin, Map, BUILTIN_MAPS};
+use fuzzyloc_core::map::Map;
 
 const AFTER_HELP: &str = "\
 Examples:
@@ -695,26 +695,13 @@ fn cmd_status(client: &mut Client, a: &StatusArgs) -> Result<()> {
     Ok(())
 }
 
-/// A built-in map name or a TOML file; errors are usage errors (exit code 2).
+/// A built-in map name or a map file ([`fuzzyloc_core::map::resolve`]); errors are usage
+/// errors (exit code 2).
 fn load_map(spec: &str) -> Result<Map> {
     use fuzzyloc_exit::UsageResultExt;
-    load_map_inner(spec).usage()
-}
-
-fn load_map_inner(spec: &str) -> Result<Map> {
-    if let Some(m) = builtin(spec) {
-        return Ok(m);
-    }
-    let path = std::path::Path::new(spec);
-    if !path.exists() {
-        bail!(
-            "--map {spec}: no such file, and not a built-in map (built-in: {})",
-            BUILTIN_MAPS.join(", ")
-        );
-    }
-    let text =
-        std::fs::read_to_string(path).with_context(|| format!("--map: cannot read {spec}"))?;
-    Map::from_toml_str(&text, spec).map_err(|e| anyhow::anyhow!("--map: {e}"))
+    fuzzyloc_core::map::resolve(spec, None, std::fs::File::open)
+        .map_err(|e| anyhow::anyhow!("--map: {e}"))
+        .usage()
 }
 
 /// Everything drawn in a belief picture, gathered from the daemon (and the optional map).

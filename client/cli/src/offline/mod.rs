@@ -27,7 +27,7 @@ use std::time::Instant;
 use anyhow::{bail, Context, Result};
 use fuzzyloc_carmen::{CarmenLog, ReadConfig};
 use fuzzyloc_core::localizer::{Localizer, LocalizerConfig};
-use fuzzyloc_core::map::{builtin, Map, BUILTIN_MAPS};
+use fuzzyloc_core::map::Map;
 use fuzzyloc_exit::{UsageError, UsageResultExt};
 
 use self::eval::{EvalConfig, Mode, OdometryKind};
@@ -248,25 +248,10 @@ pub struct EvalArgs {
     pub quiet: bool,
 }
 
-/// Loads a map file or a built-in map.
+/// A built-in map name or a map file ([`fuzzyloc_core::map::resolve`]).
 /// Errors are usage errors (exit code 2): the map is named on the command line.
 pub fn load_map(name: &str) -> Result<Map> {
-    load_map_inner(name).usage()
-}
-
-fn load_map_inner(name: &str) -> Result<Map> {
-    let path = Path::new(name);
-    if path.exists() {
-        let text = std::fs::read_to_string(path).with_context(|| format!("reading {name}"))?;
-        return Ok(Map::from_toml_str(&text, name)?);
-    }
-    match builtin(name) {
-        Some(m) => Ok(m),
-        None => bail!(
-            "{name}: no such file, and not a built-in map ({})",
-            BUILTIN_MAPS.join(", ")
-        ),
-    }
+    fuzzyloc_core::map::resolve(name, None, std::fs::File::open).usage()
 }
 
 /// Reads a CARMEN log, reporting its bad lines on the log output.
