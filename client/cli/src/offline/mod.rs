@@ -238,9 +238,9 @@ pub struct EvalArgs {
     /// Write figures (trajectory over the map, error along the path) into this directory.
     #[arg(long, value_name = "DIR")]
     pub figures: Option<PathBuf>,
-    /// Localizer parameter overrides: a TOML file in the daemon's format (`max_odometry_jump_m`,
-    /// `[extractor]`, `[lps]`, `[grid]`, `[grid.obs_heading]`, `[grid.window]`; see
-    /// `fuzzylocd --print-config`). Default: the core's defaults.
+    /// Localizer parameter overrides: a TOML file in the daemon's format, its algorithm keys
+    /// only (`max_odometry_jump_m`, `[extractor]`, `[lps]`, `[grid]` and its subtables; read by
+    /// fuzzyloc-config, see `fuzzylocd --print-config`). Default: the core's defaults.
     #[arg(long, value_name = "FILE")]
     pub config: Option<PathBuf>,
     /// No progress bar.
