@@ -19,6 +19,24 @@ fn room(w: f64, h: f64) -> Map {
     )
 }
 
+/// Two 4 × 4 m rooms side by side, sharing the wall x = 4.
+fn two_rooms() -> Map {
+    let mut m = room(8.0, 4.0);
+    m.walls.push(Wall::new(4.0, 0.0, 4.0, 4.0));
+    m
+}
+
+/// A confident belief facing +x (core 0.1 rad, support 1 rad) above the height `b`.
+fn facing_east(b: f32) -> HeadingTrap {
+    HeadingTrap {
+        h: 1.0,
+        c: 0.0,
+        core: 0.1,
+        support: 1.0,
+        b,
+    }
+}
+
 fn grid(map: &Map) -> PossibilityGrid {
     PossibilityGrid::new(map, &GridConfig::default()).unwrap()
 }
@@ -522,8 +540,7 @@ fn two_symmetric_blobs_give_two_hypotheses_and_low_focus() {
 #[test]
 fn observation_makes_a_band_at_the_segment_distance_on_both_sides_of_walls() {
     // Two rooms sharing a wall at x = 4: the shared wall is seen from both sides.
-    let mut m = room(8.0, 4.0);
-    m.walls.push(Wall::new(4.0, 0.0, 4.0, 4.0));
+    let m = two_rooms();
     let mut g = PossibilityGrid::new(&m, &undiscounted()).unwrap();
     g.begin_scan();
     // A wall straight ahead (φ = 0) at 1.5 m, 1 m long.
@@ -560,8 +577,7 @@ fn observation_makes_a_band_at_the_segment_distance_on_both_sides_of_walls() {
 
 #[test]
 fn the_along_wall_test_needs_the_configured_fraction_of_the_segment_on_the_wall() {
-    let mut m = room(8.0, 4.0);
-    m.walls.push(Wall::new(4.0, 0.0, 4.0, 4.0));
+    let m = two_rooms();
     // Segments 1.5 m ahead of a cell at (2.5, 2.0) facing the 4 m divider x = 4: at most
     // 4 m + 2 × 0.5 m tolerance of a segment can lie on that wall. (fraction, half length,
     // matched): the strict [PAPER] test (1.0) refuses a 6 m segment; the default 0.7 takes it
@@ -604,8 +620,7 @@ fn the_maps_uncertainty_widens_the_band_by_as_much() {
     // 0.2 m off the band is at the floor for an exact map and full for a map whose walls
     // may be 0.2 m off; 0.35 m off is below full for both (on the slope for the uncertain
     // map) and 0.4 m off at the floor for both.
-    let mut m = room(8.0, 4.0);
-    m.walls.push(Wall::new(4.0, 0.0, 4.0, 4.0));
+    let m = two_rooms();
     for (u, at_02, at_035) in [(0.0, false, false), (0.2, true, false)] {
         let map = m.clone().with_uncertainty(u);
         let mut g = PossibilityGrid::new(&map, &undiscounted()).unwrap();
@@ -637,8 +652,7 @@ fn the_maps_uncertainty_widens_the_candidate_heading_by_the_walls_possible_turn(
     // for an exact map. A map whose walls may be 0.1 m off at each end may turn that wall by
     // ±atan(0.2 / 4) = ±2.9°; the candidate's core widens by 5.7° in all, to ±4.2°, which
     // covers the 3.4°: consistency 1.
-    let mut m = room(8.0, 4.0);
-    m.walls.push(Wall::new(4.0, 0.0, 4.0, 4.0));
+    let m = two_rooms();
     let consistency_at = |u: f64| {
         let mut g = grid(&m.clone().with_uncertainty(u));
         let sharp = HeadingTrap {
@@ -1025,16 +1039,9 @@ fn the_band_lies_at_rho_from_the_wall_whatever_the_segments_position_along_it() 
 fn a_discounted_observation_keeps_what_it_does_not_explain() {
     // Two rooms sharing the wall x = 4. Cell A at (2.5, 2.0) facing +x sees that wall 1.5 m
     // ahead; cell B at (2.0, 2.0), also facing +x, sees no wall at 1.5 m in any direction.
-    let mut m = room(8.0, 4.0);
-    m.walls.push(Wall::new(4.0, 0.0, 4.0, 4.0));
+    let m = two_rooms();
     let s = seg(1.5, 0.0, 0.5);
-    let belief = HeadingTrap {
-        h: 1.0,
-        c: 0.0,
-        core: 0.1,
-        support: 1.0,
-        b: 0.01,
-    };
+    let belief = facing_east(0.01);
     let discount = WallDiscount::default();
     let r = discount.reliability(&s);
     assert!(
@@ -1077,8 +1084,7 @@ fn a_discounted_observation_is_still_gated_on_its_own_consistency() {
     // 60° off with a wide support: the segment explains it at about 0.3 only. Discounted with
     // r = 0.1 the observation would keep 0.9 everywhere; the gate asks the undiscounted
     // consistency, rejects it, and the belief is untouched.
-    let mut m = room(8.0, 4.0);
-    m.walls.push(Wall::new(4.0, 0.0, 4.0, 4.0));
+    let m = two_rooms();
     let cfg = GridConfig {
         discount: WallDiscount {
             min_reliability: 0.1,
@@ -1112,16 +1118,9 @@ fn after_a_conflict_no_cell_falls_below_what_an_unexplained_cell_keeps() {
     // A raised floor (0.3, after conflicting evidence) and a wide belief: every cell of the
     // window, explained or not, keeps at least (1 − r) of the old floor plus the shift, and
     // the floor outside the window follows the same rule.
-    let mut m = room(8.0, 4.0);
-    m.walls.push(Wall::new(4.0, 0.0, 4.0, 4.0));
+    let m = two_rooms();
     let mut g = grid(&m);
-    let belief = HeadingTrap {
-        h: 1.0,
-        c: 0.0,
-        core: 0.1,
-        support: 1.0,
-        b: 0.3,
-    };
+    let belief = facing_east(0.3);
     let floor0 = 0.3;
     paint_on_floor(
         &mut g,
@@ -1156,15 +1155,8 @@ fn discounted_evidence_does_not_sort_the_floor() {
     // none. Discounted, both stay at the floor: the floor is one value for the whole map, and
     // a place explained at the floor must not climb over a poorly consistent belief. The
     // paper's update (no discount) keeps its rule: C ends above D.
-    let mut m = room(8.0, 4.0);
-    m.walls.push(Wall::new(4.0, 0.0, 4.0, 4.0));
-    let belief = HeadingTrap {
-        h: 1.0,
-        c: 0.0,
-        core: 0.1,
-        support: 1.0,
-        b: 0.3,
-    };
+    let m = two_rooms();
+    let belief = facing_east(0.3);
     let s = seg(1.5, 0.0, 0.5);
     for discounted in [true, false] {
         let cfg = if discounted {
