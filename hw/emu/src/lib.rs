@@ -211,16 +211,34 @@ impl Port {
         &self.buf[..n]
     }
 
-    /// Writes `self.out` (bytes sent while unplugged are lost).
-    fn flush(&mut self) {
+    /// Writes `self.out`. Bytes sent while unplugged, and bytes the pty cannot take, are lost
+    /// like bytes on a line nobody listens to; with `keep` the latter wait for the next flush
+    /// instead (the end of a run, when every byte sent must reach the host).
+    fn flush(&mut self, keep: bool) {
         if let Some(d) = &self.dev {
             if !self.out.is_empty() {
-                if let Err(e) = d.pty.write(&self.out) {
-                    tracing::debug!(device = ?self.device, error = %e, "write to pty failed");
+                match d.pty.write(&self.out) {
+                    Ok(n) if keep => {
+                        self.out.drain(..n);
+                        return;
+                    }
+                    Ok(_) => {}
+                    Err(e) => {
+                        tracing::debug!(device = ?self.device, error = %e, "write to pty failed")
+                    }
                 }
             }
         }
         self.out.clear();
+    }
+
+    /// Whether every byte flushed so far has been read by the host (or lost to an unplug).
+    fn delivered(&self) -> bool {
+        self.out.is_empty()
+            && self.dev.as_ref().is_none_or(|d| {
+                // An error polling our own fd: nothing is known to wait, so nothing to wait for.
+                !d.pty.host_has_unread().unwrap_or(false)
+            })
     }
 
     fn fd(&self) -> Option<i32> {
@@ -245,6 +263,10 @@ pub struct EmuSummary {
     pub events_applied: usize,
     pub truth_published: u64,
     pub truth_errors: u64,
+    /// Whether, at the end of the run, the host had read every byte the streaming LMS sent
+    /// before its pty was closed ([`Emulator::run`]); `false` when [`DRAIN_WATCHDOG`] ran out
+    /// first, `None` without an LMS or when it was not streaming.
+    pub lms_drained: Option<bool>,
     /// Longest time between two emulator iterations (a stalled emulator delays bytes: a host
     /// with a 35 ms inter-byte timeout then drops a truncated telegram).
     pub max_loop_gap_ms: f64,
@@ -253,6 +275,10 @@ pub struct EmuSummary {
     /// Longest single iteration.
     pub max_step_ms: f64,
 }
+
+/// How long the end of a run waits for the host to read what the LMS sent (a host that does
+/// not read at all, e.g. none is connected, must not keep the emulator from exiting).
+pub const DRAIN_WATCHDOG: std::time::Duration = std::time::Duration::from_secs(5);
 
 /// The scenario player.
 pub struct Emulator {
@@ -270,6 +296,8 @@ pub struct Emulator {
     truth_seq: u64,
     recorder: Option<Sender<EmuRecord>>,
     summary: EmuSummary,
+    /// The run is ending ([`Emulator::end_stream`]): timed events no longer apply.
+    ending: bool,
 }
 
 impl Emulator {
@@ -361,6 +389,7 @@ impl Emulator {
                 scenario: s.name.clone(),
                 ..EmuSummary::default()
             },
+            ending: false,
         })
     }
 
@@ -517,7 +546,7 @@ impl Emulator {
     pub fn step(&mut self, now: u64) -> Result<u64, EmuError> {
         self.sim.advance_to(now);
         while let Some(e) = self.events.get(self.next_event).cloned() {
-            if e.at_ns() > now {
+            if e.at_ns() > now || self.ending {
                 break;
             }
             self.next_event += 1;
@@ -543,7 +572,7 @@ impl Emulator {
             let mut out = std::mem::take(&mut port.out);
             dev.poll(now, &self.sim, host_baud, &mut out);
             port.out = out;
-            port.flush();
+            port.flush(self.ending);
             for ev in dev.take_events() {
                 if !matches!(ev, LmsEvent::Scan(_)) {
                     tracing::debug!(event = ?ev, baud = dev.baud(), host_baud = ?host_baud, "lms");
@@ -615,7 +644,7 @@ impl Emulator {
                 }
             }
             port.out = out;
-            port.flush();
+            port.flush(self.ending);
             if let Some(t) = port.back_at_ns {
                 wake = wake.min(t);
             }
@@ -633,57 +662,111 @@ impl Emulator {
         Ok(wake.max(now))
     }
 
-    /// Runs until `stop` is set or the scenario's duration has passed, then removes the links.
+    /// Runs until `stop` is set or the scenario's duration has passed, ends the stream
+    /// ([`Emulator::end_stream`]), then removes the links.
     pub fn run(&mut self, stop: &AtomicBool) -> Result<EmuSummary, EmuError> {
         let mut last: Option<u64> = None;
         loop {
-            let now = fuzzyloc_shm::now_ns().saturating_sub(self.origin_mono_ns);
+            let now = self.sim_now_ns();
             if stop.load(Ordering::Relaxed) || (self.duration_ns > 0 && now >= self.duration_ns) {
                 break;
             }
-            if let Some(prev) = last {
-                let gap_ms = (now - prev) as f64 * 1e-6;
-                self.summary.max_loop_gap_ms = self.summary.max_loop_gap_ms.max(gap_ms);
-                if gap_ms > 20.0 {
-                    self.summary.late_loops += 1;
-                    tracing::debug!(gap_ms, "emulator loop late");
-                }
-            }
-            last = Some(now);
-            let wake = self.step(now)?;
-            let step_ms =
-                fuzzyloc_shm::now_ns().saturating_sub(self.origin_mono_ns + now) as f64 * 1e-6;
-            self.summary.max_step_ms = self.summary.max_step_ms.max(step_ms);
-            // Sleep until the next byte is due or the host writes (at most 5 ms, so host bytes
-            // and events are never late by more than that).
-            let timeout_ns = wake.saturating_sub(now).clamp(100_000, 5_000_000);
-            let mut fds: Vec<libc::pollfd> = [
-                self.lms.as_ref().and_then(|(_, p)| p.fd()),
-                self.bridge.as_ref().and_then(|(_, p)| p.fd()),
-            ]
-            .into_iter()
-            .flatten()
-            .map(|fd| libc::pollfd {
-                fd,
-                events: libc::POLLIN,
-                revents: 0,
-            })
-            .collect();
-            let ts = libc::timespec {
-                tv_sec: 0,
-                tv_nsec: timeout_ns as libc::c_long,
-            };
-            // SAFETY: fds is a valid array of pollfd for its length; ts outlives the call.
-            unsafe {
-                libc::ppoll(
-                    fds.as_mut_ptr(),
-                    fds.len() as libc::nfds_t,
-                    &ts,
-                    std::ptr::null(),
-                )
-            };
+            self.iterate(now, &mut last)?;
         }
+        self.end_stream(&mut last)?;
         Ok(self.finish())
+    }
+
+    /// Simulation time now: monotonic time since the origin.
+    fn sim_now_ns(&self) -> u64 {
+        fuzzyloc_shm::now_ns().saturating_sub(self.origin_mono_ns)
+    }
+
+    /// The end of a run, like a device switched off after its last scan: the LMS starts no
+    /// scan any more, the telegram on the wire goes out in full, and the emulator waits until
+    /// the host has read every byte. Closing a pty discards what its host has not read yet (the
+    /// kernel hangs up the host's side), so without this the last scans, announced by their
+    /// truth samples, would vanish without the host ever knowing of them, more of them the
+    /// more the host lags behind. Timed events no longer apply. Waits only for a streaming
+    /// LMS, and gives up after [`DRAIN_WATCHDOG`]; [`EmuSummary::lms_drained`] says which.
+    fn end_stream(&mut self, last: &mut Option<u64>) -> Result<(), EmuError> {
+        self.ending = true;
+        let Some((dev, _)) = &mut self.lms else {
+            return Ok(());
+        };
+        // A host that switched the LMS to streaming reads it; one that did not (none connected,
+        // say) is not waited for.
+        let streaming = dev.mode() == lms::LmsMode::Continuous;
+        dev.end_stream();
+        if !streaming {
+            return Ok(());
+        }
+        let watchdog = std::time::Instant::now() + DRAIN_WATCHDOG;
+        loop {
+            let now = self.sim_now_ns();
+            let delivered = self
+                .lms
+                .as_ref()
+                .is_none_or(|(dev, port)| dev.line_idle(now) && port.delivered());
+            if delivered || std::time::Instant::now() >= watchdog {
+                if !delivered {
+                    tracing::warn!(
+                        "the host did not read all the LMS sent within {DRAIN_WATCHDOG:?}"
+                    );
+                }
+                self.summary.lms_drained = Some(delivered);
+                return Ok(());
+            }
+            self.iterate(now, last)?;
+        }
+    }
+
+    /// One iteration of the loop at simulation time `now` (the previous one at `last`): the
+    /// step, its timing statistics, and the sleep until there is work.
+    fn iterate(&mut self, now: u64, last: &mut Option<u64>) -> Result<(), EmuError> {
+        if let Some(prev) = *last {
+            let gap_ms = (now - prev) as f64 * 1e-6;
+            self.summary.max_loop_gap_ms = self.summary.max_loop_gap_ms.max(gap_ms);
+            if gap_ms > 20.0 {
+                self.summary.late_loops += 1;
+                tracing::debug!(gap_ms, "emulator loop late");
+            }
+        }
+        *last = Some(now);
+        let wake = self.step(now)?;
+        let step_ms =
+            fuzzyloc_shm::now_ns().saturating_sub(self.origin_mono_ns + now) as f64 * 1e-6;
+        self.summary.max_step_ms = self.summary.max_step_ms.max(step_ms);
+        // Sleep until the next byte is due or the host writes (at most 5 ms, so host bytes
+        // and events are never late by more than that, nor the end of a run's check for what
+        // the host has read).
+        let timeout_ns = wake.saturating_sub(now).clamp(100_000, 5_000_000);
+        let mut fds: Vec<libc::pollfd> = [
+            self.lms.as_ref().and_then(|(_, p)| p.fd()),
+            self.bridge.as_ref().and_then(|(_, p)| p.fd()),
+        ]
+        .into_iter()
+        .flatten()
+        .map(|fd| libc::pollfd {
+            fd,
+            events: libc::POLLIN,
+            revents: 0,
+        })
+        .collect();
+        let ts = libc::timespec {
+            tv_sec: 0,
+            tv_nsec: timeout_ns as libc::c_long,
+        };
+        // SAFETY: fds is a valid array of pollfd for its length; ts outlives the call.
+        unsafe {
+            libc::ppoll(
+                fds.as_mut_ptr(),
+                fds.len() as libc::nfds_t,
+                &ts,
+                std::ptr::null(),
+            )
+        };
+        Ok(())
     }
 
     /// Closes the ptys and removes the links; returns the counters.

@@ -150,6 +150,8 @@ pub struct LmsEmulator {
     pending_scan: Option<(u64, u64)>,
     /// After 0x10 the device is "off" but its 0x91 reply still goes out.
     reset_pending: bool,
+    /// The stream has ended ([`LmsEmulator::end_stream`]): no scan starts any more.
+    ended: bool,
     events: Vec<LmsEvent>,
     record_events: bool,
     stats: LmsStats,
@@ -183,6 +185,7 @@ impl LmsEmulator {
             last_poll_ns: now_ns,
             pending_scan: None,
             reset_pending: false,
+            ended: false,
             events: Vec::new(),
             record_events: false,
             stats: LmsStats::default(),
@@ -265,6 +268,20 @@ impl LmsEmulator {
     pub fn inject_garbage(&mut self, now_ns: u64, n: usize) {
         let g = self.faults.garbage(n);
         self.line.push(now_ns, &g);
+    }
+
+    /// Ends the stream, as a device switched off after its last scan: the telegram on the wire
+    /// goes out in full, but no scan (streamed or requested) and no garbage starts any more. A
+    /// host that reads until the line is idle has then received every scan that was sent
+    /// (the emulator's end of a run, so that no scan is announced and then cut off).
+    pub fn end_stream(&mut self) {
+        self.ended = true;
+        self.pending_scan = None;
+    }
+
+    /// Whether nothing is queued on the line and its last byte has left the wire by `now_ns`.
+    pub fn line_idle(&self, now_ns: u64) -> bool {
+        self.line.is_idle(now_ns)
     }
 
     fn stalled(&self, now_ns: u64) -> bool {
@@ -535,7 +552,7 @@ impl LmsEmulator {
             }
         }
         let stalled = self.stalled(now_ns);
-        if self.power == Power::On && !stalled {
+        if self.power == Power::On && !stalled && !self.ended {
             if let Some((seq, acq)) = self.pending_scan.take() {
                 self.send_scan(now_ns, seq, acq, sim);
             }

@@ -32,7 +32,7 @@ pub enum PtyError {
 #[derive(Debug)]
 pub struct Pty {
     master: OwnedFd,
-    _slave: OwnedFd,
+    slave: OwnedFd,
     slave_path: PathBuf,
 }
 
@@ -105,7 +105,7 @@ impl Pty {
         )?;
         Ok(Pty {
             master,
-            _slave: slave,
+            slave,
             slave_path,
         })
     }
@@ -160,6 +160,20 @@ impl Pty {
             done += n as usize;
         }
         Ok(done)
+    }
+
+    /// Whether bytes written towards the host are still waiting for it to read them. `poll` on
+    /// the slave first hands the line discipline what the kernel still holds for it (a plain
+    /// `FIONREAD` right after a write often reports 0 for bytes that are on their way).
+    pub fn host_has_unread(&self) -> io::Result<bool> {
+        let mut fd = libc::pollfd {
+            fd: self.slave.as_raw_fd(),
+            events: libc::POLLIN,
+            revents: 0,
+        };
+        // SAFETY: one valid pollfd, no timeout.
+        cvt(unsafe { libc::poll(&mut fd, 1, 0) })?;
+        Ok(fd.revents & libc::POLLIN != 0)
     }
 
     /// The output speed the host side has set on the line (termios2 `c_ospeed`, or the
@@ -285,9 +299,14 @@ mod tests {
         assert_eq!(dev.pty.host_baud(), Some(500_000));
         let bin = [0x02u8, 0x00, 0x0A, 0x0D, 0x11, 0x13, 0x80, 0xFF];
         assert_eq!(dev.pty.write(&bin).unwrap(), bin.len());
+        assert!(dev.pty.host_has_unread().unwrap(), "written, not read yet");
         let mut got = [0u8; 8];
         host.read_exact(&mut got).unwrap();
         assert_eq!(got, bin);
+        assert!(
+            !dev.pty.host_has_unread().unwrap(),
+            "the host read every byte"
+        );
         host.write_all(&bin).unwrap();
         std::thread::sleep(std::time::Duration::from_millis(20));
         let mut buf = [0u8; 64];

@@ -49,7 +49,9 @@ publish = false
 struct Running {
     stop: Arc<AtomicBool>,
     handle: Option<JoinHandle<EmuSummary>>,
-    records: Receiver<EmuRecord>,
+    records_rx: Receiver<EmuRecord>,
+    /// What the emulator recorded so far ([`Running::collect`]).
+    records: Vec<EmuRecord>,
     /// Monotonic time of the emulator's simulation time 0: its clock, on which the scenario's
     /// events happen.
     origin_mono: u64,
@@ -74,7 +76,8 @@ impl Running {
         Running {
             stop,
             handle: Some(handle),
-            records,
+            records_rx: records,
+            records: Vec::new(),
             origin_mono,
         }
     }
@@ -84,10 +87,54 @@ impl Running {
         fuzzyloc_shm::now_ns().saturating_sub(self.origin_mono)
     }
 
-    fn finish(mut self) -> (EmuSummary, Vec<EmuRecord>) {
+    /// Takes what the emulator has recorded since the last call.
+    fn collect(&mut self) {
+        self.records.extend(self.records_rx.try_iter());
+    }
+
+    /// Good scan telegrams (CRC intact) queued after `sim_ns`, on the emulator's clock.
+    fn good_scans_queued_after(&mut self, sim_ns: u64) -> usize {
+        self.collect();
+        self.records
+            .iter()
+            .filter(|r| {
+                matches!(r, EmuRecord::Scan { scan, .. }
+                    if !scan.crc_corrupted && scan.queued_ns > sim_ns)
+            })
+            .count()
+    }
+
+    /// Stops the emulator just after it queued a scan telegram (the one a plain stop would cut
+    /// off), while `host` reads on until the emulator has ended its stream and exited. Every
+    /// scan it sent has then reached the host, which then sees the device go away. Also returns
+    /// when the stop was raised (monotonic ns). The time limit is a watchdog for a hang only.
+    fn finish(mut self, host: &mut Host) -> (EmuSummary, Vec<EmuRecord>, u64) {
+        let watchdog = Instant::now() + Duration::from_secs(60);
+        let scans = |r: &[EmuRecord]| {
+            r.iter()
+                .filter(|r| matches!(r, EmuRecord::Scan { .. }))
+                .count()
+        };
+        self.collect();
+        let before = scans(&self.records);
+        while scans(&self.records) == before {
+            assert!(Instant::now() < watchdog, "no scan to stop after");
+            host.poll();
+            self.collect();
+        }
         self.stop.store(true, Ordering::Relaxed);
-        let summary = self.handle.take().unwrap().join().unwrap();
-        (summary, self.records.try_iter().collect())
+        let stopped_mono = fuzzyloc_shm::now_ns();
+        let handle = self.handle.take().unwrap();
+        while !handle.is_finished() {
+            assert!(
+                Instant::now() < watchdog,
+                "the emulator did not end its stream"
+            );
+            host.poll();
+        }
+        let summary = handle.join().unwrap();
+        self.collect();
+        (summary, std::mem::take(&mut self.records), stopped_mono)
     }
 }
 
@@ -119,7 +166,6 @@ struct Host {
     driver: Option<LmsDriver<SerialLink>>,
     last_baud: Baud,
     scans: Vec<(u64, LmsScan)>,
-    last_poll_mono: u64,
     events: Vec<SessionEvent>,
     /// Monotonic times of the reconnects and disconnects (the emulator's records use the same
     /// clock).
@@ -139,7 +185,6 @@ impl Host {
             driver: Some(driver),
             last_baud: Baud::B9600,
             scans: Vec::new(),
-            last_poll_mono: 0,
             events: Vec::new(),
             reconnects: Vec::new(),
             disconnects: Vec::new(),
@@ -150,7 +195,6 @@ impl Host {
     }
 
     fn poll(&mut self) {
-        self.last_poll_mono = fuzzyloc_shm::now_ns();
         let Some(d) = &mut self.driver else {
             if let Some(link) = open(&self.path, self.last_baud.bits_per_s()) {
                 let mut bauds = vec![self.last_baud];
@@ -255,7 +299,7 @@ fn driver_initialises_from_power_up_to_500000_streams_exact_scans_and_odometry_m
         odo.poll();
     }
     assert!(host.streaming(), "{:?}", host.events);
-    let (summary, records) = emu.finish();
+    let (summary, records, _) = emu.finish(&mut host);
     assert!(
         host.events
             .iter()
@@ -282,6 +326,16 @@ fn driver_initialises_from_power_up_to_500000_streams_exact_scans_and_odometry_m
         "{crc_errors} CRC errors, {cut} cut telegrams"
     );
     assert_eq!(summary.lms.unwrap().power_ons, 1);
+    // The emulator was stopped with a telegram on the wire and the host reading on: it ended
+    // its stream only once the host had read every byte, so every scan it sent arrived, the
+    // last one too (cut telegrams as above aside).
+    assert_eq!(summary.lms_drained, Some(true));
+    let missing = sent.len() - host.scans.len();
+    assert!(
+        missing as u64 <= cut,
+        "{missing} of {} sent scans missing ({cut} cut)",
+        sent.len()
+    );
 
     // Odometry: each sample is the difference of two consecutive `e` replies, in metres.
     let counts: Vec<[i32; 2]> = records
@@ -411,13 +465,16 @@ kind = "crc_rate"
 device = "lms"
 rate = 0.05
 "#;
-    let emu = Running::start(scenario(dir.path(), events));
+    let mut emu = Running::start(scenario(dir.path(), events));
     let mut host = Host::new(&dir.path().join("lms0"));
     // Phases on the emulator's clock (its events are scheduled on it), not the test's: the
-    // totals just before the CRC faults start, then on to 24 s. The time limit is a watchdog.
+    // totals just before the CRC faults start, then on to 24 s and at least 25 good scans
+    // queued after 18.5 s (how many fit in a stretch of its clock depends on how often a
+    // loaded machine runs it). The time limit is a watchdog.
+    let (from, window_scans) = (18_500_000_000, 25);
     let watchdog = Instant::now() + Duration::from_secs(120);
     let mut before_crc = None;
-    while emu.sim_ns() < 24_000_000_000 {
+    while emu.sim_ns() < 24_000_000_000 || emu.good_scans_queued_after(from) < window_scans {
         assert!(Instant::now() < watchdog, "24 s of scenario took 120 s");
         host.poll();
         if before_crc.is_none() && emu.sim_ns() > 17_500_000_000 {
@@ -431,7 +488,7 @@ rate = 0.05
         &host.events[host.events.len().saturating_sub(10)..]
     );
     let origin_mono = emu.origin_mono;
-    let (summary, records) = emu.finish();
+    let (summary, records, stopped_mono) = emu.finish(&mut host);
     let replugs: Vec<u64> = records
         .iter()
         .filter_map(|r| {
@@ -444,8 +501,9 @@ rate = 0.05
         .collect();
     assert_eq!(replugs.len(), 1, "replugged once");
     // Unplug: the driver noticed, reconnected after the device came back, and streamed again
-    // before the next event (the power cycle at 12 s).
-    assert_eq!(host.disconnects.len(), 1, "one disconnect");
+    // before the next event (the power cycle at 12 s); then the emulator's exit.
+    assert_eq!(host.disconnects.len(), 2, "one disconnect and the end");
+    assert!(host.disconnects[1] > stopped_mono);
     assert_eq!(host.reconnects.len(), 1);
     let (back, rc) = (replugs[0], host.reconnects[0]);
     let power_cycle = origin_mono + 12_000_000_000;
@@ -482,17 +540,15 @@ rate = 0.05
     assert_eq!(powered_on.len(), 2, "{powered_on:?}");
     assert!(powered_on[1] > power_cycle);
     // 5 % corrupted from t = 18 s: each counted once, every good one delivered word for word.
-    // Compare on the emulator's clock, leaving out what was still on the wire at the end.
+    // The emulator ended its stream with the host reading, so everything it sent arrived.
+    assert_eq!(summary.lms_drained, Some(true));
     let sent = sent_scans(&records);
-    let end_sim = host.last_poll_mono - origin_mono - 100_000_000;
-    let settled: Vec<_> = sent.iter().filter(|s| s.queued_ns < end_sim).collect();
-    let corrupted = settled.iter().filter(|s| s.crc_corrupted).count() as u64;
-    let all_corrupted = sent.iter().filter(|s| s.crc_corrupted).count() as u64;
+    let corrupted = sent.iter().filter(|s| s.crc_corrupted).count() as u64;
     assert!(corrupted >= 3, "{corrupted}");
     let (crc_late, cut_late) = (crc_errors - crc_before, cut - cut_before);
     assert!(
-        crc_late + cut_late >= corrupted && crc_late <= all_corrupted,
-        "crc errors {crc_late} (+{cut_late} cut) vs corrupted {corrupted}..{all_corrupted}"
+        crc_late + cut_late >= corrupted && crc_late <= corrupted,
+        "crc errors {crc_late} (+{cut_late} cut) vs corrupted {corrupted}"
     );
     let delivered = assert_delivered_exactly(&sent, &host.scans);
     // After the power cycle the session streams again: from its first scan delivered on, every
@@ -512,19 +568,15 @@ rate = 0.05
         "{missing} of {} scans missing after the power cycle ({cut_before} cut)",
         streamed.len()
     );
-    // Every good scan queued from 18.5 s until shortly before the end reached the host (only a
-    // telegram cut by the inter-byte timeout on a loaded machine may be missing).
-    let from = 18_500_000_000;
+    // Every good scan queued from 18.5 s to the end, the last one too, reached the host (only
+    // a telegram cut by the inter-byte timeout on a loaded machine may be missing).
     let window: Vec<usize> = (0..sent.len())
-        .filter(|&k| {
-            !sent[k].crc_corrupted && sent[k].queued_ns > from && sent[k].queued_ns < end_sim
-        })
+        .filter(|&k| !sent[k].crc_corrupted && sent[k].queued_ns > from)
         .collect();
     let missing = window.iter().filter(|&&k| !delivered[k]).count();
-    // Not vacuous: the emulator sends at the line's rate (~37 Hz at 500000 baud) when it is
-    // scheduled, so 5 s hold well over 20 scans even on a loaded machine.
+    // Not vacuous: the run went on until the window held that many.
     assert!(
-        window.len() > 20,
+        window.len() >= window_scans,
         "{} good scans in the window",
         window.len()
     );

@@ -36,7 +36,8 @@ const EXAMPLE: &str = include_str!("../../../scenarios/example.toml");
 ///   fuzzyloc-emu --lms /tmp/fl/lms0 --crc-rate 0.01 --unplug lms:20:2 --power-cycle 40
 ///       1 % corrupted telegrams, the LMS unplugged 2 s at t = 20 s, power cycled at t = 40 s
 ///
-/// Stop with Ctrl-C (or SIGTERM): the links are removed and a summary is printed.
+/// Stop with Ctrl-C (or SIGTERM): a streaming LMS finishes the telegram on the wire and, once the
+/// host has read every byte (at most 5 s), the links are removed and a summary is printed.
 #[derive(Debug, Parser)]
 #[command(name = "fuzzyloc-emu", version, verbatim_doc_comment)]
 struct Args {
