@@ -467,6 +467,9 @@ struct DeviceStats {
     dropped: AtomicU64,
     /// Scans missing from the stream (gaps in the scan timing; SessionCounters::scans_missed).
     missed: AtomicU64,
+    /// Streaming. Stored with `Release` after the messages and counts of what the device
+    /// delivered before, so that a reader that loads it (`Acquire`) and then empties the channel
+    /// has them all ([`Publishing::status`]).
     connected: AtomicBool,
     last_error: AtomicU32,
 }
@@ -546,7 +549,7 @@ fn laser_thread(
                 break Err(e);
             }
         };
-        stats.connected.store(false, Ordering::Relaxed);
+        stats.connected.store(false, Ordering::Release);
         let (s, _link) = drv.into_parts();
         session = Some(s);
         match result {
@@ -564,11 +567,11 @@ fn laser_thread(
 fn log_laser_event(e: &SessionEvent, stats: &DeviceStats) {
     match e {
         SessionEvent::Streaming { .. } => {
-            stats.connected.store(true, Ordering::Relaxed);
+            stats.connected.store(true, Ordering::Release);
             info!(target: "laser", "{e:?}");
         }
         SessionEvent::Silence { .. } => {
-            stats.connected.store(false, Ordering::Relaxed);
+            stats.connected.store(false, Ordering::Release);
             stats.last_error.store(4, Ordering::Relaxed);
             warn!(target: "laser", "{e:?}: re-initialising");
         }
@@ -672,7 +675,7 @@ fn odometry_thread(
             let r = drv.poll(
                 Duration::from_millis(50),
                 &mut |s| {
-                    stats.connected.store(true, Ordering::Relaxed);
+                    stats.connected.store(true, Ordering::Release);
                     if tx.try_send(Msg::Odometry(s)).is_err() {
                         stats.dropped.fetch_add(1, Ordering::Relaxed);
                     }
@@ -689,7 +692,7 @@ fn odometry_thread(
                     }
                     OdometryEvent::Timeout { .. } | OdometryEvent::BadReply { .. } => {
                         stats.last_error.store(7, Ordering::Relaxed);
-                        stats.connected.store(false, Ordering::Relaxed);
+                        stats.connected.store(false, Ordering::Release);
                         debug!(target: "odometry", "{e:?}");
                     }
                 },
@@ -703,7 +706,7 @@ fn odometry_thread(
                 break Err(e);
             }
         };
-        stats.connected.store(false, Ordering::Relaxed);
+        stats.connected.store(false, Ordering::Release);
         let (mut s, _link) = drv.into_parts();
         s.start(now_ns()); // fresh baseline after a reconnect: no jump across the gap
         source = Some(s);
@@ -853,18 +856,31 @@ impl Publishing {
     }
 
     /// The status after `uptime_ns`: the devices' counters summed, the main thread's counts,
-    /// and the first error code among publishing, odometry and laser.
-    fn status(&self, uptime_ns: u64, laser: &DeviceStats, odo: &DeviceStats) -> HwStatus {
+    /// and the first error code among publishing, odometry and laser. Which devices stream is
+    /// read first, and then every message still in `rx` is published: so a status that shows a
+    /// device's link down accounts for everything that link delivered (published, or counted
+    /// as dropped), whatever the scheduling of the threads. (The bench relies on it to count
+    /// every scan of a run.)
+    fn status(
+        &mut self,
+        uptime_ns: u64,
+        rx: &Receiver<Msg>,
+        laser: &DeviceStats,
+        odo: &DeviceStats,
+    ) -> HwStatus {
+        let mut devices = 0;
+        if laser.connected.load(Ordering::Acquire) {
+            devices |= HW_DEVICE_LASER;
+        }
+        if odo.connected.load(Ordering::Acquire) {
+            devices |= HW_DEVICE_ODOMETRY;
+        }
+        while let Ok(msg) = rx.try_recv() {
+            self.publish(msg);
+        }
         let sum = |f: fn(&DeviceStats) -> &AtomicU64| {
             f(laser).load(Ordering::Relaxed) + f(odo).load(Ordering::Relaxed)
         };
-        let mut devices = 0;
-        if laser.connected.load(Ordering::Relaxed) {
-            devices |= HW_DEVICE_LASER;
-        }
-        if odo.connected.load(Ordering::Relaxed) {
-            devices |= HW_DEVICE_ODOMETRY;
-        }
         let last_error_code = [
             self.last_pub_err,
             odo.last_error.load(Ordering::Relaxed),
@@ -974,7 +990,7 @@ pub fn run(a: &RunArgs) -> anyhow::Result<()> {
         let now = now_ns();
         if now >= next_status {
             next_status += 1_000_000_000;
-            let st = out.status(now - t0, &laser_stats, &odo_stats);
+            let st = out.status(now - t0, &rx, &laser_stats, &odo_stats);
             out.publish_status(now, st, a.json);
         }
         if end_ns.is_some_and(|e| now >= e) {
@@ -985,6 +1001,10 @@ pub fn run(a: &RunArgs) -> anyhow::Result<()> {
     for t in threads {
         let _ = t.join();
     }
+    // What the devices delivered before they stopped is published too, with a last status.
+    let now = now_ns();
+    let st = out.status(now - t0, &rx, &laser_stats, &odo_stats);
+    out.publish_status(now, st, a.json);
     info!(
         "stopped: {} scans, {} odometry samples published",
         out.scans, out.odos
