@@ -107,7 +107,9 @@ fn csv_rows(run: &Run, name: &str, header: &str) -> usize {
 
 /// Counts, not rates: how many scans a 20 s run gets depends on the machine (the LMS's
 /// initialisation and the emulator's pacing run on the wall clock), but every one of them must
-/// be accounted for, whatever the load.
+/// be accounted for, whatever the load: the emulator ends its stream only once the hw process
+/// has read every byte, and the bench reads the counters once they are final (no cut-off by
+/// time).
 #[test]
 fn shortened_office_run_accounts_for_every_scan_and_pose() {
     let run = office_run();
@@ -119,8 +121,13 @@ fn shortened_office_run_accounts_for_every_scan_and_pose() {
     let scans = num(report, &["scans"]);
     let missed = num(&details, &["poses_missed_by_scorer"]);
     assert!(emitted > 0.0 && scans > 0.0, "{report:#}");
-    // Every scan the emulator put on the wire is localized, skipped or dropped with a count.
-    assert_eq!(num(report, &["scans_lost_uncounted"]), 0.0, "{report:#}");
+    // Every scan the emulator put on the wire, the last ones too, is localized, skipped or
+    // dropped with a count.
+    assert_eq!(
+        num(report, &["scans_lost_uncounted"]),
+        0.0,
+        "{report:#}\n{details:#}"
+    );
     // The daemon accounted for every scan the hw process published (the bench waits for the
     // counters to settle after the run).
     let daemon = |k: &str| num(&details, &["daemon_status", k]);
@@ -149,11 +156,14 @@ fn shortened_office_run_accounts_for_every_scan_and_pose() {
                   position_error_m,heading_error_deg,localized,truth_in_box,cycle_ms,phase,\
                   reliability,segments_extracted,segments_lps,segments_observed,flags";
     assert_eq!(csv_rows(run, "errors.csv", header) as f64, scans);
-    // One truth sample per scan sent (the emitted ones and those after the cut-off).
+    // One truth sample per scan sent: those the scorer received, and those its subscription
+    // missed (counted as emitted).
     let truth_rows = csv_rows(run, "truth.csv", "stamp_ns,scan_seq,x_m,y_m,heading_rad");
-    assert!(
-        truth_rows as f64 >= emitted,
-        "{truth_rows} truth rows, {emitted} emitted"
+    let truth_missed = num(&details, &["truth_missed_by_scorer"]);
+    assert_eq!(
+        truth_rows as f64 + truth_missed,
+        emitted,
+        "{truth_rows} truth rows, {truth_missed} missed"
     );
     let odometry_rows = csv_rows(run, "odometry.csv", "stamp_ns,x_m,y_m,heading_rad");
     assert!(odometry_rows > 0 && num(report, &["hw_status", "odometry_published"]) > 0.0);

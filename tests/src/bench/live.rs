@@ -50,6 +50,7 @@ pub fn truth_record(t: &Truth) -> TruthRecord {
     TruthRecord {
         stamp_ns: t.stamp_ns,
         pose: Pose2::new(t.x_m, t.y_m, t.heading_rad),
+        seq: t.seq,
         scan_seq: t.scan_seq,
     }
 }

@@ -88,20 +88,14 @@ pub struct Report {
     pub hw_status: BTreeMap<String, u64>,
 }
 
-/// `emitted − (localized + skipped + dropped by hw)`, never negative. `emitted` counts scans up
-/// to a cut-off shortly before the emulator was stopped (later ones may have been on the wire);
-/// `localized_after_cutoff` poses of later scans are taken off the localized count.
-pub fn lost_uncounted(
-    emitted: u64,
-    localized_after_cutoff: u64,
-    daemon: &DaemonCounters,
-    hw_dropped: u64,
-) -> u64 {
-    let accounted = daemon
-        .scans_processed
-        .saturating_sub(localized_after_cutoff)
-        + daemon.scans_skipped
-        + hw_dropped;
+/// `emitted − (localized + skipped + dropped by hw)`, never negative: the scans the emulator
+/// emitted that neither the daemon nor the hw process accounted for. Counts only, no time
+/// window: the bench reads the counters once the run has drained (the emulator ended its
+/// stream with every byte read by the hw process, whose status then showed the laser link down,
+/// and the daemon had accounted for every scan the hw process published), so every emitted scan
+/// has been localized, skipped or dropped with a count by then, whatever the machine's load.
+pub fn lost_uncounted(emitted: u64, daemon: &DaemonCounters, hw_dropped: u64) -> u64 {
+    let accounted = daemon.scans_processed + daemon.scans_skipped + hw_dropped;
     emitted.saturating_sub(accounted)
 }
 
@@ -126,12 +120,7 @@ pub fn build(
         end_to_end_ms: ev.end_to_end_ms,
         overruns: daemon.overruns,
         scans_skipped: daemon.scans_skipped,
-        scans_lost_uncounted: lost_uncounted(
-            ev.scans_emitted,
-            ev.estimates_after_cutoff,
-            daemon,
-            hw.scans_dropped_counted,
-        ),
+        scans_lost_uncounted: lost_uncounted(ev.scans_emitted, daemon, hw.scans_dropped_counted),
         recovered_after_kidnap_scans: has_kidnap.then(|| k.and_then(|k| k.recovered_after_scans)),
         localized_dropped_after_kidnap_scans: has_kidnap
             .then(|| k.and_then(|k| k.localized_dropped_after_scans)),
@@ -401,6 +390,22 @@ mod tests {
             .unwrap()
             .contains_key("recovered_after_kidnap_scans"));
         assert!(j["recovered_after_kidnap_scans"].is_null());
+    }
+
+    /// Every emitted scan, the last ones too, is localized, skipped or dropped with a count;
+    /// what is left is lost, and more accounted than emitted (hw's gap count also counts scans
+    /// the emulator skipped while descheduled) is not a negative loss.
+    #[test]
+    fn lost_uncounted_is_emitted_minus_localized_skipped_and_dropped() {
+        let daemon = DaemonCounters {
+            scans_processed: 520,
+            overruns: 0,
+            scans_skipped: 3,
+        };
+        assert_eq!(lost_uncounted(532, &daemon, 9), 0);
+        assert_eq!(lost_uncounted(536, &daemon, 9), 4);
+        assert_eq!(lost_uncounted(530, &daemon, 9), 0);
+        assert_eq!(lost_uncounted(0, &DaemonCounters::default(), 0), 0);
     }
 
     #[test]

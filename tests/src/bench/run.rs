@@ -9,7 +9,7 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use anyhow::{bail, Context, Result};
-use fuzzyloc_shm::{now_ns, DaemonStatus, Root};
+use fuzzyloc_shm::{now_ns, DaemonStatus, HwStatus, Root, HW_DEVICE_LASER};
 use serde::Serialize;
 
 use super::figures;
@@ -43,6 +43,8 @@ pub struct RunOutcome {
     pub speed: f64,
     pub root: String,
     pub scans_emitted: u64,
+    /// Truth samples the scorer's subscription missed (counted as emitted scans).
+    pub truth_missed_by_scorer: u64,
     pub path_length_m: f64,
     pub estimates_without_truth: usize,
     pub poses_missed_by_scorer: u64,
@@ -487,19 +489,29 @@ impl BenchRun<'_> {
         )
     }
 
-    /// Stops the source first, lets the pipeline drain, and waits until its counters have
-    /// settled (scans in flight are not "lost"; the time limit is a watchdog only); then the
-    /// recorder and the rest. When the source stopped (ns), and the recorder's log if it
-    /// completed it.
-    fn stop_and_drain(
-        &self,
-        live: &mut Live,
-        sup: &mut Supervisor,
-    ) -> Result<(u64, Option<PathBuf>)> {
-        let stop_ns = now_ns();
-        sup.stop("fuzzyloc-emu", Duration::from_secs(3));
-        let drain_until = Instant::now() + Duration::from_secs(20);
-        while Instant::now() < drain_until && !drained(live, stop_ns) {
+    /// Stops the source first and waits until the run has drained ([`drained`]), then stops
+    /// the recorder and the rest: every scan emitted is then localized, skipped or dropped with
+    /// a count. The time limits are watchdogs only: no count depends on how long anything
+    /// took. The recorder's log if it completed it.
+    fn stop_and_drain(&self, live: &mut Live, sup: &mut Supervisor) -> Result<Option<PathBuf>> {
+        // The emulator ends its stream and exits once the hw process has read every byte it
+        // sent (it waits at most 5 s for that, fuzzyloc_emu::DRAIN_WATCHDOG).
+        match sup.stop("fuzzyloc-emu", Duration::from_secs(15)) {
+            Some(st) if st.success() => {}
+            st => tracing::warn!("the emulator ended with {st:?}: its last scans may be lost"),
+        }
+        let emu_exit_ns = now_ns();
+        let drain_until = Instant::now() + Duration::from_secs(30);
+        while !drained(
+            live.last_hw.as_ref(),
+            live.last_daemon.as_ref(),
+            live.last_pose_seq,
+            emu_exit_ns,
+        ) {
+            if Instant::now() >= drain_until {
+                tracing::warn!("the run did not drain within 30 s; its counts are incomplete");
+                break;
+            }
             live.wait_and_drain(Duration::from_millis(100))?;
         }
         // SIGTERM: the recorder writes the scans it still holds and completes the gzip stream.
@@ -515,7 +527,7 @@ impl BenchRun<'_> {
         };
         sup.stop_all(Duration::from_secs(3));
         live.drain()?;
-        Ok((stop_ns, carmen_log))
+        Ok(carmen_log)
     }
 
     /// The scenario's fault windows on the emulator's clock, which started at `emu_start_ns`.
@@ -572,6 +584,7 @@ impl BenchRun<'_> {
             speed: self.opts.speed,
             root: self.paths.root.clone(),
             scans_emitted: ev.scans_emitted,
+            truth_missed_by_scorer: ev.truth_missed_by_scorer,
             path_length_m: ev.path_length_m,
             estimates_without_truth: ev.estimates_without_truth,
             poses_missed_by_scorer: ev.poses_missed_by_scorer,
@@ -642,16 +655,11 @@ pub fn run(opts: &RunOptions, stop: Arc<AtomicBool>) -> Result<RunOutcome> {
     let mut sup = Supervisor::new();
     let emu_start_ns = run.start(&mut sup, &bins, &scenario_path, &daemon_path)?;
     let failure = run.watch(&mut live, &mut sup, &stop)?;
-    let (stop_ns, carmen_log) = run.stop_and_drain(&mut live, &mut sup)?;
+    let carmen_log = run.stop_and_drain(&mut live, &mut sup)?;
     drop(sup);
 
     let faults = run.fault_windows(emu_start_ns);
-    // Scans acquired in the last 50 ms before the stop may still have been on the wire.
-    let cfg = ScoreConfig {
-        emitted_cutoff_ns: Some(stop_ns.saturating_sub(50_000_000)),
-        ..ScoreConfig::default()
-    };
-    let ev = live.scorer.evaluate(&cfg, &faults);
+    let ev = live.scorer.evaluate(&ScoreConfig::default(), &faults);
     let outcome = run.report(&live, &ev, &faults, carmen_log)?;
     let report_dir = &run.paths.report_dir;
     std::fs::write(
@@ -669,22 +677,30 @@ pub fn run(opts: &RunOptions, stop: Arc<AtomicBool>) -> Result<RunOutcome> {
     Ok(outcome)
 }
 
-/// Whether the pipeline has drained after the source stopped at `stop_ns`: status samples of
-/// both processes taken well after the last scan, a daemon that has accounted for every scan the
-/// hw process published, and the daemon's pose of its last scan or a later one received (pose
-/// sequence numbers count processed scans, plus the stale poses published once scans stop).
-/// On a loaded machine the daemon can be seconds behind the source: a fixed wait then counted
-/// its last scans as lost.
-fn drained(live: &Live, stop_ns: u64) -> bool {
-    let fresh = |stamp_ns: u64| stamp_ns > stop_ns + 300_000_000;
-    let (Some(d), Some(h)) = (live.last_daemon, live.last_hw) else {
+/// Whether the run has drained after the emulator exited at `emu_exit_ns` (it exits only once
+/// the hw process has read every byte it sent), by counts and states, never by elapsed time:
+/// - a hw status taken after that shows the laser link down: such a status accounts for every
+///   scan the link delivered (published, or counted as dropped; see fuzzyloc-hw `run`), so its
+///   counts are final;
+/// - the daemon has accounted for every scan the hw process published (processed, skipped or
+///   rejected);
+/// - the bench has the daemon's pose of its last scan or a later one (pose sequence numbers
+///   count processed scans, plus the stale poses published once scans stop).
+///
+/// On a loaded machine the hw process and the daemon can be seconds behind the emulator; a
+/// wait for a fixed time, or a cut-off by time, then left their last scans uncounted.
+fn drained(
+    hw: Option<&HwStatus>,
+    daemon: Option<&DaemonStatus>,
+    last_pose_seq: u64,
+    emu_exit_ns: u64,
+) -> bool {
+    let (Some(h), Some(d)) = (hw, daemon) else {
         return false;
     };
+    let hw_final = h.stamp_ns > emu_exit_ns && h.devices & HW_DEVICE_LASER == 0;
     let accounted = d.scans_processed + d.scans_skipped + d.scans_rejected;
-    fresh(d.stamp_ns)
-        && fresh(h.stamp_ns)
-        && accounted >= h.scans_published
-        && live.last_pose_seq >= d.scans_processed
+    hw_final && accounted >= h.scans_published && last_pose_seq >= d.scans_processed
 }
 
 /// A stamp as f64, NaN when it was never set.
@@ -853,6 +869,49 @@ mod tests {
                 && d.contains("map = \"basement\"")
                 && d.contains("x_m = 0.2")
         );
+    }
+
+    /// The run has drained only with a hw status taken after the emulator exited that shows
+    /// the laser down, a daemon that accounted for every scan it published, and the pose of
+    /// the daemon's last scan.
+    #[test]
+    fn the_run_drains_on_final_counts_not_on_time() {
+        let exit_ns = 50_000_000_000;
+        let hw = HwStatus {
+            stamp_ns: exit_ns + 1,
+            scans_published: 532,
+            dropped: 2,
+            devices: fuzzyloc_shm::HW_DEVICE_ODOMETRY,
+            ..HwStatus::default()
+        };
+        let daemon = DaemonStatus {
+            scans_processed: 529,
+            scans_skipped: 2,
+            scans_rejected: 1,
+            ..DaemonStatus::default()
+        };
+        assert!(drained(Some(&hw), Some(&daemon), 529, exit_ns));
+        // Not yet: a status from before the exit, or with the laser still streaming (scans of
+        // the link may still be on their way through the hw process).
+        let before = HwStatus {
+            stamp_ns: exit_ns,
+            ..hw
+        };
+        assert!(!drained(Some(&before), Some(&daemon), 529, exit_ns));
+        let streaming = HwStatus {
+            devices: HW_DEVICE_LASER,
+            ..hw
+        };
+        assert!(!drained(Some(&streaming), Some(&daemon), 529, exit_ns));
+        // The daemon one scan behind, or the bench one pose behind.
+        let behind = DaemonStatus {
+            scans_processed: 528,
+            ..daemon
+        };
+        assert!(!drained(Some(&hw), Some(&behind), 529, exit_ns));
+        assert!(!drained(Some(&hw), Some(&daemon), 528, exit_ns));
+        assert!(!drained(None, Some(&daemon), 529, exit_ns));
+        assert!(!drained(Some(&hw), None, 529, exit_ns));
     }
 
     #[test]

@@ -30,7 +30,10 @@ pub struct TruthRecord {
     /// True acquisition time of the scan this sample belongs to, ns (the processes' shared clock).
     pub stamp_ns: u64,
     pub pose: Pose2,
-    /// The emulator's count of emitted scans.
+    /// The emulator's sequence number of the sample (gaps: samples the scorer missed).
+    pub seq: u64,
+    /// The scan taken at this pose (its mirror count), 0 when the sample is not tied to a scan
+    /// (a kidnap's).
     pub scan_seq: u64,
 }
 
@@ -102,10 +105,6 @@ pub struct ScoreConfig {
     pub max_truth_gap_ns: u64,
     /// Estimates this long after the end of a fault still count as "during" the fault.
     pub fault_settle_ns: u64,
-    /// Scans acquired after this time are not counted as emitted (they may still have been on
-    /// the wire when the emulator stopped); their poses are reported in
-    /// [`Evaluation::estimates_after_cutoff`].
-    pub emitted_cutoff_ns: Option<u64>,
 }
 
 impl Default for ScoreConfig {
@@ -116,7 +115,6 @@ impl Default for ScoreConfig {
             teleport_jump_rad: 0.6,
             max_truth_gap_ns: 3_000_000_000,
             fault_settle_ns: 2_000_000_000,
-            emitted_cutoff_ns: None,
         }
     }
 }
@@ -196,10 +194,11 @@ pub struct Evaluation {
     pub estimates_without_truth: usize,
     /// Pose messages the scorer itself missed (gaps in their sequence numbers).
     pub poses_missed_by_scorer: u64,
-    /// Scans the emulator emitted (truth samples, one per scan telegram, up to the cut-off).
+    /// Scans the emulator emitted: its truth samples of scans, plus those the scorer missed
+    /// ([`scans_emitted`]).
     pub scans_emitted: u64,
-    /// Estimates of scans acquired after the cut-off.
-    pub estimates_after_cutoff: u64,
+    /// Truth samples the scorer missed (gaps in their sequence numbers).
+    pub truth_missed_by_scorer: u64,
     pub path_length_m: f64,
 }
 
@@ -303,11 +302,7 @@ impl Scorer {
             .map(|s| (s.estimate.recv_ns as f64 - s.estimate.scan_stamp_ns as f64) * 1e-6)
             .collect();
 
-        let cutoff = cfg.emitted_cutoff_ns.unwrap_or(u64::MAX);
-        // Scans of an unplugged laser count as emitted: the LMS scanned them and the robot
-        // lost them, so the hw process must count them (fuzzyloc-hw counts gaps in the scan
-        // timing as missed scans).
-        let scans_emitted = truth.iter().filter(|t| t.stamp_ns <= cutoff).count() as u64;
+        let truth_missed = truth_missed(&truth);
         let converged_after_m = converged_idx
             .map(|i| path_length_until(&truth, &path_cum, series[i].estimate.scan_stamp_ns));
 
@@ -326,8 +321,8 @@ impl Scorer {
             faults: fault_phases(&series, faults, cfg),
             estimates_without_truth: series.iter().filter(|s| s.truth.is_none()).count(),
             poses_missed_by_scorer: poses_missed(&estimates),
-            scans_emitted,
-            estimates_after_cutoff: estimates_after_cutoff(&truth, &estimates, cutoff),
+            scans_emitted: scans_emitted(&truth, truth_missed),
+            truth_missed_by_scorer: truth_missed,
             path_length_m: path_cum.last().copied().unwrap_or(0.0),
             series,
             truth,
@@ -479,16 +474,27 @@ fn poses_missed(estimates: &[EstimateRecord]) -> u64 {
     }
 }
 
-/// Estimates of scans emitted after `cutoff`. Counted by the emitted scan each estimate
-/// belongs to (the truth sample nearest its stamp), not by its own stamp: the hw process's
-/// acquisition stamp differs from the emulator's by a few ms of jitter, so a scan emitted just
-/// before the cut-off may be stamped just after it, and counting it by its stamp would leave
-/// it emitted but never localized.
-fn estimates_after_cutoff(truth: &[TruthRecord], estimates: &[EstimateRecord], cutoff: u64) -> u64 {
-    estimates
-        .iter()
-        .filter(|e| nearest_truth_stamp(truth, e.scan_stamp_ns).unwrap_or(e.scan_stamp_ns) > cutoff)
-        .count() as u64
+/// Truth samples missing between the first and the last sequence number received.
+fn truth_missed(truth: &[TruthRecord]) -> u64 {
+    let mut seqs: Vec<u64> = truth.iter().map(|t| t.seq).collect();
+    seqs.sort_unstable();
+    seqs.dedup();
+    match (seqs.first(), seqs.last()) {
+        (Some(a), Some(b)) => (b - a + 1) - seqs.len() as u64,
+        _ => 0,
+    }
+}
+
+/// The scans the emulator emitted: one truth sample per scan telegram it put on the wire, by
+/// count, not by time. The emulator ends a run only once the hw process has read every byte
+/// it sent, so this is also what the hw process received; no cut-off applies. Samples not tied
+/// to a scan (a kidnap's, `scan_seq` 0) do not count; `missed` samples the scorer lost from
+/// its subscription do, as scans (the bench turns the periodic truth samples off, so only a
+/// kidnap's missed sample would be counted wrongly). Scans of an unplugged laser count too:
+/// the LMS scanned them and the robot lost them, so the hw process must count them
+/// (fuzzyloc-hw counts gaps in the scan timing as missed scans).
+fn scans_emitted(truth: &[TruthRecord], missed: u64) -> u64 {
+    truth.iter().filter(|t| t.scan_seq != 0).count() as u64 + missed
 }
 
 pub fn position_error(e: &Pose2, t: &Pose2) -> f64 {
@@ -528,17 +534,6 @@ fn path_length_until(truth: &[TruthRecord], cum: &[f64], stamp_ns: u64) -> f64 {
         0.0
     } else {
         cum[i - 1]
-    }
-}
-
-/// The stamp of the time-sorted truth sample nearest to `stamp_ns` (ties: the earlier one).
-fn nearest_truth_stamp(truth: &[TruthRecord], stamp_ns: u64) -> Option<u64> {
-    let i = truth.partition_point(|t| t.stamp_ns < stamp_ns);
-    let after = truth.get(i).map(|t| t.stamp_ns);
-    let before = i.checked_sub(1).map(|j| truth[j].stamp_ns);
-    match (before, after) {
-        (Some(b), Some(a)) => Some(if stamp_ns - b <= a - stamp_ns { b } else { a }),
-        (b, a) => b.or(a),
     }
 }
 
@@ -586,7 +581,8 @@ pub(crate) mod synthetic {
             .map(|i| TruthRecord {
                 stamp_ns: t0_ns + i as u64 * DT_NS,
                 pose: Pose2::new(1.0 + 0.02 * i as f64, 2.0, 0.0),
-                scan_seq: i as u64,
+                seq: i as u64 + 1,
+                scan_seq: i as u64 + 1,
             })
             .collect()
     }
@@ -713,36 +709,37 @@ mod tests {
         assert!((l.median - 2.0).abs() < 1e-9);
         assert_eq!(ev.poses_missed_by_scorer, 0);
         assert_eq!(ev.scans_emitted, 100);
-        assert_eq!(ev.estimates_after_cutoff, 0);
-        // With a cut-off at the 90th sample, later scans are neither emitted nor localized.
-        let mut s = Scorer::new();
-        for t in truth_line(100, 0) {
-            s.push_truth(t);
-            let p = t.pose;
-            s.push_estimate(estimate(t.scan_seq, t.stamp_ns, p, true, 0.1));
-        }
-        let cfg = ScoreConfig {
-            emitted_cutoff_ns: Some(89 * DT_NS),
-            ..ScoreConfig::default()
-        };
-        let ev = s.evaluate(&cfg, &[]);
-        assert_eq!((ev.scans_emitted, ev.estimates_after_cutoff), (90, 10));
+        assert_eq!(ev.truth_missed_by_scorer, 0);
         assert!((ev.path_length_m - 1.98).abs() < 1e-9);
-        // The hw's stamps run 3 ms late (acquisition-time jitter): the 90th scan, emitted at
-        // the cut-off, is stamped after it but is still one of the 90 emitted, not lost.
-        let mut s = Scorer::new();
-        for t in truth_line(100, 0) {
-            s.push_truth(t);
-            s.push_estimate(estimate(
-                t.scan_seq,
-                t.stamp_ns + 3_000_000,
-                t.pose,
-                true,
-                0.1,
-            ));
+    }
+
+    /// Emitted scans are counted by the emulator's truth samples, not by time: every scan's
+    /// sample, the last ones too; samples the scorer's subscription missed (gaps in their
+    /// sequence numbers) count as scans; a kidnap's sample (not tied to a scan) does not.
+    #[test]
+    fn emitted_scans_are_the_scan_truth_samples_by_sequence() {
+        let mut truth = truth_line(100, 0);
+        let kidnap = TruthRecord {
+            stamp_ns: 60 * DT_NS - 1,
+            pose: Pose2::new(5.0, 5.0, 1.0),
+            seq: 0,
+            scan_seq: 0,
+        };
+        truth.insert(60, kidnap);
+        for (k, t) in truth.iter_mut().enumerate() {
+            t.seq = k as u64 + 1;
         }
-        let ev = s.evaluate(&cfg, &[]);
-        assert_eq!((ev.scans_emitted, ev.estimates_after_cutoff), (90, 10));
+        let mut s = Scorer::new();
+        // The scorer missed the samples of scans 21-23 (sequence numbers 21-23).
+        for t in truth.iter().filter(|t| !(21..=23).contains(&t.seq)) {
+            s.push_truth(*t);
+            s.push_estimate(estimate(t.seq, t.stamp_ns, t.pose, true, 0.1));
+        }
+        let ev = s.evaluate(&ScoreConfig::default(), &[]);
+        // 97 scan samples received + 3 missed; the kidnap's sample is no scan.
+        assert_eq!(ev.truth_missed_by_scorer, 3);
+        assert_eq!(ev.scans_emitted, 100);
+        assert_eq!(ev.truth.len(), 98);
     }
 
     #[test]
