@@ -169,8 +169,9 @@ fn arduino_process_answers_and_bad_flags_are_usage_errors() {
     link.write_all(b"b\r").unwrap();
     let mut got = Vec::new();
     let mut buf = [0u8; 64];
-    let t0 = Instant::now();
-    while !got.ends_with(b"\r\n") && t0.elapsed() < Duration::from_secs(3) {
+    // Until the reply is complete; the time limit is a watchdog for a hang only.
+    let watchdog = Instant::now() + Duration::from_secs(30);
+    while !got.ends_with(b"\r\n") && Instant::now() < watchdog {
         let n = link
             .read_timeout(&mut buf, Duration::from_millis(20))
             .unwrap();

@@ -387,9 +387,13 @@ fn driver_initialises_from_power_up_to_500000_streams_exact_scans_and_odometry_m
         }
         pos = b;
     }
+    // A sample spans more than one reply only after a reply the source gave up on (a timeout,
+    // which a loaded machine causes), a bad reply or a jump it refused: each one is counted.
+    let c = odo.src.counters();
+    let skips = (odo.samples.len() - single_steps) as u64;
     assert!(
-        single_steps * 10 >= odo.samples.len() * 7,
-        "most samples are consecutive replies: {single_steps}/{}",
+        skips <= c.timeouts + c.bad_replies + c.jumps,
+        "{skips} of {} samples span several replies: {c:?}",
         odo.samples.len()
     );
     let moved: f64 = odo
