@@ -128,6 +128,8 @@ fn shortened_office_run_accounts_for_every_scan_and_pose() {
         0.0,
         "{report:#}\n{details:#}"
     );
+    // And the hw process published no scan the emulator did not emit.
+    assert!(hw_published <= emitted, "{report:#}\n{details:#}");
     // The daemon accounted for every scan the hw process published (the bench waits for the
     // counters to settle after the run).
     let daemon = |k: &str| num(&details, &["daemon_status", k]);
