@@ -10,6 +10,8 @@
 # - No sideways edge between the daemon and the CLI: neither depends on the other; both read the
 #   localizer's keys with fuzzyloc-config, which depends on fuzzyloc-core, toml and thiserror
 #   only (so no device I/O, no IPC and no binary-only crate).
+# - The bench and `fuzzyloc eval` score with fuzzyloc-score, which depends on fuzzyloc-core and
+#   serde only (so it links no IPC, no device I/O and no binary-only crate).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bad=0
@@ -61,5 +63,8 @@ bin_only="anyhow clap tracing-subscriber ctrlc"
     fuzzyloc-core toml thiserror
   forbid fuzzyloc-config "the config reader links no device I/O" $io
   forbid fuzzyloc-config "binary-only dependency in a library" $bin_only
+  only fuzzyloc-score "the scoring library stands on core and serde only" fuzzyloc-core serde
+  forbid fuzzyloc-score "the scoring library links no device I/O" $io
+  forbid fuzzyloc-score "binary-only dependency in a library" $bin_only
 }
 exit $bad

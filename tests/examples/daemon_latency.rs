@@ -12,24 +12,15 @@ use fuzzyloc_e2e::synth::{Rates, Script, SynthPublisher};
 use fuzzyloc_e2e::{cpu_ticks, daemon_config, ticks_per_s, unique_root, Observer, Proc, Scratch};
 use fuzzyloc_shm::{now_ns, ControlKind, ControlRequest};
 
-fn quantile(v: &mut [u64], q: f64) -> u64 {
-    if v.is_empty() {
-        return 0;
-    }
-    v.sort_unstable();
-    let i = ((q * v.len() as f64).ceil() as usize).clamp(1, v.len()) - 1;
-    v[i]
-}
-
-fn row(name: &str, v: &mut [u64]) {
-    let (p50, p99) = (quantile(v, 0.5), quantile(v, 0.99));
-    let max = v.iter().max().copied().unwrap_or(0);
+/// Median, p99 and maximum of nanosecond samples in µs, by the one quantile rule of every
+/// reported number (0 without samples).
+fn row(name: &str, v: &[u64]) {
+    let us: Vec<f64> = v.iter().map(|&ns| ns as f64 / 1e3).collect();
+    let (p50, p99, max) = fuzzyloc_score::stats::median_p99_max(&us)
+        .map_or((0.0, 0.0, 0.0), |m| (m.median, m.p99, m.max));
     println!(
-        "{name:<38} n={:<6} median {:>9.1} µs  p99 {:>9.1} µs  max {:>9.1} µs",
+        "{name:<38} n={:<6} median {p50:>9.1} µs  p99 {p99:>9.1} µs  max {max:>9.1} µs",
         v.len(),
-        p50 as f64 / 1e3,
-        p99 as f64 / 1e3,
-        max as f64 / 1e3
     );
 }
 
@@ -105,10 +96,10 @@ fn main() {
         "first localized after {:?} s; skipped scans {skipped}",
         localized_at
     );
-    row("scan publish -> pose received", &mut latency);
-    row("core cycle (handle_scan)", &mut cycle);
-    row("daemon overhead before pose publish", &mut overhead);
-    row("pose transport + wake-up (+ scan in)", &mut transport);
+    row("scan publish -> pose received", &latency);
+    row("core cycle (handle_scan)", &cycle);
+    row("daemon overhead before pose publish", &overhead);
+    row("pose transport + wake-up (+ scan in)", &transport);
     println!(
         "daemon status: cycle p50 {:.1} µs p99 {:.1} µs max {:.1} µs; overhead p99 (incl. LPS \
          publish) {:.1} µs; overruns {}; skipped {}",

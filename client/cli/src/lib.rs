@@ -7,5 +7,3 @@ pub mod offline;
 pub mod plot;
 /// Drawing maps, beliefs, trajectories into PNG files.
 pub mod render;
-/// Medians and percentiles shared by the offline evaluation and the bench.
-pub mod stats;

@@ -915,7 +915,7 @@ fn cmd_latency(client: &mut Client, a: &LatencyArgs, t: Duration) -> Result<()> 
     }
     lat_us.sort_by(f64::total_cmp);
     // The same quantiles as every other report (interpolated between closest ranks).
-    let q = |p: f64| fuzzyloc_cli::stats::quantile_sorted(&lat_us, p).unwrap_or(f64::NAN);
+    let q = |p: f64| fuzzyloc_score::stats::quantile_sorted(&lat_us, p).unwrap_or(f64::NAN);
     let (p50, p90, p99, max) = (q(0.5), q(0.9), q(0.99), lat_us[lat_us.len() - 1]);
     if a.json {
         println!(

@@ -70,8 +70,8 @@ pub struct OdometryAgreement {
     pub backward_m: f64,
     /// Of those, the ones the derived odometry reports as going forwards.
     pub backward_reported_forward: usize,
-    /// |Δθ derived − Δθ true| per increment, degrees (quantile p: the sorted value at index
-    /// round((n − 1)·p)).
+    /// |Δθ derived − Δθ true| per increment, degrees (quantiles: the one rule of every
+    /// reported number, `fuzzyloc_score::stats::quantile_sorted`; 0 without increments).
     pub rotation_error_deg_median: f64,
     pub rotation_error_deg_p95: f64,
     /// |Δ(x, y) derived − Δ(x, y) true| per increment (robot frame), metres.
@@ -732,17 +732,13 @@ impl CarmenLog {
             rot.push(wrap_angle(d.dtheta_rad - t.dtheta_rad).abs().to_degrees());
             trans.push((d.dx_m - t.dx_m).hypot(d.dy_m - t.dy_m));
         }
-        let q = |v: &mut Vec<f64>, p: f64| {
-            if v.is_empty() {
-                return 0.0;
-            }
-            v.sort_by(f64::total_cmp);
-            v[((v.len() - 1) as f64 * p).round() as usize]
-        };
-        a.rotation_error_deg_median = q(&mut rot, 0.5);
-        a.rotation_error_deg_p95 = q(&mut rot, 0.95);
-        a.translation_error_m_median = q(&mut trans, 0.5);
-        a.translation_error_m_p95 = q(&mut trans, 0.95);
+        use fuzzyloc_score::stats::{quantile_sorted, sorted_finite};
+        let (rot, trans) = (sorted_finite(&rot), sorted_finite(&trans));
+        let q = |v: &[f64], p: f64| quantile_sorted(v, p).unwrap_or(0.0);
+        a.rotation_error_deg_median = q(&rot, 0.5);
+        a.rotation_error_deg_p95 = q(&rot, 0.95);
+        a.translation_error_m_median = q(&trans, 0.5);
+        a.translation_error_m_p95 = q(&trans, 0.95);
         a
     }
 

@@ -12,5 +12,5 @@ pub mod run;
 pub mod scenarios;
 pub mod scorer;
 /// The order statistics, shared with `fuzzyloc eval` so both report the same numbers.
-pub use fuzzyloc_cli::stats;
+pub use fuzzyloc_score::stats;
 pub mod supervisor;

@@ -4,23 +4,22 @@
 //! It is pure (no IPC, no clock): the live subscriber ([`super::live`]) feeds it records with
 //! the stamps the processes published, so it is tested with synthetic runs.
 //!
-//! Definitions:
+//! Scoring is `fuzzyloc_score`'s, `fuzzyloc eval`'s too (errors, box, 2σ, convergence,
+//! quantiles); this module adds what is particular to a live run:
 //! - the error of an estimate is measured against the truth *interpolated at the scan's stamp*
 //!   (truth samples arrive once per emitted scan; across a teleport the nearer side is used,
 //!   never a blend of the two places);
-//! - convergence = the first estimate that is `localized` with a position error below
-//!   [`ScoreConfig::converged_error_m`]; `converged_after_scans` counts estimates from the first
-//!   one (1 = the first scan already converged), `converged_after_m` is the true path length
-//!   travelled until that scan;
-//! - errors, heading errors, the truth-in-box ratio and the 2σ shares (the truth inside the 2σ
-//!   ellipse of the published covariance; the heading error within 2σ of its yaw variance) are
-//!   taken over the estimates from the convergence on, except the recovery windows after a
-//!   kidnap (teleport → recovery, or the rest of the run when it never recovers) which are
-//!   reported separately;
+//! - convergence from ignorance is the first converged estimate before any teleport;
+//!   `converged_after_scans` counts estimates from the first one (1 = the first scan already
+//!   converged), `converged_after_m` is the true path length travelled until that scan;
+//! - errors, heading errors, the truth-in-box ratio and the 2σ shares are taken over the
+//!   estimates from the convergence on, except the recovery windows after a kidnap (teleport →
+//!   recovery, or the rest of the run when it never recovers) which are reported separately;
 //! - cycle times and end-to-end latencies are taken over all estimates.
 
 use fuzzyloc_core::covariance::PoseCovariance;
 use fuzzyloc_core::geometry::{angle_diff, Pose2};
+use fuzzyloc_score::{position_error_m, PoseBox, PoseScore};
 
 use super::stats::{self, MedianP95Max, MedianP99, MedianP99Max};
 
@@ -69,18 +68,20 @@ pub struct EstimateRecord {
 impl EstimateRecord {
     /// Whether the true pose `t` is inside the 2σ ellipse (position) and within 2σ (heading).
     pub fn within_2sigma(&self, t: &Pose2) -> (bool, bool) {
-        let c = PoseCovariance::from_row_major(&self.covariance);
-        let pos = c.position_within_sigmas(t.x_m - self.pose.x_m, t.y_m - self.pose.y_m, 2.0);
-        let head =
-            angle_diff(self.pose.heading_rad, t.heading_rad).abs() <= 2.0 * c.sigma_heading_rad();
-        (pos, head)
+        fuzzyloc_score::within_2sigma(&self.pose, &self.pose_covariance(), t)
     }
 
-    pub fn box_contains(&self, x_m: f64, y_m: f64) -> bool {
-        self.box_min_x_m <= x_m
-            && x_m <= self.box_max_x_m
-            && self.box_min_y_m <= y_m
-            && y_m <= self.box_max_y_m
+    pub fn pose_box(&self) -> PoseBox {
+        PoseBox {
+            min_x_m: self.box_min_x_m,
+            min_y_m: self.box_min_y_m,
+            max_x_m: self.box_max_x_m,
+            max_y_m: self.box_max_y_m,
+        }
+    }
+
+    pub fn pose_covariance(&self) -> PoseCovariance {
+        PoseCovariance::from_row_major(&self.covariance)
     }
 }
 
@@ -94,7 +95,8 @@ pub struct FaultWindow {
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ScoreConfig {
-    /// Position error under which a `localized` estimate counts as converged. 0.3 m.
+    /// Position error under which a `localized` estimate counts as converged
+    /// ([`fuzzyloc_score::CONVERGED_ERROR_M`]).
     pub converged_error_m: f64,
     /// A truth step larger than this between consecutive samples is a teleport (kidnap).
     pub teleport_jump_m: f64,
@@ -110,7 +112,7 @@ pub struct ScoreConfig {
 impl Default for ScoreConfig {
     fn default() -> Self {
         Self {
-            converged_error_m: 0.3,
+            converged_error_m: fuzzyloc_score::CONVERGED_ERROR_M,
             teleport_jump_m: 0.5,
             teleport_jump_rad: 0.6,
             max_truth_gap_ns: 3_000_000_000,
@@ -147,6 +149,19 @@ pub struct ScoredEstimate {
     pub phase: Phase,
     /// Inside (or within the settle time after) a fault window.
     pub in_fault: bool,
+}
+
+impl ScoredEstimate {
+    /// The scores the pooled statistics are taken of.
+    pub fn pose_score(&self) -> PoseScore {
+        PoseScore {
+            position_error_m: self.position_error_m,
+            heading_error_deg: self.heading_error_deg,
+            truth_in_box: self.truth_in_box,
+            truth_in_2sigma: self.truth_in_2sigma,
+            heading_in_2sigma: self.heading_in_2sigma,
+        }
+    }
 }
 
 /// What happened after one teleport.
@@ -257,7 +272,7 @@ impl Scorer {
         let mut truth = self.truth.clone();
         truth.sort_by_key(|t| t.stamp_ns);
         let t = truth_at(&truth, e.scan_stamp_ns, cfg)?;
-        Some(position_error(&e.pose, &t))
+        Some(position_error_m(&e.pose, &t))
     }
 
     pub fn evaluate(&self, cfg: &ScoreConfig, faults: &[FaultWindow]) -> Evaluation {
@@ -286,16 +301,12 @@ impl Scorer {
             assign_phases(&mut series[ci..], &windows);
         }
 
-        let tracked: Vec<&ScoredEstimate> = series
-            .iter()
-            .filter(|s| s.phase == Phase::Tracking && s.truth.is_some())
-            .collect();
-        let pos: Vec<f64> = tracked.iter().map(|s| s.position_error_m).collect();
-        let head: Vec<f64> = tracked.iter().map(|s| s.heading_error_deg).collect();
-        let in_box = tracked.iter().filter(|s| s.truth_in_box).count();
-        let share = |n: usize| (!tracked.is_empty()).then(|| n as f64 / tracked.len() as f64);
-        let in_2sigma = share(tracked.iter().filter(|s| s.truth_in_2sigma).count());
-        let heading_in_2sigma = share(tracked.iter().filter(|s| s.heading_in_2sigma).count());
+        let tracked = fuzzyloc_score::tracking_stats(
+            series
+                .iter()
+                .filter(|s| s.phase == Phase::Tracking && s.truth.is_some())
+                .map(ScoredEstimate::pose_score),
+        );
         let cycle: Vec<f64> = series.iter().map(|s| s.estimate.cycle_ms).collect();
         let e2e: Vec<f64> = series
             .iter()
@@ -310,11 +321,11 @@ impl Scorer {
             scans: series.len(),
             converged_after_scans: converged_idx.map(|i| i + 1),
             converged_after_m,
-            position_error_m: stats::median_p95_max(&pos),
-            heading_error_deg: stats::median_p95_max(&head),
-            truth_in_box_ratio: share(in_box),
-            truth_in_2sigma_ratio: in_2sigma,
-            heading_in_2sigma_ratio: heading_in_2sigma,
+            position_error_m: tracked.position_error_m,
+            heading_error_deg: tracked.heading_error_deg,
+            truth_in_box_ratio: tracked.truth_in_box_ratio,
+            truth_in_2sigma_ratio: tracked.truth_in_2sigma_ratio,
+            heading_in_2sigma_ratio: tracked.heading_in_2sigma_ratio,
             cycle_ms: stats::median_p99_max(&cycle),
             end_to_end_ms: stats::median_p99(&e2e),
             kidnaps,
@@ -341,16 +352,15 @@ fn score_estimate(
     cfg: &ScoreConfig,
 ) -> ScoredEstimate {
     let truth_pose = truth_at(truth, e.scan_stamp_ns, cfg);
-    let (pos, head, in_box, in_2sigma) = match truth_pose {
-        Some(t) => (
-            position_error(&e.pose, &t),
-            angle_diff(e.pose.heading_rad, t.heading_rad)
-                .abs()
-                .to_degrees(),
-            e.box_contains(t.x_m, t.y_m),
-            e.within_2sigma(&t),
-        ),
-        None => (f64::NAN, f64::NAN, false, (false, false)),
+    let score = match truth_pose {
+        Some(t) => fuzzyloc_score::score_pose(&e.pose, &e.pose_box(), &e.pose_covariance(), &t),
+        None => PoseScore {
+            position_error_m: f64::NAN,
+            heading_error_deg: f64::NAN,
+            truth_in_box: false,
+            truth_in_2sigma: false,
+            heading_in_2sigma: false,
+        },
     };
     let in_fault = faults.iter().any(|w| {
         e.scan_stamp_ns >= w.start_ns
@@ -360,11 +370,11 @@ fn score_estimate(
         estimate: *e,
         truth: truth_pose,
         t_s: (e.scan_stamp_ns as f64 - t0 as f64) * 1e-9,
-        position_error_m: pos,
-        heading_error_deg: head,
-        truth_in_box: in_box,
-        truth_in_2sigma: in_2sigma.0,
-        heading_in_2sigma: in_2sigma.1,
+        position_error_m: score.position_error_m,
+        heading_error_deg: score.heading_error_deg,
+        truth_in_box: score.truth_in_box,
+        truth_in_2sigma: score.truth_in_2sigma,
+        heading_in_2sigma: score.heading_in_2sigma,
         phase: Phase::Converging,
         in_fault,
     }
@@ -372,7 +382,11 @@ fn score_estimate(
 
 /// A `localized` estimate within [`ScoreConfig::converged_error_m`] of the truth.
 fn is_converged(s: &ScoredEstimate, cfg: &ScoreConfig) -> bool {
-    s.estimate.localized && s.position_error_m < cfg.converged_error_m
+    fuzzyloc_score::is_converged(
+        s.estimate.localized,
+        s.position_error_m,
+        cfg.converged_error_m,
+    )
 }
 
 /// Per teleport: what happened after it, and its recovery window (from the teleport to the
@@ -497,12 +511,8 @@ fn scans_emitted(truth: &[TruthRecord], missed: u64) -> u64 {
     truth.iter().filter(|t| t.scan_seq != 0).count() as u64 + missed
 }
 
-pub fn position_error(e: &Pose2, t: &Pose2) -> f64 {
-    (e.x_m - t.x_m).hypot(e.y_m - t.y_m)
-}
-
 fn is_jump(a: &TruthRecord, b: &TruthRecord, cfg: &ScoreConfig) -> bool {
-    position_error(&a.pose, &b.pose) > cfg.teleport_jump_m
+    position_error_m(&a.pose, &b.pose) > cfg.teleport_jump_m
         || angle_diff(a.pose.heading_rad, b.pose.heading_rad).abs() > cfg.teleport_jump_rad
 }
 
@@ -521,7 +531,7 @@ fn cumulative_path(truth: &[TruthRecord], cfg: &ScoreConfig) -> Vec<f64> {
     let mut out = Vec::with_capacity(truth.len());
     for (i, t) in truth.iter().enumerate() {
         if i > 0 && !is_jump(&truth[i - 1], t, cfg) {
-            acc += position_error(&truth[i - 1].pose, &t.pose);
+            acc += position_error_m(&truth[i - 1].pose, &t.pose);
         }
         out.push(acc);
     }

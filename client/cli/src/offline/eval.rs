@@ -3,16 +3,13 @@
 //! the log's derived odometry or synthetic (true increments + [`SkidSteerNoise`]), and every
 //! estimate is scored against the log's ground truth.
 //!
-//! Definitions (the same as the bench's report):
-//! - convergence = the first estimate that is `localized` with a position error below
-//!   `converged_error_m`; `converged_after_scans` counts estimates from the first one (1 = the
-//!   first scan already converged); `converged_after_m` is the true path length until then;
+//! Scoring is `fuzzyloc_score`'s, the bench's too (errors, box, 2σ, convergence, confident
+//! wrong, quantiles); this module adds what is particular to a log:
+//! - `converged_after_scans` counts estimates from the run's first one (1 = the first scan
+//!   already converged); `converged_after_m` is the true path length until then;
 //! - position/heading errors, the truth-in-box ratio and the 2σ shares are taken from the
-//!   convergence on; the 2σ share is the share of those scans whose true position lies in
-//!   the 2σ ellipse of the published covariance (`fuzzyloc_core::covariance`), the heading 2σ
-//!   share the share whose heading error is at most 2σ of the yaw variance;
-//! - cycle times are the wall-clock time of `handle_odometry` + `handle_scan`, over all scans;
-//! - quantiles interpolate between closest ranks (numpy's default).
+//!   convergence on, pooled over the runs;
+//! - cycle times are the wall-clock time of `handle_odometry` + `handle_scan`, over all scans.
 //!
 //! Global mode: `starts` runs from total ignorance, their first scans evenly spaced over the
 //! evaluated scans, each lasting `window_m` of true path (or to the end of the log). A run
@@ -24,9 +21,10 @@ use std::time::Instant;
 
 use fuzzyloc_carmen::{CarmenLog, SkidSteerNoise, SyntheticOdometry};
 use fuzzyloc_core::covariance::{pose_covariance, PoseCovariance};
-use fuzzyloc_core::geometry::{angle_diff, Pose2};
+use fuzzyloc_core::geometry::Pose2;
 use fuzzyloc_core::localizer::{Estimate, Localizer};
 use fuzzyloc_core::odometry::Displacement;
+use fuzzyloc_score::{PoseBox, PoseScore};
 
 /// Which odometry feeds the localizer.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
@@ -72,8 +70,8 @@ impl Default for EvalConfig {
             mode: Mode::Tracking,
             starts: 20,
             window_m: 30.0,
-            converged_error_m: 0.3,
-            wrong_error_m: 1.0,
+            converged_error_m: fuzzyloc_score::CONVERGED_ERROR_M,
+            wrong_error_m: fuzzyloc_score::CONFIDENT_WRONG_ERROR_M,
             stay_ratio: 0.9,
             start_sigma_xy_m: 0.3,
             start_sigma_heading_rad: 5f64.to_radians(),
@@ -105,6 +103,24 @@ pub struct Scored {
     pub n_segments: u32,
 }
 
+impl Scored {
+    /// The scores the pooled statistics are taken of.
+    pub fn pose_score(&self) -> PoseScore {
+        PoseScore {
+            position_error_m: self.position_error_m,
+            heading_error_deg: self.heading_error_deg,
+            truth_in_box: self.truth_in_box,
+            truth_in_2sigma: self.truth_in_2sigma,
+            heading_in_2sigma: self.heading_in_2sigma,
+        }
+    }
+
+    /// `(localized, position_error_m)`, what convergence and confident wrong look at.
+    fn localized_error(&self) -> (bool, f64) {
+        (self.localized, self.position_error_m)
+    }
+}
+
 /// One run (tracking: the only one; global: one per start).
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct Run {
@@ -116,9 +132,7 @@ pub struct Run {
     pub odometry_rejected: usize,
 }
 
-pub use crate::stats::{
-    median_p95_max, median_p99_max, quantile_sorted, MedianP95Max, MedianP99Max,
-};
+pub use fuzzyloc_score::stats::{median_p95_max, median_p99_max, MedianP95Max, MedianP99Max};
 
 /// The whole evaluation's result.
 #[derive(Debug, Clone, PartialEq, Default)]
@@ -204,20 +218,22 @@ impl Driver<'_> {
         let truth = self.log.scans[k]
             .truth
             .expect("evaluated scans have a truth");
-        let p = e.pose;
-        let heading_error_rad = angle_diff(p.heading_rad, truth.heading_rad).abs();
+        let bbox = PoseBox {
+            min_x_m: e.box_min_x_m,
+            min_y_m: e.box_min_y_m,
+            max_x_m: e.box_max_x_m,
+            max_y_m: e.box_max_y_m,
+        };
+        let score = fuzzyloc_score::score_pose(&e.pose, &bbox, cov, &truth);
         Scored {
             scan: k,
             truth,
-            estimate: p,
-            position_error_m: (p.x_m - truth.x_m).hypot(p.y_m - truth.y_m),
-            heading_error_deg: heading_error_rad.to_degrees(),
-            truth_in_2sigma: cov.position_within_sigmas(truth.x_m - p.x_m, truth.y_m - p.y_m, 2.0),
-            heading_in_2sigma: heading_error_rad <= 2.0 * cov.sigma_heading_rad(),
-            truth_in_box: e.box_min_x_m <= truth.x_m
-                && truth.x_m <= e.box_max_x_m
-                && e.box_min_y_m <= truth.y_m
-                && truth.y_m <= e.box_max_y_m,
+            estimate: e.pose,
+            position_error_m: score.position_error_m,
+            heading_error_deg: score.heading_error_deg,
+            truth_in_2sigma: score.truth_in_2sigma,
+            heading_in_2sigma: score.heading_in_2sigma,
+            truth_in_box: score.truth_in_box,
             localized: e.localized,
             cycle_ms,
             path_m,
@@ -324,17 +340,10 @@ impl Driver<'_> {
 }
 
 fn finish_run(run: &mut Run, cfg: &EvalConfig) {
-    let conv = |s: &Scored| s.localized && s.position_error_m < cfg.converged_error_m;
-    run.converged_at = run.series.iter().position(conv);
-    let mut streak = 0;
-    for s in &run.series {
-        if s.localized && s.position_error_m > cfg.wrong_error_m {
-            streak += 1;
-            run.max_confident_wrong_run = run.max_confident_wrong_run.max(streak);
-        } else {
-            streak = 0;
-        }
-    }
+    let scans = || run.series.iter().map(Scored::localized_error);
+    run.converged_at = fuzzyloc_score::first_converged(scans(), cfg.converged_error_m);
+    run.max_confident_wrong_run =
+        fuzzyloc_score::longest_confident_wrong_streak(scans(), cfg.wrong_error_m);
     run.success = run.converged_at.is_some_and(|c| {
         let after = &run.series[c..];
         let good = after
@@ -410,10 +419,7 @@ pub fn evaluate(
 
 /// Pools the runs into the report's metrics.
 pub fn summarise(runs: Vec<Run>, cfg: &EvalConfig) -> Evaluation {
-    let mut pos = Vec::new();
-    let mut head = Vec::new();
-    let mut in_box = 0usize;
-    let (mut in_2sigma, mut heading_in_2sigma) = (0usize, 0usize);
+    let mut tracked: Vec<PoseScore> = Vec::new();
     let mut cycle = Vec::new();
     let mut conv_scans = Vec::new();
     let mut conv_m = Vec::new();
@@ -426,31 +432,31 @@ pub fn summarise(runs: Vec<Run>, cfg: &EvalConfig) -> Evaluation {
         ev.confident_wrong_scans += r
             .series
             .iter()
-            .filter(|s| s.localized && s.position_error_m > cfg.wrong_error_m)
+            .filter(|s| {
+                fuzzyloc_score::is_confident_wrong(
+                    s.localized,
+                    s.position_error_m,
+                    cfg.wrong_error_m,
+                )
+            })
             .count();
         ev.scans_without_segments += r.series.iter().filter(|s| s.n_segments == 0).count();
         if let Some(c) = r.converged_at {
             conv_scans.push((c + 1) as f64);
             conv_m.push(r.series[c].path_m);
-            for s in &r.series[c..] {
-                pos.push(s.position_error_m);
-                head.push(s.heading_error_deg);
-                in_box += s.truth_in_box as usize;
-                in_2sigma += s.truth_in_2sigma as usize;
-                heading_in_2sigma += s.heading_in_2sigma as usize;
-            }
+            tracked.extend(r.series[c..].iter().map(Scored::pose_score));
         }
     }
     ev.scans = scans;
     // One run: its values; several: the median over the runs that converged.
     ev.converged_after_scans = median_p95_max(&conv_scans).map(|m| m.median);
     ev.converged_after_m = median_p95_max(&conv_m).map(|m| m.median);
-    ev.position_error_m = median_p95_max(&pos);
-    ev.heading_error_deg = median_p95_max(&head);
-    let share = |n: usize| (!pos.is_empty()).then(|| n as f64 / pos.len() as f64);
-    ev.truth_in_box_ratio = share(in_box);
-    ev.truth_in_2sigma_ratio = share(in_2sigma);
-    ev.heading_in_2sigma_ratio = share(heading_in_2sigma);
+    let t = fuzzyloc_score::tracking_stats(tracked);
+    ev.position_error_m = t.position_error_m;
+    ev.heading_error_deg = t.heading_error_deg;
+    ev.truth_in_box_ratio = t.truth_in_box_ratio;
+    ev.truth_in_2sigma_ratio = t.truth_in_2sigma_ratio;
+    ev.heading_in_2sigma_ratio = t.heading_in_2sigma_ratio;
     ev.cycle_ms = median_p99_max(&cycle);
     ev.starts = runs.len();
     if cfg.mode == Mode::Global && !runs.is_empty() {
@@ -560,16 +566,6 @@ mod tests {
             path_m: 0.0,
             n_segments: 3,
         }
-    }
-
-    #[test]
-    fn quantiles_interpolate_like_numpy() {
-        let s = [1.0, 2.0, 3.0, 4.0];
-        assert_eq!(quantile_sorted(&s, 0.5), Some(2.5));
-        assert!((quantile_sorted(&s, 0.95).unwrap() - 3.85).abs() < 1e-12);
-        assert_eq!(quantile_sorted(&[], 0.5), None);
-        let m = median_p95_max(&[3.0, f64::NAN, 1.0, 2.0]).unwrap();
-        assert_eq!((m.median, m.max), (2.0, 3.0));
     }
 
     #[test]

@@ -1,5 +1,6 @@
-//! Order statistics shared by the bench's report.json and `fuzzyloc eval`: medians and
-//! percentiles of error and latency samples (one definition, so both report the same numbers).
+//! Order statistics: medians and percentiles of error and latency samples. One quantile rule
+//! for every number the bench and `fuzzyloc eval` report: linear interpolation between closest
+//! ranks (numpy's default), so the same sample gives the same number in both.
 
 use serde::Serialize;
 
@@ -94,6 +95,27 @@ mod tests {
     fn interpolates_between_ranks() {
         assert_eq!(quantile_sorted(&[0.0, 1.0], 0.5), Some(0.5));
         assert!((quantile_sorted(&[0.0, 10.0, 20.0, 30.0], 0.95).unwrap() - 28.5).abs() < 1e-12);
+    }
+
+    /// The values numpy's default (`method="linear"`) gives.
+    #[test]
+    fn quantiles_match_numpy_linear() {
+        let close = |got: Option<f64>, want: f64| (got.unwrap() - want).abs() < 1e-12;
+        // numpy.quantile([1, 2, 3, 4], [0.5, 0.95]) = [2.5, 3.85].
+        assert!(close(quantile_sorted(&[1.0, 2.0, 3.0, 4.0], 0.5), 2.5));
+        assert!(close(quantile_sorted(&[1.0, 2.0, 3.0, 4.0], 0.95), 3.85));
+        // numpy.quantile([15, 20, 35, 40, 50], 0.4) = 29.0.
+        assert!(close(
+            quantile_sorted(&[15.0, 20.0, 35.0, 40.0, 50.0], 0.4),
+            29.0
+        ));
+        // numpy.quantile([1, 3, 4, 7, 11], 0.3) = 3.2; of one value, that value.
+        assert!(close(
+            quantile_sorted(&[1.0, 3.0, 4.0, 7.0, 11.0], 0.3),
+            3.2
+        ));
+        assert_eq!(quantile_sorted(&[2.0], 0.99), Some(2.0));
+        assert_eq!(quantile_sorted(&[], 0.5), None);
     }
 
     #[test]
