@@ -265,7 +265,7 @@ pub struct EmuSummary {
     pub truth_errors: u64,
     /// Whether, at the end of the run, the host had read every byte the streaming LMS sent
     /// before its pty was closed ([`Emulator::run`]); `false` when [`DRAIN_WATCHDOG`] ran out
-    /// first, `None` without an LMS or when it was not streaming.
+    /// first, `None` without an LMS, when it was not streaming or when no host had it open.
     pub lms_drained: Option<bool>,
     /// Longest time between two emulator iterations (a stalled emulator delays bytes: a host
     /// with a 35 ms inter-byte timeout then drops a truncated telegram).
@@ -688,17 +688,32 @@ impl Emulator {
     /// kernel hangs up the host's side), so without this the last scans, announced by their
     /// truth samples, would vanish without the host ever knowing of them, more of them the
     /// more the host lags behind. Timed events no longer apply. Waits only for a streaming
-    /// LMS, and gives up after [`DRAIN_WATCHDOG`]; [`EmuSummary::lms_drained`] says which.
+    /// LMS whose device a host has open, and gives up after [`DRAIN_WATCHDOG`];
+    /// [`EmuSummary::lms_drained`] says which.
     fn end_stream(&mut self, last: &mut Option<u64>) -> Result<(), EmuError> {
         self.ending = true;
         let Some((dev, _)) = &mut self.lms else {
             return Ok(());
         };
-        // A host that switched the LMS to streaming reads it; one that did not (none connected,
-        // say) is not waited for.
+        // A host that switched the LMS to streaming and still has the device open reads it; one
+        // that did not, or has closed it (stopped before the emulator), is not waited for.
         let streaming = dev.mode() == lms::LmsMode::Continuous;
         dev.end_stream();
         if !streaming {
+            return Ok(());
+        }
+        let attached = self
+            .lms
+            .as_mut()
+            .and_then(|(_, port)| port.dev.as_mut())
+            .map(|d| {
+                d.pty.host_attached().unwrap_or_else(|e| {
+                    tracing::warn!(error = %e, "cannot tell whether a host has the LMS open");
+                    true
+                })
+            });
+        if attached == Some(false) {
+            tracing::info!("no host has the LMS open: nothing to wait for");
             return Ok(());
         }
         let watchdog = std::time::Instant::now() + DRAIN_WATCHDOG;

@@ -32,7 +32,8 @@ pub enum PtyError {
 #[derive(Debug)]
 pub struct Pty {
     master: OwnedFd,
-    slave: OwnedFd,
+    /// Always open, except for a moment in [`Pty::host_attached`].
+    slave: Option<OwnedFd>,
     slave_path: PathBuf,
 }
 
@@ -105,7 +106,7 @@ impl Pty {
         )?;
         Ok(Pty {
             master,
-            slave,
+            slave: Some(slave),
             slave_path,
         })
     }
@@ -166,14 +167,40 @@ impl Pty {
     /// the slave first hands the line discipline what the kernel still holds for it (a plain
     /// `FIONREAD` right after a write often reports 0 for bytes that are on their way).
     pub fn host_has_unread(&self) -> io::Result<bool> {
+        let Some(slave) = &self.slave else {
+            return Ok(false);
+        };
         let mut fd = libc::pollfd {
-            fd: self.slave.as_raw_fd(),
+            fd: slave.as_raw_fd(),
             events: libc::POLLIN,
             revents: 0,
         };
         // SAFETY: one valid pollfd, no timeout.
         cvt(unsafe { libc::poll(&mut fd, 1, 0) })?;
         Ok(fd.revents & libc::POLLIN != 0)
+    }
+
+    /// Whether a host has the device open. The master reports a hang-up only once no slave fd
+    /// is open, so the emulator's own is closed for the check and opened again after it; a host
+    /// that closes the device at that moment sees nothing of it, but for the emulator it is as
+    /// if the host had gone a moment earlier (use it at the end of a run).
+    pub fn host_attached(&mut self) -> io::Result<bool> {
+        use std::os::unix::fs::OpenOptionsExt;
+        self.slave = None;
+        let mut fd = libc::pollfd {
+            fd: self.master.as_raw_fd(),
+            events: 0,
+            revents: 0,
+        };
+        // SAFETY: one valid pollfd, no timeout (POLLHUP is reported whatever `events` asks).
+        cvt(unsafe { libc::poll(&mut fd, 1, 0) })?;
+        let slave = fs::OpenOptions::new()
+            .read(true)
+            .write(true)
+            .custom_flags(libc::O_NOCTTY | libc::O_NONBLOCK)
+            .open(&self.slave_path)?;
+        self.slave = Some(slave.into());
+        Ok(fd.revents & libc::POLLHUP == 0)
     }
 
     /// The output speed the host side has set on the line (termios2 `c_ospeed`, or the
@@ -289,7 +316,7 @@ mod tests {
     fn bytes_cross_the_pty_unchanged_and_the_host_speed_is_visible() {
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("dev/lms0");
-        let dev = PtyDevice::open(&path, 9600).unwrap();
+        let mut dev = PtyDevice::open(&path, 9600).unwrap();
         assert_eq!(fs::read_link(&path).unwrap(), dev.pty.slave_path());
         assert_eq!(dev.pty.host_baud(), Some(9600));
         let mut host = serialport::new(path.to_string_lossy(), 500_000)
@@ -308,10 +335,20 @@ mod tests {
             "the host read every byte"
         );
         host.write_all(&bin).unwrap();
-        std::thread::sleep(std::time::Duration::from_millis(20));
-        let mut buf = [0u8; 64];
-        assert_eq!(dev.pty.read(&mut buf).unwrap(), 8);
-        assert_eq!(buf[..8], bin);
+        // Until the bytes arrive; the time limit is a watchdog for a hang only.
+        let (mut buf, mut n) = ([0u8; 64], 0);
+        let watchdog = std::time::Instant::now() + std::time::Duration::from_secs(30);
+        while n < 8 && std::time::Instant::now() < watchdog {
+            n += dev.pty.read(&mut buf[n..]).unwrap();
+        }
+        assert_eq!(buf[..n], bin);
+        // The host is there; once it has gone, the master sees it (and the emulator's own
+        // slave fd is open again after each check: what it writes is still taken).
+        assert!(dev.pty.host_attached().unwrap());
+        drop(host);
+        assert!(!dev.pty.host_attached().unwrap());
+        assert_eq!(dev.pty.write(&bin).unwrap(), bin.len());
+        assert!(dev.pty.host_has_unread().unwrap());
         drop(dev);
         assert!(
             fs::symlink_metadata(&path).is_err(),

@@ -590,3 +590,24 @@ rate = 0.05
         window.len()
     );
 }
+
+/// A host that closed the device before the emulator stopped is not waited for: the end of the
+/// run finds no host with the LMS open and closes at once, without claiming a drain.
+#[test]
+fn a_host_that_has_gone_is_not_waited_for_at_the_end() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut emu = Running::start(scenario(dir.path(), ""));
+    let mut host = Host::new(&dir.path().join("lms0"));
+    // Until a few scans streamed; the time limit is a watchdog for a hang only.
+    let watchdog = Instant::now() + Duration::from_secs(60);
+    while host.scans.len() < 5 {
+        assert!(Instant::now() < watchdog, "{:?}", host.events);
+        host.poll();
+    }
+    assert!(host.streaming());
+    drop(host);
+    emu.stop.store(true, Ordering::Relaxed);
+    let summary = emu.handle.take().unwrap().join().unwrap();
+    assert_eq!(summary.lms_drained, None);
+    assert!(summary.lms.unwrap().scans_sent >= 5);
+}
