@@ -1154,7 +1154,7 @@ mod tests {
                 .contains("did you mean `clients.pose_subscribers`"),
             "{e}"
         );
-        // A map file larger than any map is refused by its size, before it is read.
+        // A map file larger than any map is refused: at most the limit + 1 bytes are read.
         let big = tempfile::NamedTempFile::with_suffix(".toml").unwrap();
         big.as_file()
             .set_len(fuzzyloc_core::map::MAX_MAP_TEXT_BYTES as u64 + 1)

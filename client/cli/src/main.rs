@@ -212,7 +212,8 @@ struct BeliefArgs {
     /// Output PNG file.
     #[arg(long, value_name = "FILE")]
     png: PathBuf,
-    /// Overlay the walls of this map: a built-in name (office, basement) or a map TOML file.
+    /// Overlay the walls of this map: a built-in name (office, basement) or a map TOML file
+    /// (a path with a `/` or ending in `.toml`; a built-in name wins).
     #[arg(long, value_name = "FILE|NAME")]
     map: Option<String>,
     /// Scale of the picture.

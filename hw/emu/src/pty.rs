@@ -184,8 +184,16 @@ impl Pty {
     /// is open, so the emulator's own is closed for the check and opened again after it; a host
     /// that closes the device at that moment sees nothing of it, but for the emulator it is as
     /// if the host had gone a moment earlier (use it at the end of a run).
+    ///
+    /// A host that holds the line exclusively (TIOCEXCL, as serial libraries open it) refuses
+    /// any further open to a process without CAP_SYS_ADMIN: that refusal is the answer, and
+    /// the emulator's own fd is never given up for it.
     pub fn host_attached(&mut self) -> io::Result<bool> {
-        use std::os::unix::fs::OpenOptionsExt;
+        match self.open_slave() {
+            Err(e) if e.raw_os_error() == Some(libc::EBUSY) => return Ok(true),
+            Err(e) => return Err(e),
+            Ok(probe) => drop(probe),
+        }
         self.slave = None;
         let mut fd = libc::pollfd {
             fd: self.master.as_raw_fd(),
@@ -193,14 +201,28 @@ impl Pty {
             revents: 0,
         };
         // SAFETY: one valid pollfd, no timeout (POLLHUP is reported whatever `events` asks).
-        cvt(unsafe { libc::poll(&mut fd, 1, 0) })?;
+        let polled = cvt(unsafe { libc::poll(&mut fd, 1, 0) });
+        let reopened = self.open_slave();
+        match reopened {
+            Ok(slave) => self.slave = Some(slave),
+            // A host opened it exclusively in between: it is attached (the emulator goes on
+            // without its own fd, as `host_has_unread` then says nothing is unread).
+            Err(e) if e.raw_os_error() == Some(libc::EBUSY) => return Ok(true),
+            Err(e) => return Err(e),
+        }
+        polled?;
+        Ok(fd.revents & libc::POLLHUP == 0)
+    }
+
+    /// A new fd on the slave side (no controlling terminal, non-blocking).
+    fn open_slave(&self) -> io::Result<OwnedFd> {
+        use std::os::unix::fs::OpenOptionsExt;
         let slave = fs::OpenOptions::new()
             .read(true)
             .write(true)
             .custom_flags(libc::O_NOCTTY | libc::O_NONBLOCK)
             .open(&self.slave_path)?;
-        self.slave = Some(slave.into());
-        Ok(fd.revents & libc::POLLHUP == 0)
+        Ok(slave.into())
     }
 
     /// The output speed the host side has set on the line (termios2 `c_ospeed`, or the

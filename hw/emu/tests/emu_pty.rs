@@ -133,6 +133,14 @@ impl Running {
             host.poll();
         }
         let summary = handle.join().unwrap();
+        // The emulator has closed the device; the host may not have polled the hang-up yet.
+        while host.driver.is_some() {
+            assert!(
+                Instant::now() < watchdog,
+                "the host did not see the device go"
+            );
+            host.poll();
+        }
         self.collect();
         (summary, std::mem::take(&mut self.records), stopped_mono)
     }

@@ -159,7 +159,8 @@ pub struct MapBuildArgs {
 /// `fuzzyloc map render`.
 #[derive(Debug, clap::Args)]
 pub struct MapRenderArgs {
-    /// Map file (TOML) or the name of a built-in map.
+    /// The name of a built-in map, or a map TOML file (a path with a `/` or ending in `.toml`;
+    /// a built-in name wins).
     #[arg(value_name = "MAP")]
     pub map: String,
     /// Output PNG.
@@ -199,7 +200,8 @@ a start succeeds when it converges (localized, error < 0.3 m) and then stays wit
 #[derive(Debug, clap::Args)]
 #[command(after_help = EVAL_AFTER_HELP)]
 pub struct EvalArgs {
-    /// A-priori map (TOML file, e.g. from `fuzzyloc map build`, or a built-in name).
+    /// A-priori map: a built-in name, or a TOML file (e.g. from `fuzzyloc map build`; a path
+    /// with a `/` or ending in `.toml`).
     #[arg(long, value_name = "MAP")]
     pub map: String,
     /// CARMEN log (plain or .gz) with corrected poses (the ground truth).
