@@ -70,7 +70,11 @@ impl PossibilityGrid {
             // update (no discount) keeps its own rule: a floor cell is skipped only while the
             // floor is the bias, where the product cannot move it anyway.
             skip_floor: keep > 0.0 || self.floor_h <= bias + 1e-7,
-            floor_cut: self.floor_h + 1e-7,
+            floor_cut: if keep > 0.0 {
+                self.floor_h + 1e-7
+            } else {
+                bias + 1e-7
+            },
         };
 
         self.epoch = self.epoch.wrapping_add(1);
@@ -91,19 +95,22 @@ impl PossibilityGrid {
         self.scan_attempted += 1;
         let snap_offsets = self.cfg.snap_offsets;
         if self.touched.is_empty() && skipped_floor > 0 {
-            // Only floor cells could explain it: a total conflict with the belief (H = bias).
-            if bias < self.cfg.min_consistency {
+            // Only floor cells could explain it: a total conflict with the belief above the
+            // floor (H = bias). Reporting the floor's height instead (what the floor explains it
+            // with) lost a Freiburg 079 tracking run (docs/decisions.md).
+            let h = bias;
+            if h < self.cfg.min_consistency {
                 self.stats.observations_rejected += 1;
                 self.scan_rejected += 1;
-                self.scan_rejected_best = self.scan_rejected_best.max(bias);
-                return ObserveOutcome::Rejected { consistency: bias };
+                self.scan_rejected_best = self.scan_rejected_best.max(h);
+                return ObserveOutcome::Rejected { consistency: h };
             }
             self.stats.observations_applied += 1;
             self.scan_applied += 1;
             self.stats.resets_on_collapse += 1;
             self.reset_ignorance();
             return ObserveOutcome::Applied {
-                consistency: bias,
+                consistency: h,
                 n_cells: 0,
             };
         }
@@ -330,6 +337,9 @@ impl PossibilityGrid {
         let (w, height) = (self.width, self.height);
         let n = w * height;
         let flat = HeadingTrap::flat(floor);
+        // Discounted, a cell at the old floor (within the candidates' cut) lands exactly on
+        // the new one: the floor is one value, and rounding must not lift a cell out of it.
+        let old_floor_cut = self.floor_h + 1e-7;
         let (scratch, s_beta, s_snap) = (&self.scratch, &self.s_beta, &self.s_snap);
         let touched = &self.band_touched;
         let front = CellsShared::new(&mut self.front);
@@ -348,7 +358,12 @@ impl PossibilityGrid {
                     // row that ends flat at the floor is flagged so again (skipped next time).
                     let mut flat_row = true;
                     for i in r * w + win.c0..r * w + win.c1 {
-                        let t = f.get(i).scaled_then_shifted(keep, shift, bias);
+                        let old = f.get(i);
+                        let t = if old.h <= old_floor_cut {
+                            flat
+                        } else {
+                            old.scaled_then_shifted(keep, shift, bias)
+                        };
                         if t == flat {
                             // As a filled row: a flat cell has no sub-cell position.
                             f.ox[i - a] = 0.0;

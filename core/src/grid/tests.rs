@@ -1178,10 +1178,7 @@ fn discounted_evidence_does_not_sort_the_floor() {
             let floor = g.floor_height();
             assert!(floor < 0.3, "{floor}");
             for (name, t) in [("C", c_in_band), ("D", d_no_band)] {
-                assert!(
-                    (t.h - floor).abs() < 1e-6 && t.core >= TAU,
-                    "{name}: {t:?}, floor {floor}"
-                );
+                assert_eq!(t, HeadingTrap::flat(floor), "{name}, floor {floor}");
             }
         } else {
             assert!((c_in_band.h - 0.3).abs() < 1e-3, "C {c_in_band:?}");
