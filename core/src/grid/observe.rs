@@ -98,19 +98,18 @@ impl PossibilityGrid {
             // Only floor cells could explain it: a total conflict with the belief above the
             // floor (H = bias). Reporting the floor's height instead (what the floor explains it
             // with) lost a Freiburg 079 tracking run (docs/decisions.md).
-            let h = bias;
-            if h < self.cfg.min_consistency {
+            if bias < self.cfg.min_consistency {
                 self.stats.observations_rejected += 1;
                 self.scan_rejected += 1;
-                self.scan_rejected_best = self.scan_rejected_best.max(h);
-                return ObserveOutcome::Rejected { consistency: h };
+                self.scan_rejected_best = self.scan_rejected_best.max(bias);
+                return ObserveOutcome::Rejected { consistency: bias };
             }
             self.stats.observations_applied += 1;
             self.scan_applied += 1;
             self.stats.resets_on_collapse += 1;
             self.reset_ignorance();
             return ObserveOutcome::Applied {
-                consistency: h,
+                consistency: bias,
                 n_cells: 0,
             };
         }

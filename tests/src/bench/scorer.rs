@@ -479,18 +479,17 @@ fn fault_phases(
 
 /// Pose messages missing between the first and the last sequence number received.
 fn poses_missed(estimates: &[EstimateRecord]) -> u64 {
-    let mut seqs: Vec<u64> = estimates.iter().map(|e| e.seq).collect();
-    seqs.sort_unstable();
-    seqs.dedup();
-    match (seqs.first(), seqs.last()) {
-        (Some(a), Some(b)) => (b - a + 1) - seqs.len() as u64,
-        _ => 0,
-    }
+    seq_gaps(estimates.iter().map(|e| e.seq))
 }
 
 /// Truth samples missing between the first and the last sequence number received.
 fn truth_missed(truth: &[TruthRecord]) -> u64 {
-    let mut seqs: Vec<u64> = truth.iter().map(|t| t.seq).collect();
+    seq_gaps(truth.iter().map(|t| t.seq))
+}
+
+/// Sequence numbers missing between the smallest and the largest of `seqs` (repeats count once).
+fn seq_gaps(seqs: impl Iterator<Item = u64>) -> u64 {
+    let mut seqs: Vec<u64> = seqs.collect();
     seqs.sort_unstable();
     seqs.dedup();
     match (seqs.first(), seqs.last()) {
