@@ -75,6 +75,11 @@ pub use walls::{PartsError, WallTableParts};
 /// Heading weights in the estimate fall as `1 / (1 + core / HEADING_PRECISION_RAD)`.
 const HEADING_PRECISION_RAD: f64 = 0.1;
 
+/// A cell at most this much above the floor is at the floor: what observe's candidates skip
+/// (with the discount), what the discounted write lands exactly on the new floor and what
+/// predict does not push (rounding must not lift a cell out of the floor).
+const FLOOR_TOL: f32 = 1e-7;
+
 /// How predict moves the belief.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum MotionModel {

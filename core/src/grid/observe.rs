@@ -69,11 +69,11 @@ impl PossibilityGrid {
             // the window hold it implicitly), so a floor cell stays at the floor. The paper's
             // update (no discount) keeps its own rule: a floor cell is skipped only while the
             // floor is the bias, where the product cannot move it anyway.
-            skip_floor: keep > 0.0 || self.floor_h <= bias + 1e-7,
+            skip_floor: keep > 0.0 || self.floor_h <= bias + FLOOR_TOL,
             floor_cut: if keep > 0.0 {
-                self.floor_h + 1e-7
+                self.floor_h + FLOOR_TOL
             } else {
-                bias + 1e-7
+                bias + FLOOR_TOL
             },
         };
 
@@ -338,7 +338,7 @@ impl PossibilityGrid {
         let flat = HeadingTrap::flat(floor);
         // Discounted, a cell at the old floor (within the candidates' cut) lands exactly on
         // the new one: the floor is one value, and rounding must not lift a cell out of it.
-        let old_floor_cut = self.floor_h + 1e-7;
+        let old_floor_cut = self.floor_h + FLOOR_TOL;
         let (scratch, s_beta, s_snap) = (&self.scratch, &self.s_beta, &self.s_snap);
         let touched = &self.band_touched;
         let front = CellsShared::new(&mut self.front);
@@ -461,6 +461,11 @@ fn observe_tile(
     let epoch = ctx.epoch;
     let mut skipped_floor = 0usize;
     for grp in &t.groups[t.tile_start[tile] as usize..t.tile_start[tile + 1] as usize] {
+        // No record of the group in the distance band (most groups of a full pass): the
+        // search below would find none.
+        if grp.far_m < p.rho - p.hs || grp.near_m > p.rho + p.hs {
+            continue;
+        }
         let ow = &t.walls[grp.wall as usize];
         if p.min_on_wall > ow.length_m + 2.0 * p.tol {
             continue;

@@ -85,7 +85,7 @@ impl PossibilityGrid {
             for c in win.c0..win.c1 {
                 let i = r * w + c;
                 let h = self.front.h[i];
-                if h <= fl + 1e-7 {
+                if h <= fl + FLOOR_TOL {
                     continue;
                 }
                 let core = self.front.core[i];

@@ -43,12 +43,16 @@ pub struct ObsWall {
     vis_q_m: f64,
 }
 
-/// A (tile, wall) group of records `[start, end)`.
+/// A (tile, wall) group of records `[start, end)`, with the distances of its nearest and
+/// farthest record (its first and last: records are sorted by distance), so that an
+/// observation whose band misses them skips the group without searching its records.
 #[derive(Debug, Clone, Copy)]
 pub struct Group {
     pub wall: u32,
     pub start: u32,
     pub end: u32,
+    pub near_m: f32,
+    pub far_m: f32,
 }
 
 /// Structure-of-arrays cell–wall records, 6 bytes each.
@@ -435,14 +439,32 @@ impl WallTable {
             t.tile_start
                 .extend(row.tile_start[1..].iter().map(|&k| g0 + k));
             t.groups.extend(row.groups.iter().map(|g| Group {
-                wall: g.wall,
                 start: r0 + g.start,
                 end: r0 + g.end,
+                ..*g
             }));
             t.cell.extend_from_slice(&row.cell);
             t.vis.extend_from_slice(&row.vis);
         }
+        t.set_group_ranges();
         t
+    }
+
+    /// Each group's nearest and farthest distance, from its first and last record (the
+    /// records' own distances, bit for bit).
+    fn set_group_ranges(&mut self) {
+        for tile in 0..self.tiles_x * self.tiles_y {
+            let (g0, g1) = (
+                self.tile_start[tile] as usize,
+                self.tile_start[tile + 1] as usize,
+            );
+            for k in g0..g1 {
+                let g = self.groups[k];
+                let geo = self.geometry(tile, &g);
+                self.groups[k].near_m = geo.dist_m(self.cell[g.start as usize]);
+                self.groups[k].far_m = geo.dist_m(self.cell[g.end as usize - 1]);
+            }
+        }
     }
 
     /// A table without records: the map's observable walls and the grid's geometry.
@@ -547,7 +569,13 @@ impl WallTable {
             if end <= start {
                 return entry("group_end", i, "a group must hold at least one record");
             }
-            t.groups.push(Group { wall, start, end });
+            t.groups.push(Group {
+                wall,
+                start,
+                end,
+                near_m: 0.0,
+                far_m: f32::INFINITY,
+            });
             start = end;
         }
         if start as usize != cell.len() {
@@ -561,6 +589,7 @@ impl WallTable {
         t.cell = cell;
         t.vis = vis;
         t.check_records(layout)?;
+        t.set_group_ranges();
         Ok(t)
     }
 
@@ -772,10 +801,13 @@ impl BuildCtx<'_> {
                 let hi = (vmax / q).ceil().clamp(0.0, u16::MAX as f64) as u16;
                 t.vis.push([lo, hi]);
             }
+            // The distances are filled in once the rows are joined (`set_group_ranges`).
             t.groups.push(Group {
                 wall: wi as u32,
                 start,
                 end: t.cell.len() as u32,
+                near_m: 0.0,
+                far_m: f32::INFINITY,
             });
         }
     }
@@ -938,7 +970,7 @@ mod tests {
         assert!(t.len() > 10_000, "{}", t.len());
         assert_eq!(
             t.bytes() - t.len() * 6,
-            t.groups.len() * 12 + t.tile_start.len() * 4
+            t.groups.len() * 20 + t.tile_start.len() * 4
         );
         let mut widened = 0usize;
         for tile in 0..t.tile_start.len() - 1 {
@@ -947,6 +979,12 @@ mod tests {
                 let ow = &t.walls[g.wall as usize];
                 let w = &walls[ow.map_index as usize];
                 let len = w.length_m();
+                // The group's range is its records' nearest and farthest distance, exactly.
+                let d: Vec<f32> = (g.start..g.end)
+                    .map(|k| geo.dist_m(t.cell[k as usize]))
+                    .collect();
+                assert_eq!(g.near_m, d.iter().copied().fold(f32::INFINITY, f32::min));
+                assert_eq!(g.far_m, d.iter().copied().fold(f32::NEG_INFINITY, f32::max));
                 for k in g.start as usize..g.end as usize {
                     let (col, row, pos) = geo.cell(t.cell[k]);
                     assert_eq!(
