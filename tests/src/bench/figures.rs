@@ -355,23 +355,24 @@ pub fn errors(ev: &Evaluation, faults: &[FaultWindow], kind: &str) -> Result<Rgb
         super::stats::quantile_sorted(&s, 0.99).unwrap_or(0.0)
     };
     let top_target = |t: &[(f64, &str)], floor: f64| t.iter().map(|x| x.0).fold(floor, f64::max);
-    let pos_max = nice_ceiling(max_of(&|s| s.position_error_m).max(top_target(&pos_targets, 0.2)));
+    let pos_max =
+        nice_ceiling(max_of(&|s| s.score.position_error_m).max(top_target(&pos_targets, 0.2)));
     let head_max =
-        nice_ceiling(max_of(&|s| s.heading_error_deg).max(top_target(&head_targets, 6.0)));
+        nice_ceiling(max_of(&|s| s.score.heading_error_deg).max(top_target(&head_targets, 6.0)));
     let panels: [ErrorPanel<'_>; 2] = [
         (
             "position error",
             "position error (m)",
             pos_max,
             &pos_targets,
-            |s| s.position_error_m,
+            |s| s.score.position_error_m,
         ),
         (
             "heading error",
             "heading error (°)",
             head_max,
             &head_targets,
-            |s| s.heading_error_deg,
+            |s| s.score.heading_error_deg,
         ),
     ];
     let (w, h) = ERRORS_SIZE;

@@ -140,28 +140,11 @@ pub struct ScoredEstimate {
     pub truth: Option<Pose2>,
     /// Seconds since the first truth sample.
     pub t_s: f64,
-    pub position_error_m: f64,
-    pub heading_error_deg: f64,
-    pub truth_in_box: bool,
-    /// The truth inside the 2σ ellipse / the heading within 2σ.
-    pub truth_in_2sigma: bool,
-    pub heading_in_2sigma: bool,
+    /// The estimate against the truth (NaN errors and no hits when no truth covers it).
+    pub score: PoseScore,
     pub phase: Phase,
     /// Inside (or within the settle time after) a fault window.
     pub in_fault: bool,
-}
-
-impl ScoredEstimate {
-    /// The scores the pooled statistics are taken of.
-    pub fn pose_score(&self) -> PoseScore {
-        PoseScore {
-            position_error_m: self.position_error_m,
-            heading_error_deg: self.heading_error_deg,
-            truth_in_box: self.truth_in_box,
-            truth_in_2sigma: self.truth_in_2sigma,
-            heading_in_2sigma: self.heading_in_2sigma,
-        }
-    }
 }
 
 /// What happened after one teleport.
@@ -305,7 +288,7 @@ impl Scorer {
             series
                 .iter()
                 .filter(|s| s.phase == Phase::Tracking && s.truth.is_some())
-                .map(ScoredEstimate::pose_score),
+                .map(|s| s.score),
         );
         let cycle: Vec<f64> = series.iter().map(|s| s.estimate.cycle_ms).collect();
         let e2e: Vec<f64> = series
@@ -370,11 +353,7 @@ fn score_estimate(
         estimate: *e,
         truth: truth_pose,
         t_s: (e.scan_stamp_ns as f64 - t0 as f64) * 1e-9,
-        position_error_m: score.position_error_m,
-        heading_error_deg: score.heading_error_deg,
-        truth_in_box: score.truth_in_box,
-        truth_in_2sigma: score.truth_in_2sigma,
-        heading_in_2sigma: score.heading_in_2sigma,
+        score,
         phase: Phase::Converging,
         in_fault,
     }
@@ -384,7 +363,7 @@ fn score_estimate(
 fn is_converged(s: &ScoredEstimate, cfg: &ScoreConfig) -> bool {
     fuzzyloc_score::is_converged(
         s.estimate.localized,
-        s.position_error_m,
+        s.score.position_error_m,
         cfg.converged_error_m,
     )
 }
@@ -460,8 +439,16 @@ fn fault_phases(
         .collect();
     let errs = |v: &[&ScoredEstimate]| {
         (
-            stats::median_p95_max(&v.iter().map(|s| s.position_error_m).collect::<Vec<_>>()),
-            stats::median_p95_max(&v.iter().map(|s| s.heading_error_deg).collect::<Vec<_>>()),
+            stats::median_p95_max(
+                &v.iter()
+                    .map(|s| s.score.position_error_m)
+                    .collect::<Vec<_>>(),
+            ),
+            stats::median_p95_max(
+                &v.iter()
+                    .map(|s| s.score.heading_error_deg)
+                    .collect::<Vec<_>>(),
+            ),
         )
     };
     let (dp, dh) = errs(&during);
@@ -675,7 +662,7 @@ mod tests {
         assert!((ev.truth_in_2sigma_ratio.unwrap() - 75.0 / 90.0).abs() < 1e-12);
         assert!((ev.heading_in_2sigma_ratio.unwrap() - 60.0 / 90.0).abs() < 1e-12);
         let s = &ev.series[80];
-        assert!(s.truth_in_2sigma && !s.heading_in_2sigma);
+        assert!(s.score.truth_in_2sigma && !s.score.heading_in_2sigma);
         // A covariance along a diagonal: the same error is in or out depending on direction.
         let mut e = estimate(0, 0, Pose2::IDENTITY, true, 0.1);
         e.covariance = [1.0, 0.99, 0.0, 0.99, 1.0, 0.0, 0.0, 0.0, 0.01];

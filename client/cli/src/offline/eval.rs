@@ -89,13 +89,8 @@ pub struct Scored {
     pub scan: usize,
     pub truth: Pose2,
     pub estimate: Pose2,
-    pub position_error_m: f64,
-    pub heading_error_deg: f64,
-    pub truth_in_box: bool,
-    /// The true position lies in the 2σ ellipse of the estimate's covariance.
-    pub truth_in_2sigma: bool,
-    /// The heading error is at most 2σ of the estimate's yaw variance.
-    pub heading_in_2sigma: bool,
+    /// The estimate against the truth (errors, box, 2σ).
+    pub score: PoseScore,
     pub localized: bool,
     pub cycle_ms: f64,
     /// True path length from the run's first scan, metres.
@@ -104,20 +99,9 @@ pub struct Scored {
 }
 
 impl Scored {
-    /// The scores the pooled statistics are taken of.
-    pub fn pose_score(&self) -> PoseScore {
-        PoseScore {
-            position_error_m: self.position_error_m,
-            heading_error_deg: self.heading_error_deg,
-            truth_in_box: self.truth_in_box,
-            truth_in_2sigma: self.truth_in_2sigma,
-            heading_in_2sigma: self.heading_in_2sigma,
-        }
-    }
-
     /// `(localized, position_error_m)`, what convergence and confident wrong look at.
     fn localized_error(&self) -> (bool, f64) {
-        (self.localized, self.position_error_m)
+        (self.localized, self.score.position_error_m)
     }
 }
 
@@ -224,16 +208,11 @@ impl Driver<'_> {
             max_x_m: e.box_max_x_m,
             max_y_m: e.box_max_y_m,
         };
-        let score = fuzzyloc_score::score_pose(&e.pose, &bbox, cov, &truth);
         Scored {
             scan: k,
             truth,
             estimate: e.pose,
-            position_error_m: score.position_error_m,
-            heading_error_deg: score.heading_error_deg,
-            truth_in_2sigma: score.truth_in_2sigma,
-            heading_in_2sigma: score.heading_in_2sigma,
-            truth_in_box: score.truth_in_box,
+            score: fuzzyloc_score::score_pose(&e.pose, &bbox, cov, &truth),
             localized: e.localized,
             cycle_ms,
             path_m,
@@ -297,10 +276,10 @@ impl Driver<'_> {
                     e.pose.x_m,
                     e.pose.y_m,
                     e.pose.heading_rad.to_degrees(),
-                    s.position_error_m,
-                    s.heading_error_deg,
+                    s.score.position_error_m,
+                    s.score.heading_error_deg,
                     e.heading_width_rad.to_degrees(),
-                    s.truth_in_box,
+                    s.score.truth_in_box,
                     e.reliability,
                     e.hypotheses.len(),
                     e.localized,
@@ -348,7 +327,7 @@ fn finish_run(run: &mut Run, cfg: &EvalConfig) {
         let after = &run.series[c..];
         let good = after
             .iter()
-            .filter(|s| s.position_error_m < cfg.converged_error_m)
+            .filter(|s| s.score.position_error_m < cfg.converged_error_m)
             .count();
         good as f64 >= cfg.stay_ratio * after.len() as f64
     });
@@ -435,7 +414,7 @@ pub fn summarise(runs: Vec<Run>, cfg: &EvalConfig) -> Evaluation {
             .filter(|s| {
                 fuzzyloc_score::is_confident_wrong(
                     s.localized,
-                    s.position_error_m,
+                    s.score.position_error_m,
                     cfg.wrong_error_m,
                 )
             })
@@ -444,7 +423,7 @@ pub fn summarise(runs: Vec<Run>, cfg: &EvalConfig) -> Evaluation {
         if let Some(c) = r.converged_at {
             conv_scans.push((c + 1) as f64);
             conv_m.push(r.series[c].path_m);
-            tracked.extend(r.series[c..].iter().map(Scored::pose_score));
+            tracked.extend(r.series[c..].iter().map(|s| s.score));
         }
     }
     ev.scans = scans;
@@ -556,11 +535,13 @@ mod tests {
             scan: 0,
             truth: Pose2::IDENTITY,
             estimate: Pose2::new(err, 0.0, 0.0),
-            position_error_m: err,
-            heading_error_deg: 1.0,
-            truth_in_box: err < 0.5,
-            truth_in_2sigma: err < 0.4,
-            heading_in_2sigma: true,
+            score: PoseScore {
+                position_error_m: err,
+                heading_error_deg: 1.0,
+                truth_in_box: err < 0.5,
+                truth_in_2sigma: err < 0.4,
+                heading_in_2sigma: true,
+            },
             localized,
             cycle_ms: 1.0,
             path_m: 0.0,
@@ -650,10 +631,11 @@ mod tests {
     #[test]
     fn two_sigma_shares_pool_the_converged_scans() {
         let cfg = EvalConfig::default();
-        let with = |err: f64, loc: bool, pos: bool, head: bool| Scored {
-            truth_in_2sigma: pos,
-            heading_in_2sigma: head,
-            ..scored(err, loc)
+        let with = |err: f64, loc: bool, pos: bool, head: bool| {
+            let mut s = scored(err, loc);
+            s.score.truth_in_2sigma = pos;
+            s.score.heading_in_2sigma = head;
+            s
         };
         // Run a: 2 scans before convergence (outside 2σ, not counted), then 8 converged of
         // which 6 inside the ellipse and 7 within the heading's 2σ.

@@ -90,7 +90,10 @@ fn tracking_on_a_written_office_log_is_accurate() {
     // often the localizer's box holds the truth is core's property: reported, not bounded,
     // here; it is 0.89 on this drive with the core of 2026-12-14.)
     let from = run.converged_at.expect("converged");
-    let inside = run.series[from..].iter().filter(|s| s.truth_in_box).count();
+    let inside = run.series[from..]
+        .iter()
+        .filter(|s| s.score.truth_in_box)
+        .count();
     let ratio = inside as f64 / (run.series.len() - from) as f64;
     assert_eq!(ev.truth_in_box_ratio, Some(ratio));
     assert!(ratio > 0.5, "truth in box {ratio}: {:?}", ev.to_json());
