@@ -65,3 +65,24 @@ pub use localizer::{
 };
 pub use section::{dump_key, parse_table, short_number, Section};
 pub use sections::{apply_sections, dump_sections};
+
+/// The top-level keys of a `fuzzylocd` config that are not localizer parameters (the service,
+/// the map, the laser mount, the saved pose, the memory limit, the clients): what an offline
+/// profile must not set. The daemon's own tests tie this list to the keys it reads.
+pub const SERVICE_KEYS: [&str; 15] = [
+    "root",
+    "map",
+    "laser_mount",
+    "budget_ms",
+    "belief_rate_hz",
+    "scan_timeout_ms",
+    "state_file",
+    "save_pose_period_s",
+    "start_from_state",
+    "state_sigma_xy_m",
+    "state_sigma_heading_deg",
+    "state_max_age_s",
+    "cache_dir",
+    "max_memory_mb",
+    "clients",
+];

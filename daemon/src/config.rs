@@ -449,6 +449,48 @@ mod tests {
         DaemonConfig::from_toml_str(text, "test.toml", None)
     }
 
+    /// The config crate's list of service keys (what `fuzzyloc eval --config` refuses) is
+    /// exactly the daemon's top-level keys that are not localizer parameters: those of
+    /// `--print-config` (the optional ones are commented out there) minus the algorithm's.
+    #[test]
+    fn service_keys_are_the_daemons_keys_that_are_not_the_algorithms() {
+        let text = default_config_text();
+        let uncommented: String = text
+            .lines()
+            .map(|l| match l.strip_prefix("# ") {
+                // An optional key, commented out: `# key = value`.
+                Some(k)
+                    if k.split_once(" = ").is_some_and(|(key, _)| {
+                        !key.is_empty() && key.chars().all(|c| c.is_ascii_lowercase() || c == '_')
+                    }) =>
+                {
+                    k
+                }
+                _ => l,
+            })
+            .filter(|l| !l.starts_with('#'))
+            .map(|l| format!("{l}\n"))
+            .collect();
+        let all = fuzzyloc_config::parse_table(&uncommented, "print-config").unwrap();
+        let mut algorithm = String::new();
+        fuzzyloc_config::dump_top_level_keys(&mut algorithm);
+        fuzzyloc_config::dump_sections(&mut algorithm);
+        let algorithm = fuzzyloc_config::parse_table(&algorithm, "algorithm").unwrap();
+        let mut service: Vec<&str> = all
+            .keys()
+            .map(String::as_str)
+            .filter(|k| !algorithm.contains_key(*k))
+            .collect();
+        let mut expected = fuzzyloc_config::SERVICE_KEYS.to_vec();
+        service.sort_unstable();
+        expected.sort_unstable();
+        assert_eq!(service, expected);
+        // And every one of them is a key the daemon reads (not an unknown key).
+        for k in fuzzyloc_config::SERVICE_KEYS {
+            assert!(all.contains_key(k), "{k}");
+        }
+    }
+
     /// The reader formats numbers in messages by shm's rule, like the rest of the daemon.
     #[test]
     fn the_readers_short_numbers_are_shms() {

@@ -21,26 +21,6 @@ pub enum ProfileError {
     Config(#[from] ConfigError),
 }
 
-/// Top-level keys of a daemon config that are not algorithm parameters: refused with a
-/// message that says so, instead of as unknown keys.
-const NOT_ALGORITHM: [&str; 15] = [
-    "root",
-    "map",
-    "laser_mount",
-    "budget_ms",
-    "belief_rate_hz",
-    "scan_timeout_ms",
-    "state_file",
-    "save_pose_period_s",
-    "start_from_state",
-    "state_sigma_xy_m",
-    "state_sigma_heading_deg",
-    "state_max_age_s",
-    "cache_dir",
-    "max_memory_mb",
-    "clients",
-];
-
 /// Applies the overrides in `text` (named `path` in errors) to the defaults for `mount`.
 pub fn localizer_config(
     text: &str,
@@ -48,7 +28,10 @@ pub fn localizer_config(
     mount: LaserMount,
 ) -> Result<LocalizerConfig, ProfileError> {
     let table = fuzzyloc_config::parse_table(text, path)?;
-    if let Some(key) = NOT_ALGORITHM.iter().find(|k| table.contains_key(**k)) {
+    if let Some(key) = fuzzyloc_config::SERVICE_KEYS
+        .iter()
+        .find(|k| table.contains_key(**k))
+    {
         return Err(ProfileError::NotAlgorithm {
             path: path.to_string(),
             key: key.to_string(),
