@@ -164,11 +164,8 @@ pub fn extract_walls(grid: &OccupancyGrid, cfg: &ExtractConfig) -> Extraction {
         })
         .collect();
     residuals.sort_by(f64::total_cmp);
-    let residual_p90_m = residuals
-        .get((residuals.len() as f64 * 0.9) as usize)
-        .or(residuals.last())
-        .copied()
-        .unwrap_or(0.0);
+    // The project's one quantile rule (linear interpolation between ranks).
+    let residual_p90_m = fuzzyloc_score::stats::quantile_sorted(&residuals, 0.9).unwrap_or(0.0);
     Extraction {
         walls: walls.iter().map(Piece::wall).collect(),
         runs: runs.len(),
