@@ -9,7 +9,6 @@ pub mod bench;
 pub mod client_support;
 pub mod synth;
 
-use std::collections::HashSet;
 use std::os::unix::process::CommandExt;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
@@ -21,36 +20,50 @@ use std::time::{Duration, Instant};
 pub const WATCHDOG: Duration = Duration::from_secs(90);
 
 /// `target/<profile>` of the running test executable (`target/<profile>/deps/<test>`).
-fn profile_dir() -> PathBuf {
+pub fn profile_dir() -> PathBuf {
     let exe = std::env::current_exe().expect("current_exe");
     let deps = exe.parent().expect("deps dir");
     deps.parent().expect("profile dir").to_path_buf()
 }
 
-/// Builds (once per process) and returns the path of binary `bin` of workspace package
-/// `package`, in the same target dir and profile as the running test. A nested
-/// `cargo build` from inside a test works (cargo's build lock is released while tests run).
+/// Returns the path of binary `bin` of workspace package `package`, in the same target dir
+/// and profile as the running test, after one build per process of every workspace binary
+/// with the units of `cargo test --workspace` (the README's test command).
+///
+/// The build is `cargo build --workspace --bins --tests`, not `-p package --bin bin` or
+/// `--bins` alone: cargo resolves features over the packages and targets it is asked for, and
+/// the tests' dev-dependencies enable features of shared dependencies (iceoryx2's `bitflags`,
+/// `regex-syntax`, `zerocopy`, ...). A narrower build resolved them differently, recompiled a
+/// third of the dependency tree and relinked the binaries in every test process of a fresh
+/// checkout (docs/decisions.md, "Bench build"); this one is a no-op after `cargo test
+/// --workspace`. A nested `cargo build` from inside a test works (cargo's build lock is
+/// released while tests run). `package` only names what the caller expects.
 pub fn workspace_bin(package: &str, bin: &str) -> PathBuf {
-    static BUILT: Mutex<Option<HashSet<String>>> = Mutex::new(None);
+    static BUILT: Mutex<bool> = Mutex::new(false);
     let dir = profile_dir();
     let path = dir.join(bin);
     let mut built = BUILT.lock().unwrap_or_else(|e| e.into_inner());
-    let set = built.get_or_insert_with(HashSet::new);
-    if set.insert(format!("{package}/{bin}")) {
+    if !*built {
         let target_dir = dir.parent().expect("target dir");
         let mut cmd = Command::new(env!("CARGO"));
-        cmd.args(["build", "-p", package, "--bin", bin, "--target-dir"])
-            .arg(target_dir);
+        cmd.args(["build", "--workspace", "--bins", "--tests", "--target-dir"])
+            .arg(target_dir)
+            .current_dir(Path::new(env!("CARGO_MANIFEST_DIR")).join(".."));
         if dir.file_name().is_some_and(|n| n == "release") {
             cmd.arg("--release");
         }
         let status = cmd.status().expect("run cargo build");
         assert!(
             status.success(),
-            "cargo build -p {package} --bin {bin} failed"
+            "cargo build --workspace --bins --tests failed"
         );
+        *built = true;
     }
-    assert!(path.exists(), "{} missing after the build", path.display());
+    assert!(
+        path.exists(),
+        "{} (package {package}) missing after the build",
+        path.display()
+    );
     path
 }
 

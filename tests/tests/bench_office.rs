@@ -61,11 +61,21 @@ fn office_run() -> &'static Run {
     RUN.get_or_init(|| {
         let out = tempfile::tempdir().unwrap();
         let dir = out.path().join("office");
+        // The processes the bench drives, built as the tests' own units (a no-op after
+        // `cargo test --workspace`; the bench's own `cargo build --workspace --bins` would
+        // resolve the shared dependencies' features without the dev-dependencies and rebuild).
+        for (package, bin) in [
+            ("fuzzyloc-emu", "fuzzyloc-emu"),
+            ("fuzzyloc-hw", "fuzzyloc-hw"),
+            ("fuzzyloc-daemon", "fuzzylocd"),
+        ] {
+            fuzzyloc_e2e::workspace_bin(package, bin);
+        }
         let output = Command::new(env!("CARGO_BIN_EXE_fuzzyloc-bench"))
             .args(["office", "--duration", "20", "--json", "--quiet", "--out"])
             .arg(&dir)
-            // Lets the bench build the processes it drives (same profile and target dir).
-            .env("CARGO", env!("CARGO"))
+            .env("FUZZYLOC_BIN_DIR", fuzzyloc_e2e::profile_dir())
+            .env_remove("CARGO")
             .output()
             .expect("run fuzzyloc-bench");
         let stderr = String::from_utf8_lossy(&output.stderr).into_owned();
