@@ -226,15 +226,6 @@ impl Cells {
         self.copy_from(from.map(|v| &v[..]), row_start + win.c0, row_start + win.c1);
     }
 
-    /// As [`RowCopy::copy_row`], from a band being written.
-    fn copy_row_mut(&mut self, src: &CellsMut<'_>, row_start: usize, win: &Rect) {
-        let from = [
-            &*src.h, &*src.c, &*src.core, &*src.sup, &*src.b, &*src.ox, &*src.oy,
-        ];
-        let a = row_start + win.c0 - src.base;
-        self.copy_from(from, a, a + win.c1 - win.c0);
-    }
-
     /// Replaces the fields with `from[..][a..z]` (in the order h, c, core, sup, b, ox, oy).
     fn copy_from(&mut self, from: [&[f32]; 7], a: usize, z: usize) {
         let to = [
@@ -299,14 +290,18 @@ impl CellsMut<'_> {
     }
 }
 /// Per band of rows, the rows the in-place pass across rows reads: the neighbouring bands'
-/// edge rows (copied before the bands run) and the originals of the previous and the current
-/// row. Sized once with the grid (no allocation per scan).
+/// edge rows (copied before the bands run) and the originals of the cells of the previous and
+/// the current row that the pass rewrote (`*_mod` says which columns; an unflagged cell was
+/// left as it was, so its original is in place). Sized once with the grid (no allocation per
+/// scan).
 #[derive(Debug, Clone, Default)]
 pub struct DilateBand {
     above: RowCopy,
     below: RowCopy,
     prev: RowCopy,
     cur: RowCopy,
+    prev_mod: Vec<bool>,
+    cur_mod: Vec<bool>,
 }
 
 impl DilateBand {
@@ -316,12 +311,72 @@ impl DilateBand {
             below: RowCopy::with_width(w),
             prev: RowCopy::with_width(w),
             cur: RowCopy::with_width(w),
+            prev_mod: Vec::with_capacity(w),
+            cur_mod: Vec::with_capacity(w),
         }
     }
 
     /// Bytes held by one band for a grid `width` cells wide (the memory estimate).
     pub(crate) fn bytes_for(width: u64) -> u64 {
-        width.saturating_mul(4 * 7 * 4)
+        width.saturating_mul(4 * 7 * 4 + 2)
+    }
+
+    /// Sizes the sparse row copies to `n` columns, none rewritten (within the capacity).
+    fn start_pass(&mut self, n: usize) {
+        for r in [&mut self.prev, &mut self.cur] {
+            for v in [
+                &mut r.h,
+                &mut r.c,
+                &mut r.core,
+                &mut r.sup,
+                &mut r.b,
+                &mut r.ox,
+                &mut r.oy,
+            ] {
+                v.resize(n, 0.0);
+            }
+        }
+        for m in [&mut self.prev_mod, &mut self.cur_mod] {
+            m.clear();
+            m.resize(n, false);
+        }
+    }
+}
+
+impl RowCopy {
+    /// Writes the seven fields of column `kc`.
+    #[inline]
+    fn set_fields(&mut self, kc: usize, f: [f32; 7]) {
+        [
+            self.h[kc],
+            self.c[kc],
+            self.core[kc],
+            self.sup[kc],
+            self.b[kc],
+            self.ox[kc],
+            self.oy[kc],
+        ] = f;
+    }
+}
+
+/// Whether [`set_dilated`]`(dst, i, hb, bb)` would leave cell `i` exactly as it is (its own
+/// `h` and `b` won): then the pass writes nothing there. Compared bit for bit, so skipping
+/// the write cannot change a result.
+#[inline]
+fn dilation_keeps(dst: &CellsMut<'_>, i: usize, hb: f32, bb: f32) -> bool {
+    let k = i - dst.base;
+    if hb.to_bits() != dst.h[k].to_bits() {
+        return false;
+    }
+    let b = bb.min(hb);
+    if hb - b <= 1e-6 {
+        // set_dilated flattens: unchanged only if the cell is flat at h already.
+        dst.b[k].to_bits() == hb.to_bits()
+            && dst.core[k].to_bits() == TAU.to_bits()
+            && dst.sup[k].to_bits() == TAU.to_bits()
+            && dst.c[k].to_bits() == 0f32.to_bits()
+    } else {
+        dst.b[k].to_bits() == b.to_bits()
     }
 }
 
@@ -338,47 +393,59 @@ fn set_dilated(dst: &mut CellsMut<'_>, i: usize, hb: f32, bb: f32) {
 }
 
 /// Pass 0 of a dilation, in place along row `r`: each cell from itself and its left and
-/// right neighbours (the left one's originals kept as the row is written).
+/// right neighbours. Only the `h, b` of the neighbours are read unless one wins; a cell that
+/// keeps its own values is not written, and the left one's originals are saved only when it
+/// was rewritten (otherwise they are in place).
 fn dilate_along_row(dst: &mut CellsMut<'_>, win: &Rect, w: usize, r: usize, e: f32) {
-    // The left neighbour's original fields.
-    let mut left: Option<[f32; 7]> = None;
+    // The left neighbour's original h and b, and all its fields if it was rewritten.
+    let mut left_hb: Option<(f32, f32)> = None;
+    let mut left_saved: Option<[f32; 7]> = None;
     for c in win.c0..win.c1 {
         let i = r * w + c;
-        let own = dst.fields(i);
-        let (mut hb, mut bb) = (own[0], own[4]);
+        let k = i - dst.base;
+        let (oh, ob) = (dst.h[k], dst.b[k]);
+        let (mut hb, mut bb) = (oh, ob);
         let mut from_left = false;
         let mut from_right = false;
-        if let Some(l) = left {
-            let v = e * l[0];
+        if let Some((lh, lb)) = left_hb {
+            let v = e * lh;
             if v > hb {
                 hb = v;
                 from_left = true;
             }
-            bb = bb.max(e * l[4]);
+            bb = bb.max(e * lb);
         }
         if c + 1 < win.c1 {
-            let k = i + 1 - dst.base;
-            let v = e * dst.h[k];
+            let v = e * dst.h[k + 1];
             if v > hb {
                 hb = v;
                 from_left = false;
                 from_right = true;
             }
-            bb = bb.max(e * dst.b[k]);
+            bb = bb.max(e * dst.b[k + 1]);
         }
+        left_hb = Some((oh, ob));
+        if !from_left && !from_right && dilation_keeps(dst, i, hb, bb) {
+            left_saved = None;
+            continue;
+        }
+        let own = dst.fields(i);
         // The winner's fields (its h and b are then replaced by the dilated ones).
         if from_left {
-            dst.set_fields(i, left.unwrap_or(own));
+            let l = left_saved.unwrap_or_else(|| dst.fields(i - 1));
+            dst.set_fields(i, l);
         } else if from_right {
             dst.set_fields(i, dst.fields(i + 1));
         }
         set_dilated(dst, i, hb, bb);
-        left = Some(own);
+        left_saved = Some(own);
     }
 }
 
 /// Pass 1 of a dilation, in place over the rows `[r0, r1)` of one band: each cell from itself
-/// and the cells above and below, as they were before the pass.
+/// and the cells above and below, as they were before the pass. A cell that keeps its own
+/// values is not written; the originals of the cells rewritten in a row are kept for the next
+/// row (the others are in place).
 #[allow(clippy::too_many_arguments)]
 fn dilate_across_rows(
     dst: &mut CellsMut<'_>,
@@ -389,8 +456,9 @@ fn dilate_across_rows(
     (r0, r1): (usize, usize),
     e: f32,
 ) {
-    // Where the originals of row r − 1 are: the band above's copy, `s.prev` (row r − 1 was
-    // written) or the cells themselves (it was not); none above the window's first row.
+    s.start_pass(win.c1 - win.c0);
+    // Where the originals of row r − 1 are: the band above's copy, `s.prev` where the pass
+    // rewrote it (row r − 1 was written) or the cells themselves; none above the window.
     let mut up = if r0 > win.r0 { Row::Above } else { Row::None };
     for r in r0..r1 {
         let busy = row_active[r]
@@ -401,7 +469,6 @@ fn dilate_across_rows(
             up = Row::Cells;
             continue;
         }
-        s.cur.copy_row_mut(dst, r * w, win);
         // Row r + 1: in this band (not yet written), the band below's copy, or none.
         let down = if r + 1 < r1 {
             Row::Cells
@@ -413,7 +480,8 @@ fn dilate_across_rows(
         for c in win.c0..win.c1 {
             let i = r * w + c;
             let kc = c - win.c0;
-            let (mut hb, mut bb) = (s.cur.h[kc], s.cur.b[kc]);
+            let k = i - dst.base;
+            let (mut hb, mut bb) = (dst.h[k], dst.b[k]);
             // The first strictly greater weighted height wins: up, then down.
             let mut best = None;
             for (row, j) in [(up, i.wrapping_sub(w)), (down, i + w)] {
@@ -427,6 +495,12 @@ fn dilate_across_rows(
                 }
                 bb = bb.max(e * nb);
             }
+            if best.is_none() && dilation_keeps(dst, i, hb, bb) {
+                s.cur_mod[kc] = false;
+                continue;
+            }
+            s.cur.set_fields(kc, dst.fields(i));
+            s.cur_mod[kc] = true;
             if let Some((row, j)) = best {
                 let f = row.fields(s, dst, kc, j);
                 dst.set_fields(i, f);
@@ -434,6 +508,7 @@ fn dilate_across_rows(
             set_dilated(dst, i, hb, bb);
         }
         std::mem::swap(&mut s.prev, &mut s.cur);
+        std::mem::swap(&mut s.prev_mod, &mut s.cur_mod);
         up = Row::Prev;
     }
 }
@@ -446,28 +521,30 @@ enum Row {
     /// The band above's or below's edge row, copied before the bands ran.
     Above,
     Below,
-    /// The previous row, copied before it was written.
+    /// The previous row: the originals of its rewritten cells in `s.prev`, the rest in place.
     Prev,
     /// The cells themselves (a row not written in this pass).
     Cells,
 }
 
 impl Row {
-    fn copy(self, s: &DilateBand) -> Option<&RowCopy> {
+    /// The copy holding column `kc`'s originals, if they are not in place.
+    #[inline]
+    fn copy(self, s: &DilateBand, kc: usize) -> Option<&RowCopy> {
         match self {
             Row::Above => Some(&s.above),
             Row::Below => Some(&s.below),
-            Row::Prev => Some(&s.prev),
-            Row::None | Row::Cells => None,
+            Row::Prev if s.prev_mod[kc] => Some(&s.prev),
+            Row::Prev | Row::None | Row::Cells => None,
         }
     }
 
-    /// `h` and `b` of the neighbour: column offset `kc` in a copy, or cell `j`.
+    /// `h` and `b` of the neighbour: column offset `kc` in a copy, or cell `j` in place.
     #[inline]
     fn hb(self, s: &DilateBand, dst: &CellsMut<'_>, kc: usize, j: usize) -> Option<(f32, f32)> {
-        match (self, self.copy(s)) {
+        match (self, self.copy(s, kc)) {
             (_, Some(r)) => Some((r.h[kc], r.b[kc])),
-            (Row::Cells, None) => Some((dst.h[j - dst.base], dst.b[j - dst.base])),
+            (Row::Cells | Row::Prev, None) => Some((dst.h[j - dst.base], dst.b[j - dst.base])),
             _ => None,
         }
     }
@@ -475,6 +552,7 @@ impl Row {
     /// All seven fields of the neighbour (it exists: [`Row::hb`] gave its heights).
     #[inline]
     fn fields(self, s: &DilateBand, dst: &CellsMut<'_>, kc: usize, j: usize) -> [f32; 7] {
-        self.copy(s).map_or_else(|| dst.fields(j), |r| r.fields(kc))
+        self.copy(s, kc)
+            .map_or_else(|| dst.fields(j), |r| r.fields(kc))
     }
 }
