@@ -231,16 +231,39 @@ impl HeadingTrap {
             r.support = self.support.max(o.support);
             return r.clamped(bias);
         }
-        let c1 = self.c;
-        let c2 = unwrap_near(o.c, c1);
-        let a = self.breakpoints(c1);
-        let bb = o.breakpoints(c2);
+        // The product is commutative, its sampled envelope is not: the breakpoints are
+        // unwrapped around the first operand's centre, and when two of them (one of each
+        // operand) nearly coincide, the 2π rounding can swap them and turn a point core into
+        // a 90° one. Taking the operands in one fixed order makes the result a function of
+        // the pair (found by the commutativity property test).
+        let (p, q) = if self.order_key() <= o.order_key() {
+            (self, o)
+        } else {
+            (o, self)
+        };
+        let c1 = p.c;
+        let c2 = unwrap_near(q.c, c1);
+        let a = p.breakpoints(c1);
+        let bb = q.breakpoints(c2);
         let x = merge_sorted(a, bb);
         let mut y = [0.0f32; 8];
         for i in 0..8 {
-            y[i] = self.membership(x[i]) * o.membership(x[i]);
+            y[i] = p.membership(x[i]) * q.membership(x[i]);
         }
         faithful_envelope(&x, &y, bias)
+    }
+
+    /// A total order of trapezoids (their fields' bits; all are non-negative, so the bits
+    /// order as the values do): which operand of an intersection comes first.
+    #[inline]
+    fn order_key(&self) -> (u32, u32, u32, u32, u32) {
+        (
+            self.c.to_bits(),
+            self.core.to_bits(),
+            self.support.to_bits(),
+            self.h.to_bits(),
+            self.b.to_bits(),
+        )
     }
 }
 
@@ -336,6 +359,30 @@ mod tests {
         assert_eq!(t.membership(deg(45.0)), B);
         // Wraps: 10° − 360°.
         assert_eq!(t.membership(deg(-350.0)), 0.9);
+    }
+
+    /// Found by the commutativity property: `g`'s support edge and `s`'s core edge 0.8 mrad
+    /// apart; unwrapped around either centre they came out in either order, and the core
+    /// of the envelope was 0° one way and 92° the other.
+    #[test]
+    fn a_narrow_and_a_wide_heading_intersect_the_same_in_either_order() {
+        let g = HeadingTrap {
+            h: 0.594_532_67,
+            c: 0.381_488_53,
+            core: 0.332_937_6,
+            support: 1.029_460_1,
+            b: 0.030_161_265,
+        };
+        let s = HeadingTrap {
+            h: 0.646_830_8,
+            c: 1.525_487,
+            core: 1.257_092_4,
+            support: deg(150.0),
+            b: 0.311_484_55,
+        };
+        let (a, b) = (g.intersect(&s, B), s.intersect(&g, B));
+        assert_eq!(a, b);
+        assert!((a.h - 0.282_311_6).abs() < 1e-6, "{a:?}");
     }
 
     #[test]
@@ -463,29 +510,8 @@ mod tests {
 
         #[test]
         fn intersection_is_commutative(g in arb_trap(), s in arb_trap()) {
-            // The 8-breakpoint algorithm works on one unwrapped interval: supports over 180°
-            // reach around the circle and the operand order then matters (TCS has the same).
-            let narrow = |t: HeadingTrap| {
-                let support = t.support.min(deg(150.0)).max(deg(2.0));
-                HeadingTrap { support, core: t.core.min(support - deg(2.0)), ..t }.clamped(B)
-            };
-            let (g, s) = (narrow(g), narrow(s));
-            let a = g.intersect(&s, B);
-            let b = s.intersect(&g, B);
-            // The membership's 1e-5 rad slack at the edges (it keeps vertical edges from
-            // flipping) lets a value at a breakpoint depend on the order's 2π rounding by up
-            // to (h − b)·1e-5 / ramp, ramp the narrower half-ramp (support − core)/2: at most
-            // 1.2e-3 with the 1° half-ramps `narrow` allows (one such case moved b by 1.4e-5;
-            // it is kept in proptest-regressions/).
-            let ramp = |t: &HeadingTrap| 0.5 * (t.support - t.core).max(1e-6);
-            let slack = 1e-5 + 2e-5 / ramp(&g).min(ramp(&s));
-            prop_assert!((a.h - b.h).abs() < slack && (a.b - b.b).abs() < slack, "{:?} {:?}", a, b);
-            if a.h - a.b >= 0.01 {
-                prop_assert!((a.core - b.core).abs() < 2e-4 && (a.support - b.support).abs() < 2e-3);
-                if a.core < TAU - 1e-3 {
-                    prop_assert!(circ_dist(a.c, b.c) < 2e-4, "{:?} {:?}", a, b);
-                }
-            }
+            // Exactly, whatever the supports: the operands are taken in one fixed order.
+            prop_assert_eq!(g.intersect(&s, B), s.intersect(&g, B));
         }
 
         #[test]
