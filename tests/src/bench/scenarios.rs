@@ -1,14 +1,17 @@
 //! The bench's scenarios: the built-in ones (embedded, so `fuzzyloc-bench office` works from any
 //! directory), scenario files, and what the bench itself needs to know of a scenario (the map,
-//! the laser, the encoder bridge, the timed events). The emulator parses the full format
-//! (hw/sim/src/scenario.rs); the bench reads only these keys, and writes the run's copy with
-//! its private device paths, service root, duration and speed.
+//! the laser, the encoder bridge, the timed events), taken from the emulator's own parser
+//! (`fuzzyloc_sim::Scenario`, hw/sim/src/scenario.rs) so that the bench and the emulator
+//! cannot disagree on a key or a default; and the run's copy of the file with its private
+//! device paths, service root, duration and speed.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use anyhow::{bail, Context, Result};
 use fuzzyloc_core::geometry::Pose2;
 use fuzzyloc_core::map::Map;
+use fuzzyloc_sim::scenario::{BridgeKind, Device, EventKind};
+use fuzzyloc_sim::RangeUnit;
 use toml::{Table, Value};
 
 /// Built-in scenarios: name and file text (hw/scenarios/).
@@ -64,6 +67,8 @@ pub struct BenchScenario {
     pub name: String,
     /// The whole file (rewritten for the run by [`BenchScenario::for_run`]).
     pub table: Table,
+    /// The file as the emulator reads it (every value below comes from it).
+    pub sim: fuzzyloc_sim::Scenario,
     /// The world map (walls, the map's and the scenario's clutter) for the figures; the
     /// localizer knows only the walls.
     pub world_map: Map,
@@ -85,29 +90,17 @@ pub struct BenchScenario {
     pub events: Vec<TimedEvent>,
 }
 
-fn get<'a>(t: &'a Table, path: &[&str]) -> Option<&'a Value> {
-    let (last, head) = path.split_last()?;
-    let mut cur = t;
-    for k in head {
-        cur = cur.get(*k)?.as_table()?;
-    }
-    cur.get(*last)
-}
-
-fn num(t: &Table, path: &[&str], default: f64, origin: &str) -> Result<f64> {
-    match get(t, path) {
-        None => Ok(default),
-        Some(Value::Float(f)) => Ok(*f),
-        Some(Value::Integer(i)) => Ok(*i as f64),
-        Some(v) => bail!("{origin}: `{}` must be a number, found {v}", path.join(".")),
-    }
-}
-
-fn string(t: &Table, path: &[&str], default: &str, origin: &str) -> Result<String> {
-    match get(t, path) {
-        None => Ok(default.to_string()),
-        Some(Value::String(s)) => Ok(s.clone()),
-        Some(v) => bail!("{origin}: `{}` must be a string, found {v}", path.join(".")),
+/// The scenario file's name of an event kind (`kind = "..."`).
+fn event_kind_name(k: EventKind) -> &'static str {
+    match k {
+        EventKind::Unplug => "unplug",
+        EventKind::PowerCycle => "power_cycle",
+        EventKind::Stall => "stall",
+        EventKind::Garbage => "garbage",
+        EventKind::CrcRate => "crc_rate",
+        EventKind::DropRate => "drop_rate",
+        EventKind::EncoderStall => "encoder_stall",
+        EventKind::Kidnap => "kidnap",
     }
 }
 
@@ -134,111 +127,88 @@ impl BenchScenario {
         Self::parse(&text, &path.display().to_string(), base.as_deref())
     }
 
-    /// Parses scenario text; `base_dir` resolves a relative `world.map_file`.
+    /// Parses scenario text with the emulator's own parser (its keys, defaults and checks are
+    /// the ones that count: the emulator runs this file); `base_dir` resolves a relative
+    /// `world.map_file` and `world.localizer_map_file`.
     pub fn parse(text: &str, origin: &str, base_dir: Option<&Path>) -> Result<BenchScenario> {
         let table: Table = text
             .parse()
             .with_context(|| format!("{origin}: not valid TOML"))?;
-        let default_name = Path::new(origin)
-            .file_stem()
-            .map(|s| s.to_string_lossy().into_owned())
-            .unwrap_or_else(|| "scenario".into());
-        let name = string(&table, &["name"], &default_name, origin)?;
-        let (_localizer_map, map_for_daemon) = match (
-            get(&table, &["world", "map"]).and_then(Value::as_str),
-            get(&table, &["world", "map_file"]).and_then(Value::as_str),
-        ) {
-            (Some(_), Some(_)) => bail!("{origin}: give one of `world.map` and `world.map_file`"),
-            (None, Some(f)) => {
-                let p = match base_dir {
-                    Some(b) => b.join(f),
-                    None => PathBuf::from(f),
-                };
-                let text = std::fs::read_to_string(&p)
-                    .with_context(|| format!("{origin}: world.map_file {}", p.display()))?;
-                let map = Map::from_toml_str(&text, &p.display().to_string())?;
-                let abs = p.canonicalize().unwrap_or(p);
-                (map, abs.display().to_string())
-            }
-            (m, None) => {
-                let m = m.unwrap_or("office");
-                let map = fuzzyloc_core::map::builtin(m).with_context(|| {
-                    format!(
-                        "{origin}: world.map = {m:?} is not a built-in map ({})",
-                        fuzzyloc_core::map::BUILTIN_MAPS.join(", ")
-                    )
-                })?;
-                (map, m.to_string())
-            }
-        };
-        // A localizer map of its own (lines imported from the raster the world is drawn from).
-        let map_for_daemon =
-            match get(&table, &["world", "localizer_map_file"]).and_then(Value::as_str) {
-                None => map_for_daemon,
-                Some(f) => {
-                    let p = base_dir.map_or_else(|| PathBuf::from(f), |b| b.join(f));
-                    let text = std::fs::read_to_string(&p).with_context(|| {
-                        format!("{origin}: world.localizer_map_file {}", p.display())
-                    })?;
-                    Map::from_toml_str(&text, &p.display().to_string())?;
-                    p.canonicalize().unwrap_or(p).display().to_string()
-                }
-            };
-        let mount = match get(&table, &["laser", "mount"]) {
-            None => Pose2::new(0.2, 0.0, 0.0),
-            Some(Value::Array(a)) if a.len() == 3 => {
-                let f: Vec<f64> = a
-                    .iter()
-                    .map(|v| v.as_float().or(v.as_integer().map(|i| i as f64)))
-                    .collect::<Option<_>>()
-                    .with_context(|| format!("{origin}: laser.mount must be 3 numbers"))?;
-                Pose2::new(f[0], f[1], f[2].to_radians())
-            }
-            Some(v) => bail!("{origin}: laser.mount must be [x_m, y_m, heading_deg], found {v}"),
-        };
-        // The emulator's own parser: the scenario must be valid for it, and its world (the map's
-        // clutter plus the scenario's) is what the figures draw.
         let mut full = fuzzyloc_sim::Scenario::from_toml_str(text, origin)
             .map_err(|e| anyhow::anyhow!("{e}"))?;
         full.base_dir = base_dir.map(Path::to_path_buf);
-        let world_map = full.world().map_err(|e| anyhow::anyhow!("{e}"))?.map;
-        let mut events = Vec::new();
-        if let Some(list) = table.get("events").and_then(Value::as_array) {
-            for (i, e) in list.iter().enumerate() {
-                let e = e
-                    .as_table()
-                    .with_context(|| format!("{origin}: events[{i}] must be a table"))?;
-                events.push(TimedEvent {
-                    at_s: num(e, &["at_s"], 0.0, origin)?,
-                    kind: string(e, &["kind"], "", origin)?,
-                    duration_s: num(e, &["duration_s"], 0.0, origin)?,
-                    device: string(e, &["device"], "", origin)?,
-                });
+        let resolve = |f: &Path| base_dir.map_or_else(|| f.to_path_buf(), |b| b.join(f));
+        let map_for_daemon = match (&full.world.map, &full.world.map_file) {
+            (Some(_), Some(_)) => bail!("{origin}: give one of `world.map` and `world.map_file`"),
+            (None, Some(f)) => {
+                let p = resolve(f);
+                p.canonicalize().unwrap_or(p).display().to_string()
             }
-        }
+            (m, None) => m.clone().unwrap_or_else(|| "office".into()),
+        };
+        // A localizer map of its own (lines imported from the raster the world is drawn from).
+        let map_for_daemon = match &full.world.localizer_map_file {
+            None => map_for_daemon,
+            Some(f) => {
+                let p = resolve(f);
+                let text = std::fs::read_to_string(&p).with_context(|| {
+                    format!("{origin}: world.localizer_map_file {}", p.display())
+                })?;
+                Map::from_toml_str(&text, &p.display().to_string())?;
+                p.canonicalize().unwrap_or(p).display().to_string()
+            }
+        };
+        // The world (the map's clutter plus the scenario's) is what the figures draw; loading
+        // it also checks the map.
+        let world_map = full.world().map_err(|e| anyhow::anyhow!("{e}"))?.map;
+        let [mx, my, mdeg] = full.laser.mount;
+        let events = full
+            .events
+            .iter()
+            .map(|e| TimedEvent {
+                at_s: e.at_s,
+                kind: event_kind_name(e.kind).to_string(),
+                duration_s: e.duration_s.unwrap_or(0.0),
+                device: match e.device {
+                    Some(Device::Lms) => "lms",
+                    Some(Device::Encoders) => "encoders",
+                    None => "",
+                }
+                .to_string(),
+            })
+            .collect();
         Ok(BenchScenario {
-            name,
+            name: if full.name.is_empty() {
+                "scenario".into()
+            } else {
+                full.name.clone()
+            },
             world_map,
             map_for_daemon,
-            laser_mount: mount,
-            angle_deg: num(&table, &["laser", "angle_deg"], 180.0, origin)? as u32,
-            resolution_cdeg: num(&table, &["laser", "resolution_cdeg"], 100.0, origin)? as u32,
-            units: string(&table, &["laser", "units"], "mm", origin)?,
-            bridge_kind: string(&table, &["encoder_bridge", "kind"], "arduino", origin)?,
-            ticks_per_m: num(&table, &["encoders", "ticks_per_m"], 4000.0, origin)?,
-            track_width_m: num(&table, &["encoders", "track_width_m"], 0.55, origin)?,
-            rflex_ticks_per_m: num(
-                &table,
-                &["encoder_bridge", "dist_ticks_per_m"],
-                90810.0,
-                origin,
-            )?,
+            laser_mount: Pose2::new(mx, my, mdeg.to_radians()),
+            angle_deg: u32::from(full.laser.angle_deg),
+            resolution_cdeg: u32::from(full.laser.resolution_cdeg),
+            units: match full.laser.units {
+                RangeUnit::Mm => "mm",
+                RangeUnit::Cm => "cm",
+            }
+            .into(),
+            bridge_kind: match full.encoder_bridge.kind {
+                BridgeKind::Arduino => "arduino",
+                BridgeKind::Rflex => "rflex",
+                BridgeKind::None => "none",
+            }
+            .into(),
+            ticks_per_m: full.encoders.ticks_per_m,
+            track_width_m: full.encoders.track_width_m,
+            rflex_ticks_per_m: full.encoder_bridge.dist_ticks_per_m,
             rflex_ticks_per_deg: full.encoder_bridge.angle_ticks_per_deg,
-            duration_s: num(&table, &["duration_s"], 0.0, origin)?,
-            power_up_delay_s: num(&table, &["lms", "power_up_delay_s"], 0.5, origin)?,
-            crc_corruption_rate: num(&table, &["lms", "crc_corruption_rate"], 0.0, origin)?,
+            duration_s: full.duration_s,
+            power_up_delay_s: full.lms.power_up_delay_s,
+            crc_corruption_rate: full.lms.crc_corruption_rate,
             events,
             table,
+            sim: full,
         })
     }
 
@@ -318,15 +288,18 @@ impl BenchScenario {
         t.insert("truth".into(), Value::Table(truth));
         if (speed - 1.0).abs() > 1e-12 {
             let mut robot = table_mut(&mut t, "robot")?;
-            for (k, default) in [("speed_m_s", 0.4), ("turn_rate_deg_s", 30.0)] {
-                let v = num(&robot, &[k], default, "scenario")?;
+            let p = &self.sim.robot;
+            for (k, v) in [
+                ("speed_m_s", p.speed_m_s),
+                ("turn_rate_deg_s", p.turn_rate_deg_s),
+            ] {
                 robot.insert(k.into(), Value::Float(v * speed));
             }
             t.insert("robot".into(), Value::Table(robot));
         }
-        if let Some(m) = get(&self.table, &["world", "map_file"]).and_then(Value::as_str) {
+        if let Some(m) = &self.sim.world.map_file {
             // The run's copy lives elsewhere: make the map path absolute.
-            if Path::new(m).is_relative() {
+            if m.is_relative() {
                 let mut w = table_mut(&mut t, "world")?;
                 w.insert(
                     "map_file".into(),
@@ -401,7 +374,8 @@ mod tests {
     fn unknown_scenarios_are_named_in_the_error() {
         let e = BenchScenario::resolve("ofice").unwrap_err().to_string();
         assert!(e.contains("ofice") && e.contains("office-kidnap"), "{e}");
-        let e = BenchScenario::parse("[world]\nmap = \"cellar\"\n[robot]\n", "x.toml", None)
+        let text = "[world]\nmap = \"cellar\"\n[robot]\nstart = [1.0, 1.0, 0.0]\nwaypoints = [[2.0, 1.0]]\n";
+        let e = BenchScenario::parse(text, "x.toml", None)
             .unwrap_err()
             .to_string();
         assert!(e.contains("cellar"), "{e}");
