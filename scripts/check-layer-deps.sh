@@ -12,6 +12,8 @@
 #   only (so no device I/O, no IPC and no binary-only crate).
 # - The bench and `fuzzyloc eval` score with fuzzyloc-score, which depends on fuzzyloc-core and
 #   serde only (so it links no IPC, no device I/O and no binary-only crate).
+# - The CLI and the bench draw with fuzzyloc-figures (core, image, plotters, its font and
+#   thiserror only); the bench's library does not depend on the CLI.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bad=0
@@ -66,5 +68,10 @@ bin_only="anyhow clap tracing-subscriber ctrlc"
   only fuzzyloc-score "the scoring library stands on core and serde only" fuzzyloc-core serde
   forbid fuzzyloc-score "the scoring library links no device I/O" $io
   forbid fuzzyloc-score "binary-only dependency in a library" $bin_only
+  only fuzzyloc-figures "the figures stand on core, image, plotters and a font only" \
+    fuzzyloc-core image plotters dejavu thiserror
+  forbid fuzzyloc-figures "the figures link no device I/O" $io
+  forbid fuzzyloc-figures "binary-only dependency in a library" $bin_only
+  forbid fuzzyloc-e2e "the bench draws with fuzzyloc-figures, not through the CLI" fuzzyloc-cli
 }
 exit $bad

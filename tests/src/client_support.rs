@@ -308,7 +308,7 @@ pub fn expected_belief_png_size(h: &BeliefHeader, px_per_m: f64, margin_px: u32)
             .max(1.0) as u32
             + 2 * margin_px
     };
-    fuzzyloc_cli::plot::framed_size(side(h.width), side(h.height))
+    fuzzyloc_figures::plot::framed_size(side(h.width), side(h.height))
 }
 
 /// `fuzzyloc pose --follow` processes on one root (many clients at once). Each one's

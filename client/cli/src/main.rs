@@ -826,7 +826,7 @@ fn render_belief(scene: &BeliefScene<'_>, a: &BeliefArgs) -> Result<image::RgbaI
         "belief #{} ({}×{} cells of {:.2} m)",
         h.seq, h.width, h.height, h.cell_size_m
     );
-    plot::framed_map(&canvas, &title, Some(&scale), &legend)
+    Ok(plot::framed_map(&canvas, &title, Some(&scale), &legend)?)
 }
 
 fn cmd_belief(client: &mut Client, a: &BeliefArgs) -> Result<()> {

@@ -1,5 +1,5 @@
 //! The report's PNG figures, like the paper's, each with a title, axes with units and a legend
-//! (plotters, see `fuzzyloc_cli::plot`):
+//! (plotters, see `fuzzyloc_figures::plot`):
 //! - `trajectory.png`: the map (walls black, clutter grey) with axes in metres, the true
 //!   trajectory (green, circle at the start), the estimated one (red) and the uncertainty boxes
 //!   (blue) every second (Fig. 9a, 11a);
@@ -18,12 +18,12 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
-use fuzzyloc_cli::plot::plotters::prelude::*;
-use fuzzyloc_cli::plot::plotters::style::Color as _;
-use fuzzyloc_cli::plot::{self, ColorScale, LegendItem, Mark};
-use fuzzyloc_cli::render::{Canvas, Color, ColorMap, GridView, HeatMapStyle, WorldRect};
 use fuzzyloc_core::geometry::Pose2;
 use fuzzyloc_core::map::{Clutter, Map};
+use fuzzyloc_figures::plot::plotters::prelude::*;
+use fuzzyloc_figures::plot::plotters::style::Color as _;
+use fuzzyloc_figures::plot::{self, ColorScale, LegendItem, Mark};
+use fuzzyloc_figures::render::{Canvas, Color, ColorMap, GridView, HeatMapStyle, WorldRect};
 use image::RgbaImage;
 
 use super::scorer::{EstimateRecord, Evaluation, FaultWindow, Phase, ScoredEstimate};
@@ -376,7 +376,7 @@ pub fn errors(ev: &Evaluation, faults: &[FaultWindow], kind: &str) -> Result<Rgb
         ),
     ];
     let (w, h) = ERRORS_SIZE;
-    plot::draw(w, h, |root| {
+    let image = plot::draw(w, h, |root| {
         root.draw_text(
             "Localization error over time (axes cut at the 99th percentile)",
             &plot::title_font(18),
@@ -492,7 +492,8 @@ pub fn errors(ev: &Evaluation, faults: &[FaultWindow], kind: &str) -> Result<Rgb
             plot::target_lines_and_legend(&mut chart, t_max, targets, TARGET_P95, TARGET_MAX)?;
         }
         Ok(())
-    })
+    })?;
+    Ok(image)
 }
 
 /// Fig. 9b–c: belief snapshots in a mosaic of up to 3 columns.
@@ -518,12 +519,12 @@ pub fn belief_sequence(world: &Map, beliefs: &[BeliefSnapshot]) -> Result<RgbaIm
         .iter()
         .map(|b| {
             let c = belief_panel(world, rect, ppm, b)?;
-            plot::framed_map(
+            Ok(plot::framed_map(
                 &c,
                 &format!("belief at {:.1} s", b.t_s),
                 Some(&scale),
                 &legend,
-            )
+            )?)
         })
         .collect::<Result<_>>()?;
     let (pw, ph) = (panels[0].width(), panels[0].height());

@@ -179,7 +179,7 @@ pub fn error_figure(ev: &Evaluation) -> Result<RgbaImage> {
         ),
     ];
     let (w, h) = ERROR_SIZE;
-    plot::draw(w, h, |root| {
+    let image = plot::draw(w, h, |root| {
         root.draw_text(
             "Error along the evaluated scans (values above the axis drawn at its top)",
             &plot::title_font(18),
@@ -257,7 +257,8 @@ pub fn error_figure(ev: &Evaluation) -> Result<RgbaImage> {
             plot::target_lines_and_legend(&mut chart, n, &targets, Color::ORANGE, Color::GREY)?;
         }
         Ok(())
-    })
+    })?;
+    Ok(image)
 }
 
 #[cfg(test)]

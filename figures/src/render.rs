@@ -15,7 +15,7 @@
 //! that contains its centre, so there are no seams between cells whatever the scale.
 //!
 //! ```no_run
-//! use fuzzyloc_cli::render::{Canvas, Color, ColorMap, GridView, HeatMapStyle, WorldRect};
+//! use fuzzyloc_figures::render::{Canvas, Color, ColorMap, GridView, HeatMapStyle, WorldRect};
 //! let mut c = Canvas::new(WorldRect::new(0.0, 0.0, 12.5, 9.1)?, 40.0, 10, Color::WHITE)?;
 //! let cells = vec![0.0f32, 0.5, 1.0, 0.25];
 //! let grid = GridView::new(2, 2, 0.5, 1.0, 1.0, &cells)?;
@@ -23,7 +23,7 @@
 //! c.line(0.0, 0.0, 12.5, 0.0, Color::BLACK, 2.0);
 //! c.cross(3.0, 4.0, 8.0, Color::RED, 2.0);
 //! c.save_png("out.png")?;
-//! # Ok::<(), fuzzyloc_cli::render::RenderError>(())
+//! # Ok::<(), fuzzyloc_figures::render::RenderError>(())
 //! ```
 
 use std::path::{Path, PathBuf};

@@ -13,7 +13,6 @@
 
 use std::sync::Once;
 
-use anyhow::{anyhow, Result};
 use image::RgbaImage;
 use plotters::coord::Shift;
 use plotters::prelude::*;
@@ -46,9 +45,17 @@ pub fn fonts() {
 /// The drawing area `draw`'s closure gets.
 pub type Area<'a> = DrawingArea<BitMapBackend<'a>, Shift>;
 
-/// Any plotters error as an `anyhow` error.
-pub fn err(e: impl std::fmt::Display) -> anyhow::Error {
-    anyhow!("drawing the figure: {e}")
+/// Why a figure could not be drawn: what plotters reported (a backend or layout error).
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("drawing the figure: {0}")]
+pub struct DrawError(pub String);
+
+/// The result of drawing a figure (and of the closures that draw into one).
+pub type Result<T> = std::result::Result<T, DrawError>;
+
+/// Any plotters error as a [`DrawError`] (for `.map_err(plot::err)?`).
+pub fn err(e: impl std::fmt::Display) -> DrawError {
+    DrawError(e.to_string())
 }
 
 /// Draws a `width`×`height` figure on a white background with `f`; returns it as RGBA.
@@ -74,7 +81,7 @@ fn draw_over(
         .chunks_exact(3)
         .flat_map(|p| [p[0], p[1], p[2], 255])
         .collect();
-    RgbaImage::from_raw(width, height, rgba).ok_or_else(|| anyhow!("figure buffer size"))
+    RgbaImage::from_raw(width, height, rgba).ok_or_else(|| err("figure buffer size"))
 }
 
 /// A canvas colour as a plotters colour (alpha kept).
