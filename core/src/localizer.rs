@@ -30,8 +30,8 @@ pub const FIXED_BYTES: u64 = 2 << 20;
 /// extent; distance and foot are computed from the cell).
 pub const WALL_RECORD_BYTES: u64 = 2 + 2 * 2;
 
-/// Bytes per (tile, wall) group of the cell–wall table.
-pub const WALL_GROUP_BYTES: u64 = 12;
+/// Bytes per (tile, wall) group of the cell–wall table (wall, record range, distance range).
+pub const WALL_GROUP_BYTES: u64 = 20;
 
 /// What a localizer would allocate, estimated from the map and the configuration alone
 /// (nothing is allocated to compute it). The wall-table figure is an upper bound: every cell

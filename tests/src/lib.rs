@@ -37,34 +37,76 @@ pub fn profile_dir() -> PathBuf {
 /// third of the dependency tree and relinked the binaries in every test process of a fresh
 /// checkout (docs/decisions.md, "Bench build"); this one is a no-op after `cargo test
 /// --workspace`. A nested `cargo build` from inside a test works (cargo's build lock is
-/// released while tests run). `package` only names what the caller expects.
+/// released while tests run). `bin` must be a binary of `package` (checked against `cargo
+/// metadata`, so a caller such as the deployment guide's test still catches a wrong `-p`).
 pub fn workspace_bin(package: &str, bin: &str) -> PathBuf {
-    static BUILT: Mutex<bool> = Mutex::new(false);
+    // The workspace's binaries by package (from `cargo metadata`), once the build has run.
+    static BUILT: Mutex<Option<Vec<(String, String)>>> = Mutex::new(None);
     let dir = profile_dir();
     let path = dir.join(bin);
     let mut built = BUILT.lock().unwrap_or_else(|e| e.into_inner());
-    if !*built {
+    if built.is_none() {
         let target_dir = dir.parent().expect("target dir");
+        let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
         let mut cmd = Command::new(env!("CARGO"));
         cmd.args(["build", "--workspace", "--bins", "--tests", "--target-dir"])
             .arg(target_dir)
-            .current_dir(Path::new(env!("CARGO_MANIFEST_DIR")).join(".."));
-        if dir.file_name().is_some_and(|n| n == "release") {
-            cmd.arg("--release");
+            .current_dir(&root);
+        match dir.file_name().and_then(|n| n.to_str()) {
+            Some("debug") | None => {}
+            Some("release") => {
+                cmd.arg("--release");
+            }
+            Some(profile) => {
+                cmd.args(["--profile", profile]);
+            }
         }
         let status = cmd.status().expect("run cargo build");
         assert!(
             status.success(),
             "cargo build --workspace --bins --tests failed"
         );
-        *built = true;
+        *built = Some(workspace_bins(&root));
     }
+    let bins = built.as_ref().expect("set above");
     assert!(
-        path.exists(),
-        "{} (package {package}) missing after the build",
-        path.display()
+        bins.iter().any(|(p, b)| p == package && b == bin),
+        "package {package} has no binary {bin} (the workspace's: {bins:?})"
     );
+    assert!(path.exists(), "{} missing after the build", path.display());
     path
+}
+
+/// Every (package, binary) of the workspace at `root`, from `cargo metadata`.
+fn workspace_bins(root: &Path) -> Vec<(String, String)> {
+    let out = Command::new(env!("CARGO"))
+        .args([
+            "metadata",
+            "--no-deps",
+            "--format-version",
+            "1",
+            "--offline",
+        ])
+        .current_dir(root)
+        .output()
+        .expect("run cargo metadata");
+    assert!(out.status.success(), "cargo metadata failed");
+    let meta: serde_json::Value = serde_json::from_slice(&out.stdout).expect("metadata JSON");
+    let mut bins = Vec::new();
+    for p in meta["packages"].as_array().expect("packages") {
+        for t in p["targets"].as_array().expect("targets") {
+            if t["kind"]
+                .as_array()
+                .is_some_and(|k| k.iter().any(|k| k == "bin"))
+            {
+                bins.push((
+                    p["name"].as_str().unwrap_or_default().to_string(),
+                    t["name"].as_str().unwrap_or_default().to_string(),
+                ));
+            }
+        }
+    }
+    bins
 }
 
 /// `fuzzylocd`, built if needed.

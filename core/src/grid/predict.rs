@@ -150,11 +150,12 @@ impl PossibilityGrid {
 
     /// Separable max–product dilation of the window with SE weight `e` at one cell (e² at
     /// the diagonals). Monotone: `h' ≥ h`. Both passes work in place, in bands of rows on the
-    /// pool: a cell only changes where a neighbour's weighted height exceeds its own, so only
-    /// `h` and `b` are rewritten (all seven fields where a neighbour wins), and rows at the
-    /// floor are not touched at all. The originals a pass still needs are copied first: the
-    /// cell to the left (along rows), the row above and, at a band's edges, the neighbouring
-    /// bands' rows (across rows). Any band split gives the same bits.
+    /// pool: a cell whose own values win is not written at all; otherwise its `h` and `b` are
+    /// rewritten (all seven fields where a neighbour wins, the heading fields too where `h`
+    /// and `b` meet and it flattens), and rows at the floor are not touched. The originals a
+    /// pass still needs are kept first: the cell to the left (along rows), the rewritten cells
+    /// of the row above and, at a band's edges, the neighbouring bands' rows (across rows).
+    /// Any band split gives the same bits.
     pub(super) fn dilate(&mut self, e: f32) {
         let win = self.window;
         let w = self.width;

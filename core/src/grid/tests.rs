@@ -441,7 +441,9 @@ proptest! {
                 // Floor rows and patches, flat cells and heading trapezoids, and stripes of
                 // equal heights, where two neighbours tie and which one wins is part of the
                 // result (rows: up before down; columns: left before right).
-                let t = if (r / 7 + c / 9) % 3 == 0 || rnd() < 0.3 {
+                // Whole floor stripes too: a busy row, floor rows, a busy row again (the
+                // pass across rows then reads the previous busy row's originals in place).
+                let t = if (r / 7 + c / 9) % 3 == 0 || r % 11 < 3 || rnd() < 0.3 {
                     HeadingTrap::flat(0.01)
                 } else if (r / 6 + c / 6) % 4 == 1 {
                     let low = if (r / 6) % 2 == 0 { r % 2 == 0 } else { c % 2 == 0 };
@@ -469,7 +471,10 @@ proptest! {
         };
         g.window = win;
         g.floor_h = 0.01;
-        let want = reference_dilation(&g.front, win, w, e, g.floor_h);
+        // Twice: the second pass starts from the first one's in-place result.
+        let once = reference_dilation(&g.front, win, w, e, g.floor_h);
+        let want = reference_dilation(&once, win, w, e, g.floor_h);
+        g.dilate(e);
         g.dilate(e);
         for (name, a, b) in [
             ("h", &g.front.h, &want.h), ("c", &g.front.c, &want.c), ("core", &g.front.core, &want.core),

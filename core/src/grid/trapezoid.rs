@@ -220,7 +220,9 @@ impl HeadingTrap {
         // Fast path: a flat operand only scales the other (exact for both modes, except that
         // the faithful support is the hull of both supports).
         if self.is_flat() || o.is_flat() {
-            let (flat, other) = if self.is_flat() { (self, o) } else { (o, self) };
+            // Both flat: the one first in the fixed order scales the other (commutative).
+            let self_first = !o.is_flat() || (self.is_flat() && self.order_key() <= o.order_key());
+            let (flat, other) = if self_first { (self, o) } else { (o, self) };
             let mut r = HeadingTrap {
                 h: flat.h * other.h,
                 c: other.c,
@@ -512,6 +514,19 @@ mod tests {
         fn intersection_is_commutative(g in arb_trap(), s in arb_trap()) {
             // Exactly, whatever the supports: the operands are taken in one fixed order.
             prop_assert_eq!(g.intersect(&s, B), s.intersect(&g, B));
+        }
+
+        /// Flat operands of both kinds (a full-circle core with `b < h`, as predict's growth
+        /// makes them, and `h = b`): the fast path is commutative too.
+        #[test]
+        fn intersection_with_flat_operands_is_commutative(
+            g in arb_trap(), h in 0.02f32..1.0, frac in 0.0f32..1.0, c in 0.0f32..TAU, hf in 0.01f32..1.0,
+        ) {
+            let full_core = HeadingTrap { h, c, core: TAU, support: TAU, b: B + frac * (h - B) }.clamped(B);
+            let flat = HeadingTrap::flat(hf);
+            for (a, b) in [(full_core, flat), (full_core, g), (flat, g), (full_core, full_core)] {
+                prop_assert_eq!(a.intersect(&b, B), b.intersect(&a, B));
+            }
         }
 
         #[test]

@@ -972,6 +972,11 @@ mod tests {
             t.bytes() - t.len() * 6,
             t.groups.len() * 20 + t.tile_start.len() * 4
         );
+        // The memory estimate's size of a group is the real one.
+        assert_eq!(
+            std::mem::size_of::<Group>() as u64,
+            crate::localizer::WALL_GROUP_BYTES
+        );
         let mut widened = 0usize;
         for tile in 0..t.tile_start.len() - 1 {
             for g in &t.groups[t.tile_start[tile] as usize..t.tile_start[tile + 1] as usize] {

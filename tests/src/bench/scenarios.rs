@@ -69,6 +69,8 @@ pub struct BenchScenario {
     pub table: Table,
     /// The file as the emulator reads it (every value below comes from it).
     pub sim: fuzzyloc_sim::Scenario,
+    /// `world.map_file` as an absolute path (what the run's copy names), if the world is a file.
+    pub world_map_file: Option<String>,
     /// The world map (walls, the map's and the scenario's clutter) for the figures; the
     /// localizer knows only the walls.
     pub world_map: Map,
@@ -138,13 +140,22 @@ impl BenchScenario {
             .map_err(|e| anyhow::anyhow!("{e}"))?;
         full.base_dir = base_dir.map(Path::to_path_buf);
         let resolve = |f: &Path| base_dir.map_or_else(|| f.to_path_buf(), |b| b.join(f));
-        let map_for_daemon = match (&full.world.map, &full.world.map_file) {
-            (Some(_), Some(_)) => bail!("{origin}: give one of `world.map` and `world.map_file`"),
-            (None, Some(f)) => {
+        // The world's map file, absolute (the run's copy of the scenario lives elsewhere);
+        // read here too, so that its errors name the scenario and the key.
+        let world_map_file = match &full.world.map_file {
+            None => None,
+            Some(f) => {
                 let p = resolve(f);
-                p.canonicalize().unwrap_or(p).display().to_string()
+                let text = std::fs::read_to_string(&p)
+                    .with_context(|| format!("{origin}: world.map_file {}", p.display()))?;
+                Map::from_toml_str(&text, &p.display().to_string())?;
+                Some(p.canonicalize().unwrap_or(p).display().to_string())
             }
-            (m, None) => m.clone().unwrap_or_else(|| "office".into()),
+        };
+        // (The emulator's parser refuses `world.map` and `world.map_file` together.)
+        let map_for_daemon = match &world_map_file {
+            Some(f) => f.clone(),
+            None => full.world.map.clone().unwrap_or_else(|| "office".into()),
         };
         // A localizer map of its own (lines imported from the raster the world is drawn from).
         let map_for_daemon = match &full.world.localizer_map_file {
@@ -208,6 +219,7 @@ impl BenchScenario {
             crc_corruption_rate: full.lms.crc_corruption_rate,
             events,
             table,
+            world_map_file,
             sim: full,
         })
     }
@@ -297,16 +309,12 @@ impl BenchScenario {
             }
             t.insert("robot".into(), Value::Table(robot));
         }
-        if let Some(m) = &self.sim.world.map_file {
-            // The run's copy lives elsewhere: make the map path absolute.
-            if m.is_relative() {
-                let mut w = table_mut(&mut t, "world")?;
-                w.insert(
-                    "map_file".into(),
-                    Value::String(self.map_for_daemon.clone()),
-                );
-                t.insert("world".into(), Value::Table(w));
-            }
+        if let Some(abs) = &self.world_map_file {
+            // The run's copy lives elsewhere: the world's map path made absolute (the world's,
+            // not the localizer's map when `world.localizer_map_file` names another one).
+            let mut w = table_mut(&mut t, "world")?;
+            w.insert("map_file".into(), Value::String(abs.clone()));
+            t.insert("world".into(), Value::Table(w));
         }
         Ok(toml::to_string(&t)?)
     }
@@ -368,6 +376,37 @@ mod tests {
         // Everything else is kept.
         assert_eq!(t["laser"]["resolution_cdeg"].as_integer(), Some(50));
         assert_eq!(t["robot"]["waypoints"].as_array().unwrap().len(), 6);
+    }
+
+    /// A world drawn from one map file and a localizer given another: the daemon gets the
+    /// localizer's, the run's copy of the scenario still simulates the world's.
+    #[test]
+    fn the_run_copy_keeps_the_world_map_when_the_localizer_has_its_own() {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../hw/scenarios");
+        let s = BenchScenario::resolve(dir.join("office-raster.toml").to_str().unwrap()).unwrap();
+        let world = dir
+            .join("maps/office-raster-world.toml")
+            .canonicalize()
+            .unwrap();
+        let lines = dir
+            .join("maps/office-raster-lines.toml")
+            .canonicalize()
+            .unwrap();
+        assert_eq!(s.map_for_daemon, lines.display().to_string());
+        let copy = s
+            .for_run(
+                "r",
+                Path::new("/tmp/x/lms0"),
+                Path::new("/tmp/x/enc0"),
+                20.0,
+                1.0,
+            )
+            .unwrap();
+        let t: Table = copy.parse().unwrap();
+        assert_eq!(
+            t["world"]["map_file"].as_str(),
+            Some(world.display().to_string().as_str())
+        );
     }
 
     #[test]
