@@ -10,7 +10,7 @@ use fuzzyloc_core::map::builtin;
 use fuzzyloc_core::Pose2;
 use fuzzyloc_e2e::client_support::{run_cli, Followers};
 use fuzzyloc_e2e::synth::{Rates, Script, SynthPublisher};
-use fuzzyloc_e2e::{daemon_config, unique_root, Proc, Scratch, WATCHDOG};
+use fuzzyloc_e2e::{daemon_config, unique_root, wait_for, Proc, Scratch, WATCHDOG};
 
 const FOLLOWERS: usize = 64;
 
@@ -27,6 +27,19 @@ fn followers_64_plus_status_relocalize_and_belief() {
         Rates::default(),
     );
     let mut daemon = Proc::daemon(&cfg);
+    // A follower started before any daemon serves the root fails at once (exit 1, by design:
+    // "no daemon"); the followers come after the daemon answers, as an operator starts them.
+    // (This wait was missing: the test passed only while the followers' first use of the CLI
+    // built it, which took longer than the daemon's start-up.)
+    wait_for("fuzzylocd to answer `fuzzyloc status`", || {
+        if let Some(st) = daemon.try_status() {
+            panic!("fuzzylocd exited ({st}): {}", daemon.stderr_text());
+        }
+        run_cli(Some(&root), &["status"])
+            .status
+            .success()
+            .then_some(())
+    });
 
     let mut followers = Followers::spawn(&root, FOLLOWERS, 60);
     // Every follower prints a pose (watchdog).
