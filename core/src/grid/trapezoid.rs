@@ -524,7 +524,9 @@ mod tests {
         ) {
             let full_core = HeadingTrap { h, c, core: TAU, support: TAU, b: B + frac * (h - B) }.clamped(B);
             let flat = HeadingTrap::flat(hf);
-            for (a, b) in [(full_core, flat), (full_core, g), (flat, g), (full_core, full_core)] {
+            // A second full-circle cell, with other heights.
+            let other_full = HeadingTrap { h: hf, c: 0.5, core: TAU, support: TAU, b: B }.clamped(B);
+            for (a, b) in [(full_core, flat), (full_core, g), (flat, g), (full_core, other_full)] {
                 prop_assert_eq!(a.intersect(&b, B), b.intersect(&a, B));
             }
         }

@@ -139,35 +139,27 @@ impl BenchScenario {
         let mut full = fuzzyloc_sim::Scenario::from_toml_str(text, origin)
             .map_err(|e| anyhow::anyhow!("{e}"))?;
         full.base_dir = base_dir.map(Path::to_path_buf);
-        let resolve = |f: &Path| base_dir.map_or_else(|| f.to_path_buf(), |b| b.join(f));
-        // The world's map file, absolute (the run's copy of the scenario lives elsewhere);
-        // read here too, so that its errors name the scenario and the key.
+        // A map file named by `key`: resolved, read and parsed here (so that its errors name
+        // the scenario and the key), returned as an absolute path (the run's copy of the
+        // scenario and the daemon's config live elsewhere).
+        let map_file = |key: &str, f: &Path| -> Result<String> {
+            let p = base_dir.map_or_else(|| f.to_path_buf(), |b| b.join(f));
+            let text = std::fs::read_to_string(&p)
+                .with_context(|| format!("{origin}: {key} {}", p.display()))?;
+            Map::from_toml_str(&text, &p.display().to_string())?;
+            Ok(p.canonicalize().unwrap_or(p).display().to_string())
+        };
         let world_map_file = match &full.world.map_file {
             None => None,
-            Some(f) => {
-                let p = resolve(f);
-                let text = std::fs::read_to_string(&p)
-                    .with_context(|| format!("{origin}: world.map_file {}", p.display()))?;
-                Map::from_toml_str(&text, &p.display().to_string())?;
-                Some(p.canonicalize().unwrap_or(p).display().to_string())
-            }
+            Some(f) => Some(map_file("world.map_file", f)?),
         };
-        // (The emulator's parser refuses `world.map` and `world.map_file` together.)
-        let map_for_daemon = match &world_map_file {
-            Some(f) => f.clone(),
-            None => full.world.map.clone().unwrap_or_else(|| "office".into()),
-        };
-        // A localizer map of its own (lines imported from the raster the world is drawn from).
-        let map_for_daemon = match &full.world.localizer_map_file {
-            None => map_for_daemon,
-            Some(f) => {
-                let p = resolve(f);
-                let text = std::fs::read_to_string(&p).with_context(|| {
-                    format!("{origin}: world.localizer_map_file {}", p.display())
-                })?;
-                Map::from_toml_str(&text, &p.display().to_string())?;
-                p.canonicalize().unwrap_or(p).display().to_string()
-            }
+        // A localizer map of its own (lines imported from the raster the world is drawn
+        // from), else the world's (the emulator's parser refuses `world.map` and
+        // `world.map_file` together).
+        let map_for_daemon = match (&full.world.localizer_map_file, &world_map_file) {
+            (Some(f), _) => map_file("world.localizer_map_file", f)?,
+            (None, Some(w)) => w.clone(),
+            (None, None) => full.world.map.clone().unwrap_or_else(|| "office".into()),
         };
         // The world (the map's clutter plus the scenario's) is what the figures draw; loading
         // it also checks the map.
