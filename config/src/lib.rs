@@ -16,6 +16,7 @@
 //!
 //! [extractor]                  # fuzzyloc_core::segment::ExtractorConfig, field names as keys
 //! [lps]                        # fuzzyloc_core::lps::LpsConfig, field names as keys
+//! [registration]               # fuzzyloc_core::registration::RegistrationConfig
 //! [grid]                       # fuzzyloc_core::grid::GridConfig (cell_size_m = 0.10, ...);
 //!                              # enums as strings: motion = "per_cell" | "global_shift"
 //! [grid.obs_heading]           # core_extra_deg, support_extra_deg

@@ -195,6 +195,7 @@ mod tests {
         let c = profile(
             "max_odometry_jump_m = 1.5\nmax_odometry_jump_deg = 30\nprior_confirm_scans = 0\n\
              [lps]\ncapacity = 10\nphi_growth_deg_per_deg = 0.4\n\
+             [registration]\nenabled = false\nmax_angle_deg = 8\nmin_pairs = 3\n\
              [grid]\nblur_per_deg = 0.002\nmotion = \"global_shift\"\n\
              [grid.beams]\nmin_turn_deg = 5\n",
         )
@@ -205,6 +206,9 @@ mod tests {
         assert_eq!(c.prior_confirm_scans, 0);
         assert_eq!(c.lps.capacity, 10);
         assert_eq!(c.lps.phi_growth_per_rad, 0.4);
+        assert!(!c.registration.enabled);
+        assert_eq!(c.registration.max_angle_rad, 8f64.to_radians());
+        assert_eq!(c.registration.min_pairs, 3);
         assert_eq!(c.grid.blur_per_rad, 0.002f64.to_degrees());
         assert_eq!(c.grid.motion, fuzzyloc_core::grid::MotionModel::GlobalShift);
         assert_eq!(c.grid.beams.min_turn_rad, 5f64.to_radians());
@@ -246,6 +250,15 @@ mod tests {
             (
                 "[lps]\nclean_max_angle_deg = 200",
                 "p.toml: key `lps.clean_max_angle_deg`: must be in [0, 180] degrees, got 200",
+            ),
+            (
+                "[registration]\nmax_angle_deg = 90",
+                "p.toml: key `registration.max_angle_deg`: must be in (0°, 45°], got 90",
+            ),
+            (
+                "[registration]\nmin_pair = 3",
+                "p.toml: unknown key `registration.min_pair` (did you mean \
+                 `registration.min_pairs`?)",
             ),
             (
                 "[grid]\nmotion = \"teleport\"",

@@ -1,4 +1,4 @@
-//! The algorithm's sections: `[extractor]`, `[lps]`, `[grid]` and its subtables
+//! The algorithm's sections: `[extractor]`, `[lps]`, `[registration]`, `[grid]` and its subtables
 //! `[grid.window]`, `[grid.beams]`, `[grid.discount]`, `[grid.obs_heading]`. Each section's keys
 //! are declared once (`section_fields!`): the reader, the `--print-config` writer and the
 //! table of (field, key) come from the same list.
@@ -7,13 +7,14 @@ use fuzzyloc_core::grid::{
     BeamConfig, GridConfig, MotionModel, ObsHeading, WallDiscount, WindowConfig,
 };
 use fuzzyloc_core::lps::LpsConfig;
+use fuzzyloc_core::registration::RegistrationConfig;
 use fuzzyloc_core::segment::ExtractorConfig;
 use fuzzyloc_core::LocalizerConfig;
 
 use crate::section::{dump_key, Section, Unit};
 use crate::ConfigError;
 
-/// Applies the algorithm's sections of `top` (`[extractor]`, `[lps]`, `[grid]` and its
+/// Applies the algorithm's sections of `top` (`[extractor]`, `[lps]`, `[registration]`, `[grid]` and its
 /// subtables) to `localizer`, each section's unknown keys refused.
 pub fn apply_sections(
     top: &mut Section<'_>,
@@ -48,6 +49,17 @@ pub fn apply_sections(
         localizer.lps.validate().map_err(|e| ConfigError::Invalid {
             path: path.to_string(),
             key: format!("lps.{}", user_key(LPS_KEYS, e.name)),
+            reason: e.reason.clone(),
+        })?;
+    }
+    if let Some(t) = top.table("registration")? {
+        let mut s = Section::new(path, "registration", t);
+        apply_registration(&mut s, &mut localizer.registration)?;
+        s.finish()?;
+        let r = &localizer.registration;
+        r.validate().map_err(|e| ConfigError::Invalid {
+            path: path.to_string(),
+            key: format!("registration.{}", user_key(REGISTRATION_KEYS, e.name)),
             reason: e.reason.clone(),
         })?;
     }
@@ -194,6 +206,16 @@ section_fields!(apply_lps, dump_lps, LPS_KEYS, LpsConfig {
     f64 wall_max_support_m "m; a wall's ρ support is at most this wide",
     u32 wall_min_observations "scans; a wall was seen in at least this many scans",
     f64 wall_min_distance_m "m; a wall is at least this far from the robot",
+});
+
+section_fields!(apply_registration, dump_registration, REGISTRATION_KEYS, RegistrationConfig {
+    bool enabled "the odometry increment corrected by the scan's segments against the LPS (off: dead reckoning alone, the paper's)",
+    deg max_angle_rad as max_angle_deg "degrees; largest orientation difference of a candidate pair (rotation error corrected per scan)",
+    f64 max_offset_m "m; largest ρ difference of a candidate pair",
+    deg inlier_angle_rad as inlier_angle_deg "degrees; a pair within this of the rotation agrees with it",
+    f64 inlier_offset_m "m; a pair within this of the translation agrees with it",
+    f64 min_length_m "m; both segments of a pair are at least this long",
+    usize min_pairs "segments; fresh segments that must agree for a correction",
 });
 
 section_fields!(apply_grid_scalars, dump_grid_scalars, GRID_KEYS, GridConfig {
@@ -496,6 +518,10 @@ pub fn dump_sections(out: &mut String) {
     dump_extractor(&defaults.extractor, out);
     out.push_str("\n[lps]                                # the local perceptual state: segments fused over time\n");
     dump_lps(&defaults.lps, out);
+    out.push_str(
+        "\n[registration]                       # the odometry increment corrected by the scan\n",
+    );
+    dump_registration(&defaults.registration, out);
     out.push_str("\n[grid]                               # the possibility grid: predict, observe, update, estimate\n");
     dump_grid(&defaults.grid, out);
 }
@@ -534,6 +560,7 @@ mod tests {
         for (section, keys) in [
             ("extractor", EXTRACTOR_KEYS),
             ("lps", LPS_KEYS),
+            ("registration", REGISTRATION_KEYS),
             ("grid", GRID_KEYS),
             ("grid.discount", DISCOUNT_KEYS),
             ("grid.window", WINDOW_KEYS),

@@ -19,6 +19,7 @@ pub mod lps;
 pub mod map;
 pub mod odometry;
 pub mod pool;
+pub mod registration;
 pub mod scan;
 pub mod segment;
 

@@ -10,6 +10,7 @@ use crate::grid::{
 use crate::lps::{LocalPerceptualState, LpsConfig};
 use crate::map::Map;
 use crate::odometry::Displacement;
+use crate::registration::{OdometryPrior, Registrar, Registration, RegistrationConfig};
 use crate::scan::{LaserMount, Scan};
 use crate::segment::{ExtractorConfig, FuzzySegment, SegmentExtractor};
 
@@ -64,6 +65,13 @@ impl std::fmt::Display for MemoryEstimate {
 /// Most hypotheses reported in an [`Estimate`].
 pub const MAX_HYPOTHESES: usize = 8;
 
+/// Room for one scan's fresh segments (a 361-beam scan yields a few dozen).
+const SEGMENTS_PER_SCAN: usize = 256;
+
+/// Room for the registration's candidate pairs (each fresh segment pairs with the few carried
+/// lines within its gates).
+const REGISTRATION_PAIRS: usize = 1024;
+
 /// Everything the localizer needs besides the map. Algorithm parameters have documented
 /// defaults; the laser mounting pose is a deployment fact and must be given.
 #[derive(Debug, Clone, PartialEq)]
@@ -73,6 +81,8 @@ pub struct LocalizerConfig {
     pub extractor: ExtractorConfig,
     /// The local perceptual state (odometry, matching, fusion, cleaning, wall filter).
     pub lps: LpsConfig,
+    /// The odometry increment corrected by the scan's segments against the LPS.
+    pub registration: RegistrationConfig,
     /// The possibility grid (predict, observe, update, estimate).
     pub grid: GridConfig,
     /// A single odometry message moving more than this is rejected as absurd (metres,
@@ -99,6 +109,7 @@ impl LocalizerConfig {
             laser_mount,
             extractor: ExtractorConfig::default(),
             lps: LpsConfig::default(),
+            registration: RegistrationConfig::default(),
             grid: GridConfig::default(),
             max_odometry_jump_m: 2.0,
             // 60°, written as the degrees a config states it in (π/3 is one ulp more).
@@ -159,6 +170,10 @@ pub struct ScanSummary {
     pub n_segments_rejected: u32,
     /// What the beam observation did.
     pub beams: crate::grid::BeamOutcome,
+    /// The odometry increment since the last scan, as received (robot frame at that scan).
+    pub odometry: Displacement,
+    /// What the scan-to-LPS registration found (the correction applied to the odometry).
+    pub registration: Registration,
 }
 
 /// Counters over the localizer's life.
@@ -169,6 +184,8 @@ pub struct LocalizerStats {
     pub odometry_accepted: u64,
     /// Absurd odometry messages (NaN, jumps): rejected, the belief untouched.
     pub odometry_rejected: u64,
+    /// Scans whose odometry increment the registration corrected.
+    pub odometry_corrected: u64,
     /// Scans whose accumulated odometry the LPS refused as not finite (it was cleared). A long
     /// gap between scans only widens the LPS.
     pub lps_resets: u64,
@@ -256,6 +273,7 @@ pub struct Localizer {
     estimate: Estimate,
     extractor: SegmentExtractor,
     lps: LocalPerceptualState,
+    registrar: Registrar,
     grid: PossibilityGrid,
     segments: Vec<FuzzySegment>,
     observe_buf: Vec<FuzzySegment>,
@@ -343,6 +361,13 @@ impl Localizer {
                 name: e.name,
                 reason: e.reason,
             })?;
+        config
+            .registration
+            .validate()
+            .map_err(|e| LocalizerBuildError::InvalidParameter {
+                name: e.name,
+                reason: e.reason,
+            })?;
         if config.grid.max_cells > MAX_CELLS_LIMIT {
             return Err(LocalizerBuildError::InvalidParameter {
                 name: "max_cells",
@@ -362,7 +387,8 @@ impl Localizer {
         Ok(Localizer {
             extractor: SegmentExtractor::new(config.extractor),
             lps: LocalPerceptualState::new(config.lps),
-            segments: Vec::with_capacity(256),
+            registrar: Registrar::new(config.registration, SEGMENTS_PER_SCAN, REGISTRATION_PAIRS),
+            segments: Vec::with_capacity(SEGMENTS_PER_SCAN),
             observe_buf: Vec::with_capacity(256),
             map,
             config,
@@ -507,12 +533,33 @@ impl Localizer {
         let mount = self.config.laser_mount;
         self.extractor.extract(scan, &mount, &mut self.segments);
         let d = self.since_scan;
+        let odometry_received = d;
         self.since_scan = Displacement::ZERO;
         if self.lps.predict(&d).is_err() {
             // A displacement the LPS cannot apply: start it afresh (the grid still moves).
             self.lps.clear();
             self.stats.lps_resets += 1;
         }
+        // The scan's segments against the carried ones: what the odometry got wrong.
+        let g = &self.config.grid;
+        let prior = OdometryPrior::from_motion(
+            &d,
+            g.blur_per_m,
+            g.blur_per_rad,
+            g.heading_growth_per_rad,
+            g.heading_growth_per_m,
+        );
+        let registration = self
+            .registrar
+            .register(self.lps.segments(), &self.segments, &prior);
+        let d = match registration.correction {
+            Some(delta) => {
+                self.lps.correct(&delta);
+                self.stats.odometry_corrected += 1;
+                d.then(&delta)
+            }
+            None => d,
+        };
         self.lps.integrate(&self.segments);
         self.grid.begin_scan();
         self.grid.predict(&d);
@@ -559,6 +606,8 @@ impl Localizer {
             only_predicted,
             n_segments_rejected: rejected,
             beams,
+            odometry: odometry_received,
+            registration,
         }
     }
     /// The prior rule of [`LocalizerConfig::prior_confirm_scans`], after a scan's estimate.

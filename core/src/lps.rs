@@ -289,6 +289,20 @@ impl LocalPerceptualState {
                 dtheta_rad: d.dtheta_rad,
             });
         }
+        self.move_segments(d, true);
+        Ok(())
+    }
+
+    /// Moves every carried segment by a correction `d` of the last prediction (from
+    /// [`crate::registration`]), without widening it: the scan itself measured `d`. A
+    /// non-finite `d` is ignored.
+    pub fn correct(&mut self, d: &Displacement) {
+        if d.is_finite() {
+            self.move_segments(d, false);
+        }
+    }
+
+    fn move_segments(&mut self, d: &Displacement, widen: bool) {
         let dist = d.translation_m();
         let rot = wrap_angle(d.dtheta_rad).abs();
         // The exact line transform of `NormalLine::in_frame` (φ' = φ − dθ, ρ' = ρ − d·n),
@@ -322,8 +336,14 @@ impl LocalPerceptualState {
             };
             let mid = Point2::new(0.5 * (a.x + b.x), 0.5 * (a.y + b.y));
             let r_mid = mid.coords.norm();
-            let inc_rho = c.growth_per_m * dist + c.growth_per_rad_per_m * rot * r_mid;
-            let inc_phi = c.phi_growth_per_rad * rot;
+            let (inc_rho, inc_phi) = if widen {
+                (
+                    c.growth_per_m * dist + c.growth_per_rad_per_m * rot * r_mid,
+                    c.phi_growth_per_rad * rot,
+                )
+            } else {
+                (0.0, 0.0)
+            };
             s.rho_m = rho;
             s.phi_rad = phi;
             s.start = a;
@@ -334,7 +354,6 @@ impl LocalPerceptualState {
             s.phi_support_rad = (s.phi_support_rad + 2.0 * inc_phi).min(PI);
         }
         self.refresh_walls();
-        Ok(())
     }
 
     /// Adds the segments of one scan (robot frame, same frame as the carried ones after

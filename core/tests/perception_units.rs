@@ -224,6 +224,40 @@ fn predict_widens_with_motion() {
     assert!((m.phi_support_rad - (s.phi_support_rad + 2.0 * inc_phi)).abs() < 1e-12);
 }
 
+/// A registration's correction moves the carried walls by the exact line transform and does
+/// not widen them: the scan measured it.
+#[test]
+fn a_correction_moves_without_widening() {
+    let s = seg((3.0, -1.0), (3.0, 1.0), 0.03, 0.06, 50);
+    let mut lps = LocalPerceptualState::new(LpsConfig::default());
+    lps.integrate(&[s]);
+    let d = Displacement {
+        dx_m: 0.05,
+        dy_m: -0.02,
+        dtheta_rad: 2f64.to_radians(),
+    };
+    lps.correct(&d);
+    let m = lps.segments()[0];
+    let want = s.line().in_frame(&d.as_pose());
+    assert!(
+        (m.rho_m - want.rho_m).abs() < 1e-12 && angle_diff(m.phi_rad, want.phi_rad).abs() < 1e-12
+    );
+    assert_eq!(
+        (m.rho_core_m, m.rho_support_m),
+        (s.rho_core_m, s.rho_support_m)
+    );
+    assert_eq!(
+        (m.phi_core_rad, m.phi_support_rad),
+        (s.phi_core_rad, s.phi_support_rad)
+    );
+    // A non-finite correction is ignored.
+    lps.correct(&Displacement {
+        dx_m: f64::NAN,
+        ..d
+    });
+    assert_eq!(lps.segments()[0], m);
+}
+
 /// A long gap between two scans (3 m and a 100° turn) moves the carried walls exactly and widens
 /// them by the same law as a short step: the LPS is not emptied, and the next view of a wall
 /// fuses with it.

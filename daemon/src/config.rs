@@ -33,7 +33,7 @@
 //! ```
 //! and the localizer's keys, read by `fuzzyloc-config` (its crate docs list them):
 //! `[laser_mount]` (required here), `max_odometry_jump_m`, `max_odometry_jump_deg`,
-//! `max_scans_since_seen`, `prior_confirm_scans`, `[extractor]`, `[lps]`, `[grid]` and its
+//! `max_scans_since_seen`, `prior_confirm_scans`, `[extractor]`, `[lps]`, `[registration]`, `[grid]` and its
 //! subtables, angles in degrees.
 //!
 //! `fuzzylocd --print-config` prints all keys with their default values. Every key is read

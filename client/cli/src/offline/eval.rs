@@ -269,7 +269,7 @@ impl Driver<'_> {
                 tracing::debug!(
                     "scan {k}: truth ({:.2}, {:.2}, {:.1}°) est ({:.4}, {:.4}, {:.3}°) err {:.4} m \
                      {:.1}° (width {:.1}°) box {} rel {:.2} hyp {} loc {} floor {:.2} | segs {} lps {} obs {} rej {} | \
-                     total applied {} rejected {} resets {}/{} | beams {} share {:.2} | cycle {:.2} ms",
+                     total applied {} rejected {} resets {}/{} | beams {} share {:.2} | odo ({:.3}, {:.3}, {:.2}°) reg {}/{}/{} {:?} {} | cycle {:.2} ms",
                     s.truth.x_m,
                     s.truth.y_m,
                     s.truth.heading_rad.to_degrees(),
@@ -294,6 +294,22 @@ impl Driver<'_> {
                     g.resets_on_collapse,
                     summary.beams.n_cells,
                     summary.beams.best_share,
+                    summary.odometry.dx_m,
+                    summary.odometry.dy_m,
+                    summary.odometry.dtheta_rad.to_degrees(),
+                    summary.registration.n_pairs,
+                    summary.registration.n_explained_refined,
+                    summary.registration.n_explained_free,
+                    summary.registration.verdict,
+                    match summary.registration.correction {
+                        Some(c) => format!(
+                            "({:.3}, {:.3}, {:.2}°)",
+                            c.dx_m,
+                            c.dy_m,
+                            c.dtheta_rad.to_degrees()
+                        ),
+                        None => "none".into(),
+                    },
                     cycle_ms,
                 );
             }

@@ -241,7 +241,7 @@ pub struct EvalArgs {
     #[arg(long, value_name = "DIR")]
     pub figures: Option<PathBuf>,
     /// Localizer parameter overrides: a TOML file in the daemon's format, its algorithm keys
-    /// only (`max_odometry_jump_m`, `[extractor]`, `[lps]`, `[grid]` and its subtables; read by
+    /// only (`max_odometry_jump_m`, `[extractor]`, `[lps]`, `[registration]`, `[grid]` and its subtables; read by
     /// fuzzyloc-config, see `fuzzylocd --print-config`). Default: the core's defaults.
     #[arg(long, value_name = "FILE")]
     pub config: Option<PathBuf>,

@@ -2,7 +2,7 @@
 //!
 //! The file holds the algorithm part of a `fuzzylocd` config — `max_odometry_jump_m`,
 //! `max_odometry_jump_deg`, `max_scans_since_seen`, `prior_confirm_scans`, `[extractor]`,
-//! `[lps]`, `[grid]` and its subtables (keys = the core's field names, angles in degrees as
+//! `[lps]`, `[registration]`, `[grid]` and its subtables (keys = the core's field names, angles in degrees as
 //! `…_deg`; `fuzzylocd --print-config` lists them) — and is read by the daemon's reader of
 //! those keys ([`fuzzyloc_config::read_profile`]), so a profile tried here runs unchanged in
 //! the daemon. The map and the laser mount come from the eval's arguments and the log, so the
