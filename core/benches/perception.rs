@@ -8,6 +8,7 @@ use fuzzyloc_core::geometry::{Point2, Pose2};
 use fuzzyloc_core::lps::{LocalPerceptualState, LpsConfig};
 use fuzzyloc_core::map::{self, Map};
 use fuzzyloc_core::odometry::Displacement;
+use fuzzyloc_core::registration::{OdometryPrior, Registrar, RegistrationConfig};
 use fuzzyloc_core::scan::Scan;
 use fuzzyloc_core::segment::{ExtractorConfig, FuzzySegment, SegmentExtractor};
 use rand::{Rng, SeedableRng};
@@ -122,6 +123,34 @@ fn bench(c: &mut Criterion) {
         lps.segments().len(),
         new_segs.len()
     );
+
+    // The scan-to-LPS registration of the same update: the carried segments after predict
+    // against the new scan's, with the prior of the step (the grid's default motion model).
+    let mut predicted = lps.clone();
+    predicted.predict(&step).unwrap();
+    let g = fuzzyloc_core::grid::GridConfig::default();
+    let prior = OdometryPrior::from_motion(
+        &step,
+        g.blur_per_m,
+        g.blur_per_rad,
+        g.heading_growth_per_rad,
+        g.heading_growth_per_m,
+    );
+    let mut registrar = Registrar::new(RegistrationConfig::default(), 256, 1024);
+    let r = registrar.register(predicted.segments(), &new_segs, &prior);
+    eprintln!(
+        "registration: {} pairs, {:?}, {} segments explained",
+        r.n_pairs, r.verdict, r.n_explained_refined
+    );
+    c.bench_function("registration_register", |b| {
+        b.iter(|| {
+            registrar.register(
+                black_box(predicted.segments()),
+                black_box(&new_segs),
+                black_box(&prior),
+            )
+        })
+    });
 
     c.bench_function("lps_update_predict_integrate", |b| {
         b.iter_batched_ref(

@@ -128,9 +128,13 @@ pub struct OdometryPrior {
     pub sigma_rotation_rad: f64,
 }
 
-/// The smallest prior σ: an increment of zero is still known only this well.
-const MIN_SIGMA_TRANSLATION_M: f64 = 0.005;
-const MIN_SIGMA_ROTATION_RAD: f64 = 0.25 * std::f64::consts::PI / 180.0;
+/// The smallest prior σ, a numerical floor only: the prior is the grid's own motion model for
+/// this increment, so a standing robot's zero increment stands. A floor above the model
+/// (5 mm and 0.25° were measured) let every scan of a fast scanner move odometry that was
+/// better than the floor, and cost the simulated office and basement accuracy
+/// (docs/decisions.md "Odometry corrected by the scan").
+const MIN_SIGMA_TRANSLATION_M: f64 = 1e-6;
+const MIN_SIGMA_ROTATION_RAD: f64 = 1e-6;
 
 impl OdometryPrior {
     /// Half the grid's blur reach and heading core growth for the increment `d`.

@@ -226,10 +226,11 @@ fn buffers_never_grow_with_the_input() {
 }
 
 #[test]
-fn the_prior_follows_the_motion_with_floors() {
+fn the_prior_is_the_motion_model_of_the_increment() {
+    // A standing robot's zero increment is known exactly (up to a numerical floor).
     let still = OdometryPrior::from_motion(&Displacement::ZERO, 0.1, 0.05, 0.2, 0.03);
-    assert_eq!(still.sigma_translation_m, 0.005);
-    assert!((still.sigma_rotation_rad.to_degrees() - 0.25).abs() < 1e-12);
+    assert!(still.sigma_translation_m <= 1e-6 && still.sigma_translation_m > 0.0);
+    assert!(still.sigma_rotation_rad <= 1e-6 && still.sigma_rotation_rad > 0.0);
     let d = Displacement {
         dx_m: 0.3,
         dy_m: 0.4,
@@ -278,4 +279,19 @@ fn bad_parameters_are_named() {
     for (cfg, name) in cases {
         assert_eq!(cfg.validate().unwrap_err().name, name);
     }
+}
+
+#[test]
+fn a_standing_robot_keeps_its_zero_increment() {
+    // The scan differs by a fraction of a segment's precision (its noise, not motion): the
+    // prior of a zero increment holds the correction at zero.
+    let (carried, fresh) = views(&ROOM, Pose2::new(0.3, 0.2, 0.4), error(0.002, -0.001, 0.1));
+    let still = OdometryPrior::from_motion(&Displacement::ZERO, 0.1, 0.05, 0.3, 0.035);
+    let r = registrar().register(&carried, &fresh, &still);
+    assert_eq!(r.verdict, Verdict::Refined);
+    let c = r.correction.unwrap();
+    assert!(
+        c.translation_m() < 1e-6 && c.dtheta_rad.abs() < 1e-6,
+        "{c:?}"
+    );
 }

@@ -131,14 +131,14 @@ fn check(name: &str, seed: u64, ev: &Evaluation, b: &Bounds) -> String {
 ///
 /// | seed | conv. scans / m | position median / p95 / max m | heading median / p95 / max ° | in box |
 /// |------|-----------------|-------------------------------|------------------------------|--------|
-/// | 7    | 18 / 0.204      | 0.00294 / 0.131 / 0.295       | 0.480 / 0.941 / 1.46         | 1.0    |
-/// | 1    | 35 / 0.408      | 0.00311 / 0.173 / 0.286       | 0.456 / 0.954 / 5.48         | 0.9907 |
-/// | 2    | 35 / 0.408      | 0.00321 / 0.105 / 0.261       | 0.441 / 0.734 / 1.68         | 1.0    |
+/// | 7    | 36 / 0.420      | 0.00248 / 0.093 / 0.207       | 0.452 / 0.621 / 1.18         | 0.9996 |
+/// | 1    | 36 / 0.420      | 0.00259 / 0.172 / 0.286       | 0.442 / 0.788 / 5.39         | 0.9907 |
+/// | 2    | 36 / 0.420      | 0.00306 / 0.101 / 0.270       | 0.431 / 0.717 / 1.21         | 1.0    |
 ///
 /// Against the bench's office targets (converged within 3 scans, position p95 0.10 m / max
-/// 0.20 m, heading p95 3° / max 6°, truth in box 0.99) this run misses convergence (18–35
-/// scans: about 0.5–1 s at 37 Hz, 0.2–0.4 m of driving from global ignorance), position p95
-/// (0.105–0.173 m) and position max (0.26–0.30 m); the heading and truth-in-box targets hold.
+/// 0.20 m, heading p95 3° / max 6°, truth in box 0.99) this run misses convergence (36
+/// scans: about 1 s at 37 Hz, 0.4 m of driving from global ignorance), position p95
+/// (0.093–0.172 m) and position max (0.21–0.29 m); the heading and truth-in-box targets hold.
 #[test]
 fn office_accuracy_in_virtual_time_stays_within_the_measured_bounds() {
     let bounds = Bounds {
@@ -146,7 +146,7 @@ fn office_accuracy_in_virtual_time_stays_within_the_measured_bounds() {
         converged_after_scans: 38.0,
         converged_after_m: 0.45,
         position_m: [0.0035, 0.19, 0.32],
-        heading_deg: [0.53, 1.05, 6.0],
+        heading_deg: [0.50, 0.87, 6.0],
         // Misses 0.0093 (seed 1) × 1.1.
         min_truth_in_box: 0.9898,
     };
@@ -157,18 +157,23 @@ fn office_accuracy_in_virtual_time_stays_within_the_measured_bounds() {
 }
 
 /// Basement, seed 23 (the scenario's), 120 s, 4500 scans. Measured: converged after 231 scans /
-/// 3.07 m, position median 0.0054 m / p95 0.0776 m / max 0.166 m, heading median 0.487° / p95
-/// 0.836° / max 2.15°, truth in box 1.0. The bench's basement targets (converged within 15 m,
-/// position p95 0.15 m, max 0.35 m) hold.
+/// 3.07 m, position median 0.0039 m / p95 0.0751 m / max 0.217 m, heading median 0.478° / p95
+/// 0.610° / max 1.13°, truth in box 0.9956. The bench's basement targets (converged within 15 m,
+/// position p95 0.15 m, max 0.35 m) hold. The max and the box were 0.166 m and 1.0 before the
+/// odometry was corrected by the scan; on this seed alone it lost them (one beam observation
+/// moved the estimate 0.10 m along the corridor, docs/decisions.md "Odometry corrected by the
+/// scan"), over basement seeds 1–12 and 23 it lowered the mean p95 0.119 → 0.107 m and the
+/// mean max 0.224 → 0.221 m.
 #[test]
 fn basement_accuracy_in_virtual_time_stays_within_the_measured_bounds() {
     let bounds = Bounds {
         scans: 4500,
         converged_after_scans: 254.0,
         converged_after_m: 3.37,
-        position_m: [0.006, 0.085, 0.183],
-        heading_deg: [0.54, 0.92, 2.36],
-        min_truth_in_box: 1.0,
+        position_m: [0.0043, 0.083, 0.24],
+        heading_deg: [0.53, 0.67, 1.25],
+        // Misses 0.0044 × 1.1.
+        min_truth_in_box: 0.9951,
     };
     let ev = localize(BASEMENT, "basement", 23);
     println!("{}", check("basement", 23, &ev, &bounds));
