@@ -551,6 +551,7 @@ pub fn run_eval(a: &EvalArgs) -> Result<()> {
             "observations_rejected": st.grid.observations_rejected,
             "observations_unmatched": st.grid.observations_unmatched,
             "odometry_rejected": st.odometry_rejected,
+            "odometry_corrected": st.odometry_corrected,
         }),
     );
     if a.json {
