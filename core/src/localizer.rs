@@ -172,6 +172,9 @@ pub struct ScanSummary {
     pub beams: crate::grid::BeamOutcome,
     /// The odometry increment since the last scan, as received (robot frame at that scan).
     pub odometry: Displacement,
+    /// The increment the LPS and the grid were moved by: the received one corrected by the
+    /// registration (`odometry ∘ correction`), or the received one.
+    pub applied_increment: Displacement,
     /// What the scan-to-LPS registration found (the correction applied to the odometry).
     pub registration: Registration,
 }
@@ -607,6 +610,7 @@ impl Localizer {
             n_segments_rejected: rejected,
             beams,
             odometry: odometry_received,
+            applied_increment: d,
             registration,
         }
     }

@@ -24,10 +24,10 @@
 //! fresh segments (a slip beyond the odometry's noise). The translation is never overruled:
 //! parallel structure pairs a wall with its neighbour a few centimetres off. The correction
 //! `δ` is returned; the caller composes it into the increment (`d ∘ δ`) for the LPS and the
-//! grid. A scan with fewer than `min_pairs` explained segments returns `None`: the odometry
+//! grid. A scan with fewer than `min_pairs` explained segments gets no correction: the odometry
 //! stands. Sans-IO and allocation-free per scan: the buffers are sized at construction.
 
-use std::f64::consts::FRAC_PI_4;
+use std::f64::consts::{FRAC_PI_2, FRAC_PI_4, PI};
 
 use crate::geometry::{wrap_angle, Vector2};
 use crate::odometry::Displacement;
@@ -51,7 +51,8 @@ pub struct RegistrationConfig {
     pub inlier_offset_m: f64,
     /// Both segments of a pair are at least this long. Default 0.6 m.
     pub min_length_m: f64,
-    /// A correction needs this many fresh segments agreeing on the rotation. Default 2.
+    /// A correction needs this many fresh segments it explains (rotation and offset within the
+    /// inlier tolerances). Default 2.
     pub min_pairs: usize,
 }
 
@@ -163,9 +164,10 @@ pub enum Verdict {
     NoEvidence,
     /// The odometry held; the scan refined it (fusion with the prior).
     Refined,
-    /// The scan explained at least [`OVERRULE_MARGIN`] more fresh segments than the refined
-    /// odometry did: the odometry was wrong beyond its noise (a slip, a reversal reported
-    /// as forward motion) and the scan's own estimate replaced it.
+    /// The scan's own rotation explained at least [`OVERRULE_MARGIN`] more fresh segments than
+    /// the refined odometry did: the odometry's rotation was wrong beyond its noise (a skid,
+    /// a wheel slip in a turn) and the scan's rotation replaced it (the translation is still
+    /// the refined one).
     Overruled,
 }
 
@@ -201,7 +203,8 @@ impl Registrar {
         Self {
             config,
             pairs: Vec::with_capacity(max_pairs),
-            chosen: Vec::with_capacity(max_fresh),
+            // Pairs name their fresh segment by a u16.
+            chosen: Vec::with_capacity(max_fresh.min(usize::from(u16::MAX) + 1)),
         }
     }
 
@@ -262,8 +265,14 @@ impl Registrar {
                 continue;
             }
             for k in carried.iter().filter(|k| usable(k)) {
-                let dphi_rad = wrap_angle(k.phi_rad - f.phi_rad);
-                let offset_m = k.rho_m - f.rho_m;
+                let mut dphi_rad = wrap_angle(k.phi_rad - f.phi_rad);
+                let mut offset_m = k.rho_m - f.rho_m;
+                if dphi_rad.abs() > FRAC_PI_2 {
+                    // The same line with its normal flipped, `(φ + π, −ρ)`: a line that passed
+                    // over the robot between the two frames (ρ ≥ 0 flips φ by π).
+                    dphi_rad = wrap_angle(dphi_rad - PI);
+                    offset_m = k.rho_m + f.rho_m;
+                }
                 if dphi_rad.abs() > c.max_angle_rad || offset_m.abs() > c.max_offset_m {
                     continue;
                 }
@@ -281,15 +290,18 @@ impl Registrar {
                     normal: Vector2::new(co, s),
                     offset_m,
                     weight_m,
-                    sigma_phi_rad: 0.5 * k.phi_core_rad.hypot(f.phi_core_rad),
-                    sigma_rho_m: 0.5 * k.rho_core_m.hypot(f.rho_core_m),
+                    // Floored: a segment of zero width must not take an infinite weight.
+                    sigma_phi_rad: (0.5 * k.phi_core_rad.hypot(f.phi_core_rad)).max(1e-4),
+                    sigma_rho_m: (0.5 * k.rho_core_m.hypot(f.rho_core_m)).max(1e-4),
                 });
             }
         }
     }
 
     /// The odometry's rotation refined: each fresh segment's nearest pair within 3σ of the
-    /// odometry (pair and prior σ combined), fused with the prior by inverse variances.
+    /// odometry (pair and prior σ combined), fused with the prior by inverse variances. A
+    /// plain weighted mean: a door leaf inside the gate pulls it (seeding it with the gated
+    /// pairs' mode instead was measured and lost on the real logs, docs/decisions.md).
     fn refined_rotation(&mut self, prior: &OdometryPrior, n_fresh: usize) -> Option<f64> {
         let sp = prior.sigma_rotation_rad;
         self.choose(n_fresh, |p| {

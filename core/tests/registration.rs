@@ -160,7 +160,9 @@ fn a_slip_beyond_the_noise_is_overruled_by_the_scan() {
 #[test]
 fn a_door_leaf_does_not_move_the_rotation() {
     // The room's walls agree on 1°; a door leaf beside the right wall, 7° off it in the fresh
-    // scan only, pairs with that wall at another angle. The mode keeps the walls' rotation.
+    // scan only, pairs with that wall 8° off: outside the refined rotation's 3σ gate at a 2°
+    // prior, and outvoted in the scan's own rotation mode, so neither hypothesis moves. (At a
+    // 3° prior it would lie inside the gate and pull the refined mean: a known limit.)
     let predicted = Pose2::new(0.0, 0.0, 0.0);
     let e = error(0.02, 0.0, 1.0);
     let (carried, mut fresh) = views(&ROOM, predicted, e);
@@ -178,6 +180,22 @@ fn a_door_leaf_does_not_move_the_rotation() {
         "{got:?}"
     );
     assert!((got.dx_m - e.dx_m).abs() < 5e-3, "{got:?}");
+}
+
+#[test]
+fn a_line_passing_over_the_robot_still_pairs() {
+    // A wall whose line runs 2 cm from the predicted pose and 3 cm past the true one on the
+    // other side: its normal flips between the frames (ρ ≥ 0), and it still constrains x.
+    let walls = [((0.02, -3.0), (0.02, 3.0)), ((-3.0, 2.0), (3.0, 2.0))];
+    let e = error(0.05, 0.0, 0.5);
+    let (carried, fresh) = views(&walls, Pose2::new(0.0, 0.0, 0.0), e);
+    assert!(
+        (carried[0].phi_rad - fresh[0].phi_rad).abs() > 3.0,
+        "the normal flipped"
+    );
+    let r = registrar().register(&carried, &fresh, &prior(0.05, 2.0));
+    let c = r.correction.expect("both walls pair");
+    assert!((c.dx_m - e.dx_m).abs() < 3e-3, "{c:?}");
 }
 
 #[test]
