@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # The real-data measurement protocol and its targets, in one script (results: docs/real-data.md).
-# Not part of the test suite: it reads logs the project does not ship and takes tens of minutes of
+# Not part of the test suite: it reads logs the project does not ship and takes a minute or more of
 # CPU. The logs are the corrected CARMEN logs of the Radish repository (Intel Research Lab Seattle,
 # Freiburg building 079, University of Washington Seattle, MIT infinite corridor, Örebro), as
 # collected in the folder data/carmen of the GitHub repository acschaefer/ple; DATA names the
