@@ -128,14 +128,7 @@ fn bench(c: &mut Criterion) {
     // against the new scan's, with the prior of the step (the grid's default motion model).
     let mut predicted = lps.clone();
     predicted.predict(&step).unwrap();
-    let g = fuzzyloc_core::grid::GridConfig::default();
-    let prior = OdometryPrior::from_motion(
-        &step,
-        g.blur_per_m,
-        g.blur_per_rad,
-        g.heading_growth_per_rad,
-        g.heading_growth_per_m,
-    );
+    let prior = OdometryPrior::from_motion(&step, &fuzzyloc_core::grid::GridConfig::default());
     let mut registrar = Registrar::new(RegistrationConfig::default(), 256, 1024);
     let r = registrar.register(predicted.segments(), &new_segs, &prior);
     eprintln!(

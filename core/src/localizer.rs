@@ -544,14 +544,7 @@ impl Localizer {
             self.stats.lps_resets += 1;
         }
         // The scan's segments against the carried ones: what the odometry got wrong.
-        let g = &self.config.grid;
-        let prior = OdometryPrior::from_motion(
-            &d,
-            g.blur_per_m,
-            g.blur_per_rad,
-            g.heading_growth_per_rad,
-            g.heading_growth_per_m,
-        );
+        let prior = OdometryPrior::from_motion(&d, &self.config.grid);
         let registration = self
             .registrar
             .register(self.lps.segments(), &self.segments, &prior);

@@ -30,6 +30,7 @@
 use std::f64::consts::{FRAC_PI_2, FRAC_PI_4, PI};
 
 use crate::geometry::{wrap_angle, Vector2};
+use crate::grid::GridConfig;
 use crate::odometry::Displacement;
 use crate::segment::{ConfigError, FuzzySegment};
 
@@ -138,19 +139,15 @@ const MIN_SIGMA_TRANSLATION_M: f64 = 1e-6;
 const MIN_SIGMA_ROTATION_RAD: f64 = 1e-6;
 
 impl OdometryPrior {
-    /// Half the grid's blur reach and heading core growth for the increment `d`.
-    pub fn from_motion(
-        d: &Displacement,
-        blur_per_m: f64,
-        blur_per_rad: f64,
-        heading_growth_per_rad: f64,
-        heading_growth_per_m: f64,
-    ) -> Self {
+    /// Half the grid's blur reach and heading core growth (`grid`'s motion model) for the
+    /// increment `d`.
+    pub fn from_motion(d: &Displacement, grid: &GridConfig) -> Self {
         let (t, r) = (d.translation_m(), wrap_angle(d.dtheta_rad).abs());
         Self {
-            sigma_translation_m: (0.5 * (blur_per_m * t + blur_per_rad * r))
+            sigma_translation_m: (0.5 * (grid.blur_per_m * t + grid.blur_per_rad * r))
                 .max(MIN_SIGMA_TRANSLATION_M),
-            sigma_rotation_rad: (0.5 * (heading_growth_per_rad * r + heading_growth_per_m * t))
+            sigma_rotation_rad: (0.5
+                * (grid.heading_growth_per_rad * r + grid.heading_growth_per_m * t))
                 .max(MIN_SIGMA_ROTATION_RAD),
         }
     }
@@ -206,10 +203,6 @@ impl Registrar {
             // Pairs name their fresh segment by a u16.
             chosen: Vec::with_capacity(max_fresh.min(usize::from(u16::MAX) + 1)),
         }
-    }
-
-    pub fn config(&self) -> &RegistrationConfig {
-        &self.config
     }
 
     /// Allocated room (pairs + per-fresh slots); fixed at construction.
@@ -338,7 +331,7 @@ impl Registrar {
                 && r <= 3.0 * p.sigma_rho_m.hypot(st);
             ok.then_some(r)
         });
-        let e = self.solve(1.0 / (st * st), |p| 1.0 / (p.sigma_rho_m * p.sigma_rho_m));
+        let e = self.solve(1.0 / (st * st));
         Displacement {
             dx_m: e.x,
             dy_m: e.y,
@@ -363,12 +356,12 @@ impl Registrar {
         }
     }
 
-    /// Weighted least squares of `n·e = offset` over the chosen pairs, with `prior` weight
-    /// toward zero in every direction.
-    fn solve(&self, prior: f64, weight: impl Fn(&Pair) -> f64) -> Vector2<f64> {
-        let (mut a, mut b) = ([prior, 0.0, prior], Vector2::zeros());
+    /// Least squares of `n·e = offset` over the chosen pairs, each weighted by its `1/σ_ρ²`,
+    /// with `prior_per_m2` (the prior's `1/σ²`) toward zero in every direction.
+    fn solve(&self, prior_per_m2: f64) -> Vector2<f64> {
+        let (mut a, mut b) = ([prior_per_m2, 0.0, prior_per_m2], Vector2::zeros());
         for p in self.chosen.iter().flatten().map(|&i| &self.pairs[i]) {
-            let (n, w) = (p.normal, weight(p));
+            let (n, w) = (p.normal, 1.0 / (p.sigma_rho_m * p.sigma_rho_m));
             a[0] += w * n.x * n.x;
             a[1] += w * n.x * n.y;
             a[2] += w * n.y * n.y;

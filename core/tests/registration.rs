@@ -3,6 +3,7 @@
 //! where the walls do not constrain it.
 
 use fuzzyloc_core::geometry::{NormalLine, Point2, Pose2};
+use fuzzyloc_core::grid::GridConfig;
 use fuzzyloc_core::odometry::Displacement;
 use fuzzyloc_core::registration::{
     OdometryPrior, Registrar, RegistrationConfig, Verdict, OVERRULE_MARGIN,
@@ -58,6 +59,22 @@ fn views(
     let carried = walls.iter().map(|&(a, b)| seen_from(&predicted, a, b));
     let fresh = walls.iter().map(|&(a, b)| seen_from(&truth, a, b));
     (carried.collect(), fresh.collect())
+}
+
+/// A grid motion model: blur per metre and per radian, heading growth per radian and per metre.
+fn motion(
+    blur_per_m: f64,
+    blur_per_rad: f64,
+    growth_per_rad: f64,
+    growth_per_m: f64,
+) -> GridConfig {
+    GridConfig {
+        blur_per_m,
+        blur_per_rad,
+        heading_growth_per_rad: growth_per_rad,
+        heading_growth_per_m: growth_per_m,
+        ..GridConfig::default()
+    }
 }
 
 fn prior(translation_m: f64, rotation_deg: f64) -> OdometryPrior {
@@ -245,8 +262,9 @@ fn buffers_never_grow_with_the_input() {
 
 #[test]
 fn the_prior_is_the_motion_model_of_the_increment() {
+    let grid = motion(0.1, 0.05, 0.2, 0.03);
     // A standing robot's zero increment is known exactly (up to a numerical floor).
-    let still = OdometryPrior::from_motion(&Displacement::ZERO, 0.1, 0.05, 0.2, 0.03);
+    let still = OdometryPrior::from_motion(&Displacement::ZERO, &grid);
     assert!(still.sigma_translation_m <= 1e-6 && still.sigma_translation_m > 0.0);
     assert!(still.sigma_rotation_rad <= 1e-6 && still.sigma_rotation_rad > 0.0);
     let d = Displacement {
@@ -254,7 +272,7 @@ fn the_prior_is_the_motion_model_of_the_increment() {
         dy_m: 0.4,
         dtheta_rad: 0.2,
     };
-    let p = OdometryPrior::from_motion(&d, 0.1, 0.05, 0.2, 0.03);
+    let p = OdometryPrior::from_motion(&d, &grid);
     assert!((p.sigma_translation_m - 0.5 * (0.1 * 0.5 + 0.05 * 0.2)).abs() < 1e-12);
     assert!((p.sigma_rotation_rad - 0.5 * (0.2 * 0.2 + 0.03 * 0.5)).abs() < 1e-12);
 }
@@ -304,7 +322,7 @@ fn a_standing_robot_keeps_its_zero_increment() {
     // The scan differs by a fraction of a segment's precision (its noise, not motion): the
     // prior of a zero increment holds the correction at zero.
     let (carried, fresh) = views(&ROOM, Pose2::new(0.3, 0.2, 0.4), error(0.002, -0.001, 0.1));
-    let still = OdometryPrior::from_motion(&Displacement::ZERO, 0.1, 0.05, 0.3, 0.035);
+    let still = OdometryPrior::from_motion(&Displacement::ZERO, &motion(0.1, 0.05, 0.3, 0.035));
     let r = registrar().register(&carried, &fresh, &still);
     assert_eq!(r.verdict, Verdict::Refined);
     let c = r.correction.unwrap();
