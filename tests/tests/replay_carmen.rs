@@ -49,7 +49,8 @@ fn office_log(n_max: usize) -> String {
                 .collect();
             t += 0.1;
             w.odom(&pose, 0.5, 0.0, t);
-            w.flaser(&ranges, &pose, &pose, t + 0.01);
+            // FLASER's first pose is the laser's, its second the robot's.
+            w.flaser(&ranges, &laser, &pose, t + 0.01);
             n += 1;
         }
     }

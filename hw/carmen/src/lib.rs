@@ -31,8 +31,9 @@
 //! values (81.83–81.91 m in the Intel and Freiburg logs, 51.05–51.11 m in the MIT logs,
 //! 32.76 m in 16-bit mm mode) that are real numbers in the file, not NaN.
 //!
-//! **Ground truth and odometry.** The laser's robot pose is kept as the ground truth (in the
-//! SLAM-corrected logs both FLASER poses are the corrected pose). Odometry comes two ways:
+//! **Ground truth and odometry.** The laser's robot pose is kept as the ground truth. A
+//! SLAM-corrected log writes one corrected pose into both FLASER poses; that pose is the laser's
+//! (FLASER's first pose), and the robot's is found through the mount. Odometry comes two ways:
 //! as recorded (the ODOM lines, in file order), and *derived*: the ODOM-to-ODOM increments
 //! chained, skipping the re-anchoring copy of the corrected pose that the corrected logs insert
 //! right after each scan. On a raw log (no re-anchoring) the derived
@@ -604,7 +605,8 @@ pub struct LogScan {
     pub scan: Scan,
     /// Time in the log, seconds (ipc timestamp as written).
     pub time_s: f64,
-    /// Ground truth: the robot pose written with the scan (corrected pose in corrected logs).
+    /// Ground truth: the robot pose written with the scan (in a corrected log, the corrected
+    /// laser pose moved to the robot's origin through the mount).
     pub truth: Option<Pose2>,
     /// Laser pose written with the scan, if any.
     pub laser_pose: Option<Pose2>,
@@ -910,8 +912,25 @@ impl LogBuilder {
                 num("robot_frontlaser_side_offset"),
                 num("robot_frontlaser_angular_offset"),
             );
+            self.robot_pose_from_one_pose();
         }
         self.log
+    }
+
+    /// A SLAM-corrected log writes its one corrected pose into both FLASER poses. FLASER's
+    /// first pose is the laser's (CARMEN's format), so that pose is the laser's and the robot's
+    /// follows through the mount: taking it as the robot's shifts every scan's points by the
+    /// mount, and the map built from them blurs (docs/decisions.md, "Ground truth of a corrected
+    /// log"). Two different poses are the robot's and the laser's as written.
+    fn robot_pose_from_one_pose(&mut self) {
+        let to_robot = self.log.laser_mount.inverse();
+        for s in &mut self.log.scans {
+            if let (Some(laser), Some(robot)) = (s.laser_pose, s.truth) {
+                if laser == robot {
+                    s.truth = Some(laser.compose(&to_robot));
+                }
+            }
+        }
     }
 }
 

@@ -132,6 +132,36 @@ fn mount_from_param_lines() {
     ));
 }
 
+/// A SLAM-corrected log writes its one corrected pose into both FLASER poses: that pose is the
+/// laser's, and the robot sits the mount's offset away from it (here 0.1 m behind a laser mounted
+/// 0.1 m ahead, along the heading). Two different poses are taken as written.
+#[test]
+fn one_corrected_pose_is_the_lasers_and_the_robot_follows_through_the_mount() {
+    let mut w = CarmenWriter::new();
+    w.param("robot_frontlaser_offset", "0.1", 0.0);
+    let laser = Pose2::new(2.0, 1.0, FRAC_PI_2);
+    w.flaser(&[1.0, 2.0, 3.0], &laser, &laser, 1.0);
+    let robot = Pose2::new(5.0, 5.0, 0.0);
+    w.flaser(
+        &[1.0, 2.0, 3.0],
+        &robot.compose(&Pose2::new(0.1, 0.0, 0.0)),
+        &robot,
+        2.0,
+    );
+    let log = read(w.as_str());
+    let truth = log.scans[0].truth.unwrap();
+    assert!(
+        pose_close(&truth, &Pose2::new(2.0, 0.9, FRAC_PI_2), 1e-12),
+        "{truth:?}"
+    );
+    assert_eq!(log.scans[0].laser_pose, Some(laser));
+    assert_eq!(log.scans[1].truth, Some(robot));
+    // Without a mount the one pose is the robot's as well.
+    let mut w = CarmenWriter::new();
+    w.flaser(&[1.0, 2.0, 3.0], &laser, &laser, 1.0);
+    assert_eq!(read(w.as_str()).scans[0].truth, Some(laser));
+}
+
 #[test]
 fn bad_lines_are_reported_with_their_number_and_skipped() {
     let good = "FLASER 3 1 2 3 0 0 0 0 0 0 1.0 h 1.0";
