@@ -923,6 +923,9 @@ impl LogBuilder {
     /// mount, and the map built from them blurs (docs/decisions.md, "Ground truth of a corrected
     /// log"). Two different poses are the robot's and the laser's as written.
     fn robot_pose_from_one_pose(&mut self) {
+        if self.log.laser_mount == Pose2::IDENTITY {
+            return;
+        }
         let to_robot = self.log.laser_mount.inverse();
         for s in &mut self.log.scans {
             if let (Some(laser), Some(robot)) = (s.laser_pose, s.truth) {
