@@ -384,14 +384,14 @@ impl PossibilityGrid {
         if cfg.beams == 0 || points.len() < 8 {
             return BeamOutcome::default();
         }
-        if self.beam_travel_m < cfg.min_travel_m && self.beam_turn_rad < cfg.min_turn_rad {
+        if self.beams.travel_m < cfg.min_travel_m && self.beams.turn_rad < cfg.min_turn_rad {
             return BeamOutcome {
                 standing: true,
                 ..Default::default()
             };
         }
         self.prepare_beams(points, laser);
-        let n_beams = self.beam.ex.len() as f32;
+        let n_beams = self.beams.scratch.ex.len() as f32;
         let temper = (cfg.independent_beams / n_beams).min(1.0);
         let Some((s_ref, hits_at_best)) = self.evaluate_beam_cells(temper) else {
             return BeamOutcome {
@@ -399,14 +399,14 @@ impl PossibilityGrid {
                 ..Default::default()
             };
         };
-        let n = self.beam.cells.len();
+        let n = self.beams.scratch.cells.len();
         if n == 0 {
             return BeamOutcome::default();
         }
-        self.beam_travel_m = 0.0;
-        self.beam_turn_rad = 0.0;
+        self.beams.travel_m = 0.0;
+        self.beams.turn_rad = 0.0;
         let share = hits_at_best / n_beams;
-        self.beam_consistency = (share / cfg.full_share.max(1e-3)).min(1.0);
+        self.beams.consistency = (share / cfg.full_share.max(1e-3)).min(1.0);
         let r = (cfg.reliability * share).clamp(0.0, 1.0);
         let floor_s = 1.0 - r;
         // The update: each evaluated cell is intersected with a narrow trapezoid at its best
@@ -414,15 +414,15 @@ impl PossibilityGrid {
         // keep the discount floor.
         let bias = self.cfg.bias;
         for k in 0..n {
-            let i = self.beam.cells[k] as usize;
-            let s = ((self.beam.best_s[k] - s_ref) * temper)
+            let i = self.beams.scratch.cells[k] as usize;
+            let s = ((self.beams.scratch.best_s[k] - s_ref) * temper)
                 .min(0.0)
                 .exp()
                 .max(floor_s);
-            let step = self.beam.step[k];
+            let step = self.beams.scratch.step[k];
             let obs = HeadingTrap {
                 h: s,
-                c: trapezoid::wrap_positive(self.beam.best_theta[k]),
+                c: trapezoid::wrap_positive(self.beams.scratch.best_theta[k]),
                 core: 2.0 * step,
                 support: (6.0 * step).min(TAU),
                 b: floor_s.min(s),
@@ -430,7 +430,7 @@ impl PossibilityGrid {
             let t = self.front.get(i).intersect(&obs, bias);
             self.front.set(i, t);
         }
-        self.row_floor.fill(f32::NAN);
+        self.rows.row_floor.fill(f32::NAN);
         self.normalise_window();
         BeamOutcome {
             n_cells: n as u32,
@@ -444,7 +444,7 @@ impl PossibilityGrid {
     /// Fills the beam buffers: a subsample of the endpoints and their free-space traces.
     fn prepare_beams(&mut self, points: &[Point2<f64>], laser: Point2<f64>) {
         let cfg = self.cfg.beams;
-        let sc = &mut self.beam;
+        let sc = &mut self.beams.scratch;
         sc.ex.clear();
         sc.ey.clear();
         sc.ux.clear();
@@ -464,7 +464,7 @@ impl PossibilityGrid {
             sc.ux.push((dx / range) as f32);
             sc.uy.push((dy / range) as f32);
             sc.free_m
-                .push((range - cfg.fall_m - 2.0 * self.map_uncertainty_m).max(0.0) as f32);
+                .push((range - cfg.fall_m - 2.0 * self.model.uncertainty_m).max(0.0) as f32);
         }
     }
 
@@ -472,8 +472,8 @@ impl PossibilityGrid {
     /// `free_space`, beams across a map wall score as crossings instead.
     #[inline]
     fn beam_score(&self, x: f32, y: f32, theta: f32, free_space: bool) -> (f32, f32) {
-        let sc = &self.beam;
-        let f = &self.field;
+        let sc = &self.beams.scratch;
+        let f = &self.model.field;
         let (s, c) = theta.sin_cos();
         let mut total = 0.0f32;
         let mut hits = 0.0f32;
@@ -497,8 +497,8 @@ impl PossibilityGrid {
     /// a map wall before its free length (sphere tracing through the distance field).
     #[inline]
     fn crosses_wall(&self, x: f32, y: f32, s: f32, c: f32, k: usize) -> bool {
-        let sc = &self.beam;
-        let f = &self.field;
+        let sc = &self.beams.scratch;
+        let f = &self.model.field;
         let len = sc.free_m[k];
         if len <= 0.0 {
             return false;
@@ -543,8 +543,8 @@ impl PossibilityGrid {
     /// reference pose (the best posterior) and the beams it explains, or `None` when the
     /// candidates would cost more than `max_poses`.
     fn evaluate_beam_cells(&mut self, temper: f32) -> Option<(f32, f32)> {
-        let win = self.window;
-        let w = self.width;
+        let win = self.view.window;
+        let w = self.geom.width;
         let mut poses = 0usize;
         for r in win.r0..win.r1 {
             for c in win.c0..win.c1 {
@@ -561,7 +561,7 @@ impl PossibilityGrid {
         // band order (a strictly better reference wins, as in one pass): the same result for
         // any thread count.
         let n_bands = (win.r1 - win.r0).div_ceil(BAND_ROWS);
-        let mut bands = std::mem::take(&mut self.beam_bands);
+        let mut bands = std::mem::take(&mut self.beams.bands);
         {
             let shared = SharedMut::new(&mut bands);
             let this = &*self;
@@ -574,7 +574,7 @@ impl PossibilityGrid {
             // Each pose costs about a microsecond: a handful is not worth waking the workers.
             run_bands(&self.pool, poses >= 64, n_bands, &band);
         }
-        let sc = &mut self.beam;
+        let sc = &mut self.beams.scratch;
         sc.cells.clear();
         sc.best_s.clear();
         sc.best_theta.clear();
@@ -594,16 +594,16 @@ impl PossibilityGrid {
             sc.best_theta.extend_from_slice(&b.best_theta);
             sc.step.extend_from_slice(&b.step);
         }
-        self.beam_bands = bands;
+        self.beams.bands = bands;
         Some((s_ref, hits_at_ref))
     }
 
     /// The candidate cells of rows `[r0, r1)` at their sampled headings, into `out`.
     fn beam_band(&self, r0: usize, r1: usize, temper: f32, out: &mut BeamBand) {
-        let win = self.window;
-        let w = self.width;
-        let g = self.g as f32;
-        let (ox0, oy0) = (self.origin_x_m as f32, self.origin_y_m as f32);
+        let win = self.view.window;
+        let w = self.geom.width;
+        let g = self.geom.g as f32;
+        let (ox0, oy0) = (self.geom.origin_x_m as f32, self.geom.origin_y_m as f32);
         out.cells.clear();
         out.best_s.clear();
         out.best_theta.clear();
@@ -665,8 +665,8 @@ impl PossibilityGrid {
     /// Additive normalisation of the whole window after an update that left cells outside
     /// the candidates untouched: `1 − H` is added to every h and b (and to the floor).
     fn normalise_window(&mut self) {
-        let win = self.window;
-        let w = self.width;
+        let win = self.view.window;
+        let w = self.geom.width;
         let shift = 1.0 - self.window_max_h();
         if shift <= 1e-6 {
             return;
@@ -680,8 +680,8 @@ impl PossibilityGrid {
                 self.front.set(i, t.clamped(bias));
             }
         }
-        self.floor_h = (self.floor_h + shift).min(1.0);
-        self.last_shift = shift;
+        self.view.floor_h = (self.view.floor_h + shift).min(1.0);
+        self.tally.last_shift = shift;
     }
 }
 
@@ -730,15 +730,15 @@ mod tests {
         }
         for &((x, y), t) in cells {
             let (c, r) = g.cell_at(x, y).unwrap();
-            let i = r * g.width + c;
+            let i = r * g.geom.width + c;
             g.front.set(i, t);
             // The cell's belief sits exactly at (x, y).
             let (cx, cy) = g.cell_centre(c, r);
-            g.front.ox[i] = ((x - cx) / g.g) as f32;
-            g.front.oy[i] = ((y - cy) / g.g) as f32;
+            g.front.ox[i] = ((x - cx) / g.geom.g) as f32;
+            g.front.oy[i] = ((y - cy) / g.geom.g) as f32;
         }
-        g.window = g.inner;
-        g.floor_h = bias;
+        g.view.window = g.geom.inner;
+        g.view.floor_h = bias;
     }
 
     fn trap(c_rad: f64, core_deg: f32, sup_deg: f32) -> HeadingTrap {

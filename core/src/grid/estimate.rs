@@ -10,32 +10,32 @@ impl PossibilityGrid {
     pub fn estimate(&mut self, out: &mut Estimate) {
         // Only conflicts seen by a full pass count towards the reset: a segment that no wall
         // can explain anywhere is clutter, and the window may simply miss the robot.
-        if self.full_this_scan && self.scan_rejected > 0 && self.scan_applied == 0 {
-            self.scans_all_rejected += 1;
+        if self.view.full_this_scan && self.tally.rejected > 0 && self.tally.applied == 0 {
+            self.tally.scans_all_rejected += 1;
             let limit = self.cfg.reset_after_rejected_scans;
-            if limit > 0 && self.scans_all_rejected >= limit {
+            if limit > 0 && self.tally.scans_all_rejected >= limit {
                 self.stats.resets_on_rejection += 1;
-                self.scans_all_rejected = 0;
+                self.tally.scans_all_rejected = 0;
                 self.reset_ignorance();
             }
-        } else if self.scan_applied > 0 {
-            self.scans_all_rejected = 0;
+        } else if self.tally.applied > 0 {
+            self.tally.scans_all_rejected = 0;
         }
-        let win = self.window;
-        let w = self.width;
-        let g = self.g;
+        let win = self.view.window;
+        let w = self.geom.width;
+        let g = self.geom.g;
         let top = self.cfg.top_threshold;
-        let act_thr = self.floor_h + self.cfg.window.active_margin;
-        let mut hmax = self.floor_h;
-        let mut bmax = self.floor_h;
+        let act_thr = self.view.floor_h + self.cfg.window.active_margin;
+        let mut hmax = self.view.floor_h;
+        let mut bmax = self.view.floor_h;
         let mut act: Option<Rect> = None;
-        self.comp_epoch = self.comp_epoch.wrapping_add(1);
-        if self.comp_epoch == 0 {
-            self.comp_stamp.fill(0);
-            self.comp_epoch = 1;
+        self.comp.epoch = self.comp.epoch.wrapping_add(1);
+        if self.comp.epoch == 0 {
+            self.comp.stamp.fill(0);
+            self.comp.epoch = 1;
         }
-        let ce = self.comp_epoch;
-        self.comps.clear();
+        let ce = self.comp.epoch;
+        self.comp.list.clear();
         let (mut sw, mut sx, mut sy, mut sc, mut ss, mut swid, mut shd) =
             (0f64, 0f64, 0f64, 0f64, 0f64, 0f64, 0f64);
         let (mut bx0, mut bx1, mut by0, mut by1) = (
@@ -56,8 +56,8 @@ impl PossibilityGrid {
                 }
                 if h > top {
                     let hw = h as f64;
-                    let x = self.origin_x_m + (c as f64 + self.front.ox[i] as f64) * g;
-                    let y = self.origin_y_m + (r as f64 + self.front.oy[i] as f64) * g;
+                    let x = self.geom.origin_x_m + (c as f64 + self.front.ox[i] as f64) * g;
+                    let y = self.geom.origin_y_m + (r as f64 + self.front.oy[i] as f64) * g;
                     sw += hw;
                     sx += hw * x;
                     sy += hw * y;
@@ -80,31 +80,32 @@ impl PossibilityGrid {
                     bx1 = bx1.max(x);
                     by0 = by0.min(y);
                     by1 = by1.max(y);
-                    if self.comp_stamp[i] != ce {
+                    if self.comp.stamp[i] != ce {
                         self.flood(c, r, ce);
                     }
                 }
             }
         }
-        self.active = act;
+        self.view.active = act;
         let reliability_state = (hmax - bmax).max(0.0);
         let mut reliability = self
-            .scan_consistency
+            .tally
+            .consistency
             .map_or(reliability_state, |sc| sc.min(reliability_state));
         if self.cfg.rejected_scans_lower_reliability
-            && self.scan_applied == 0
-            && self.scan_rejected > 0
+            && self.tally.applied == 0
+            && self.tally.rejected > 0
         {
             // Every wall of this scan contradicts the belief: it is not a reliable one, even
             // though the belief itself (kept untouched by the gate) is still sharp.
-            reliability = reliability.min(self.scan_rejected_best);
+            reliability = reliability.min(self.tally.rejected_best);
         }
         let reliability = reliability.max(0.0) as f64;
         // The reported reliability is also bounded by how much of the scan the belief's best
         // pose explains (the beam observation's consistency): a belief that holds only wrong
         // poses compares them with each other and keeps its sharpness, but explains few
         // beams. The window keeps its own rule (a full pass on every such scan would cost).
-        let reported = reliability.min(self.beam_consistency as f64);
+        let reported = reliability.min(self.beams.consistency as f64);
         out.reliability = reported;
         out.hypotheses.clear();
         if sw <= 0.0 {
@@ -115,7 +116,7 @@ impl PossibilityGrid {
             // reset instead of the window freezing the belief for good (seen on Freiburg 079).
             out.localized = false;
             out.focus = 0.0;
-            self.force_full = true;
+            self.view.force_full = true;
             return;
         }
         let heading = if shd > 0.0 { ss.atan2(sc) } else { 0.0 };
@@ -131,25 +132,25 @@ impl PossibilityGrid {
         out.box_max_x_m = bx1 + m;
         out.box_max_y_m = by1 + m;
         let area = (out.box_max_x_m - out.box_min_x_m) * (out.box_max_y_m - out.box_min_y_m);
-        out.focus = (1.0 - area / self.map_area_m2).clamp(0.0, 1.0);
+        out.focus = (1.0 - area / self.geom.map_area_m2).clamp(0.0, 1.0);
         // Hypotheses: best peaks first (ties: larger, then first in scan order).
         // Unstable sort: no allocation; `first` is unique, so the order is total anyway.
-        self.comps.sort_unstable_by(|a, b| {
+        self.comp.list.sort_unstable_by(|a, b| {
             b.peak
                 .total_cmp(&a.peak)
                 .then(b.n.cmp(&a.n))
                 .then(a.first.cmp(&b.first))
         });
-        if self.cfg.pose_from_best_hypothesis && self.comps.len() > 1 {
-            let k = &self.comps[0];
+        if self.cfg.pose_from_best_hypothesis && self.comp.list.len() > 1 {
+            let k = &self.comp.list[0];
             out.pose.x_m = k.sx / k.sw;
             out.pose.y_m = k.sy / k.sw;
             if k.sc != 0.0 || k.ss != 0.0 {
                 out.pose.heading_rad = wrap_angle(k.ss.atan2(k.sc));
             }
         }
-        for k in self.comps.iter().take(MAX_HYPOTHESES) {
-            let peak = k.peak - self.last_shift;
+        for k in self.comp.list.iter().take(MAX_HYPOTHESES) {
+            let peak = k.peak - self.tally.last_shift;
             out.hypotheses.push(Hypothesis {
                 x_m: k.sx / k.sw,
                 y_m: k.sy / k.sw,
@@ -166,26 +167,27 @@ impl PossibilityGrid {
                 n_cells: k.n,
             });
         }
-        out.localized = self.comps.len() == 1 && reported * out.focus >= self.cfg.localized_quality;
+        out.localized =
+            self.comp.list.len() == 1 && reported * out.focus >= self.cfg.localized_quality;
         // The next scan's window: a full pass when the belief is in conflict or nothing in the
         // window explained this scan's walls (the robot may be elsewhere).
         if reliability < self.cfg.window.full_pass_below_reliability
-            || (self.scan_attempted > 0 && self.scan_applied == 0)
+            || (self.tally.attempted > 0 && self.tally.applied == 0)
         {
-            self.force_full = true;
+            self.view.force_full = true;
         }
     }
 
     /// 8-connected flood fill of the top region from `(c, r)` within the window.
     fn flood(&mut self, c: usize, r: usize, ce: u32) {
-        let win = self.window;
-        let w = self.width;
-        let g = self.g;
+        let win = self.view.window;
+        let w = self.geom.width;
+        let g = self.geom.g;
         let top = self.cfg.top_threshold;
         let start = r * w + c;
-        self.stack.clear();
-        self.stack.push(start as u32);
-        self.comp_stamp[start] = ce;
+        self.comp.stack.clear();
+        self.comp.stack.push(start as u32);
+        self.comp.stamp[start] = ce;
         let mut k = Comp {
             x0: f64::INFINITY,
             x1: f64::NEG_INFINITY,
@@ -194,14 +196,14 @@ impl PossibilityGrid {
             first: start as u32,
             ..Default::default()
         };
-        while let Some(i) = self.stack.pop() {
+        while let Some(i) = self.comp.stack.pop() {
             let i = i as usize;
             let (cc, rr) = (i % w, i / w);
             let h = self.front.h[i];
             let hw = h as f64;
             k.sw += hw;
-            let px = self.origin_x_m + (cc as f64 + self.front.ox[i] as f64) * g;
-            let py = self.origin_y_m + (rr as f64 + self.front.oy[i] as f64) * g;
+            let px = self.geom.origin_x_m + (cc as f64 + self.front.ox[i] as f64) * g;
+            let py = self.geom.origin_y_m + (rr as f64 + self.front.oy[i] as f64) * g;
             k.sx += hw * px;
             k.sy += hw * py;
             k.x0 = k.x0.min(px);
@@ -224,17 +226,18 @@ impl PossibilityGrid {
             for nr in rlo..=rhi {
                 for nc in clo..=chi {
                     let j = nr * w + nc;
-                    if self.comp_stamp[j] != ce && self.front.h[j] > top {
-                        self.comp_stamp[j] = ce;
-                        self.stack.push(j as u32);
+                    if self.comp.stamp[j] != ce && self.front.h[j] > top {
+                        self.comp.stamp[j] = ce;
+                        self.comp.stack.push(j as u32);
                     }
                 }
             }
         }
-        if self.comps.len() < self.comps.capacity() {
-            self.comps.push(k);
+        if self.comp.list.len() < self.comp.list.capacity() {
+            self.comp.list.push(k);
         } else if let Some(worst) = self
-            .comps
+            .comp
+            .list
             .iter_mut()
             .min_by(|a, b| a.peak.total_cmp(&b.peak))
         {
@@ -247,6 +250,6 @@ impl PossibilityGrid {
 
     /// The number of hypotheses found by the last estimate (before truncation).
     pub fn n_components(&self) -> usize {
-        self.comps.len()
+        self.comp.list.len()
     }
 }

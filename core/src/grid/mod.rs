@@ -636,10 +636,9 @@ struct Comp {
     first: u32,
 }
 
-/// The possibility grid (see the module docs).
+/// Where the cells are: the grid's size, cell side and origin.
 #[derive(Debug, Clone)]
-pub struct PossibilityGrid {
-    cfg: GridConfig,
+struct Geometry {
     width: usize,
     height: usize,
     g: f64,
@@ -648,28 +647,29 @@ pub struct PossibilityGrid {
     /// Cells whose centre lies inside the map's bounding box (the rest is border, at floor).
     inner: Rect,
     map_area_m2: f64,
+}
+
+/// What the map gives the sensor models: its wall table, distance field and uncertainty.
+#[derive(Debug, Clone)]
+struct MapModel {
     /// The map's declared wall uncertainty ([`Map::uncertainty_m`]), metres.
-    map_uncertainty_m: f64,
+    uncertainty_m: f64,
     /// Per table wall, how far that uncertainty may turn it (full width, radians): a wall of
     /// length L whose ends may each be u off turns by up to ±atan(2u / L).
     wall_turn_rad: Vec<f32>,
-    front: Cells,
-    back: Cells,
-    /// Observation scratch: the per-cell union S, then the product result, and the cells'
-    /// sub-cell offsets before the window is overwritten.
-    scratch: Cells,
+    walls: WallTable,
+    /// Distance to the nearest wall (beam observation).
+    field: DistanceField,
+}
+
+/// Scratch of the wall observation (sized at construction).
+#[derive(Debug, Clone)]
+struct ObserveScratch {
     /// Best candidate of the union: its μ, the normal direction β towards its wall and the
     /// sub-cell offset along β (cells) that puts the cell's belief at the observed distance.
     s_mu: Vec<f32>,
     s_beta: Vec<f32>,
     s_snap: Vec<f32>,
-    /// Per row: some cell above the floor (dilation skips floor rows).
-    row_active: Vec<bool>,
-    /// Per band of rows, the rows the in-place dilation reads.
-    dilate_bands: Vec<predict::DilateBand>,
-    /// Per row: the value at which the front buffer's window part of that row is entirely
-    /// flat (offsets 0), or NaN. Lets an update skip rows that are already at the new floor.
-    row_floor: Vec<f32>,
     stamp: Vec<u32>,
     epoch: u32,
     touched: Vec<u32>,
@@ -681,43 +681,97 @@ pub struct PossibilityGrid {
     band_results: Vec<(usize, bool)>,
     /// Per band of tile rows: the maxima of the update's product (h, b, and h discounted).
     band_maxima: Vec<(f32, f32, f32)>,
+}
+
+/// Per-row state of the passes.
+#[derive(Debug, Clone)]
+struct RowState {
+    /// Per row: some cell above the floor (dilation skips floor rows).
+    row_active: Vec<bool>,
+    /// Per band of rows, the rows the in-place dilation reads.
+    dilate_bands: Vec<predict::DilateBand>,
+    /// Per row: the value at which the front buffer's window part of that row is entirely
+    /// flat (offsets 0), or NaN. Lets an update skip rows that are already at the new floor.
+    row_floor: Vec<f32>,
+}
+
+/// Connected components of the top region (the hypotheses).
+#[derive(Debug, Clone)]
+struct Components {
     // Connected components.
-    comp_stamp: Vec<u32>,
-    comp_epoch: u32,
+    stamp: Vec<u32>,
+    epoch: u32,
     stack: Vec<u32>,
-    comps: Vec<Comp>,
-    walls: WallTable,
-    /// Distance to the nearest wall (beam observation).
-    field: DistanceField,
-    beam: beams::BeamScratch,
+    list: Vec<Comp>,
+}
+
+/// The beam observation's scratch and when it was last applied.
+#[derive(Debug, Clone)]
+struct BeamState {
+    scratch: beams::BeamScratch,
     /// Per band of rows, the beam evaluation's partial results.
-    beam_bands: Vec<beams::BeamBand>,
+    bands: Vec<beams::BeamBand>,
     /// Motion since the beam observation was last applied (infinite after a reset).
-    beam_travel_m: f64,
-    beam_turn_rad: f64,
+    travel_m: f64,
+    turn_rad: f64,
     /// How well the belief's best pose explained the last applied beam observation, in
     /// `[0, 1]` (1 until one is applied, and after a reset or a set pose).
-    beam_consistency: f32,
+    consistency: f32,
+}
+
+/// The window the operations cover, and the floor outside it.
+#[derive(Debug, Clone)]
+struct WindowState {
     window: Rect,
     active: Option<Rect>,
     /// Logical value of every cell outside the window (they are stored at `bias`).
     floor_h: f32,
-    pending: Displacement,
-    blur_acc_cells: f64,
-    heading_ref_rad: f64,
     force_full: bool,
     scans_since_full: u32,
     full_this_scan: bool,
+}
+
+/// Odometry not yet applied, and the blur budget.
+#[derive(Debug, Clone)]
+struct MotionState {
+    pending: Displacement,
+    blur_acc_cells: f64,
+    heading_ref_rad: f64,
+}
+
+/// The current scan's observation counts and consistencies.
+#[derive(Debug, Clone)]
+struct ScanTally {
     /// Minimum consistency `H − B` of the observations of the current scan.
-    scan_consistency: Option<f32>,
+    consistency: Option<f32>,
     last_shift: f32,
-    scan_attempted: u32,
-    scan_applied: u32,
-    scan_rejected: u32,
+    attempted: u32,
+    applied: u32,
+    rejected: u32,
     /// Best consistency among the current scan's rejected observations.
-    scan_rejected_best: f32,
+    rejected_best: f32,
     /// Consecutive scans whose observations were all rejected or unmatched.
     scans_all_rejected: u32,
+}
+
+/// The possibility grid (see the module docs).
+#[derive(Debug, Clone)]
+pub struct PossibilityGrid {
+    cfg: GridConfig,
+    geom: Geometry,
+    model: MapModel,
+    front: Cells,
+    back: Cells,
+    /// Observation scratch: the per-cell union S, then the product result, and the cells'
+    /// sub-cell offsets before the window is overwritten.
+    scratch: Cells,
+    obs: ObserveScratch,
+    rows: RowState,
+    comp: Components,
+    beams: BeamState,
+    view: WindowState,
+    motion: MotionState,
+    tally: ScanTally,
     stats: GridStats,
     /// The threads of the data-parallel passes ([`GridConfig::threads`]).
     pool: Workers,
@@ -887,66 +941,85 @@ impl PossibilityGrid {
         let field = beam_field(map, g, field_source)?;
         let b = map.bounds();
         let flat = HeadingTrap::flat(cfg.bias);
+        let (tiles_x, tiles_y) = (walls.tiles_x, walls.tiles_y);
         let mut grid = PossibilityGrid {
             cfg: cfg.clone(),
-            width,
-            height,
-            g,
-            origin_x_m: layout.origin_x_m,
-            origin_y_m: layout.origin_y_m,
-            inner,
-            map_area_m2: (b.width_m() * b.height_m()).max(g * g),
-            map_uncertainty_m,
-            wall_turn_rad,
+            geom: Geometry {
+                width,
+                height,
+                g,
+                origin_x_m: layout.origin_x_m,
+                origin_y_m: layout.origin_y_m,
+                inner,
+                map_area_m2: (b.width_m() * b.height_m()).max(g * g),
+            },
+            model: MapModel {
+                uncertainty_m: map_uncertainty_m,
+                wall_turn_rad,
+                walls,
+                field,
+            },
             front: Cells::new(n, flat),
             back: Cells::new(n, flat),
             scratch: Cells::new(n, flat),
-            s_mu: vec![0.0; n],
-            s_beta: vec![0.0; n],
-            s_snap: vec![0.0; n],
-            row_active: vec![false; height],
-            dilate_bands: (0..height.div_ceil(BAND_ROWS))
-                .map(|_| predict::DilateBand::with_width(width))
-                .collect(),
-            row_floor: vec![f32::NAN; height],
-            stamp: vec![0; n],
-            epoch: 0,
-            touched: Vec::with_capacity(n),
-            tile_live: vec![false; walls.tiles_x * walls.tiles_y],
-            band_touched: (0..walls.tiles_y)
-                .map(|_| Vec::with_capacity(TILE * width))
-                .collect(),
-            band_results: vec![(0, false); walls.tiles_y],
-            band_maxima: vec![(0.0, 0.0, 0.0); walls.tiles_y],
-            comp_stamp: vec![0; n],
-            comp_epoch: 0,
-            stack: Vec::with_capacity(n),
-            comps: Vec::with_capacity(4096),
-            walls,
-            field,
-            beam: beams::BeamScratch::new(&cfg.beams, map_uncertainty_m),
-            beam_bands: (0..height.div_ceil(BAND_ROWS))
-                .map(|_| beams::BeamBand::new(&cfg.beams))
-                .collect(),
-            beam_travel_m: f64::INFINITY,
-            beam_turn_rad: f64::INFINITY,
-            beam_consistency: 1.0,
-            window: inner,
-            active: Some(inner),
-            floor_h: cfg.bias,
-            pending: Displacement::ZERO,
-            blur_acc_cells: 0.0,
-            heading_ref_rad: 0.0,
-            force_full: true,
-            scans_since_full: 0,
-            full_this_scan: true,
-            scan_consistency: None,
-            last_shift: 0.0,
-            scan_attempted: 0,
-            scan_applied: 0,
-            scan_rejected: 0,
-            scan_rejected_best: 0.0,
-            scans_all_rejected: 0,
+            obs: ObserveScratch {
+                s_mu: vec![0.0; n],
+                s_beta: vec![0.0; n],
+                s_snap: vec![0.0; n],
+                stamp: vec![0; n],
+                epoch: 0,
+                touched: Vec::with_capacity(n),
+                tile_live: vec![false; tiles_x * tiles_y],
+                band_touched: (0..tiles_y)
+                    .map(|_| Vec::with_capacity(TILE * width))
+                    .collect(),
+                band_results: vec![(0, false); tiles_y],
+                band_maxima: vec![(0.0, 0.0, 0.0); tiles_y],
+            },
+            rows: RowState {
+                row_active: vec![false; height],
+                dilate_bands: (0..height.div_ceil(BAND_ROWS))
+                    .map(|_| predict::DilateBand::with_width(width))
+                    .collect(),
+                row_floor: vec![f32::NAN; height],
+            },
+            comp: Components {
+                stamp: vec![0; n],
+                epoch: 0,
+                stack: Vec::with_capacity(n),
+                list: Vec::with_capacity(4096),
+            },
+            beams: BeamState {
+                scratch: beams::BeamScratch::new(&cfg.beams, map_uncertainty_m),
+                bands: (0..height.div_ceil(BAND_ROWS))
+                    .map(|_| beams::BeamBand::new(&cfg.beams))
+                    .collect(),
+                travel_m: f64::INFINITY,
+                turn_rad: f64::INFINITY,
+                consistency: 1.0,
+            },
+            view: WindowState {
+                window: inner,
+                active: Some(inner),
+                floor_h: cfg.bias,
+                force_full: true,
+                scans_since_full: 0,
+                full_this_scan: true,
+            },
+            motion: MotionState {
+                pending: Displacement::ZERO,
+                blur_acc_cells: 0.0,
+                heading_ref_rad: 0.0,
+            },
+            tally: ScanTally {
+                consistency: None,
+                last_shift: 0.0,
+                attempted: 0,
+                applied: 0,
+                rejected: 0,
+                rejected_best: 0.0,
+                scans_all_rejected: 0,
+            },
             stats: GridStats::default(),
             pool,
         };
@@ -957,20 +1030,20 @@ impl PossibilityGrid {
     // ----- accessors -----
 
     pub fn width(&self) -> usize {
-        self.width
+        self.geom.width
     }
     pub fn height(&self) -> usize {
-        self.height
+        self.geom.height
     }
     pub fn cell_size_m(&self) -> f64 {
-        self.g
+        self.geom.g
     }
     /// World x of the **centre** of cell (0, 0).
     pub fn origin_x_m(&self) -> f64 {
-        self.origin_x_m
+        self.geom.origin_x_m
     }
     pub fn origin_y_m(&self) -> f64 {
-        self.origin_y_m
+        self.geom.origin_y_m
     }
     /// Heights `h`, index `row·width + col`, row along +y. Cells outside the active window are
     /// stored at the bias; their logical value is [`PossibilityGrid::floor_height`].
@@ -994,15 +1067,15 @@ impl PossibilityGrid {
     }
     /// The value of every cell outside the active window.
     pub fn floor_height(&self) -> f32 {
-        self.floor_h
+        self.view.floor_h
     }
     /// The cells processed by the current scan.
     pub fn window(&self) -> Rect {
-        self.window
+        self.view.window
     }
     /// Cells whose centres lie inside the map's bounds.
     pub fn inner(&self) -> Rect {
-        self.inner
+        self.geom.inner
     }
     pub fn config(&self) -> &GridConfig {
         &self.cfg
@@ -1012,32 +1085,32 @@ impl PossibilityGrid {
     }
     /// The precomputed cell–wall table.
     pub fn wall_table(&self) -> &WallTable {
-        &self.walls
+        &self.model.walls
     }
     /// Odometry accumulated but not yet applied.
     pub fn pending(&self) -> Displacement {
-        self.pending
+        self.motion.pending
     }
     /// The trapezoid of cell `(col, row)` (logical value: the floor outside the window).
     pub fn cell(&self, col: usize, row: usize) -> HeadingTrap {
-        if self.window.contains(col, row) {
-            self.front.get(row * self.width + col)
+        if self.view.window.contains(col, row) {
+            self.front.get(row * self.geom.width + col)
         } else {
-            HeadingTrap::flat(self.floor_h)
+            HeadingTrap::flat(self.view.floor_h)
         }
     }
     /// World centre of cell `(col, row)`.
     pub fn cell_centre(&self, col: usize, row: usize) -> (f64, f64) {
         (
-            self.origin_x_m + col as f64 * self.g,
-            self.origin_y_m + row as f64 * self.g,
+            self.geom.origin_x_m + col as f64 * self.geom.g,
+            self.geom.origin_y_m + row as f64 * self.geom.g,
         )
     }
     /// The cell containing world point `(x, y)`, if it is on the grid.
     pub fn cell_at(&self, x_m: f64, y_m: f64) -> Option<(usize, usize)> {
-        let c = ((x_m - self.origin_x_m) / self.g).round();
-        let r = ((y_m - self.origin_y_m) / self.g).round();
-        (c >= 0.0 && r >= 0.0 && (c as usize) < self.width && (r as usize) < self.height)
+        let c = ((x_m - self.geom.origin_x_m) / self.geom.g).round();
+        let r = ((y_m - self.geom.origin_y_m) / self.geom.g).round();
+        (c >= 0.0 && r >= 0.0 && (c as usize) < self.geom.width && (r as usize) < self.geom.height)
             .then_some((c as usize, r as usize))
     }
 
@@ -1045,15 +1118,15 @@ impl PossibilityGrid {
 
     /// Total ignorance (G0 = 1 everywhere inside the map).
     pub fn reset_ignorance(&mut self) {
-        self.row_floor.fill(f32::NAN);
-        self.beam_travel_m = f64::INFINITY;
-        self.beam_consistency = 1.0;
+        self.rows.row_floor.fill(f32::NAN);
+        self.beams.travel_m = f64::INFINITY;
+        self.beams.consistency = 1.0;
         let ign = HeadingTrap::ignorance(self.cfg.bias);
-        let inner = self.inner;
+        let inner = self.geom.inner;
         self.fill_all_outside(self.cfg.bias);
         for r in inner.r0..inner.r1 {
             for c in inner.c0..inner.c1 {
-                let i = r * self.width + c;
+                let i = r * self.geom.width + c;
                 for cells in [&mut self.front, &mut self.back] {
                     cells.set(i, ign);
                     cells.ox[i] = 0.0;
@@ -1061,14 +1134,14 @@ impl PossibilityGrid {
                 }
             }
         }
-        self.window = inner;
-        self.active = Some(inner);
-        self.floor_h = self.cfg.bias;
-        self.pending = Displacement::ZERO;
-        self.blur_acc_cells = 0.0;
-        self.force_full = true;
-        self.scan_consistency = None;
-        self.last_shift = 0.0;
+        self.view.window = inner;
+        self.view.active = Some(inner);
+        self.view.floor_h = self.cfg.bias;
+        self.motion.pending = Displacement::ZERO;
+        self.motion.blur_acc_cells = 0.0;
+        self.view.force_full = true;
+        self.tally.consistency = None;
+        self.tally.last_shift = 0.0;
     }
 
     /// Writes `v` (flat) into every cell of both buffers (construction and resets only).
@@ -1094,14 +1167,14 @@ impl PossibilityGrid {
         half_xy_m: f64,
         half_heading_rad: f64,
     ) {
-        self.row_floor.fill(f32::NAN);
-        self.scans_all_rejected = 0;
+        self.rows.row_floor.fill(f32::NAN);
+        self.tally.scans_all_rejected = 0;
         let bias = self.cfg.bias;
         self.fill_all_outside(bias);
         let core = (2.0 * half_heading_rad).min(std::f64::consts::TAU) as f32;
         let support = (core + std::f32::consts::FRAC_PI_2).min(TAU);
         let c = trapezoid::wrap_positive(heading_rad as f32);
-        let inner = self.inner;
+        let inner = self.geom.inner;
         let mut act: Option<Rect> = None;
         for r in inner.r0..inner.r1 {
             for col in inner.c0..inner.c1 {
@@ -1109,7 +1182,7 @@ impl PossibilityGrid {
                 let dx = ((cx - x_m).abs() - half_xy_m).max(0.0);
                 let dy = ((cy - y_m).abs() - half_xy_m).max(0.0);
                 let h = (1.0 - dx.hypot(dy)) as f32;
-                let i = r * self.width + col;
+                let i = r * self.geom.width + col;
                 let t = HeadingTrap {
                     h: h.max(bias),
                     c,
@@ -1125,20 +1198,20 @@ impl PossibilityGrid {
                 }
             }
         }
-        self.window = inner;
-        self.active = act.or(Some(inner));
-        self.floor_h = bias;
-        self.pending = Displacement::ZERO;
-        self.blur_acc_cells = 0.0;
-        self.heading_ref_rad = heading_rad;
+        self.view.window = inner;
+        self.view.active = act.or(Some(inner));
+        self.view.floor_h = bias;
+        self.motion.pending = Displacement::ZERO;
+        self.motion.blur_acc_cells = 0.0;
+        self.motion.heading_ref_rad = heading_rad;
         // A given pose is a prior, not a view: the beams wait for motion as after any
         // application (a standing robot's one view collapsed the ±σ box onto whatever fitted
         // best, 0.2 m along the office corridor; after a reset they apply at once).
-        self.beam_travel_m = 0.0;
-        self.beam_turn_rad = 0.0;
-        self.beam_consistency = 1.0;
-        self.force_full = true;
-        self.scan_consistency = None;
+        self.beams.travel_m = 0.0;
+        self.beams.turn_rad = 0.0;
+        self.beams.consistency = 1.0;
+        self.view.force_full = true;
+        self.tally.consistency = None;
     }
 }
 

@@ -27,12 +27,12 @@ impl PossibilityGrid {
         // Discounting by the observation's reliability r: the observation's distribution is
         // max(S, 1 − r), so a cell it does not explain keeps (1 − r) of its possibility.
         let keep = 1.0 - cfg.discount.reliability(seg);
-        let g = self.g;
+        let g = self.geom.g;
         let bias = cfg.bias;
         let k = 0.5 * cfg.rho_width_scale;
         // The map's own uncertainty widens core and support alike: a wall anywhere within
         // ±u of its line is fully possible (observation ⊕ crisp map interval).
-        let u = self.map_uncertainty_m;
+        let u = self.model.uncertainty_m;
         let hc = (k * seg.rho_core_m.max(0.0) + 0.5 * g + u) as f32;
         let hs = ((k * seg.rho_support_m.max(seg.rho_core_m).max(0.0)
             + g * std::f64::consts::FRAC_1_SQRT_2
@@ -69,43 +69,43 @@ impl PossibilityGrid {
             // the window hold it implicitly), so a floor cell stays at the floor. The paper's
             // update (no discount) keeps its own rule: a floor cell is skipped only while the
             // floor is the bias, where the product cannot move it anyway.
-            skip_floor: keep > 0.0 || self.floor_h <= bias + FLOOR_TOL,
+            skip_floor: keep > 0.0 || self.view.floor_h <= bias + FLOOR_TOL,
             floor_cut: if keep > 0.0 {
-                self.floor_h + FLOOR_TOL
+                self.view.floor_h + FLOOR_TOL
             } else {
                 bias + FLOOR_TOL
             },
         };
 
-        self.epoch = self.epoch.wrapping_add(1);
-        if self.epoch == 0 {
-            self.stamp.fill(0);
-            self.epoch = 1;
+        self.obs.epoch = self.obs.epoch.wrapping_add(1);
+        if self.obs.epoch == 0 {
+            self.obs.stamp.fill(0);
+            self.obs.epoch = 1;
         }
         // A tile whose cells all are at the floor is skipped whole (most of a full pass).
         if p.skip_floor {
             self.mark_live_tiles(p.floor_cut);
         }
         let (mut skipped_floor, dead_tiles) = self.candidates(&p, false);
-        if self.touched.is_empty() && skipped_floor == 0 && dead_tiles {
+        if self.obs.touched.is_empty() && skipped_floor == 0 && dead_tiles {
             // Whether only floor cells could explain it decides between a total conflict and
             // no candidate at all: ask the skipped tiles (rare: nothing else matched).
             skipped_floor = self.candidates(&p, true).0;
         }
-        self.scan_attempted += 1;
+        self.tally.attempted += 1;
         let snap_offsets = self.cfg.snap_offsets;
-        if self.touched.is_empty() && skipped_floor > 0 {
+        if self.obs.touched.is_empty() && skipped_floor > 0 {
             // Only floor cells could explain it: a total conflict with the belief above the
             // floor (H = bias). Reporting the floor's height instead (what the floor explains it
             // with) lost a Freiburg 079 tracking run (docs/decisions.md).
             if bias < self.cfg.min_consistency {
                 self.stats.observations_rejected += 1;
-                self.scan_rejected += 1;
-                self.scan_rejected_best = self.scan_rejected_best.max(bias);
+                self.tally.rejected += 1;
+                self.tally.rejected_best = self.tally.rejected_best.max(bias);
                 return ObserveOutcome::Rejected { consistency: bias };
             }
             self.stats.observations_applied += 1;
-            self.scan_applied += 1;
+            self.tally.applied += 1;
             self.stats.resets_on_collapse += 1;
             self.reset_ignorance();
             return ObserveOutcome::Applied {
@@ -113,7 +113,7 @@ impl PossibilityGrid {
                 n_cells: 0,
             };
         }
-        if self.touched.is_empty() {
+        if self.obs.touched.is_empty() {
             self.stats.observations_unmatched += 1;
             return ObserveOutcome::NoCandidate;
         }
@@ -122,15 +122,16 @@ impl PossibilityGrid {
         let (hmax, bmax, hmax_disc) = self.product_pass(bias, keep);
         if hmax < self.cfg.min_consistency {
             self.stats.observations_rejected += 1;
-            self.scan_rejected += 1;
-            self.scan_rejected_best = self.scan_rejected_best.max(hmax);
+            self.tally.rejected += 1;
+            self.tally.rejected_best = self.tally.rejected_best.max(hmax);
             return ObserveOutcome::Rejected { consistency: hmax };
         }
         self.stats.observations_applied += 1;
-        self.scan_applied += 1;
+        self.tally.applied += 1;
         let consistency = hmax - bmax;
-        self.scan_consistency = Some(
-            self.scan_consistency
+        self.tally.consistency = Some(
+            self.tally
+                .consistency
                 .map_or(consistency, |c| c.min(consistency)),
         );
         if hmax <= bias + 1e-4 {
@@ -151,11 +152,11 @@ impl PossibilityGrid {
             hmax
         };
         let shift = 1.0 - top;
-        let floor = ((self.floor_h * keep).max(bias) + shift).min(1.0);
-        self.last_shift = shift;
+        let floor = ((self.view.floor_h * keep).max(bias) + shift).min(1.0);
+        self.tally.last_shift = shift;
         self.write_pass(shift, floor, bias, snap_offsets, keep);
-        self.floor_h = floor;
-        let n = self.touched.len() as u32;
+        self.view.floor_h = floor;
+        let n = self.obs.touched.len() as u32;
         ObserveOutcome::Applied {
             consistency: hmax,
             n_cells: n,
@@ -164,20 +165,20 @@ impl PossibilityGrid {
 
     /// Marks the tiles of the window holding a cell above `floor` in `tile_live`.
     fn mark_live_tiles(&mut self, floor: f32) {
-        let win = self.window;
-        let tx = self.walls.tiles_x;
+        let win = self.view.window;
+        let tx = self.model.walls.tiles_x;
         for ty in win.r0 / TILE..=(win.r1 - 1) / TILE {
-            self.tile_live[ty * tx + win.c0 / TILE..=ty * tx + (win.c1 - 1) / TILE].fill(false);
+            self.obs.tile_live[ty * tx + win.c0 / TILE..=ty * tx + (win.c1 - 1) / TILE].fill(false);
         }
         for r in win.r0..win.r1 {
-            let row = &self.front.h[r * self.width..(r + 1) * self.width];
+            let row = &self.front.h[r * self.geom.width..(r + 1) * self.geom.width];
             let base = (r / TILE) * tx;
             let mut c = win.c0;
             while c < win.c1 {
                 let end = ((c / TILE + 1) * TILE).min(win.c1);
                 let t = base + c / TILE;
-                if !self.tile_live[t] && row[c..end].iter().any(|&h| h > floor) {
-                    self.tile_live[t] = true;
+                if !self.obs.tile_live[t] && row[c..end].iter().any(|&h| h > floor) {
+                    self.obs.tile_live[t] = true;
                 }
                 c = end;
             }
@@ -190,28 +191,28 @@ impl PossibilityGrid {
     /// Returns the candidates that fell on floor cells and whether dead tiles were skipped.
     /// `dead_only`: count the floor candidates of the dead tiles only, touching nothing.
     fn candidates(&mut self, p: &BandParams, dead_only: bool) -> (usize, bool) {
-        let win = self.window;
-        let w = self.width;
+        let win = self.view.window;
+        let w = self.geom.width;
         let (tx0, tx1) = (win.c0 / TILE, (win.c1 - 1) / TILE);
         let (ty0, ty1) = (win.r0 / TILE, (win.r1 - 1) / TILE);
         let ctx = TileCtx {
-            walls: &self.walls,
-            wall_turn_rad: &self.wall_turn_rad,
+            walls: &self.model.walls,
+            wall_turn_rad: &self.model.wall_turn_rad,
             front: &self.front,
             win,
             width: w,
-            epoch: self.epoch,
+            epoch: self.obs.epoch,
             pick_best: self.cfg.disjoint_candidates_pick_best,
         };
-        let tile_live = &self.tile_live;
-        let n = self.width * self.height;
-        let stamp = SharedMut::new(&mut self.stamp);
-        let s_mu = SharedMut::new(&mut self.s_mu);
-        let s_beta = SharedMut::new(&mut self.s_beta);
-        let s_snap = SharedMut::new(&mut self.s_snap);
+        let tile_live = &self.obs.tile_live;
+        let n = self.geom.width * self.geom.height;
+        let stamp = SharedMut::new(&mut self.obs.stamp);
+        let s_mu = SharedMut::new(&mut self.obs.s_mu);
+        let s_beta = SharedMut::new(&mut self.obs.s_beta);
+        let s_snap = SharedMut::new(&mut self.obs.s_snap);
         let scratch = CellsShared::new(&mut self.scratch);
-        let touched = SharedMut::new(&mut self.band_touched);
-        let results = SharedMut::new(&mut self.band_results);
+        let touched = SharedMut::new(&mut self.obs.band_touched);
+        let results = SharedMut::new(&mut self.obs.band_results);
         let band = |k: usize| {
             let ty = ty0 + k;
             let (a, b) = (ty * TILE * w, ((ty + 1) * TILE * w).min(n));
@@ -246,12 +247,14 @@ impl PossibilityGrid {
         } else {
             run_bands(&self.pool, large(win.n_cells()), n_bands, &band);
         }
-        self.touched.clear();
+        self.obs.touched.clear();
         let (mut skipped, mut dead) = (0, false);
         for k in 0..n_bands {
-            self.touched.extend_from_slice(&self.band_touched[k]);
-            skipped += self.band_results[k].0;
-            dead |= self.band_results[k].1;
+            self.obs
+                .touched
+                .extend_from_slice(&self.obs.band_touched[k]);
+            skipped += self.obs.band_results[k].0;
+            dead |= self.obs.band_results[k].1;
         }
         (skipped, dead)
     }
@@ -260,7 +263,7 @@ impl PossibilityGrid {
 impl PossibilityGrid {
     /// The bands of tile rows of the current window: the first tile row and their number.
     fn obs_bands(&self) -> (usize, usize) {
-        let win = self.window;
+        let win = self.view.window;
         let (ty0, ty1) = (win.r0 / TILE, (win.r1 - 1) / TILE);
         (ty0, ty1 - ty0 + 1)
     }
@@ -270,14 +273,14 @@ impl PossibilityGrid {
     /// offsets saved there; returns the maxima of the undiscounted h and b (the gate's
     /// consistency) and of the discounted h (maxima: the same for any band split).
     fn product_pass(&mut self, bias: f32, keep: f32) -> (f32, f32, f32) {
-        let keep_floor = (keep * self.floor_h).max(bias);
+        let keep_floor = (keep * self.view.floor_h).max(bias);
         let (ty0, n_bands) = self.obs_bands();
-        let w = self.width;
-        let n = self.width * self.height;
+        let w = self.geom.width;
+        let n = self.geom.width * self.geom.height;
         let front = &self.front;
-        let touched = &self.band_touched;
+        let touched = &self.obs.band_touched;
         let scratch = CellsShared::new(&mut self.scratch);
-        let maxima = SharedMut::new(&mut self.band_maxima);
+        let maxima = SharedMut::new(&mut self.obs.band_maxima);
         let band = |k: usize| {
             let ty = ty0 + k;
             let (a, b) = (ty * TILE * w, ((ty + 1) * TILE * w).min(n));
@@ -307,8 +310,8 @@ impl PossibilityGrid {
             }
             *m = (hmax, bmax, hdisc);
         };
-        run_bands(&self.pool, large(self.touched.len()), n_bands, &band);
-        self.band_maxima[..n_bands]
+        run_bands(&self.pool, large(self.obs.touched.len()), n_bands, &band);
+        self.obs.band_maxima[..n_bands]
             .iter()
             .fold((bias, bias, bias), |(h, b, d), &(bh, bb, bd)| {
                 (h.max(bh), b.max(bb), d.max(bd))
@@ -317,10 +320,10 @@ impl PossibilityGrid {
 
     /// The largest height of the window's cells.
     pub(super) fn window_max_h(&self) -> f32 {
-        let win = self.window;
-        let mut m = self.floor_h;
+        let win = self.view.window;
+        let mut m = self.view.floor_h;
         for r in win.r0..win.r1 {
-            let row = &self.front.h[r * self.width + win.c0..r * self.width + win.c1];
+            let row = &self.front.h[r * self.geom.width + win.c0..r * self.geom.width + win.c1];
             m = row.iter().fold(m, |m, &h| m.max(h));
         }
         m
@@ -332,17 +335,17 @@ impl PossibilityGrid {
     /// product (and their offsets, snapped onto the observed distance), per band of tile rows.
     fn write_pass(&mut self, shift: f32, floor: f32, bias: f32, snap_offsets: bool, keep: f32) {
         let (ty0, n_bands) = self.obs_bands();
-        let win = self.window;
-        let (w, height) = (self.width, self.height);
+        let win = self.view.window;
+        let (w, height) = (self.geom.width, self.geom.height);
         let n = w * height;
         let flat = HeadingTrap::flat(floor);
         // Discounted, a cell at the old floor (within the candidates' cut) lands exactly on
         // the new one: the floor is one value, and rounding must not lift a cell out of it.
-        let old_floor_cut = self.floor_h + FLOOR_TOL;
-        let (scratch, s_beta, s_snap) = (&self.scratch, &self.s_beta, &self.s_snap);
-        let touched = &self.band_touched;
+        let old_floor_cut = self.view.floor_h + FLOOR_TOL;
+        let (scratch, s_beta, s_snap) = (&self.scratch, &self.obs.s_beta, &self.obs.s_snap);
+        let touched = &self.obs.band_touched;
         let front = CellsShared::new(&mut self.front);
-        let row_floor = SharedMut::new(&mut self.row_floor);
+        let row_floor = SharedMut::new(&mut self.rows.row_floor);
         let band = |k: usize| {
             let ty = ty0 + k;
             let (a, b) = (ty * TILE * w, ((ty + 1) * TILE * w).min(n));

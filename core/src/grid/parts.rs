@@ -195,8 +195,8 @@ impl PossibilityGrid {
     /// The grid's built parts as plain data (a copy).
     pub fn parts(&self) -> GridParts {
         GridParts {
-            table: self.walls.to_parts(),
-            field_cm: self.field.to_parts(),
+            table: self.model.walls.to_parts(),
+            field_cm: self.model.field.to_parts(),
         }
     }
 }

@@ -10,58 +10,59 @@ impl PossibilityGrid {
         if !d.is_finite() {
             return false;
         }
-        self.pending = self.pending.then(d);
-        let p = self.pending;
+        self.motion.pending = self.motion.pending.then(d);
+        let p = self.motion.pending;
         if p.translation_m() < self.cfg.step_translation_m
             && p.dtheta_rad.abs() < self.cfg.step_rotation_rad
         {
             return false;
         }
-        self.pending = Displacement::ZERO;
+        self.motion.pending = Displacement::ZERO;
         self.step(&p);
         true
     }
 
     /// Applies any pending odometry now, however small.
     pub fn flush_pending(&mut self) {
-        let p = self.pending;
+        let p = self.motion.pending;
         if p.translation_m() > 0.0 || p.dtheta_rad != 0.0 {
-            self.pending = Displacement::ZERO;
+            self.motion.pending = Displacement::ZERO;
             self.step(&p);
         }
     }
 
     fn step(&mut self, p: &Displacement) {
-        self.row_floor.fill(f32::NAN);
+        self.rows.row_floor.fill(f32::NAN);
         self.stats.predict_steps += 1;
-        let g = self.g;
+        let g = self.geom.g;
         let trans = p.translation_m();
         let rot = p.dtheta_rad.abs();
-        self.beam_travel_m += trans;
-        self.beam_turn_rad += rot;
-        self.blur_acc_cells += (self.cfg.blur_per_m * trans + self.cfg.blur_per_rad * rot) / g;
-        let n_full = self.blur_acc_cells.floor();
-        self.blur_acc_cells -= n_full;
+        self.beams.travel_m += trans;
+        self.beams.turn_rad += rot;
+        self.motion.blur_acc_cells +=
+            (self.cfg.blur_per_m * trans + self.cfg.blur_per_rad * rot) / g;
+        let n_full = self.motion.blur_acc_cells.floor();
+        self.motion.blur_acc_cells -= n_full;
         let n_full = n_full as usize;
         let grow_core =
             (self.cfg.heading_growth_per_rad * rot + self.cfg.heading_growth_per_m * trans) as f32;
         let grow_sup = 2.0 * grow_core;
         // Window: where the belief can be after this step.
-        if !self.full_this_scan {
+        if !self.view.full_this_scan {
             let reach = (trans / g).ceil() as usize + n_full + 2;
-            let base = self.active.unwrap_or(self.inner);
-            let target = base.grow(reach, &self.inner);
+            let base = self.view.active.unwrap_or(self.geom.inner);
+            let target = base.grow(reach, &self.geom.inner);
             let union = Rect {
-                c0: target.c0.min(self.window.c0),
-                c1: target.c1.max(self.window.c1),
-                r0: target.r0.min(self.window.r0),
-                r1: target.r1.max(self.window.r1),
+                c0: target.c0.min(self.view.window.c0),
+                c1: target.c1.max(self.view.window.c1),
+                r0: target.r0.min(self.view.window.r0),
+                r1: target.r1.max(self.view.window.r1),
             };
             self.set_window(union);
         }
-        let win = self.window;
-        let w = self.width;
-        let fl = self.floor_h;
+        let win = self.view.window;
+        let w = self.geom.width;
+        let fl = self.view.floor_h;
         {
             // The back buffer's window to the floor, in bands of rows on the pool.
             let flat = HeadingTrap::flat(fl);
@@ -79,7 +80,7 @@ impl PossibilityGrid {
         }
         let (dx, dy, dth) = (p.dx_m / g, p.dy_m / g, p.dtheta_rad as f32);
         let global = self.cfg.motion == MotionModel::GlobalShift;
-        let (gs, gc) = self.heading_ref_rad.sin_cos();
+        let (gs, gc) = self.motion.heading_ref_rad.sin_cos();
         let max_core = self.cfg.push_max_core_rad as f32;
         for r in win.r0..win.r1 {
             for c in win.c0..win.c1 {
@@ -137,7 +138,7 @@ impl PossibilityGrid {
             }
         }
         std::mem::swap(&mut self.front, &mut self.back);
-        self.heading_ref_rad = wrap_angle(self.heading_ref_rad + p.dtheta_rad);
+        self.motion.heading_ref_rad = wrap_angle(self.motion.heading_ref_rad + p.dtheta_rad);
         // Graded blur: each whole cell of reach costs the factor exp(−g / decay).
         let grade = (-g / self.cfg.blur_decay_m).exp() as f32;
         for _ in 0..n_full {
@@ -157,18 +158,18 @@ impl PossibilityGrid {
     /// of the row above and, at a band's edges, the neighbouring bands' rows (across rows).
     /// Any band split gives the same bits.
     pub(super) fn dilate(&mut self, e: f32) {
-        let win = self.window;
-        let w = self.width;
-        let thr = self.floor_h + 1e-6;
+        let win = self.view.window;
+        let w = self.geom.width;
+        let thr = self.view.floor_h + 1e-6;
         let n_bands = (win.r1 - win.r0).div_ceil(BAND_ROWS);
         for pass in 0..2 {
             for r in win.r0..win.r1 {
                 let row = &self.front.h[r * w + win.c0..r * w + win.c1];
-                self.row_active[r] = row.iter().any(|&h| h > thr);
+                self.rows.row_active[r] = row.iter().any(|&h| h > thr);
             }
             if pass == 1 {
                 // Each band's neighbour rows, as they are before any band writes.
-                for (k, band) in self.dilate_bands[..n_bands].iter_mut().enumerate() {
+                for (k, band) in self.rows.dilate_bands[..n_bands].iter_mut().enumerate() {
                     let r0 = win.r0 + k * BAND_ROWS;
                     let r1 = (r0 + BAND_ROWS).min(win.r1);
                     if r0 > win.r0 {
@@ -180,8 +181,8 @@ impl PossibilityGrid {
                 }
             }
             let cells = CellsShared::new(&mut self.front);
-            let bands = SharedMut::new(&mut self.dilate_bands);
-            let row_active = &self.row_active;
+            let bands = SharedMut::new(&mut self.rows.dilate_bands);
+            let row_active = &self.rows.row_active;
             run_bands(&self.pool, large(win.n_cells()), n_bands, &|k| {
                 let r0 = win.r0 + k * BAND_ROWS;
                 let r1 = (r0 + BAND_ROWS).min(win.r1);

@@ -67,23 +67,23 @@ fn paint(g: &mut PossibilityGrid, cells: &[((f64, f64), HeadingTrap)]) {
 
 /// Everything at `floor` except the given cells.
 fn paint_on_floor(g: &mut PossibilityGrid, floor: f32, cells: &[((f64, f64), HeadingTrap)]) {
-    let inner = g.inner;
+    let inner = g.geom.inner;
     for r in inner.r0..inner.r1 {
         for c in inner.c0..inner.c1 {
-            let i = r * g.width + c;
+            let i = r * g.geom.width + c;
             g.front.set_flat(i, floor);
             g.back.set_flat(i, floor);
         }
     }
     for &((x, y), t) in cells {
         let (c, r) = g.cell_at(x, y).unwrap();
-        g.front.set(r * g.width + c, t);
+        g.front.set(r * g.geom.width + c, t);
     }
-    g.window = inner;
-    g.active = Some(inner);
-    g.floor_h = floor;
-    g.force_full = true;
-    g.row_floor.fill(f32::NAN);
+    g.view.window = inner;
+    g.view.active = Some(inner);
+    g.view.floor_h = floor;
+    g.view.force_full = true;
+    g.rows.row_floor.fill(f32::NAN);
 }
 
 fn seg(rho: f64, phi: f64, half_len: f64) -> FuzzySegment {
@@ -188,7 +188,7 @@ fn a_bright_cell_moves_by_plus_delta_in_world_coordinates() {
                 },
             )],
         );
-        g.heading_ref_rad = heading;
+        g.motion.heading_ref_rad = heading;
         // 1.3 m forward and 0.2 m to the left in the robot frame, in several pieces.
         let d = Displacement {
             dx_m: 0.13,
@@ -433,8 +433,8 @@ proptest! {
             x ^= x << 17;
             (x >> 40) as f32 / (1u64 << 24) as f32
         };
-        let inner = g.inner;
-        let w = g.width;
+        let inner = g.geom.inner;
+        let w = g.geom.width;
         for r in inner.r0..inner.r1 {
             for c in inner.c0..inner.c1 {
                 let i = r * w + c;
@@ -469,11 +469,11 @@ proptest! {
             r0: inner.r0 + margin,
             r1: inner.r1 - margin / 3,
         };
-        g.window = win;
-        g.floor_h = 0.01;
+        g.view.window = win;
+        g.view.floor_h = 0.01;
         // Twice: the second pass starts from the first one's in-place result.
-        let once = reference_dilation(&g.front, win, w, e, g.floor_h);
-        let want = reference_dilation(&once, win, w, e, g.floor_h);
+        let once = reference_dilation(&g.front, win, w, e, g.view.floor_h);
+        let want = reference_dilation(&once, win, w, e, g.view.floor_h);
         g.dilate(e);
         g.dilate(e);
         for (name, a, b) in [
@@ -748,7 +748,7 @@ fn a_belief_without_a_top_region_runs_full_passes_and_is_reset_after_the_rejecti
     let limit = g.config().reset_after_rejected_scans as usize;
     for k in 0..limit {
         g.begin_scan();
-        assert!(g.full_this_scan, "scan {k}: a full pass");
+        assert!(g.view.full_this_scan, "scan {k}: a full pass");
         // A wall 1.5 m ahead: the best cell explains it at h·μ ≤ 0.6 < 0.7.
         let out = g.observe(&seg(1.5, 0.0, 0.5));
         assert!(
@@ -907,7 +907,7 @@ fn a_collapsed_belief_is_reset_to_ignorance() {
     g.observe(&seg(0.7, 0.0, 0.4));
     assert_eq!(g.stats().resets_on_collapse, 1);
     assert!(
-        g.heights()[g.inner.r0 * g.width + g.inner.c0] == 1.0,
+        g.heights()[g.geom.inner.r0 * g.geom.width + g.geom.inner.c0] == 1.0,
         "back to G0 = 1"
     );
 }
@@ -928,7 +928,7 @@ fn reliability_is_height_minus_bias() {
         b: 0.01,
     };
     paint(&mut g, &[((3.0, 2.0), t)]);
-    g.floor_h = 0.01;
+    g.view.floor_h = 0.01;
     assert!((est(&mut g).reliability - 0.99).abs() < 1e-6);
     // A conflicting observation raises the bias: reliability falls.
     g.begin_scan();
@@ -970,7 +970,7 @@ fn disjoint_candidates_keep_the_one_the_belief_supports() {
         let out = g.observe(&seg(1.55, PI, 0.4));
         assert!(matches!(out, ObserveOutcome::Applied { .. }), "{out:?}");
         let (c, r) = g.cell_at(1.55, 1.55).unwrap();
-        let t = g.front.get(r * g.width + c);
+        let t = g.front.get(r * g.geom.width + c);
         (
             trapezoid::unwrap_near(t.c, 0.0).to_degrees(),
             t.core.to_degrees(),
@@ -1145,8 +1145,8 @@ fn after_a_conflict_no_cell_falls_below_what_an_unexplained_cell_keeps() {
         "{}",
         g.floor_height()
     );
-    for r in g.inner.r0..g.inner.r1 {
-        for c in g.inner.c0..g.inner.c1 {
+    for r in g.geom.inner.r0..g.geom.inner.r1 {
+        for c in g.geom.inner.c0..g.geom.inner.c1 {
             let t = g.cell(c, r);
             assert!(t.b >= lowest - 1e-5, "({c}, {r}): {t:?}");
         }

@@ -8,27 +8,30 @@ impl PossibilityGrid {
     pub fn begin_scan(&mut self) {
         let w = &self.cfg.window;
         let full = !w.enabled
-            || self.force_full
-            || self.active.is_none()
-            || (w.full_pass_every > 0 && self.scans_since_full + 1 >= w.full_pass_every);
-        self.full_this_scan = full;
-        self.force_full = false;
+            || self.view.force_full
+            || self.view.active.is_none()
+            || (w.full_pass_every > 0 && self.view.scans_since_full + 1 >= w.full_pass_every);
+        self.view.full_this_scan = full;
+        self.view.force_full = false;
         if full {
-            self.scans_since_full = 0;
+            self.view.scans_since_full = 0;
             self.stats.full_passes += 1;
         } else {
-            self.scans_since_full += 1;
+            self.view.scans_since_full += 1;
             self.stats.window_passes += 1;
         }
-        self.scan_consistency = None;
-        self.scan_attempted = 0;
-        self.scan_applied = 0;
-        self.scan_rejected = 0;
-        self.scan_rejected_best = 0.0;
+        self.tally.consistency = None;
+        self.tally.attempted = 0;
+        self.tally.applied = 0;
+        self.tally.rejected = 0;
+        self.tally.rejected_best = 0.0;
         let target = if full {
-            self.inner
+            self.geom.inner
         } else {
-            self.active.unwrap_or(self.inner).grow(1, &self.inner)
+            self.view
+                .active
+                .unwrap_or(self.geom.inner)
+                .grow(1, &self.geom.inner)
         };
         self.set_window(target);
     }
@@ -36,12 +39,12 @@ impl PossibilityGrid {
     /// Moves the window to `new`: cells entering it take the logical floor, cells leaving it
     /// are stored at the bias (both buffers, so buffer swaps keep the outside consistent).
     pub(super) fn set_window(&mut self, new: Rect) {
-        let old = self.window;
+        let old = self.view.window;
         if old == new {
             return;
         }
-        self.row_floor.fill(f32::NAN);
-        let (fl, bias, w) = (self.floor_h, self.cfg.bias, self.width);
+        self.rows.row_floor.fill(f32::NAN);
+        let (fl, bias, w) = (self.view.floor_h, self.cfg.bias, self.geom.width);
         for r in new.r0..new.r1 {
             for c in new.c0..new.c1 {
                 if !old.contains(c, r) {
@@ -58,6 +61,6 @@ impl PossibilityGrid {
                 }
             }
         }
-        self.window = new;
+        self.view.window = new;
     }
 }
