@@ -44,7 +44,7 @@
 //! let table = fuzzyloc_config::parse_table("[grid]\ncell_size_m = 0.2\n", "p.toml")?;
 //! let mount = fuzzyloc_core::Pose2::new(0.1, 0.0, 0.0);
 //! let config = fuzzyloc_config::read_profile(&table, "p.toml", mount)?;
-//! assert_eq!(config.grid.cell_size_m, 0.2);
+//! assert_eq!(config.grid.build.cell_size_m, 0.2);
 //! let table = fuzzyloc_config::parse_table("[grid]\ncell_sise_m = 0.2\n", "p.toml")?;
 //! let e = fuzzyloc_config::read_profile(&table, "p.toml", mount).unwrap_err();
 //! assert_eq!(

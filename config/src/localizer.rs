@@ -84,12 +84,12 @@ pub fn check_limits(path: &str, localizer: &LocalizerConfig) -> Result<(), Confi
         key: key.to_string(),
         reason,
     };
-    if localizer.grid.max_cells > MAX_CELLS_LIMIT {
+    if localizer.grid.build.max_cells > MAX_CELLS_LIMIT {
         return Err(invalid(
             "grid.max_cells",
             format!(
                 "must be at most {MAX_CELLS_LIMIT}, got {}",
-                localizer.grid.max_cells
+                localizer.grid.build.max_cells
             ),
         ));
     }
@@ -183,7 +183,7 @@ mod tests {
         for (a, b) in [
             (c.max_odometry_jump_rad, d.max_odometry_jump_rad),
             (c.lps.clean_max_angle_rad, d.lps.clean_max_angle_rad),
-            (g.0.blur_per_rad, g.1.blur_per_rad),
+            (g.0.predict.blur_per_rad, g.1.predict.blur_per_rad),
             (g.0.beams.heading_step_rad, g.1.beams.heading_step_rad),
         ] {
             assert_eq!(a.to_bits(), b.to_bits());
@@ -209,8 +209,11 @@ mod tests {
         assert!(!c.registration.enabled);
         assert_eq!(c.registration.max_angle_rad, 8f64.to_radians());
         assert_eq!(c.registration.min_pairs, 3);
-        assert_eq!(c.grid.blur_per_rad, 0.002f64.to_degrees());
-        assert_eq!(c.grid.motion, fuzzyloc_core::grid::MotionModel::GlobalShift);
+        assert_eq!(c.grid.predict.blur_per_rad, 0.002f64.to_degrees());
+        assert_eq!(
+            c.grid.predict.motion,
+            fuzzyloc_core::grid::MotionModel::GlobalShift
+        );
         assert_eq!(c.grid.beams.min_turn_rad, 5f64.to_radians());
     }
 

@@ -4,7 +4,8 @@
 //! table of (field, key) come from the same list.
 
 use fuzzyloc_core::grid::{
-    BeamConfig, GridConfig, MotionModel, ObsHeading, WallDiscount, WindowConfig,
+    BeamConfig, EstimateConfig, GridBuild, GridConfig, MotionModel, ObsHeading, ObserveConfig,
+    PredictConfig, WallDiscount, WindowConfig,
 };
 use fuzzyloc_core::lps::LpsConfig;
 use fuzzyloc_core::registration::RegistrationConfig;
@@ -218,14 +219,16 @@ section_fields!(apply_registration, dump_registration, REGISTRATION_KEYS, Regist
     usize min_pairs "segments; fresh segments that must agree for a correction",
 });
 
-section_fields!(apply_grid_scalars, dump_grid_scalars, GRID_KEYS, GridConfig {
+section_fields!(apply_grid_build, dump_grid_build, GRID_BUILD_KEYS, GridBuild {
     f64 cell_size_m "m; side of a grid cell",
     f64 border_m "m; margin around the map's bounding box (kept at the floor)",
     usize max_cells "cells; larger grids are refused",
     f64 max_range_m "m; laser range used for visibility: farther walls never match a cell",
     f64 min_wall_length_m "m; shorter map walls are never matched (they still occlude)",
     f64 coplanar_occluder_m "m; a wall within this of another's line does not hide it (one surface drawn twice)",
-    f32 bias "possibility; floor of every cell",
+});
+
+section_fields!(apply_grid_predict, dump_grid_predict, GRID_PREDICT_KEYS, PredictConfig {
     f64 step_translation_m "m; odometry is applied once it adds up to this (or step_rotation_deg)",
     deg step_rotation_rad as step_rotation_deg "degrees; odometry is applied once it adds up to this (or step_translation_m)",
     f64 blur_per_m "m per m; blur reach per metre travelled",
@@ -235,6 +238,9 @@ section_fields!(apply_grid_scalars, dump_grid_scalars, GRID_KEYS, GridConfig {
     deg_per_deg heading_growth_per_rad as heading_growth_deg_per_deg "degrees per degree; heading core growth per degree turned (support: twice)",
     deg_per_m heading_growth_per_m as heading_growth_deg_per_m "degrees per m; heading core growth per metre travelled (support: twice)",
     deg push_max_core_rad as push_max_core_deg "degrees; cells with a wider heading core are not pushed by predict",
+});
+
+section_fields!(apply_grid_observe, dump_grid_observe, GRID_OBSERVE_KEYS, ObserveConfig {
     f64 along_tolerance_m "m; slack fitting a segment inside a wall's visible extent",
     f64 rho_width_scale "ratio; band half-widths are this / 2 times the segment's ρ widths",
     f32 min_consistency "possibility; observations no cell explains this well are skipped (0 = off)",
@@ -243,12 +249,29 @@ section_fields!(apply_grid_scalars, dump_grid_scalars, GRID_KEYS, GridConfig {
     bool snap_offsets "an applied observation moves each cell's sub-cell position onto the observed distance",
     bool disjoint_candidates_pick_best "candidates with disjoint headings: keep the one the belief supports",
     f32 along_min_fraction "ratio; share of the segment that must lie on the wall's visible extent",
+});
+
+section_fields!(apply_grid_estimate, dump_grid_estimate, GRID_ESTIMATE_KEYS, EstimateConfig {
     f32 top_threshold "possibility; cells above it form the top region (estimate, box)",
     f32 box_margin_cells "cells; the box extends this far beyond the top region",
     f64 localized_quality "ratio; localized needs one hypothesis and reliability · focus ≥ this",
     bool pose_from_best_hypothesis "with several hypotheses, the pose is the best one's (not the centre of all)",
+});
+
+section_fields!(apply_grid_top, dump_grid_top, GRID_TOP_KEYS, GridConfig {
+    f32 bias "possibility; floor of every cell",
     usize threads "threads; of the data-parallel passes (0 = the machine's cores; same result for any)",
 });
+
+/// The `[grid]` keys of every part of [`GridConfig`] (one flat section for the user).
+#[cfg(test)]
+const GRID_KEYS: [&[(&str, &str)]; 5] = [
+    GRID_BUILD_KEYS,
+    GRID_TOP_KEYS,
+    GRID_PREDICT_KEYS,
+    GRID_OBSERVE_KEYS,
+    GRID_ESTIMATE_KEYS,
+];
 
 section_fields!(apply_window, dump_window, WINDOW_KEYS, WindowConfig {
     bool enabled "off: every operation covers the whole grid",
@@ -398,45 +421,56 @@ fn apply_grid(s: &mut Section<'_>, g: &mut GridConfig) -> Result<(), ConfigError
     for (k, why) in REMOVED_GRID_KEYS {
         s.removed(k, why)?;
     }
-    apply_grid_scalars(s, g)?;
+    apply_grid_build(s, &mut g.build)?;
+    apply_grid_top(s, g)?;
+    apply_grid_predict(s, &mut g.predict)?;
+    apply_grid_observe(s, &mut g.observe)?;
+    apply_grid_estimate(s, &mut g.estimate)?;
     for (v, k) in [
-        (g.step_rotation_rad, "step_rotation_deg"),
-        (g.blur_per_rad, "blur_per_deg"),
-        (g.heading_growth_per_rad, "heading_growth_deg_per_deg"),
-        (g.heading_growth_per_m, "heading_growth_deg_per_m"),
-        (g.push_max_core_rad, "push_max_core_deg"),
+        (g.predict.step_rotation_rad, "step_rotation_deg"),
+        (g.predict.blur_per_rad, "blur_per_deg"),
+        (
+            g.predict.heading_growth_per_rad,
+            "heading_growth_deg_per_deg",
+        ),
+        (g.predict.heading_growth_per_m, "heading_growth_deg_per_m"),
+        (g.predict.push_max_core_rad, "push_max_core_deg"),
     ] {
         s.check(v >= 0.0, k, "must be >= 0")?;
     }
-    s.check(g.cell_size_m > 0.0, "cell_size_m", "must be > 0")?;
-    s.check(g.rho_width_scale > 0.0, "rho_width_scale", "must be > 0")?;
+    s.check(g.build.cell_size_m > 0.0, "cell_size_m", "must be > 0")?;
     s.check(
-        g.blur_decay_m > 0.0,
+        g.observe.rho_width_scale > 0.0,
+        "rho_width_scale",
+        "must be > 0",
+    )?;
+    s.check(
+        g.predict.blur_decay_m > 0.0,
         "blur_decay_m",
         "must be > 0 metres (1e9: the full-strength plateau)",
     )?;
     s.check(
-        (0.0..=1.0).contains(&g.along_min_fraction),
+        (0.0..=1.0).contains(&g.observe.along_min_fraction),
         "along_min_fraction",
         "must be in [0, 1]",
     )?;
     s.check(
-        g.box_margin_cells >= 0.0,
+        g.estimate.box_margin_cells >= 0.0,
         "box_margin_cells",
         "must be >= 0",
     )?;
     s.check(
-        (0.0..=1.0).contains(&g.coplanar_occluder_m),
+        (0.0..=1.0).contains(&g.build.coplanar_occluder_m),
         "coplanar_occluder_m",
         "must be in [0, 1] metres",
     )?;
     s.check(
-        (0.0..=1.0).contains(&g.min_consistency),
+        (0.0..=1.0).contains(&g.observe.min_consistency),
         "min_consistency",
         "must be in [0, 1]",
     )?;
     if let Some(v) = s.choice("motion", &MOTIONS)? {
-        g.motion = v;
+        g.predict.motion = v;
     }
     Ok(())
 }
@@ -476,11 +510,15 @@ fn name_of<T: PartialEq + Copy>(choices: &[(&'static str, T)], v: T) -> &'static
 }
 
 fn dump_grid(g: &GridConfig, out: &mut String) {
-    dump_grid_scalars(g, out);
+    dump_grid_build(&g.build, out);
+    dump_grid_top(g, out);
+    dump_grid_predict(&g.predict, out);
+    dump_grid_observe(&g.observe, out);
+    dump_grid_estimate(&g.estimate, out);
     dump_key(
         out,
         "motion",
-        &format!("{:?}", name_of(&MOTIONS, g.motion)),
+        &format!("{:?}", name_of(&MOTIONS, g.predict.motion)),
         "per_cell (each cell moves along its own heading) or global_shift (the paper's)",
     );
     out.push_str(
@@ -538,7 +576,7 @@ mod tests {
             "clean_max_angle_deg"
         );
         assert_eq!(user_key(LPS_KEYS, "capacity"), "capacity");
-        assert_eq!(user_key(GRID_KEYS, "blur_per_rad"), "blur_per_deg");
+        assert_eq!(user_key(GRID_PREDICT_KEYS, "blur_per_rad"), "blur_per_deg");
         assert_eq!(user_key(BEAM_KEYS, "heading_step_rad"), "heading_step_deg");
     }
 
@@ -561,12 +599,14 @@ mod tests {
             ("extractor", EXTRACTOR_KEYS),
             ("lps", LPS_KEYS),
             ("registration", REGISTRATION_KEYS),
-            ("grid", GRID_KEYS),
             ("grid.discount", DISCOUNT_KEYS),
             ("grid.window", WINDOW_KEYS),
             ("grid.beams", BEAM_KEYS),
         ] {
             expected.extend(keys.iter().map(|(_, k)| format!("{section}.{k}")));
+        }
+        for keys in GRID_KEYS {
+            expected.extend(keys.iter().map(|(_, k)| format!("grid.{k}")));
         }
         expected.push("grid.motion".into());
         expected.push("grid.obs_heading.core_extra_deg".into());

@@ -13,7 +13,7 @@ use std::time::Duration;
 
 use criterion::{black_box, criterion_group, criterion_main, BatchSize, Criterion};
 use fuzzyloc_core::geometry::{Point2, Pose2};
-use fuzzyloc_core::grid::{GridConfig, PossibilityGrid};
+use fuzzyloc_core::grid::{GridBuild, GridConfig, PossibilityGrid};
 use fuzzyloc_core::localizer::Estimate;
 use fuzzyloc_core::map::{self, Map};
 use fuzzyloc_core::odometry::Displacement;
@@ -155,10 +155,13 @@ fn bench_threads(
     });
     g.measurement_time(Duration::from_secs(4));
     let base = GridConfig {
-        cell_size_m: cell_m,
         threads,
-        max_cells: 8_000_000,
-        ..Default::default()
+        build: GridBuild {
+            cell_size_m: cell_m,
+            max_cells: 8_000_000,
+            ..GridConfig::default().build.clone()
+        },
+        ..GridConfig::default()
     };
     let full_cfg = GridConfig {
         window: fuzzyloc_core::grid::WindowConfig {

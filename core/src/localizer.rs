@@ -371,12 +371,12 @@ impl Localizer {
                 name: e.name,
                 reason: e.reason,
             })?;
-        if config.grid.max_cells > MAX_CELLS_LIMIT {
+        if config.grid.build.max_cells > MAX_CELLS_LIMIT {
             return Err(LocalizerBuildError::InvalidParameter {
                 name: "max_cells",
                 reason: format!(
                     "must be at most {MAX_CELLS_LIMIT}, got {}",
-                    config.grid.max_cells
+                    config.grid.build.max_cells
                 ),
             });
         }
@@ -405,9 +405,9 @@ impl Localizer {
     /// The memory a localizer for `map` with `config` would allocate (see
     /// [`MemoryEstimate`]); saturates instead of overflowing on absurd inputs.
     pub fn estimate_memory(map: &Map, config: &LocalizerConfig) -> MemoryEstimate {
-        let g = config.grid.cell_size_m;
+        let g = config.grid.build.cell_size_m;
         let b = map.bounds();
-        let side = |extent_m: f64| ((extent_m + 2.0 * config.grid.border_m) / g).ceil() + 1.0;
+        let side = |extent_m: f64| ((extent_m + 2.0 * config.grid.build.border_m) / g).ceil() + 1.0;
         let n_cells_f = side(b.width_m()) * side(b.height_m());
         let to_u64 = |v: f64| {
             if v.is_finite() && v >= 0.0 {
@@ -417,7 +417,7 @@ impl Localizer {
             }
         };
         let n_cells = to_u64(n_cells_f);
-        let r = config.grid.max_range_m;
+        let r = config.grid.build.max_range_m;
         let wall_records_f: f64 = map
             .walls
             .iter()

@@ -144,10 +144,12 @@ impl OdometryPrior {
     pub fn from_motion(d: &Displacement, grid: &GridConfig) -> Self {
         let (t, r) = (d.translation_m(), wrap_angle(d.dtheta_rad).abs());
         Self {
-            sigma_translation_m: (0.5 * (grid.blur_per_m * t + grid.blur_per_rad * r))
+            sigma_translation_m: (0.5
+                * (grid.predict.blur_per_m * t + grid.predict.blur_per_rad * r))
                 .max(MIN_SIGMA_TRANSLATION_M),
             sigma_rotation_rad: (0.5
-                * (grid.heading_growth_per_rad * r + grid.heading_growth_per_m * t))
+                * (grid.predict.heading_growth_per_rad * r
+                    + grid.predict.heading_growth_per_m * t))
                 .max(MIN_SIGMA_ROTATION_RAD),
         }
     }

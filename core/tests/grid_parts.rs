@@ -7,7 +7,9 @@
 mod sim;
 
 use fuzzyloc_core::geometry::Pose2;
-use fuzzyloc_core::grid::{BuildProgress, GridConfig, GridParts, PartsError, PossibilityGrid};
+use fuzzyloc_core::grid::{
+    BuildProgress, GridBuild, GridConfig, GridParts, PartsError, PossibilityGrid,
+};
 use fuzzyloc_core::localizer::LocalizerBuildError;
 use fuzzyloc_core::map::{builtin, Map};
 use fuzzyloc_core::{Localizer, LocalizerConfig};
@@ -198,10 +200,8 @@ fn damaged_parts_are_refused_with_what_is_wrong() {
         ),
         "{e}"
     );
-    let coarse = GridConfig {
-        cell_size_m: 0.2,
-        ..cfg.clone()
-    };
+    let mut coarse = cfg.clone();
+    coarse.build.cell_size_m = 0.2;
     let e = refused(&map, &coarse, good.clone());
     assert!(matches!(e, PartsError::Length { .. }), "{e}");
     // Garbage of the right lengths everywhere: refused, never a panic.
@@ -219,12 +219,10 @@ fn the_inputs_change_with_everything_the_parts_depend_on_and_only_that() {
     let cfg = GridConfig::default();
     let base = GridParts::inputs(&map, &cfg);
     // What does not shape the table or the field leaves the inputs alone.
-    let same = GridConfig {
-        threads: 3,
-        blur_decay_m: 5.0,
-        max_cells: 123_456,
-        ..cfg.clone()
-    };
+    let mut same = cfg.clone();
+    same.threads = 3;
+    same.predict.blur_decay_m = 5.0;
+    same.build.max_cells = 123_456;
     assert_eq!(GridParts::inputs(&map, &same), base);
     let mut renamed = map.clone();
     renamed.name = "other".into();
@@ -233,23 +231,38 @@ fn the_inputs_change_with_everything_the_parts_depend_on_and_only_that() {
     // What does changes them.
     let changed = [
         GridConfig {
-            cell_size_m: 0.05,
+            build: GridBuild {
+                cell_size_m: 0.05,
+                ..cfg.build.clone()
+            },
             ..cfg.clone()
         },
         GridConfig {
-            border_m: 0.5,
+            build: GridBuild {
+                border_m: 0.5,
+                ..cfg.build.clone()
+            },
             ..cfg.clone()
         },
         GridConfig {
-            min_wall_length_m: 2.0,
+            build: GridBuild {
+                min_wall_length_m: 2.0,
+                ..cfg.build.clone()
+            },
             ..cfg.clone()
         },
         GridConfig {
-            max_range_m: 10.0,
+            build: GridBuild {
+                max_range_m: 10.0,
+                ..cfg.build.clone()
+            },
             ..cfg.clone()
         },
         GridConfig {
-            coplanar_occluder_m: 0.0,
+            build: GridBuild {
+                coplanar_occluder_m: 0.0,
+                ..cfg.build.clone()
+            },
             ..cfg.clone()
         },
     ];

@@ -49,7 +49,7 @@ fn handle_scan_does_not_allocate_after_warm_up() {
     count_allocations(LocalizerConfig::new(mount()));
     // 5 cm cells on two threads: every pass large enough to run on the worker pool.
     let mut cfg = LocalizerConfig::new(mount());
-    cfg.grid.cell_size_m = 0.05;
+    cfg.grid.build.cell_size_m = 0.05;
     cfg.grid.threads = 2;
     count_allocations(cfg);
 }

@@ -255,7 +255,7 @@ fn absurd_odometry_is_rejected_and_a_scan_without_segments_only_predicts() {
 fn too_large_a_map_is_refused_with_a_clear_error() {
     let map = fuzzyloc_core::map::builtin("basement").unwrap();
     let mut cfg = LocalizerConfig::new(mount());
-    cfg.grid.max_cells = 10_000;
+    cfg.grid.build.max_cells = 10_000;
     let err = Localizer::new(map, cfg).unwrap_err();
     assert!(
         err.to_string()

@@ -76,7 +76,7 @@ fn toml_text(walls: &[[f64; 4]], uncertainty_m: f64) -> String {
 fn build_and_scan(map: Map) -> Result<(), LocalizerBuildError> {
     let mut cfg = LocalizerConfig::new(Pose2::new(0.0, 0.0, 0.0));
     // Small grids keep the test fast; the cap is what the arithmetic must respect.
-    cfg.grid.max_cells = 200_000;
+    cfg.grid.build.max_cells = 200_000;
     let mut loc = Localizer::new(map, cfg)?;
     let summary = loc.handle_scan(&room_scan());
     assert_eq!(loc.stats().scans, 1);

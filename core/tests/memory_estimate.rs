@@ -87,7 +87,7 @@ fn size_keys_beyond_their_maximum_are_refused_before_allocating() {
         assert!(PEAK.load(Ordering::Relaxed) - before < 1 << 30);
     }
     let mut c = config();
-    c.grid.max_cells = MAX_CELLS_LIMIT + 1;
+    c.grid.build.max_cells = MAX_CELLS_LIMIT + 1;
     let e = Localizer::new(office.clone(), c).unwrap_err();
     assert!(
         matches!(
@@ -121,7 +121,7 @@ fn an_absurd_cell_size_saturates_the_estimate_instead_of_overflowing() {
     // debug build, no wrap in a release one) and says "too much".
     let office = builtin("office").unwrap();
     let mut c = config();
-    c.grid.cell_size_m = 1e-20;
+    c.grid.build.cell_size_m = 1e-20;
     let est = Localizer::estimate_memory(&office, &c);
     assert_eq!(est.n_cells, u64::MAX);
     assert_eq!(est.total_bytes, u64::MAX, "{est}");

@@ -3,7 +3,7 @@
 //! where the walls do not constrain it.
 
 use fuzzyloc_core::geometry::{NormalLine, Point2, Pose2};
-use fuzzyloc_core::grid::GridConfig;
+use fuzzyloc_core::grid::{GridConfig, PredictConfig};
 use fuzzyloc_core::odometry::Displacement;
 use fuzzyloc_core::registration::{
     OdometryPrior, Registrar, RegistrationConfig, Verdict, OVERRULE_MARGIN,
@@ -68,13 +68,15 @@ fn motion(
     growth_per_rad: f64,
     growth_per_m: f64,
 ) -> GridConfig {
-    GridConfig {
+    let mut g = GridConfig::default();
+    g.predict = PredictConfig {
         blur_per_m,
         blur_per_rad,
         heading_growth_per_rad: growth_per_rad,
         heading_growth_per_m: growth_per_m,
-        ..GridConfig::default()
-    }
+        ..g.predict
+    };
+    g
 }
 
 fn prior(translation_m: f64, rotation_deg: f64) -> OdometryPrior {

@@ -13,7 +13,7 @@ use sim::*;
 fn run(threads: usize) -> Trace {
     let map = fuzzyloc_core::map::builtin("office").unwrap();
     let mut cfg = LocalizerConfig::new(mount());
-    cfg.grid.cell_size_m = 0.05;
+    cfg.grid.build.cell_size_m = 0.05;
     cfg.grid.threads = threads;
     let loc = Localizer::new(map.clone(), cfg).unwrap();
     let cells = loc.grid().width() * loc.grid().height();

@@ -727,11 +727,11 @@ mod tests {
         assert_eq!(l.lps.phi_growth_per_rad, 0.4);
         assert_eq!(l.lps.clean_max_angle_rad, 30f64.to_radians());
         let g = &l.grid;
-        assert_eq!(g.step_rotation_rad, 1f64.to_radians());
-        assert_eq!(g.blur_per_rad, 0.002f64.to_degrees());
-        assert_eq!(g.heading_growth_per_rad, 0.25);
-        assert_eq!(g.heading_growth_per_m, 3f64.to_radians());
-        assert_eq!(g.push_max_core_rad, 60f64.to_radians());
+        assert_eq!(g.predict.step_rotation_rad, 1f64.to_radians());
+        assert_eq!(g.predict.blur_per_rad, 0.002f64.to_degrees());
+        assert_eq!(g.predict.heading_growth_per_rad, 0.25);
+        assert_eq!(g.predict.heading_growth_per_m, 3f64.to_radians());
+        assert_eq!(g.predict.push_max_core_rad, 60f64.to_radians());
         assert_eq!(g.obs_heading.core_extra_rad, 4f64.to_radians());
         assert_eq!(g.obs_heading.support_extra_rad, 16f64.to_radians());
         assert_eq!(g.beams.min_turn_rad, 5f64.to_radians());
@@ -771,19 +771,27 @@ mod tests {
             "clean_max_angle",
         );
         let (g, dg) = (&l.grid, &d.grid);
-        bits(g.step_rotation_rad, dg.step_rotation_rad, "step_rotation");
-        bits(g.blur_per_rad, dg.blur_per_rad, "blur_per");
         bits(
-            g.heading_growth_per_rad,
-            dg.heading_growth_per_rad,
+            g.predict.step_rotation_rad,
+            dg.predict.step_rotation_rad,
+            "step_rotation",
+        );
+        bits(g.predict.blur_per_rad, dg.predict.blur_per_rad, "blur_per");
+        bits(
+            g.predict.heading_growth_per_rad,
+            dg.predict.heading_growth_per_rad,
             "heading_growth/rad",
         );
         bits(
-            g.heading_growth_per_m,
-            dg.heading_growth_per_m,
+            g.predict.heading_growth_per_m,
+            dg.predict.heading_growth_per_m,
             "heading_growth/m",
         );
-        bits(g.push_max_core_rad, dg.push_max_core_rad, "push_max_core");
+        bits(
+            g.predict.push_max_core_rad,
+            dg.predict.push_max_core_rad,
+            "push_max_core",
+        );
         bits(
             g.obs_heading.core_extra_rad,
             dg.obs_heading.core_extra_rad,
@@ -965,8 +973,8 @@ mod tests {
         let l = &c.localizer;
         assert_eq!(l.extractor.min_points, 9);
         assert_eq!(l.lps.capacity, 10);
-        assert_eq!(l.grid.cell_size_m, 0.2);
-        assert_eq!(l.grid.motion, MotionModel::GlobalShift);
+        assert_eq!(l.grid.build.cell_size_m, 0.2);
+        assert_eq!(l.grid.predict.motion, MotionModel::GlobalShift);
         assert!(!l.grid.window.enabled);
         assert_eq!(
             l.grid.obs_heading,
@@ -1089,9 +1097,9 @@ mod tests {
              box_margin_cells = 1\ncoplanar_occluder_m = 0\n"
         ))
         .unwrap();
-        assert_eq!(ok.localizer.grid.coplanar_occluder_m, 0.0);
-        assert_eq!(ok.localizer.grid.along_min_fraction, 1.0);
-        assert_eq!(ok.localizer.grid.box_margin_cells, 1.0);
+        assert_eq!(ok.localizer.grid.build.coplanar_occluder_m, 0.0);
+        assert_eq!(ok.localizer.grid.observe.along_min_fraction, 1.0);
+        assert_eq!(ok.localizer.grid.estimate.box_margin_cells, 1.0);
         let e = parse("map = \"office\"\n[laser_mount]\nx_m = 0\ny_m = 0\n").unwrap_err();
         assert!(matches!(&e, ConfigError::Missing { key, .. } if key == "laser_mount.heading_deg"));
         let e = parse("root = \"a/b\"\nmap = \"office\"\n").unwrap_err();

@@ -908,7 +908,7 @@ mod tests {
         let mut e = engine();
         let b = e.localizer.map().bounds();
         let (cx, cy) = (0.5 * (b.min_x_m + b.max_x_m), 0.5 * (b.min_y_m + b.max_y_m));
-        let cell_m = e.localizer.config().grid.cell_size_m;
+        let cell_m = e.localizer.config().grid.build.cell_size_m;
         for (i, sigma_m) in [0.3, 1.0].into_iter().enumerate() {
             let req = ControlRequest::set_pose(i as u64 + 1, cx, cy, 0.3, sigma_m, 0.1);
             let (r, _) = e.handle_request(&req, 0);
@@ -920,8 +920,8 @@ mod tests {
                 // top threshold outside the box (h falls 1 per metre there), the box margin
                 // and one cell of quantisation, whatever σ is.
                 let g = &e.localizer.config().grid;
-                let band_m =
-                    f64::from(1.0 - g.top_threshold) + (g.box_margin_cells as f64 + 1.0) * cell_m;
+                let band_m = f64::from(1.0 - g.estimate.top_threshold)
+                    + (g.estimate.box_margin_cells as f64 + 1.0) * cell_m;
                 let slack = band_m * fuzzyloc_core::covariance::UNIFORM_SIGMA_PER_HALF_WIDTH;
                 assert!(
                     s >= sigma_m - 1e-9 && s <= sigma_m + slack + 1e-9,

@@ -12,7 +12,7 @@ impl PossibilityGrid {
         // can explain anywhere is clutter, and the window may simply miss the robot.
         if self.view.full_this_scan && self.tally.rejected > 0 && self.tally.applied == 0 {
             self.tally.scans_all_rejected += 1;
-            let limit = self.cfg.reset_after_rejected_scans;
+            let limit = self.cfg.observe.reset_after_rejected_scans;
             if limit > 0 && self.tally.scans_all_rejected >= limit {
                 self.stats.resets_on_rejection += 1;
                 self.tally.scans_all_rejected = 0;
@@ -24,7 +24,7 @@ impl PossibilityGrid {
         let win = self.view.window;
         let w = self.geom.width;
         let g = self.geom.g;
-        let top = self.cfg.top_threshold;
+        let top = self.cfg.estimate.top_threshold;
         let act_thr = self.view.floor_h + self.cfg.window.active_margin;
         let mut hmax = self.view.floor_h;
         let mut bmax = self.view.floor_h;
@@ -92,7 +92,7 @@ impl PossibilityGrid {
             .tally
             .consistency
             .map_or(reliability_state, |sc| sc.min(reliability_state));
-        if self.cfg.rejected_scans_lower_reliability
+        if self.cfg.observe.rejected_scans_lower_reliability
             && self.tally.applied == 0
             && self.tally.rejected > 0
         {
@@ -126,7 +126,7 @@ impl PossibilityGrid {
         out.heading_width_rad = swid / sw;
         // Each particle stands for its cell (±g/2) and the band allows another g/2 for the
         // discretisation (the sensor model's cell-size allowance): ±g around the particles.
-        let m = self.cfg.box_margin_cells as f64 * g;
+        let m = self.cfg.estimate.box_margin_cells as f64 * g;
         out.box_min_x_m = bx0 - m;
         out.box_min_y_m = by0 - m;
         out.box_max_x_m = bx1 + m;
@@ -141,7 +141,7 @@ impl PossibilityGrid {
                 .then(b.n.cmp(&a.n))
                 .then(a.first.cmp(&b.first))
         });
-        if self.cfg.pose_from_best_hypothesis && self.comp.list.len() > 1 {
+        if self.cfg.estimate.pose_from_best_hypothesis && self.comp.list.len() > 1 {
             let k = &self.comp.list[0];
             out.pose.x_m = k.sx / k.sw;
             out.pose.y_m = k.sy / k.sw;
@@ -167,8 +167,8 @@ impl PossibilityGrid {
                 n_cells: k.n,
             });
         }
-        out.localized =
-            self.comp.list.len() == 1 && reported * out.focus >= self.cfg.localized_quality;
+        out.localized = self.comp.list.len() == 1
+            && reported * out.focus >= self.cfg.estimate.localized_quality;
         // The next scan's window: a full pass when the belief is in conflict or nothing in the
         // window explained this scan's walls (the robot may be elsewhere).
         if reliability < self.cfg.window.full_pass_below_reliability
@@ -183,7 +183,7 @@ impl PossibilityGrid {
         let win = self.view.window;
         let w = self.geom.width;
         let g = self.geom.g;
-        let top = self.cfg.top_threshold;
+        let top = self.cfg.estimate.top_threshold;
         let start = r * w + c;
         self.comp.stack.clear();
         self.comp.stack.push(start as u32);

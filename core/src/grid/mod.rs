@@ -194,10 +194,9 @@ impl Default for WindowConfig {
     }
 }
 
-/// Parameters of the grid. Defaults are documented per field; sources: [PAPER] = the paper's
-/// value, [TCS] = the reference code's, [ENG] = our choice.
+/// How the grid and its wall table are built from the map.
 #[derive(Debug, Clone, PartialEq)]
-pub struct GridConfig {
+pub struct GridBuild {
     /// Cell side, metres. [PAPER] 0.10.
     pub cell_size_m: f64,
     /// Border around the map's bounding box, metres. [TCS] 0.3. Border cells stay at the floor.
@@ -220,8 +219,11 @@ pub struct GridConfig {
     /// drawn maps have no such pairs, so the default changes nothing there. 0 = [PAPER]
     /// exact occlusion by every other wall. Default 0.15 m.
     pub coplanar_occluder_m: f64,
-    /// Cell bias floor. [TCS] 0.01.
-    pub bias: f32,
+}
+
+/// Predict: how odometry moves and blurs the belief.
+#[derive(Debug, Clone, PartialEq)]
+pub struct PredictConfig {
     /// How predict moves the belief (normalisation after each update is always additive,
     /// [TCS]: `1 − H` added to every h and b, so conflict becomes uniform ignorance).
     pub motion: MotionModel,
@@ -247,8 +249,11 @@ pub struct GridConfig {
     /// Cells whose heading core is wider than this have no usable heading: per-cell predict
     /// leaves them in place instead of pushing them along an arbitrary centre.
     pub push_max_core_rad: f64,
-    pub obs_heading: ObsHeading,
-    pub discount: WallDiscount,
+}
+
+/// Observe and update for one wall segment: the bands, the gate and the rejection reset.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ObserveConfig {
     /// Slack when fitting the observed segment inside a wall's visible extent, metres.
     pub along_tolerance_m: f64,
     /// Band cross-section: half-widths are `rho_width_scale/2` times the segment's full ρ
@@ -287,6 +292,11 @@ pub struct GridConfig {
     /// well as 0.3–0.5 and notices a kidnap sooner (offline: after 54 scans; 0.5: 89, 0.3
     /// held the wrong pose for 839 scans in the bench; strict: 6).
     pub along_min_fraction: f32,
+}
+
+/// The estimate: the top region, its box and the localized flag.
+#[derive(Debug, Clone, PartialEq)]
+pub struct EstimateConfig {
     /// Top region threshold. [TCS] CoGThreshold 0.8.
     pub top_threshold: f32,
     /// Boxes extend this many cells beyond the top region's sub-cell positions: ½ for the
@@ -302,6 +312,24 @@ pub struct GridConfig {
     /// which then lies between the places and is no place at all. The box still covers
     /// every hypothesis, and `localized` stays false. On by default.
     pub pose_from_best_hypothesis: bool,
+}
+
+/// Parameters of the grid. Defaults are documented per field; sources: [PAPER] = the paper's
+/// value, [TCS] = the reference code's, [ENG] = our choice.
+#[derive(Debug, Clone, PartialEq)]
+pub struct GridConfig {
+    /// Building the grid and its wall table.
+    pub build: GridBuild,
+    /// Cell bias floor. [TCS] 0.01.
+    pub bias: f32,
+    /// Predict.
+    pub predict: PredictConfig,
+    pub obs_heading: ObsHeading,
+    pub discount: WallDiscount,
+    /// Observe and update.
+    pub observe: ObserveConfig,
+    /// The estimate.
+    pub estimate: EstimateConfig,
     pub window: WindowConfig,
     /// Threads of the data-parallel passes (the caller's included); 0 = the machine's
     /// available parallelism. The result is the same, bit for bit, for any count: work is
@@ -315,40 +343,48 @@ pub struct GridConfig {
 impl Default for GridConfig {
     fn default() -> Self {
         Self {
-            cell_size_m: 0.10,
-            border_m: 0.30,
-            max_cells: 4_000_000,
-            max_range_m: 8.0,
-            min_wall_length_m: 1.0,
-            coplanar_occluder_m: 0.15,
+            build: GridBuild {
+                cell_size_m: 0.10,
+                border_m: 0.30,
+                max_cells: 4_000_000,
+                max_range_m: 8.0,
+                min_wall_length_m: 1.0,
+                coplanar_occluder_m: 0.15,
+            },
             bias: 0.01,
-            motion: MotionModel::PerCell,
-            step_translation_m: 0.005,
-            step_rotation_rad: 0.25f64.to_radians(),
-            blur_per_m: 0.10,
-            blur_per_rad: 0.05,
-            blur_decay_m: 2.0,
-            blur_edge: 0.08,
-            heading_growth_per_rad: 0.3,
-            heading_growth_per_m: 2.0f64.to_radians(),
-            push_max_core_rad: 90f64.to_radians(),
+            predict: PredictConfig {
+                motion: MotionModel::PerCell,
+                step_translation_m: 0.005,
+                step_rotation_rad: 0.25f64.to_radians(),
+                blur_per_m: 0.10,
+                blur_per_rad: 0.05,
+                blur_decay_m: 2.0,
+                blur_edge: 0.08,
+                heading_growth_per_rad: 0.3,
+                heading_growth_per_m: 2.0f64.to_radians(),
+                push_max_core_rad: 90f64.to_radians(),
+            },
             obs_heading: ObsHeading {
                 core_extra_rad: 2f64.to_radians(),
                 support_extra_rad: 15f64.to_radians(),
             },
             discount: WallDiscount::default(),
-            along_tolerance_m: 0.5,
-            rho_width_scale: 1.0,
-            min_consistency: 0.7,
-            rejected_scans_lower_reliability: true,
-            reset_after_rejected_scans: 15,
-            snap_offsets: true,
-            disjoint_candidates_pick_best: true,
-            along_min_fraction: 0.7,
-            top_threshold: 0.8,
-            box_margin_cells: 2.0,
-            localized_quality: 0.5,
-            pose_from_best_hypothesis: true,
+            observe: ObserveConfig {
+                along_tolerance_m: 0.5,
+                rho_width_scale: 1.0,
+                min_consistency: 0.7,
+                rejected_scans_lower_reliability: true,
+                reset_after_rejected_scans: 15,
+                snap_offsets: true,
+                disjoint_candidates_pick_best: true,
+                along_min_fraction: 0.7,
+            },
+            estimate: EstimateConfig {
+                top_threshold: 0.8,
+                box_margin_cells: 2.0,
+                localized_quality: 0.5,
+                pose_from_best_hypothesis: true,
+            },
             window: WindowConfig::default(),
             threads: 0,
             beams: BeamConfig::default(),
@@ -787,31 +823,31 @@ fn invalid(name: &'static str, reason: &str) -> GridBuildError {
 
 /// Checks the parameters that do not depend on the map.
 fn check_config(cfg: &GridConfig) -> Result<(), GridBuildError> {
-    if !(cfg.cell_size_m > 0.001 && cfg.cell_size_m.is_finite()) {
+    if !(cfg.build.cell_size_m > 0.001 && cfg.build.cell_size_m.is_finite()) {
         return Err(invalid("cell_size_m", "must be a finite size above 1 mm"));
     }
-    if !(cfg.border_m >= 0.0 && cfg.border_m.is_finite()) {
+    if !(cfg.build.border_m >= 0.0 && cfg.build.border_m.is_finite()) {
         return Err(invalid("border_m", "must be finite and non-negative"));
     }
-    if !(cfg.max_range_m > 0.0 && cfg.max_range_m.is_finite()) {
+    if !(cfg.build.max_range_m > 0.0 && cfg.build.max_range_m.is_finite()) {
         return Err(invalid("max_range_m", "must be positive"));
     }
-    if !(cfg.coplanar_occluder_m >= 0.0 && cfg.coplanar_occluder_m.is_finite()) {
+    if !(cfg.build.coplanar_occluder_m >= 0.0 && cfg.build.coplanar_occluder_m.is_finite()) {
         return Err(invalid("coplanar_occluder_m", "must be finite and >= 0"));
     }
     if !(cfg.bias > 0.0 && cfg.bias < 0.5) {
         return Err(invalid("bias", "must be in (0, 0.5)"));
     }
-    if !(cfg.top_threshold > cfg.bias && cfg.top_threshold < 1.0) {
+    if !(cfg.estimate.top_threshold > cfg.bias && cfg.estimate.top_threshold < 1.0) {
         return Err(invalid("top_threshold", "must be in (bias, 1)"));
     }
-    if cfg.blur_decay_m.is_nan() || cfg.blur_decay_m <= 0.0 {
+    if cfg.predict.blur_decay_m.is_nan() || cfg.predict.blur_decay_m <= 0.0 {
         return Err(invalid(
             "blur_decay_m",
             "must be > 0 (inf: the full-strength plateau)",
         ));
     }
-    if !(cfg.blur_edge >= 0.0 && cfg.blur_edge < 1.0) {
+    if !(cfg.predict.blur_edge >= 0.0 && cfg.predict.blur_edge < 1.0) {
         return Err(invalid("blur_edge", "must be in [0, 1)"));
     }
     if let Err((field, reason)) = cfg.discount.validate() {
@@ -827,25 +863,25 @@ fn check_config(cfg: &GridConfig) -> Result<(), GridBuildError> {
 /// `cfg.cell_size_m`, and the cells whose centres lie inside the box. Refuses grids over
 /// `cfg.max_cells` cells or wider than the wall table can index.
 fn grid_layout(map: &Map, cfg: &GridConfig) -> Result<(Layout, Rect), GridBuildError> {
-    let g = cfg.cell_size_m;
+    let g = cfg.build.cell_size_m;
     let b = map.bounds();
     // Counted in f64 and checked before any cast: a huge or non-finite extent must not
     // saturate (`as usize`) and wrap (`+ 1`) into a small count that passes the cap.
     let side = |extent_m: f64| -> Option<usize> {
-        let cells = ((extent_m + 2.0 * cfg.border_m) / g).ceil();
+        let cells = ((extent_m + 2.0 * cfg.build.border_m) / g).ceil();
         // Below 2^40 the cast is exact and the `+ 1` cannot wrap.
         (cells.is_finite() && cells >= 0.0 && cells < (1u64 << 40) as f64)
             .then(|| cells as usize + 1)
     };
     let too_many = |n_cells: usize| GridBuildError::TooManyCells {
         n_cells,
-        max_cells: cfg.max_cells,
+        max_cells: cfg.build.max_cells,
     };
     let (Some(width), Some(height)) = (side(b.width_m()), side(b.height_m())) else {
         return Err(too_many(usize::MAX));
     };
     let n = width.checked_mul(height).ok_or(too_many(usize::MAX))?;
-    if n > cfg.max_cells {
+    if n > cfg.build.max_cells {
         return Err(too_many(n));
     }
     if width >= (SIDE_BIT as usize) || height >= (SIDE_BIT as usize) {
@@ -854,8 +890,8 @@ fn grid_layout(map: &Map, cfg: &GridConfig) -> Result<(Layout, Rect), GridBuildE
             "the grid would be wider than 32767 cells",
         ));
     }
-    let origin_x_m = b.min_x_m - cfg.border_m;
-    let origin_y_m = b.min_y_m - cfg.border_m;
+    let origin_x_m = b.min_x_m - cfg.build.border_m;
+    let origin_y_m = b.min_y_m - cfg.build.border_m;
     let first_in = |o: f64, m: f64| ((m - o) / g - 1e-9).ceil().max(0.0) as usize;
     let c0 = first_in(origin_x_m, b.min_x_m);
     let r0 = first_in(origin_y_m, b.min_y_m);

@@ -29,7 +29,7 @@ impl PossibilityGrid {
         let keep = 1.0 - cfg.discount.reliability(seg);
         let g = self.geom.g;
         let bias = cfg.bias;
-        let k = 0.5 * cfg.rho_width_scale;
+        let k = 0.5 * cfg.observe.rho_width_scale;
         // The map's own uncertainty widens core and support alike: a wall anywhere within
         // ±u of its line is fully possible (observation ⊕ crisp map interval).
         let u = self.model.uncertainty_m;
@@ -54,8 +54,8 @@ impl PossibilityGrid {
             lo_p,
             hi_p,
             // Along-wall test: this much of the segment must lie on the wall's visible extent.
-            min_on_wall: cfg.along_min_fraction.clamp(0.0, 1.0) * (hi_p - lo_p),
-            tol: cfg.along_tolerance_m as f32,
+            min_on_wall: cfg.observe.along_min_fraction.clamp(0.0, 1.0) * (hi_p - lo_p),
+            tol: cfg.observe.along_tolerance_m as f32,
             rho: seg.rho_m as f32,
             phi: seg.phi_rad,
             inv_g: (1.0 / g) as f32,
@@ -93,12 +93,12 @@ impl PossibilityGrid {
             skipped_floor = self.candidates(&p, true).0;
         }
         self.tally.attempted += 1;
-        let snap_offsets = self.cfg.snap_offsets;
+        let snap_offsets = self.cfg.observe.snap_offsets;
         if self.obs.touched.is_empty() && skipped_floor > 0 {
             // Only floor cells could explain it: a total conflict with the belief above the
             // floor (H = bias). Reporting the floor's height instead (what the floor explains it
             // with) lost a Freiburg 079 tracking run (docs/decisions.md).
-            if bias < self.cfg.min_consistency {
+            if bias < self.cfg.observe.min_consistency {
                 self.stats.observations_rejected += 1;
                 self.tally.rejected += 1;
                 self.tally.rejected_best = self.tally.rejected_best.max(bias);
@@ -120,7 +120,7 @@ impl PossibilityGrid {
         // Pass 1: the product on the touched cells, into the scratch (with their offsets,
         // before pass 2 overwrites the window), per band of tile rows.
         let (hmax, bmax, hmax_disc) = self.product_pass(bias, keep);
-        if hmax < self.cfg.min_consistency {
+        if hmax < self.cfg.observe.min_consistency {
             self.stats.observations_rejected += 1;
             self.tally.rejected += 1;
             self.tally.rejected_best = self.tally.rejected_best.max(hmax);
@@ -202,7 +202,7 @@ impl PossibilityGrid {
             win,
             width: w,
             epoch: self.obs.epoch,
-            pick_best: self.cfg.disjoint_candidates_pick_best,
+            pick_best: self.cfg.observe.disjoint_candidates_pick_best,
         };
         let tile_live = &self.obs.tile_live;
         let n = self.geom.width * self.geom.height;

@@ -75,11 +75,11 @@ impl GridParts {
         let mut out = Vec::with_capacity(64 + 32 * map.walls.len());
         out.extend_from_slice(&PARTS_VERSION.to_le_bytes());
         for v in [
-            cfg.cell_size_m,
-            cfg.border_m,
-            cfg.min_wall_length_m,
-            cfg.max_range_m,
-            cfg.coplanar_occluder_m,
+            cfg.build.cell_size_m,
+            cfg.build.border_m,
+            cfg.build.min_wall_length_m,
+            cfg.build.max_range_m,
+            cfg.build.coplanar_occluder_m,
         ] {
             out.extend_from_slice(&v.to_bits().to_le_bytes());
         }
@@ -127,17 +127,18 @@ impl<'a> Source<'a> {
                 let table = WallTable::build_with_progress(
                     map,
                     layout,
-                    cfg.min_wall_length_m,
-                    cfg.max_range_m,
+                    cfg.build.min_wall_length_m,
+                    cfg.build.max_range_m,
                     0.5 * layout.cell_m,
-                    cfg.coplanar_occluder_m,
+                    cfg.build.coplanar_occluder_m,
                     pool,
                     progress,
                 );
                 Ok((table, FieldSource::Build(progress)))
             }
             Source::Parts(parts) => {
-                let table = WallTable::from_parts(parts.table, map, layout, cfg.min_wall_length_m)?;
+                let table =
+                    WallTable::from_parts(parts.table, map, layout, cfg.build.min_wall_length_m)?;
                 Ok((table, FieldSource::Parts(parts.field_cm)))
             }
         }

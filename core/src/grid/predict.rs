@@ -12,8 +12,8 @@ impl PossibilityGrid {
         }
         self.motion.pending = self.motion.pending.then(d);
         let p = self.motion.pending;
-        if p.translation_m() < self.cfg.step_translation_m
-            && p.dtheta_rad.abs() < self.cfg.step_rotation_rad
+        if p.translation_m() < self.cfg.predict.step_translation_m
+            && p.dtheta_rad.abs() < self.cfg.predict.step_rotation_rad
         {
             return false;
         }
@@ -40,12 +40,12 @@ impl PossibilityGrid {
         self.beams.travel_m += trans;
         self.beams.turn_rad += rot;
         self.motion.blur_acc_cells +=
-            (self.cfg.blur_per_m * trans + self.cfg.blur_per_rad * rot) / g;
+            (self.cfg.predict.blur_per_m * trans + self.cfg.predict.blur_per_rad * rot) / g;
         let n_full = self.motion.blur_acc_cells.floor();
         self.motion.blur_acc_cells -= n_full;
         let n_full = n_full as usize;
-        let grow_core =
-            (self.cfg.heading_growth_per_rad * rot + self.cfg.heading_growth_per_m * trans) as f32;
+        let grow_core = (self.cfg.predict.heading_growth_per_rad * rot
+            + self.cfg.predict.heading_growth_per_m * trans) as f32;
         let grow_sup = 2.0 * grow_core;
         // Window: where the belief can be after this step.
         if !self.view.full_this_scan {
@@ -79,9 +79,9 @@ impl PossibilityGrid {
             });
         }
         let (dx, dy, dth) = (p.dx_m / g, p.dy_m / g, p.dtheta_rad as f32);
-        let global = self.cfg.motion == MotionModel::GlobalShift;
+        let global = self.cfg.predict.motion == MotionModel::GlobalShift;
         let (gs, gc) = self.motion.heading_ref_rad.sin_cos();
-        let max_core = self.cfg.push_max_core_rad as f32;
+        let max_core = self.cfg.predict.push_max_core_rad as f32;
         for r in win.r0..win.r1 {
             for c in win.c0..win.c1 {
                 let i = r * w + c;
@@ -140,12 +140,12 @@ impl PossibilityGrid {
         std::mem::swap(&mut self.front, &mut self.back);
         self.motion.heading_ref_rad = wrap_angle(self.motion.heading_ref_rad + p.dtheta_rad);
         // Graded blur: each whole cell of reach costs the factor exp(−g / decay).
-        let grade = (-g / self.cfg.blur_decay_m).exp() as f32;
+        let grade = (-g / self.cfg.predict.blur_decay_m).exp() as f32;
         for _ in 0..n_full {
             self.dilate(grade);
         }
-        if self.cfg.blur_edge > 0.0 {
-            self.dilate(self.cfg.blur_edge);
+        if self.cfg.predict.blur_edge > 0.0 {
+            self.dilate(self.cfg.predict.blur_edge);
         }
     }
 

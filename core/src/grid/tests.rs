@@ -107,8 +107,11 @@ fn seg(rho: f64, phi: f64, half_len: f64) -> FuzzySegment {
 #[test]
 fn too_many_cells_is_refused_with_the_numbers() {
     let cfg = GridConfig {
-        max_cells: 1000,
-        ..Default::default()
+        build: GridBuild {
+            max_cells: 1000,
+            ..GridConfig::default().build.clone()
+        },
+        ..GridConfig::default()
     };
     let e = PossibilityGrid::new(&room(10.0, 10.0), &cfg).unwrap_err();
     match e {
@@ -120,8 +123,11 @@ fn too_many_cells_is_refused_with_the_numbers() {
     }
     assert!(e_string(&room(10.0, 10.0), cfg).contains("more than the configured maximum 1000"));
     let bad = GridConfig {
-        cell_size_m: f64::NAN,
-        ..Default::default()
+        build: GridBuild {
+            cell_size_m: f64::NAN,
+            ..GridConfig::default().build.clone()
+        },
+        ..GridConfig::default()
     };
     assert!(matches!(
         PossibilityGrid::new(&room(4.0, 3.0), &bad),
@@ -166,11 +172,14 @@ fn a_bright_cell_moves_by_plus_delta_in_world_coordinates() {
     for motion in [MotionModel::PerCell, MotionModel::GlobalShift] {
         let m = room(10.0, 8.0);
         let cfg = GridConfig {
-            motion,
-            blur_edge: 0.0,
-            blur_per_m: 0.0,
-            blur_per_rad: 0.0,
-            ..Default::default()
+            predict: PredictConfig {
+                motion,
+                blur_edge: 0.0,
+                blur_per_m: 0.0,
+                blur_per_rad: 0.0,
+                ..GridConfig::default().predict.clone()
+            },
+            ..GridConfig::default()
         };
         let mut g = PossibilityGrid::new(&m, &cfg).unwrap();
         let heading = 30f64.to_radians();
@@ -231,7 +240,7 @@ fn rotation_turns_every_heading_and_widens_it() {
     let after = g.cell(33, 23);
     assert!((after.c - 0.5).abs() < 1e-6);
     assert!(after.core > before.core && after.support > before.support);
-    let growth = g.config().heading_growth_per_rad as f32;
+    let growth = g.config().predict.heading_growth_per_rad as f32;
     assert!((after.core - before.core - growth * 0.5).abs() < 1e-5);
 }
 
@@ -239,9 +248,12 @@ fn rotation_turns_every_heading_and_widens_it() {
 fn small_motions_accumulate_and_are_never_dropped() {
     let m = room(6.0, 4.0);
     let cfg = GridConfig {
-        step_translation_m: 0.05,
-        blur_edge: 0.0,
-        ..Default::default()
+        predict: PredictConfig {
+            step_translation_m: 0.05,
+            blur_edge: 0.0,
+            ..GridConfig::default().predict.clone()
+        },
+        ..GridConfig::default()
     };
     let mut g = PossibilityGrid::new(&m, &cfg).unwrap();
     g.set_pose(2.0, 2.0, 0.0, 0.01, 0.05);
@@ -287,15 +299,18 @@ fn small_motions_accumulate_and_are_never_dropped() {
 fn graded_blur_falls_with_the_city_block_distance_and_inf_is_the_plateau() {
     let m = room(6.0, 4.0);
     for decay in [2.0, 0.5, f64::INFINITY] {
-        let g_m = GridConfig::default().cell_size_m;
+        let g_m = GridConfig::default().build.cell_size_m;
         let n = 4usize;
         let cfg = GridConfig {
-            blur_edge: 0.0,
-            blur_per_m: 0.0,
-            // 4.5 cells of budget for a 0.5 rad turn: 4 whole dilations.
-            blur_per_rad: (n as f64 + 0.5) * g_m / 0.5,
-            blur_decay_m: decay,
-            ..Default::default()
+            predict: PredictConfig {
+                // 4.5 cells of budget for a 0.5 rad turn: 4 whole dilations.
+                blur_per_rad: (n as f64 + 0.5) * g_m / 0.5,
+                blur_edge: 0.0,
+                blur_per_m: 0.0,
+                blur_decay_m: decay,
+                ..GridConfig::default().predict.clone()
+            },
+            ..GridConfig::default()
         };
         let mut g = PossibilityGrid::new(&m, &cfg).unwrap();
         g.set_pose(3.0, 2.0, 0.0, 0.01, 0.05);
@@ -341,7 +356,7 @@ proptest! {
     #[test]
     fn dilation_is_monotone(dth in -0.5f64..0.5, blur in 0.0f64..0.5, edge in 0.0f32..0.99) {
         let m = room(5.0, 4.0);
-        let cfg = GridConfig { blur_per_rad: blur, blur_edge: edge, ..Default::default() };
+        let cfg = GridConfig { predict: PredictConfig { blur_per_rad: blur, blur_edge: edge, ..GridConfig::default().predict.clone() }, ..GridConfig::default() };
         let mut g = PossibilityGrid::new(&m, &cfg).unwrap();
         g.set_pose(2.5, 2.0, 1.0, 0.2, 0.1);
         paint(&mut g, &[
@@ -518,7 +533,7 @@ fn two_symmetric_blobs_give_two_hypotheses_and_low_focus() {
     // the CoG between them, where nothing is.
     assert!((e.pose.x_m - 2.0).abs() < 1e-6 && (e.pose.y_m - 1.0).abs() < 1e-6);
     let mut paper = g.clone();
-    paper.cfg.pose_from_best_hypothesis = false;
+    paper.cfg.estimate.pose_from_best_hypothesis = false;
     let e_paper = est(&mut paper);
     assert!((e_paper.pose.x_m - 5.0).abs() < 1e-6 && (e_paper.pose.y_m - 2.0).abs() < 1e-6);
     assert!(!e.localized);
@@ -596,7 +611,10 @@ fn the_along_wall_test_needs_the_configured_fraction_of_the_segment_on_the_wall(
     ];
     for (fraction, half_len, matched) in cases {
         let cfg = GridConfig {
-            along_min_fraction: fraction,
+            observe: ObserveConfig {
+                along_min_fraction: fraction,
+                ..undiscounted().observe.clone()
+            },
             ..undiscounted()
         };
         let mut g = PossibilityGrid::new(&m, &cfg).unwrap();
@@ -704,8 +722,11 @@ fn with_several_hypotheses_the_pose_can_be_the_best_ones() {
     }
     for best in [false, true] {
         let cfg = GridConfig {
-            pose_from_best_hypothesis: best,
-            ..Default::default()
+            estimate: EstimateConfig {
+                pose_from_best_hypothesis: best,
+                ..GridConfig::default().estimate.clone()
+            },
+            ..GridConfig::default()
         };
         let mut g = PossibilityGrid::new(&m, &cfg).unwrap();
         paint(&mut g, &cells);
@@ -745,7 +766,7 @@ fn a_belief_without_a_top_region_runs_full_passes_and_is_reset_after_the_rejecti
     paint(&mut g, &[((2.0, 2.0), low), ((2.1, 2.0), low)]);
     let mut e = est(&mut g);
     assert!(e.hypotheses.is_empty() && !e.localized);
-    let limit = g.config().reset_after_rejected_scans as usize;
+    let limit = g.config().observe.reset_after_rejected_scans as usize;
     for k in 0..limit {
         g.begin_scan();
         assert!(g.view.full_this_scan, "scan {k}: a full pass");
@@ -778,7 +799,10 @@ fn a_scan_whose_walls_are_all_rejected_is_not_reported_as_reliable() {
     };
     for lower in [true, false] {
         let cfg = GridConfig {
-            rejected_scans_lower_reliability: lower,
+            observe: ObserveConfig {
+                rejected_scans_lower_reliability: lower,
+                ..GridConfig::default().observe.clone()
+            },
             ..GridConfig::default()
         };
         let mut g = PossibilityGrid::new(&m, &cfg).unwrap();
@@ -883,8 +907,11 @@ fn update_normalises_and_keeps_the_invariants() {
 fn a_collapsed_belief_is_reset_to_ignorance() {
     let m = room(6.0, 4.0);
     let cfg = GridConfig {
-        min_consistency: 0.0,
-        ..Default::default()
+        observe: ObserveConfig {
+            min_consistency: 0.0,
+            ..GridConfig::default().observe.clone()
+        },
+        ..GridConfig::default()
     };
     let mut g = PossibilityGrid::new(&m, &cfg).unwrap();
     // Certain at (4, 2) facing +x, nothing anywhere else.
@@ -916,8 +943,11 @@ fn a_collapsed_belief_is_reset_to_ignorance() {
 fn reliability_is_height_minus_bias() {
     let m = room(6.0, 4.0);
     let cfg = GridConfig {
-        min_consistency: 0.0,
-        ..Default::default()
+        observe: ObserveConfig {
+            min_consistency: 0.0,
+            ..GridConfig::default().observe.clone()
+        },
+        ..GridConfig::default()
     };
     let mut g = PossibilityGrid::new(&m, &cfg).unwrap();
     let t = HeadingTrap {
@@ -962,8 +992,11 @@ fn disjoint_candidates_keep_the_one_the_belief_supports() {
     };
     let heading_after = |pick_best: bool| {
         let cfg = GridConfig {
-            disjoint_candidates_pick_best: pick_best,
-            ..Default::default()
+            observe: ObserveConfig {
+                disjoint_candidates_pick_best: pick_best,
+                ..GridConfig::default().observe.clone()
+            },
+            ..GridConfig::default()
         };
         let mut g = PossibilityGrid::new(&m, &cfg).unwrap();
         paint(&mut g, &[((1.55, 1.55), prior)]);
@@ -1014,8 +1047,11 @@ fn the_band_lies_at_rho_from_the_wall_whatever_the_segments_position_along_it() 
         .map(|k| ((5.0, 0.5 + 0.1 * k as f64), prior))
         .collect();
     let cfg = GridConfig {
-        snap_offsets: false,
-        ..Default::default()
+        observe: ObserveConfig {
+            snap_offsets: false,
+            ..GridConfig::default().observe.clone()
+        },
+        ..GridConfig::default()
     };
     let mut g = PossibilityGrid::new(&m, &cfg).unwrap();
     paint(&mut g, &column);

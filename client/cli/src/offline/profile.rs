@@ -83,12 +83,12 @@ beams = 0
         assert_eq!(cfg.max_odometry_jump_m, 3.5);
         assert_eq!(cfg.max_scans_since_seen, 2);
         assert_eq!(cfg.lps.growth_per_m, 0.08);
-        assert_eq!(cfg.grid.min_wall_length_m, 1.0);
-        assert_eq!(cfg.grid.min_consistency, 0.0);
-        assert_eq!(cfg.grid.reset_after_rejected_scans, 0);
-        assert_eq!(cfg.grid.rho_width_scale, 2.0);
-        assert!(!cfg.grid.snap_offsets);
-        assert_eq!(cfg.grid.along_min_fraction, 1.0);
+        assert_eq!(cfg.grid.build.min_wall_length_m, 1.0);
+        assert_eq!(cfg.grid.observe.min_consistency, 0.0);
+        assert_eq!(cfg.grid.observe.reset_after_rejected_scans, 0);
+        assert_eq!(cfg.grid.observe.rho_width_scale, 2.0);
+        assert!(!cfg.grid.observe.snap_offsets);
+        assert_eq!(cfg.grid.observe.along_min_fraction, 1.0);
         assert_eq!(
             cfg.grid.obs_heading,
             ObsHeading {
@@ -99,8 +99,8 @@ beams = 0
         assert_eq!(cfg.grid.beams.beams, 0);
         // Untouched fields keep the defaults.
         assert_eq!(
-            cfg.grid.cell_size_m,
-            LocalizerConfig::new(MOUNT).grid.cell_size_m
+            cfg.grid.build.cell_size_m,
+            LocalizerConfig::new(MOUNT).grid.build.cell_size_m
         );
     }
 
