@@ -71,21 +71,32 @@ const CONVERGING: Color = Color::rgba(0, 0, 0, 40);
 const KIDNAPPED: Color = Color::rgba(245, 140, 20, 70);
 const FAULT: Color = Color::rgba(230, 60, 60, 60);
 
-/// The error targets of a scenario kind drawn on `errors.png` (those of
-/// [`super::report::targets`]): (value, label) for position (m) and heading (degrees).
-pub fn error_targets(kind: &str) -> [Vec<(f64, &'static str)>; 2] {
-    match kind {
-        "basement" => [
-            vec![(0.15, "target p95 ≤ 0.15 m"), (0.35, "target max ≤ 0.35 m")],
-            vec![],
-        ],
-        "faults" => [vec![(0.10, "target p95 after faults ≤ 0.10 m")], vec![]],
-        "kidnap" => [vec![], vec![]],
-        _ => [
-            vec![(0.10, "target p95 ≤ 0.10 m"), (0.20, "target max ≤ 0.20 m")],
-            vec![(3.0, "target p95 ≤ 3°"), (6.0, "target max ≤ 6°")],
-        ],
+/// The error targets of a scenario kind drawn on `errors.png`, taken from its targets
+/// ([`super::report::targets_of`]): (value, label) for position (m) and heading (degrees).
+pub fn error_targets(kind: &str) -> [Vec<(f64, String)>; 2] {
+    use super::report::{Bound, Metric};
+    let mut out = [Vec::new(), Vec::new()];
+    for t in super::report::targets_of(kind) {
+        let (panel, what, unit) = match t.metric {
+            Metric::PositionP95 => (0, "p95", " m"),
+            Metric::PositionMax => (0, "max", " m"),
+            Metric::PositionP95AfterFaults => (0, "p95 after faults", " m"),
+            Metric::HeadingP95 => (1, "p95", "°"),
+            Metric::HeadingMax => (1, "max", "°"),
+            _ => continue,
+        };
+        let (Bound::AtMost(v) | Bound::Below(v)) = t.bound else {
+            continue;
+        };
+        // Metres to the centimetre, degrees as written.
+        let shown = if unit == " m" {
+            format!("{v:.2}")
+        } else {
+            format!("{v}")
+        };
+        out[panel].push((v, format!("target {what} ≤ {shown}{unit}")));
     }
+    out
 }
 
 /// Writes the three figures into `dir`; returns their paths. `kind` chooses the targets drawn
@@ -348,6 +359,9 @@ pub fn errors(ev: &Evaluation, faults: &[FaultWindow], kind: &str) -> Result<Rgb
     let t_max = nice_ceiling(ev.series.iter().map(|s| s.t_s).fold(1.0, f64::max));
     let t0_ns = ev.truth.first().map(|t| t.stamp_ns).unwrap_or(0);
     let [pos_targets, head_targets] = error_targets(kind);
+    let pos_targets: Vec<(f64, &str)> = pos_targets.iter().map(|(v, l)| (*v, l.as_str())).collect();
+    let head_targets: Vec<(f64, &str)> =
+        head_targets.iter().map(|(v, l)| (*v, l.as_str())).collect();
     let scored = |s: &&ScoredEstimate| s.phase != Phase::Converging;
     let max_of = |f: &dyn Fn(&ScoredEstimate) -> f64| {
         let v: Vec<f64> = ev.series.iter().filter(scored).map(f).collect();

@@ -142,176 +142,215 @@ pub struct TargetCheck {
     pub met: bool,
 }
 
-fn check(
-    name: &str,
-    target: &str,
-    v: Option<f64>,
-    ok: impl Fn(f64) -> bool,
-    unit: &str,
-) -> TargetCheck {
-    TargetCheck {
-        name: name.into(),
-        target: target.into(),
-        measured: v
-            .map(|v| format!("{v:.3}{unit}"))
-            .unwrap_or_else(|| "not reached".into()),
-        met: v.is_some_and(ok),
+/// A quantity of a run's [`Report`] that a target bounds.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Metric {
+    ConvergedAfterScans,
+    ConvergedAfterM,
+    PositionP95,
+    PositionMax,
+    HeadingP95,
+    HeadingMax,
+    TruthInBox,
+    TruthIn2Sigma,
+    CycleMedian,
+    CycleP99,
+    ScansLostUncounted,
+    LocalizedDropsAfterKidnap,
+    RecoveredAfterKidnap,
+    PositionP95AfterFaults,
+}
+
+impl Metric {
+    /// The measured value, `None` when the run never reached it (e.g. never converged).
+    pub fn value(self, r: &Report) -> Option<f64> {
+        let pe = r.position_error_m;
+        let he = r.heading_error_deg;
+        match self {
+            Metric::ConvergedAfterScans => r.converged_after_scans.map(|x| x as f64),
+            Metric::ConvergedAfterM => r.converged_after_m,
+            Metric::PositionP95 => pe.map(|e| e.p95),
+            Metric::PositionMax => pe.map(|e| e.max),
+            Metric::HeadingP95 => he.map(|e| e.p95),
+            Metric::HeadingMax => he.map(|e| e.max),
+            Metric::TruthInBox => r.truth_in_box_ratio,
+            Metric::TruthIn2Sigma => r.truth_in_2sigma_ratio,
+            Metric::CycleMedian => r.cycle_ms.map(|c| c.median),
+            Metric::CycleP99 => r.cycle_ms.map(|c| c.p99),
+            Metric::ScansLostUncounted => Some(r.scans_lost_uncounted as f64),
+            Metric::LocalizedDropsAfterKidnap => r
+                .localized_dropped_after_kidnap_scans
+                .flatten()
+                .map(|x| x as f64),
+            Metric::RecoveredAfterKidnap => {
+                r.recovered_after_kidnap_scans.flatten().map(|x| x as f64)
+            }
+            Metric::PositionP95AfterFaults => r
+                .faults
+                .and_then(|f| f.after_position_error_m)
+                .map(|e| e.p95),
+        }
+    }
+
+    /// The unit the value is written with ("" for counts and ratios).
+    pub fn unit(self) -> &'static str {
+        match self {
+            Metric::ConvergedAfterM
+            | Metric::PositionP95
+            | Metric::PositionMax
+            | Metric::PositionP95AfterFaults => " m",
+            Metric::HeadingP95 | Metric::HeadingMax => " deg",
+            Metric::CycleMedian | Metric::CycleP99 => " ms",
+            Metric::ConvergedAfterScans
+            | Metric::LocalizedDropsAfterKidnap
+            | Metric::RecoveredAfterKidnap => " scans",
+            _ => "",
+        }
     }
 }
 
-/// The bench's targets for a scenario kind ("office", "basement", "kidnap", "faults").
-pub fn targets(kind: &str, r: &Report) -> Vec<TargetCheck> {
-    let pe = r.position_error_m;
-    let he = r.heading_error_deg;
-    let mut v = Vec::new();
-    let common_tail = |v: &mut Vec<TargetCheck>| {
-        v.push(check(
-            "cycle median",
-            "<= 1 ms",
-            r.cycle_ms.map(|c| c.median),
-            |x| x <= 1.0,
-            " ms",
-        ));
-        v.push(check(
-            "cycle p99",
-            "< 18 ms",
-            r.cycle_ms.map(|c| c.p99),
-            |x| x < 18.0,
-            " ms",
-        ));
-        v.push(check(
-            "scans lost uncounted",
-            "= 0",
-            Some(r.scans_lost_uncounted as f64),
-            |x| x == 0.0,
-            "",
-        ));
-    };
-    // The published covariance is calibrated where the robot is tracked.
-    let two_sigma = |v: &mut Vec<TargetCheck>| {
-        v.push(check(
-            "truth in 2σ ellipse",
-            ">= 0.90",
-            r.truth_in_2sigma_ratio,
-            |x| x >= 0.90,
-            "",
-        ));
-    };
-    match kind {
-        "basement" => {
-            v.push(check(
-                "converged after",
-                "<= 15 m",
-                r.converged_after_m,
-                |x| x <= 15.0,
-                " m",
-            ));
-            v.push(check(
-                "position p95",
-                "<= 0.15 m",
-                pe.map(|e| e.p95),
-                |x| x <= 0.15,
-                " m",
-            ));
-            v.push(check(
-                "position max",
-                "<= 0.35 m",
-                pe.map(|e| e.max),
-                |x| x <= 0.35,
-                " m",
-            ));
-            two_sigma(&mut v);
-            common_tail(&mut v);
-        }
-        "kidnap" => {
-            let d = r
-                .localized_dropped_after_kidnap_scans
-                .flatten()
-                .map(|x| x as f64);
-            let rec = r.recovered_after_kidnap_scans.flatten().map(|x| x as f64);
-            v.push(check(
-                "localized drops after kidnap",
-                "<= 5 scans",
-                d,
-                |x| x <= 5.0,
-                "",
-            ));
-            v.push(check(
-                "recovered after kidnap",
-                "<= 30 scans",
-                rec,
-                |x| x <= 30.0,
-                "",
-            ));
-            common_tail(&mut v);
-        }
-        "faults" => {
-            v.push(check(
-                "tracking after faults (position p95)",
-                "<= 0.10 m",
-                r.faults
-                    .and_then(|f| f.after_position_error_m)
-                    .map(|e| e.p95),
-                |x| x <= 0.10,
-                " m",
-            ));
-            v.push(check(
-                "scans lost uncounted",
-                "= 0",
-                Some(r.scans_lost_uncounted as f64),
-                |x| x == 0.0,
-                "",
-            ));
-        }
-        _ => {
-            let conv = r.converged_after_scans.map(|x| x as f64);
-            v.push(check(
-                "converged after",
-                "<= 3 scans",
-                conv,
-                |x| x <= 3.0,
-                "",
-            ));
-            v.push(check(
-                "position p95",
-                "<= 0.10 m",
-                pe.map(|e| e.p95),
-                |x| x <= 0.10,
-                " m",
-            ));
-            v.push(check(
-                "position max",
-                "<= 0.20 m",
-                pe.map(|e| e.max),
-                |x| x <= 0.20,
-                " m",
-            ));
-            v.push(check(
-                "heading p95",
-                "<= 3 deg",
-                he.map(|e| e.p95),
-                |x| x <= 3.0,
-                " deg",
-            ));
-            v.push(check(
-                "heading max",
-                "<= 6 deg",
-                he.map(|e| e.max),
-                |x| x <= 6.0,
-                " deg",
-            ));
-            v.push(check(
-                "truth in box",
-                ">= 0.99",
-                r.truth_in_box_ratio,
-                |x| x >= 0.99,
-                "",
-            ));
-            two_sigma(&mut v);
-            common_tail(&mut v);
+/// How a target bounds its metric.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Bound {
+    AtMost(f64),
+    Below(f64),
+    AtLeast(f64),
+    Exactly(f64),
+}
+
+impl Bound {
+    fn holds(self, v: f64) -> bool {
+        match self {
+            Bound::AtMost(b) => v <= b,
+            Bound::Below(b) => v < b,
+            Bound::AtLeast(b) => v >= b,
+            Bound::Exactly(b) => v == b,
         }
     }
-    v
+    fn text(self, unit: &str) -> String {
+        let (op, b) = match self {
+            Bound::AtMost(b) => ("<=", b),
+            Bound::Below(b) => ("<", b),
+            Bound::AtLeast(b) => (">=", b),
+            Bound::Exactly(b) => ("=", b),
+        };
+        format!("{op} {b}{unit}")
+    }
+}
+
+/// One target of a scenario kind: its name in the report, the metric and the bound.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Target {
+    pub name: &'static str,
+    pub metric: Metric,
+    pub bound: Bound,
+}
+
+const fn t(name: &'static str, metric: Metric, bound: Bound) -> Target {
+    Target {
+        name,
+        metric,
+        bound,
+    }
+}
+
+/// Every kind's real-time and accounting targets.
+const REAL_TIME: [Target; 3] = [
+    t("cycle median", Metric::CycleMedian, Bound::AtMost(1.0)),
+    t("cycle p99", Metric::CycleP99, Bound::Below(18.0)),
+    t(
+        "scans lost uncounted",
+        Metric::ScansLostUncounted,
+        Bound::Exactly(0.0),
+    ),
+];
+
+/// The published covariance is calibrated where the robot is tracked.
+const TWO_SIGMA: Target = t(
+    "truth in 2σ ellipse",
+    Metric::TruthIn2Sigma,
+    Bound::AtLeast(0.90),
+);
+
+const OFFICE: [Target; 7] = [
+    t(
+        "converged after",
+        Metric::ConvergedAfterScans,
+        Bound::AtMost(3.0),
+    ),
+    t("position p95", Metric::PositionP95, Bound::AtMost(0.10)),
+    t("position max", Metric::PositionMax, Bound::AtMost(0.20)),
+    t("heading p95", Metric::HeadingP95, Bound::AtMost(3.0)),
+    t("heading max", Metric::HeadingMax, Bound::AtMost(6.0)),
+    t("truth in box", Metric::TruthInBox, Bound::AtLeast(0.99)),
+    TWO_SIGMA,
+];
+
+const BASEMENT: [Target; 4] = [
+    t(
+        "converged after",
+        Metric::ConvergedAfterM,
+        Bound::AtMost(15.0),
+    ),
+    t("position p95", Metric::PositionP95, Bound::AtMost(0.15)),
+    t("position max", Metric::PositionMax, Bound::AtMost(0.35)),
+    TWO_SIGMA,
+];
+
+const KIDNAP: [Target; 2] = [
+    t(
+        "localized drops after kidnap",
+        Metric::LocalizedDropsAfterKidnap,
+        Bound::AtMost(5.0),
+    ),
+    t(
+        "recovered after kidnap",
+        Metric::RecoveredAfterKidnap,
+        Bound::AtMost(30.0),
+    ),
+];
+
+const FAULTS: [Target; 2] = [
+    t(
+        "tracking after faults (position p95)",
+        Metric::PositionP95AfterFaults,
+        Bound::AtMost(0.10),
+    ),
+    t(
+        "scans lost uncounted",
+        Metric::ScansLostUncounted,
+        Bound::Exactly(0.0),
+    ),
+];
+
+/// The bench's targets for a scenario kind ("office", "basement", "kidnap", "faults"; any
+/// other kind has the office's).
+pub fn targets_of(kind: &str) -> Vec<Target> {
+    match kind {
+        "basement" => [&BASEMENT[..], &REAL_TIME].concat(),
+        "kidnap" => [&KIDNAP[..], &REAL_TIME].concat(),
+        "faults" => FAULTS.to_vec(),
+        _ => [&OFFICE[..], &REAL_TIME].concat(),
+    }
+}
+
+/// The targets of `kind` checked against a run's report.
+pub fn targets(kind: &str, r: &Report) -> Vec<TargetCheck> {
+    targets_of(kind)
+        .into_iter()
+        .map(|t| {
+            let v = t.metric.value(r);
+            let unit = t.metric.unit();
+            TargetCheck {
+                name: t.name.into(),
+                target: t.bound.text(unit),
+                measured: v
+                    .map(|v| format!("{v:.3}{unit}"))
+                    .unwrap_or_else(|| "not reached".into()),
+                met: v.is_some_and(|v| t.bound.holds(v)),
+            }
+        })
+        .collect()
 }
 
 #[cfg(test)]
@@ -406,6 +445,60 @@ mod tests {
         assert_eq!(lost_uncounted(536, &daemon, 9), 4);
         assert_eq!(lost_uncounted(530, &daemon, 9), 0);
         assert_eq!(lost_uncounted(0, &DaemonCounters::default(), 0), 0);
+    }
+
+    /// The table gives each kind its bounds, and the error plot draws the same numbers.
+    #[test]
+    fn targets_are_data_and_the_figures_draw_them() {
+        let office = targets_of("office");
+        let bound = |ts: &[Target], m: Metric| ts.iter().find(|t| t.metric == m).unwrap().bound;
+        assert_eq!(bound(&office, Metric::PositionMax), Bound::AtMost(0.20));
+        assert_eq!(bound(&office, Metric::CycleP99), Bound::Below(18.0));
+        assert_eq!(
+            bound(&targets_of("basement"), Metric::ConvergedAfterM),
+            Bound::AtMost(15.0)
+        );
+        assert_eq!(
+            bound(&targets_of("kidnap"), Metric::RecoveredAfterKidnap),
+            Bound::AtMost(30.0)
+        );
+        assert_eq!(targets_of("faults").len(), 2);
+        let [pos, head] = super::super::figures::error_targets("office");
+        assert_eq!(
+            pos,
+            vec![
+                (0.10, "target p95 ≤ 0.10 m".to_string()),
+                (0.20, "target max ≤ 0.20 m".to_string())
+            ]
+        );
+        assert_eq!(head.iter().map(|t| t.0).collect::<Vec<_>>(), vec![3.0, 6.0]);
+        assert_eq!(head[0].1, "target p95 ≤ 3°");
+        let [pos, head] = super::super::figures::error_targets("kidnap");
+        assert!(pos.is_empty() && head.is_empty());
+        // Every name is unique within a kind (the report is keyed by it).
+        for kind in ["office", "basement", "kidnap", "faults"] {
+            let ts = targets_of(kind);
+            let mut names: Vec<_> = ts.iter().map(|t| t.name).collect();
+            names.sort_unstable();
+            names.dedup();
+            assert_eq!(names.len(), ts.len(), "{kind}");
+        }
+        // A bound's text names its comparison and unit.
+        let mut r = build(
+            &eval(),
+            &DaemonCounters::default(),
+            &HwCounters::default(),
+            false,
+            false,
+        );
+        r.position_error_m = None;
+        let t = targets("office", &r);
+        let get = |n: &str| t.iter().find(|c| c.name == n).unwrap().clone();
+        assert_eq!(get("position max").target, "<= 0.2 m");
+        assert_eq!(get("cycle p99").target, "< 18 ms");
+        assert_eq!(get("truth in box").target, ">= 0.99");
+        assert_eq!(get("position max").measured, "not reached");
+        assert!(!get("position max").met);
     }
 
     #[test]
