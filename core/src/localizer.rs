@@ -440,8 +440,12 @@ impl Localizer {
         // and its per-scan buffers.
         // A field too large for the grid to build counts as unbounded.
         use crate::grid::DistanceField;
+        // The endpoints' field with the map's points is a second one of the same size.
+        let fields = if map.points.is_empty() { 1 } else { 2 };
         let field_bytes = DistanceField::size_for(map, DistanceField::resolution_for(g))
-            .map_or(u64::MAX, |(nx, ny)| (nx * ny) as u64);
+            .map_or(u64::MAX, |(nx, ny)| (nx * ny) as u64)
+            .saturating_mul(fields)
+            .saturating_add(16 * map.points.len() as u64);
         // Per band of rows, the beam evaluation's partial lists.
         let n_bands = to_u64((side(b.height_m()) / 32.0).ceil());
         let beam_bytes = field_bytes

@@ -9,6 +9,7 @@
 //!   { box = [cx, cy, width, height], angle_deg = 0.0 },
 //!   { circle = [cx, cy, radius] },
 //! ]
+//! points = [[x, y], ...]               # optional: non-wall surfaces the map's scans saw
 //! ```
 //! Parsing a string is not I/O: the caller reads the file and passes its name for errors.
 //! [`resolve`] is the one rule for a map named by a user: a built-in name or a file.
@@ -63,6 +64,8 @@ pub const MAX_COORDINATE_M: f64 = 10_000.0;
 /// Most walls in a map. A large building drawn wall by wall has a few thousand; beyond this the
 /// cell–wall table alone would need gigabytes.
 pub const MAX_WALLS: usize = 100_000;
+/// Most non-wall points a map may hold ([`Map::points`]).
+pub const MAX_POINTS: usize = 2_000_000;
 
 /// Longest map text accepted by [`Map::from_toml_str`], bytes (about 600 bytes per wall at
 /// [`MAX_WALLS`]): a larger text is refused before it is parsed.
@@ -159,6 +162,11 @@ pub struct Map {
     /// or simulated map). A map built from scans declares its own scatter here, and the
     /// sensor model widens its bands by it ([`crate::grid::GridConfig`]).
     pub uncertainty_m: f64,
+    /// Places where the map's scans saw something that is not a wall (furniture, pillars), one
+    /// per occupied cell of a 5 cm raster. The beam observation explains endpoints by them as
+    /// well as by the walls; walls alone give the segments, the free space and the grid's
+    /// geometry. Empty for drawn maps.
+    pub points: Vec<Point2<f64>>,
 }
 
 /// Why a map could not be loaded. Names the file, the entry and the reason.
@@ -189,6 +197,7 @@ impl Map {
             walls,
             clutter: Vec::new(),
             uncertainty_m: 0.0,
+            points: Vec::new(),
         }
     }
 
@@ -241,6 +250,18 @@ impl Map {
             };
             check_coordinates(&nums).map_err(|r| err(format!("clutter[{i}]"), r))?;
         }
+        if self.points.len() > MAX_POINTS {
+            return Err(err(
+                "points".into(),
+                format!(
+                    "{} points, more than the {MAX_POINTS} accepted",
+                    self.points.len()
+                ),
+            ));
+        }
+        for (i, p) in self.points.iter().enumerate() {
+            check_coordinates(&[p.x, p.y]).map_err(|r| err(format!("points[{i}]"), r))?;
+        }
         Ok(())
     }
 
@@ -265,10 +286,13 @@ impl Map {
             .parse()
             .map_err(|e: toml::de::Error| err(None, format!("not valid TOML: {}", e.message())))?;
         for key in table.keys() {
-            if !matches!(key.as_str(), "name" | "walls" | "clutter" | "uncertainty_m") {
+            if !matches!(
+                key.as_str(),
+                "name" | "walls" | "clutter" | "uncertainty_m" | "points"
+            ) {
                 return Err(err(
                     Some(key.clone()),
-                    "unknown key (expected name, uncertainty_m, walls, clutter)".into(),
+                    "unknown key (expected name, uncertainty_m, walls, clutter, points)".into(),
                 ));
             }
         }
@@ -339,11 +363,31 @@ impl Map {
                 clutter.push(c);
             }
         }
+        let mut points = Vec::new();
+        if let Some(v) = table.get("points") {
+            let arr = v
+                .as_array()
+                .ok_or_else(|| err(Some("points".into()), "must be an array of [x, y]".into()))?;
+            if arr.len() > MAX_POINTS {
+                return Err(err(
+                    Some("points".into()),
+                    format!("{} points, more than the {MAX_POINTS} accepted", arr.len()),
+                ));
+            }
+            points.reserve(arr.len());
+            for (i, p) in arr.iter().enumerate() {
+                let entry = Some(format!("points[{i}]"));
+                let nums = numbers(p, 2).map_err(|r| err(entry.clone(), r))?;
+                check_coordinates(&nums).map_err(|r| err(entry.clone(), r))?;
+                points.push(Point2::new(nums[0], nums[1]));
+            }
+        }
         let map = Map {
             name,
             walls,
             clutter,
             uncertainty_m,
+            points,
         };
         // Clutter sizes and positions get the same bound as wall coordinates.
         map.validate(source)?;
@@ -389,6 +433,13 @@ impl Map {
                         centre.x, centre.y, radius_m
                     )),
                 }
+            }
+            s.push_str("]\n");
+        }
+        if !self.points.is_empty() {
+            s.push_str("points = [\n");
+            for p in &self.points {
+                s.push_str(&format!("  [{:.3}, {:.3}],\n", p.x, p.y));
             }
             s.push_str("]\n");
         }
@@ -685,6 +736,40 @@ mod tests {
             assert_eq!(e.entry.as_deref(), Some("uncertainty_m"), "{bad}: {e}");
             assert!(e.reason.contains("[0, 1]"), "{e}");
         }
+    }
+
+    #[test]
+    fn points_are_read_written_and_checked() {
+        let m = Map::from_toml_str(
+            &format!("{ROOM}points = [[1.25, 2.5], [3, 0.05]]\n"),
+            "p.toml",
+        )
+        .unwrap();
+        assert_eq!(
+            m.points,
+            vec![Point2::new(1.25, 2.5), Point2::new(3.0, 0.05)]
+        );
+        let again = Map::from_toml_str(&m.to_toml_string(), "again").unwrap();
+        assert_eq!(again.points, m.points);
+        // None written for a map without them; none read.
+        let plain = Map::from_toml_str(ROOM, "room.toml").unwrap();
+        assert!(plain.points.is_empty());
+        assert!(!plain.to_toml_string().contains("points"));
+        for (bad, entry) in [
+            ("points = 3", "points"),
+            ("points = [[1, 2, 3]]", "points[0]"),
+            ("points = [[0, 0], [1e300, 0]]", "points[1]"),
+            ("points = [[\"a\", 0]]", "points[0]"),
+        ] {
+            let e = Map::from_toml_str(&format!("{ROOM}{bad}\n"), "p.toml").unwrap_err();
+            assert_eq!(e.entry.as_deref(), Some(entry), "{bad}: {e}");
+        }
+        let mut big = plain.clone();
+        big.points = vec![Point2::new(1.0, 1.0); MAX_POINTS + 1];
+        assert_eq!(
+            big.validate("big").unwrap_err().entry.as_deref(),
+            Some("points")
+        );
     }
 
     #[test]

@@ -130,6 +130,83 @@ impl DistanceField {
         Some(field)
     }
 
+    /// This field of the walls with the map's non-wall points ([`Map::points`]) added: the
+    /// distance to the nearest wall or point, for the endpoints (`None` without points). The
+    /// points' distances spread by a two-pass chamfer (steps of one lattice spacing and its
+    /// diagonal): each is the length of a lattice path to a point, never below the true
+    /// distance and within a few per cent of it; the walls' distances stay as they are.
+    pub fn with_points(&self, map: &Map) -> Option<Self> {
+        if map.points.is_empty() {
+            return None;
+        }
+        let (nx, ny) = (self.nx, self.ny);
+        let res_cm = self.res_m * 100.0;
+        // The points' own distances (the walls' stay exact), joined by the minimum.
+        let mut d = vec![f32::INFINITY; nx * ny];
+        for p in &map.points {
+            let fi = (p.x as f32 - self.x0_m) * self.inv_res;
+            let fj = (p.y as f32 - self.y0_m) * self.inv_res;
+            let (i0, j0) = (fi.floor(), fj.floor());
+            // The four lattice points around the point, at their exact distance.
+            for (di, dj) in [(0.0, 0.0), (1.0, 0.0), (0.0, 1.0), (1.0, 1.0)] {
+                let (i, j) = (i0 + di, j0 + dj);
+                if i < 0.0 || j < 0.0 || i >= nx as f32 || j >= ny as f32 {
+                    continue;
+                }
+                let v = (fi - i).hypot(fj - j) * res_cm;
+                let k = j as usize * nx + i as usize;
+                d[k] = d[k].min(v);
+            }
+        }
+        let (straight, diagonal) = (res_cm, res_cm * std::f32::consts::SQRT_2);
+        let relax = |d: &mut [f32], k: usize, n: usize, w: f32| {
+            let v = d[n] + w;
+            if v < d[k] {
+                d[k] = v;
+            }
+        };
+        for j in 0..ny {
+            for i in 0..nx {
+                let k = j * nx + i;
+                if i > 0 {
+                    relax(&mut d, k, k - 1, straight);
+                }
+                if j > 0 {
+                    relax(&mut d, k, k - nx, straight);
+                    if i > 0 {
+                        relax(&mut d, k, k - nx - 1, diagonal);
+                    }
+                    if i + 1 < nx {
+                        relax(&mut d, k, k - nx + 1, diagonal);
+                    }
+                }
+            }
+        }
+        for j in (0..ny).rev() {
+            for i in (0..nx).rev() {
+                let k = j * nx + i;
+                if i + 1 < nx {
+                    relax(&mut d, k, k + 1, straight);
+                }
+                if j + 1 < ny {
+                    relax(&mut d, k, k + nx, straight);
+                    if i + 1 < nx {
+                        relax(&mut d, k, k + nx + 1, diagonal);
+                    }
+                    if i > 0 {
+                        relax(&mut d, k, k + nx - 1, diagonal);
+                    }
+                }
+            }
+        }
+        let cm = d
+            .iter()
+            .zip(&self.cm)
+            .map(|(&v, &w)| (v.round().min(FIELD_CAP_CM as f32) as u8).min(w))
+            .collect();
+        Some(Self { cm, ..self.clone() })
+    }
+
     /// The lattice of [`DistanceField::build`] without its distances.
     fn lattice(map: &Map, res_m: f64) -> Option<Self> {
         let cap_m = FIELD_CAP_CM as f64 / 100.0;
@@ -473,7 +550,11 @@ impl PossibilityGrid {
     #[inline]
     fn beam_score(&self, x: f32, y: f32, theta: f32, free_space: bool) -> (f32, f32) {
         let sc = &self.beams.scratch;
-        let f = &self.model.field;
+        let f = self
+            .model
+            .endpoint_field
+            .as_ref()
+            .unwrap_or(&self.model.field);
         let (s, c) = theta.sin_cos();
         let mut total = 0.0f32;
         let mut hits = 0.0f32;
@@ -722,7 +803,55 @@ mod tests {
         (px - w.a.x - t * dx).hypot(py - w.a.y - t * dy)
     }
 
-    /// Paints the grid at the floor except the given cells (full window).
+    /// The endpoints' field adds the map's points: near a point it is the distance to it
+    /// (within the chamfer's few per cent, never below the true distance), elsewhere the
+    /// walls' field, and without points there is none.
+    #[test]
+    fn the_endpoint_field_adds_the_maps_points() {
+        let mut map = room();
+        let res = 0.05;
+        let walls = DistanceField::build(&map, res).unwrap();
+        assert!(walls.with_points(&map).is_none());
+        map.points = vec![Point2::new(2.0, 1.5), Point2::new(2.05, 1.5)];
+        let f = walls.with_points(&map).unwrap();
+        assert_eq!(f.to_parts().len(), walls.to_parts().len());
+        let mut worst = 0.0f64;
+        for j in 0..60 {
+            for i in 0..80 {
+                let (x, y) = (0.5 + i as f64 * 0.0625, 0.3 + j as f64 * 0.0575);
+                let to_wall = map
+                    .walls
+                    .iter()
+                    .map(|w| point_segment(x, y, w))
+                    .fold(f64::INFINITY, f64::min);
+                let to_point = map
+                    .points
+                    .iter()
+                    .map(|p| (x - p.x).hypot(y - p.y))
+                    .fold(f64::INFINITY, f64::min);
+                let truth_cm = (to_wall.min(to_point) * 100.0).min(FIELD_CAP_CM as f64);
+                let got = f.cm_at(x as f32, y as f32) as f64;
+                // The lattice point nearest (x, y) is up to half a diagonal spacing away.
+                let lattice_cm = 100.0 * res * std::f64::consts::FRAC_1_SQRT_2;
+                assert!(
+                    got >= truth_cm - lattice_cm - 1.0,
+                    "({x}, {y}): {got} < {truth_cm}"
+                );
+                assert!(
+                    got <= 1.09 * truth_cm + lattice_cm + 1.0,
+                    "({x}, {y}): {got} against {truth_cm}"
+                );
+                worst = worst.max(got - truth_cm);
+                if to_point > 2.6 {
+                    assert_eq!(got as u8, walls.cm_at(x as f32, y as f32), "({x}, {y})");
+                }
+            }
+        }
+        assert!(worst > 0.0, "the points changed nothing");
+        assert_eq!(f.cm_at(2.0, 1.5), 0);
+    }
+
+    /// Paints the grid at the floor except the given cells (full window).    /// Paints the grid at the floor except the given cells (full window).
     fn paint(g: &mut PossibilityGrid, cells: &[((f64, f64), HeadingTrap)]) {
         let bias = g.cfg.bias;
         for i in 0..g.front.h.len() {
@@ -754,6 +883,55 @@ mod tests {
     fn cell(g: &PossibilityGrid, x: f64, y: f64) -> HeadingTrap {
         let (c, r) = g.cell_at(x, y).unwrap();
         g.cell(c, r)
+    }
+
+    /// Furniture the map's walls do not have: its endpoints explain nothing until the map holds
+    /// it as points, and then the true pose explains them.
+    #[test]
+    fn endpoints_on_mapped_furniture_explain_the_pose() {
+        let map = room();
+        let mut world = map.clone();
+        // A table in front of the robot: 1.2 × 0.8 m.
+        world.clutter.push(crate::map::Clutter::Box {
+            centre: Point2::new(3.2, 1.5),
+            width_m: 0.8,
+            height_m: 1.2,
+            angle_rad: 0.0,
+        });
+        let (tx, ty, tth) = (1.5, 1.5, 0.0);
+        let pts: Vec<Point2<f64>> = (0..181)
+            .filter_map(|i| {
+                let a = -std::f64::consts::FRAC_PI_2 + (i as f64).to_radians();
+                world
+                    .cast_ray(Point2::new(tx, ty), tth + a, 8.0, true)
+                    .map(|r| Point2::new(r * a.cos(), r * a.sin()))
+            })
+            .collect();
+        let t = trap(tth, 10.0, 40.0);
+        let share_with = |m: &Map| {
+            let mut g = PossibilityGrid::new(m, &GridConfig::default()).unwrap();
+            paint(&mut g, &[((tx, ty), t)]);
+            g.observe_beams(&pts, Point2::new(0.0, 0.0)).best_share
+        };
+        let without = share_with(&map);
+        let mut with_points = map.clone();
+        // The table's outline on the 5 cm raster, as `map build` writes it.
+        for e in world.clutter[0].edges() {
+            let n = (e.length_m() / 0.05).round() as usize;
+            for k in 0..=n {
+                let p = e.a + (e.b - e.a) * (k as f64 / n as f64);
+                with_points.points.push(Point2::new(
+                    (p.x / 0.05).round() * 0.05,
+                    (p.y / 0.05).round() * 0.05,
+                ));
+            }
+        }
+        let with = share_with(&with_points);
+        assert!(
+            without < 0.8,
+            "the table's beams explain nothing: {without}"
+        );
+        assert!(with > 0.95, "mapped, they do: {with}");
     }
 
     #[test]

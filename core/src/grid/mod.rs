@@ -696,6 +696,9 @@ struct MapModel {
     walls: WallTable,
     /// Distance to the nearest wall (beam observation).
     field: DistanceField,
+    /// The field with the map's non-wall points added, for the beams' endpoints (`None`: the
+    /// map has none, and the endpoints use `field`).
+    endpoint_field: Option<DistanceField>,
 }
 
 /// Scratch of the wall observation (sized at construction).
@@ -993,6 +996,7 @@ impl PossibilityGrid {
                 uncertainty_m: map_uncertainty_m,
                 wall_turn_rad,
                 walls,
+                endpoint_field: field.with_points(map),
                 field,
             },
             front: Cells::new(n, flat),

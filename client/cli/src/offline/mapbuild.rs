@@ -258,7 +258,53 @@ pub struct MapBuilder {
     beams: Vec<(u32, Point2<f64>)>,
     /// Every used segment (world endpoints, readings), for the map's residual.
     used: Vec<(Point2<f64>, Point2<f64>, f64)>,
+    /// Scan endpoints on a [`POINT_RASTER_M`] raster: per cell, the last scan that hit it and
+    /// how many scans did (the map's non-wall points).
+    occupied: std::collections::HashMap<(i32, i32), (usize, u32)>,
 }
+
+/// The scans' endpoints on a raster, and how many scans hit each cell.
+#[derive(Debug, Clone, Default)]
+pub struct PointRaster {
+    cells: std::collections::HashMap<(i32, i32), (usize, u32)>,
+    min_scans: u32,
+}
+
+impl PointRaster {
+    /// The non-wall points of the map ([`fuzzyloc_core::map::Map::points`]): cells hit by
+    /// endpoints of at least `min_scans` scans (something static: furniture, a pillar; a person
+    /// walking by is seen in fewer) and farther than [`POINT_WALL_M`] from every wall, in a
+    /// fixed order.
+    pub fn points(&self, walls: &[Wall]) -> Vec<Point2<f64>> {
+        let mut cells: Vec<(i32, i32)> = self
+            .cells
+            .iter()
+            .filter(|(_, &(_, n))| n >= self.min_scans)
+            .map(|(&c, _)| c)
+            .collect();
+        cells.sort_unstable();
+        cells
+            .into_iter()
+            .map(|(i, j)| Point2::new(i as f64 * POINT_RASTER_M, j as f64 * POINT_RASTER_M))
+            .filter(|p| walls.iter().all(|w| distance_to_wall(w, p) > POINT_WALL_M))
+            .collect()
+    }
+}
+
+/// Distance from `p` to the segment `w`, metres.
+fn distance_to_wall(w: &Wall, p: &Point2<f64>) -> f64 {
+    let d = w.b - w.a;
+    let t = ((p - w.a).dot(&d) / d.norm_squared().max(1e-12)).clamp(0.0, 1.0);
+    (p - (w.a + t * d)).norm()
+}
+
+/// Raster of the map's non-wall points ([`PointRaster`]), metres.
+pub const POINT_RASTER_M: f64 = 0.05;
+/// Endpoints farther than this from the laser are not mapped as points (their position is
+/// less sure), metres: the grid's default visibility range.
+const POINT_MAX_RANGE_M: f64 = 8.0;
+/// A point within this of a kept wall is that wall's, metres.
+const POINT_WALL_M: f64 = 0.10;
 
 impl MapBuilder {
     pub fn new(config: MapBuildConfig, extractor: ExtractorConfig, mount: LaserMount) -> Self {
@@ -272,6 +318,7 @@ impl MapBuilder {
             origins: Vec::new(),
             beams: Vec::new(),
             used: Vec::new(),
+            occupied: std::collections::HashMap::new(),
         }
     }
 
@@ -282,6 +329,21 @@ impl MapBuilder {
         let scan_id = self.stats.scans_used;
         self.stats.scans_used += 1;
         self.stats.segments_extracted += segs.len();
+        let laser = Point2::new(self.mount.x_m, self.mount.y_m);
+        for p in self.extractor.last_points() {
+            if (p - laser).norm() > POINT_MAX_RANGE_M {
+                continue;
+            }
+            let w = pose.transform_point(*p);
+            let cell = (
+                (w.x / POINT_RASTER_M).round() as i32,
+                (w.y / POINT_RASTER_M).round() as i32,
+            );
+            let e = self.occupied.entry(cell).or_insert((usize::MAX, 0));
+            if e.0 != scan_id {
+                *e = (scan_id, e.1 + 1);
+            }
+        }
         if self.config.max_pass_through < 1.0 {
             let o = pose.transform_point(Point2::new(self.mount.x_m, self.mount.y_m));
             let k = self.origins.len() as u32;
@@ -345,6 +407,15 @@ impl MapBuilder {
     }
 
     /// Merges walls that became compatible, filters, and returns the walls, longest first.
+    /// The scans' endpoints so far, on the [`POINT_RASTER_M`] raster (taken out: call before
+    /// [`MapBuilder::finish`], then [`PointRaster::points`] with its walls).
+    pub fn take_points(&mut self) -> PointRaster {
+        PointRaster {
+            cells: std::mem::take(&mut self.occupied),
+            min_scans: self.config.min_scans.max(1),
+        }
+    }
+
     pub fn finish(mut self) -> (Vec<Wall>, BuildStats) {
         let cfg = self.config;
         // Largest first, so small fragments join the big walls.
@@ -498,6 +569,105 @@ mod tests {
         let d = w.b - w.a;
         let t = ((p - w.a).dot(&d) / d.norm_squared()).clamp(0.0, 1.0);
         (w.a + d * t - p).norm()
+    }
+
+    /// A 361-beam scan of `world` (walls and clutter) from a laser at `pose`.
+    fn scan_of(world: &fuzzyloc_core::map::Map, pose: &Pose2) -> Scan {
+        let inc = 0.5f64.to_radians();
+        let start = -std::f64::consts::FRAC_PI_2;
+        let ranges: Vec<f32> = (0..361)
+            .map(|i| {
+                let a = pose.heading_rad + start + i as f64 * inc;
+                world
+                    .cast_ray(Point2::new(pose.x_m, pose.y_m), a, 30.0, true)
+                    .map_or(0.0, |r| r as f32)
+            })
+            .collect();
+        let valid = ranges.iter().map(|&r| r > 0.0).collect();
+        Scan {
+            stamp_ns: 0,
+            start_angle_rad: start,
+            increment_rad: inc,
+            max_range_m: 30.0,
+            ranges_m: ranges,
+            valid,
+        }
+    }
+
+    /// The map's points are the furniture the scans saw: each lies on a piece of the world's
+    /// clutter, none on a wall, and a person seen in one scan leaves none.
+    #[test]
+    fn the_maps_points_are_the_furniture_seen_by_several_scans() {
+        let office = builtin("office").unwrap();
+        assert!(!office.clutter.is_empty());
+        let mut with_person = office.clone();
+        let person = Point2::new(6.0, 4.3);
+        with_person
+            .clutter
+            .push(fuzzyloc_core::map::Clutter::Circle {
+                centre: person,
+                radius_m: 0.2,
+            });
+        let mut b = MapBuilder::new(
+            MapBuildConfig::default(),
+            ExtractorConfig::default(),
+            Pose2::IDENTITY,
+        );
+        for k in 0..16 {
+            let pose = Pose2::new(
+                2.0 + 0.5 * k as f64,
+                4.85,
+                if k % 2 == 0 { 0.0 } else { 3.1 },
+            );
+            let world = if k == 5 { &with_person } else { &office };
+            b.add_scan(&scan_of(world, &pose), &pose);
+        }
+        let raster = b.take_points();
+        let (walls, _) = b.finish();
+        let points = raster.points(&walls);
+        assert!(points.len() > 20, "{} points", points.len());
+        let to_clutter = |p: &Point2<f64>| {
+            office
+                .clutter
+                .iter()
+                .map(|c| match *c {
+                    fuzzyloc_core::map::Clutter::Circle { centre, radius_m } => {
+                        ((p - centre).norm() - radius_m).abs()
+                    }
+                    _ => c
+                        .edges()
+                        .iter()
+                        .map(|e| dist_to_wall(*p, e))
+                        .fold(f64::INFINITY, f64::min),
+                })
+                .fold(f64::INFINITY, f64::min)
+        };
+        let to_world_wall = |p: &Point2<f64>| {
+            office
+                .walls
+                .iter()
+                .map(|w| dist_to_wall(*p, w))
+                .fold(f64::INFINITY, f64::min)
+        };
+        let mut on_furniture = 0;
+        for p in &points {
+            // On the 5 cm raster: at most half a diagonal from the surface hit, which is
+            // furniture or a wall the built map does not have.
+            let d = to_clutter(p);
+            assert!(d.min(to_world_wall(p)) <= 0.04, "{p:?} is on nothing");
+            on_furniture += usize::from(d <= 0.04);
+            assert!(walls.iter().all(|w| dist_to_wall(*p, w) > POINT_WALL_M));
+            assert!((p - person).norm() > 0.3, "{p:?}: the person was mapped");
+        }
+        assert!(
+            on_furniture >= 10,
+            "{on_furniture} of {} on furniture",
+            points.len()
+        );
+        // Sorted, one per raster cell: the same logs build the same map.
+        let mut sorted = points.clone();
+        sorted.dedup();
+        assert_eq!(sorted, points);
     }
 
     #[test]

@@ -356,7 +356,9 @@ fn build_map(a: &MapBuildArgs) -> Result<()> {
         pb.inc(1);
     }
     pb.finish_and_clear();
+    let raster = b.take_points();
     let (walls, stats) = b.finish();
+    let points = raster.points(&walls);
     if walls.is_empty() {
         bail!(
             "no wall survived the filters ({stats:?}); try a lower --min-scans or --min-length-m"
@@ -372,8 +374,9 @@ fn build_map(a: &MapBuildArgs) -> Result<()> {
         .trim_end_matches(".log")
         .to_string();
     let uncertainty_m = a.uncertainty_m.unwrap_or(stats.uncertainty_m);
-    let map =
+    let mut map =
         Map::new(format!("{stem}-{}", a.subset.name()), walls).with_uncertainty(uncertainty_m);
+    map.points = points;
     let total_len: f64 = map.walls.iter().map(|w| w.length_m()).sum();
     let header = format!(
         "# Built by: fuzzyloc map build --carmen {} --subset {} --min-length-m {} --min-scans {} \
@@ -413,15 +416,17 @@ fn build_map(a: &MapBuildArgs) -> Result<()> {
                 "measured_spread_m": stats.uncertainty_m,
                 "walls": map.walls.len(),
                 "wall_length_m": total_len,
+                "points": map.points.len(),
                 "extent_m": [bounds.width_m(), bounds.height_m()],
                 "seconds": elapsed,
             })
         );
     } else {
         println!(
-            "{}: {} walls ({total_len:.1} m) from {} scans ({} segments, {} clusters, {} carved, {} duplicates), {:.1} x {:.1} m, uncertainty {uncertainty_m:.3} m, {elapsed:.1} s",
+            "{}: {} walls ({total_len:.1} m) and {} points from {} scans ({} segments, {} clusters, {} carved, {} duplicates), {:.1} x {:.1} m, uncertainty {uncertainty_m:.3} m, {elapsed:.1} s",
             a.out.display(),
             map.walls.len(),
+            map.points.len(),
             stats.scans_used,
             stats.segments_used,
             stats.clusters,
