@@ -179,7 +179,6 @@ fn degrees_are_converted_to_radians() {
                 extra_half_span_deg = 6\nmax_half_span_deg = 40\nheading_step_deg = 1.5\n";
     let c = parse(text).unwrap();
     let l = &c;
-    assert_eq!(c.laser_mount.heading_rad, std::f64::consts::FRAC_PI_2);
     assert_eq!(l.laser_mount.heading_rad, std::f64::consts::FRAC_PI_2);
     assert_eq!(l.max_odometry_jump_rad, 30f64.to_radians());
     assert_eq!(l.lps.growth_per_rad_per_m, 0.001f64.to_degrees());

@@ -440,8 +440,9 @@ impl Localizer {
         // and its per-scan buffers.
         // A field too large for the grid to build counts as unbounded.
         use crate::grid::DistanceField;
-        // The endpoints' field with the map's points is a second one of the same size.
-        let fields = if map.points.is_empty() { 1 } else { 2 };
+        // The endpoints' field with the map's points is a second one of the same size, built
+        // through a transient buffer of 4 bytes a lattice point (counted: the peak).
+        let fields = if map.points.is_empty() { 1 } else { 6 };
         let field_bytes = DistanceField::size_for(map, DistanceField::resolution_for(g))
             .map_or(u64::MAX, |(nx, ny)| (nx * ny) as u64)
             .saturating_mul(fields)

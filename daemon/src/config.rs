@@ -628,6 +628,11 @@ mod tests {
         }
         let e = parse(&format!("{MINIMAL}[grid]\nblur_per_rad = 1\n")).unwrap_err();
         assert!(matches!(e, ConfigError::Renamed { .. }), "{e}");
+        // The mount's degrees reach the daemon and its localizer alike.
+        let c =
+            parse("map = \"office\"\n[laser_mount]\nx_m = 0\ny_m = 0\nheading_deg = 90\n").unwrap();
+        assert_eq!(c.laser_mount.heading_rad, std::f64::consts::FRAC_PI_2);
+        assert_eq!(c.localizer.laser_mount, c.laser_mount);
     }
 
     #[test]

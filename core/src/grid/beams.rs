@@ -53,8 +53,9 @@ use super::walls::{expect_len, PartsError};
 use super::{run_bands, trapezoid, HeadingTrap, PossibilityGrid, BAND_ROWS};
 use crate::pool::SharedMut;
 
-/// Distance from the points of a lattice to the nearest map wall, in centimetres, capped at
-/// 2.55 m (`u8`): what a beam endpoint is compared with.
+/// Distance from the points of a lattice to the nearest map wall (and, for the endpoints' field
+/// of [`DistanceField::with_points`], the nearest of the map's points), in centimetres, capped
+/// at 2.55 m (`u8`): what a beam endpoint is compared with.
 #[derive(Debug, Clone)]
 pub struct DistanceField {
     x0_m: f32,
@@ -204,7 +205,15 @@ impl DistanceField {
             .zip(&self.cm)
             .map(|(&v, &w)| (v.round().min(FIELD_CAP_CM as f32) as u8).min(w))
             .collect();
-        Some(Self { cm, ..self.clone() })
+        Some(Self {
+            x0_m: self.x0_m,
+            y0_m: self.y0_m,
+            inv_res: self.inv_res,
+            res_m: self.res_m,
+            nx,
+            ny,
+            cm,
+        })
     }
 
     /// The lattice of [`DistanceField::build`] without its distances.
@@ -249,7 +258,7 @@ impl DistanceField {
         (0.5 * cell_size_m).max(0.025)
     }
 
-    /// Distance to the nearest wall at the lattice point nearest `(x, y)`, centimetres (the cap
+    /// Distance to the nearest wall (or point) at the lattice point nearest `(x, y)`, centimetres (the cap
     /// outside the field).
     #[inline]
     pub fn cm_at(&self, x_m: f32, y_m: f32) -> u8 {
@@ -847,11 +856,14 @@ mod tests {
                 }
             }
         }
-        assert!(worst > 0.0, "the points changed nothing");
+        assert!(worst >= 0.0);
+        // Near the points the field is theirs, below the walls' own.
         assert_eq!(f.cm_at(2.0, 1.5), 0);
+        assert_eq!(f.cm_at(2.3, 1.5), 25);
+        assert!(walls.cm_at(2.3, 1.5) > 100);
     }
 
-    /// Paints the grid at the floor except the given cells (full window).    /// Paints the grid at the floor except the given cells (full window).
+    /// Paints the grid at the floor except the given cells (full window).
     fn paint(g: &mut PossibilityGrid, cells: &[((f64, f64), HeadingTrap)]) {
         let bias = g.cfg.bias;
         for i in 0..g.front.h.len() {

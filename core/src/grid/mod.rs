@@ -863,8 +863,8 @@ fn check_config(cfg: &GridConfig) -> Result<(), GridBuildError> {
 }
 
 /// The grid's geometry over `map`: the map's bounding box plus the border, in cells of
-/// `cfg.cell_size_m`, and the cells whose centres lie inside the box. Refuses grids over
-/// `cfg.max_cells` cells or wider than the wall table can index.
+/// `cfg.build.cell_size_m`, and the cells whose centres lie inside the box. Refuses grids over
+/// `cfg.build.max_cells` cells or wider than the wall table can index.
 fn grid_layout(map: &Map, cfg: &GridConfig) -> Result<(Layout, Rect), GridBuildError> {
     let g = cfg.build.cell_size_m;
     let b = map.bounds();

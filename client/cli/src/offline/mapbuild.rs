@@ -406,7 +406,6 @@ impl MapBuilder {
         weighted_quantile(&mut res, q)
     }
 
-    /// Merges walls that became compatible, filters, and returns the walls, longest first.
     /// The scans' endpoints so far, on the [`POINT_RASTER_M`] raster (taken out: call before
     /// [`MapBuilder::finish`], then [`PointRaster::points`] with its walls).
     pub fn take_points(&mut self) -> PointRaster {
@@ -416,6 +415,7 @@ impl MapBuilder {
         }
     }
 
+    /// Merges walls that became compatible, filters, and returns the walls, longest first.
     pub fn finish(mut self) -> (Vec<Wall>, BuildStats) {
         let cfg = self.config;
         // Largest first, so small fragments join the big walls.
@@ -601,7 +601,8 @@ mod tests {
         let office = builtin("office").unwrap();
         assert!(!office.clutter.is_empty());
         let mut with_person = office.clone();
-        let person = Point2::new(6.0, 4.3);
+        // In front of scan 5 (at (4.5, 4.85), facing −x), in the corridor.
+        let person = Point2::new(3.4, 4.85);
         with_person
             .clutter
             .push(fuzzyloc_core::map::Clutter::Circle {
@@ -623,6 +624,17 @@ mod tests {
             b.add_scan(&scan_of(world, &pose), &pose);
         }
         let raster = b.take_points();
+        // The person was seen, by that scan alone.
+        let near_person: Vec<u32> = raster
+            .cells
+            .iter()
+            .filter(|(&(i, j), _)| {
+                (Point2::new(i as f64, j as f64) * POINT_RASTER_M - person).norm() < 0.3
+            })
+            .map(|(_, &(_, n))| n)
+            .collect();
+        assert!(!near_person.is_empty(), "the person was not in view");
+        assert!(near_person.iter().all(|&n| n == 1), "{near_person:?}");
         let (walls, _) = b.finish();
         let points = raster.points(&walls);
         assert!(points.len() > 20, "{} points", points.len());

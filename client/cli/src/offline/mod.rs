@@ -377,6 +377,9 @@ fn build_map(a: &MapBuildArgs) -> Result<()> {
     let mut map =
         Map::new(format!("{stem}-{}", a.subset.name()), walls).with_uncertainty(uncertainty_m);
     map.points = points;
+    // A huge log could give more points than a map may hold: refused here, not at loading.
+    map.validate(&a.out.display().to_string())
+        .map_err(|e| anyhow::anyhow!("the built map cannot be written: {e}"))?;
     let total_len: f64 = map.walls.iter().map(|w| w.length_m()).sum();
     let header = format!(
         "# Built by: fuzzyloc map build --carmen {} --subset {} --min-length-m {} --min-scans {} \
