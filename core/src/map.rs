@@ -37,6 +37,12 @@ impl Wall {
     pub fn length_m(&self) -> f64 {
         (self.b - self.a).norm()
     }
+    /// Distance from `p` to the nearest point of the wall, metres.
+    pub fn distance_m(&self, p: Point2<f64>) -> f64 {
+        let d = self.b - self.a;
+        let t = ((p - self.a).dot(&d) / d.norm_squared().max(1e-12)).clamp(0.0, 1.0);
+        (p - (self.a + t * d)).norm()
+    }
     pub fn line(&self) -> NormalLine {
         NormalLine::through(self.a, self.b)
     }
@@ -219,14 +225,14 @@ impl Map {
         if self.walls.is_empty() {
             return Err(err("walls".into(), "the map has no walls".into()));
         }
+        let too_many = |what: &str, n: usize, max: usize| {
+            err(
+                what.into(),
+                format!("{n} {what}, more than the {max} accepted"),
+            )
+        };
         if self.walls.len() > MAX_WALLS {
-            return Err(err(
-                "walls".into(),
-                format!(
-                    "{} walls, more than the {MAX_WALLS} accepted",
-                    self.walls.len()
-                ),
-            ));
+            return Err(too_many("walls", self.walls.len(), MAX_WALLS));
         }
         for (i, w) in self.walls.iter().enumerate() {
             check_coordinates(&[w.a.x, w.a.y, w.b.x, w.b.y])
@@ -251,13 +257,7 @@ impl Map {
             check_coordinates(&nums).map_err(|r| err(format!("clutter[{i}]"), r))?;
         }
         if self.points.len() > MAX_POINTS {
-            return Err(err(
-                "points".into(),
-                format!(
-                    "{} points, more than the {MAX_POINTS} accepted",
-                    self.points.len()
-                ),
-            ));
+            return Err(too_many("points", self.points.len(), MAX_POINTS));
         }
         for (i, p) in self.points.iter().enumerate() {
             check_coordinates(&[p.x, p.y]).map_err(|r| err(format!("points[{i}]"), r))?;
@@ -363,25 +363,21 @@ impl Map {
                 clutter.push(c);
             }
         }
-        let mut points = Vec::new();
-        if let Some(v) = table.get("points") {
-            let arr = v
+        // Their count and coordinates are checked by `validate` below, with the walls'.
+        let points = match table.get("points") {
+            None => Vec::new(),
+            Some(v) => v
                 .as_array()
-                .ok_or_else(|| err(Some("points".into()), "must be an array of [x, y]".into()))?;
-            if arr.len() > MAX_POINTS {
-                return Err(err(
-                    Some("points".into()),
-                    format!("{} points, more than the {MAX_POINTS} accepted", arr.len()),
-                ));
-            }
-            points.reserve(arr.len());
-            for (i, p) in arr.iter().enumerate() {
-                let entry = Some(format!("points[{i}]"));
-                let nums = numbers(p, 2).map_err(|r| err(entry.clone(), r))?;
-                check_coordinates(&nums).map_err(|r| err(entry.clone(), r))?;
-                points.push(Point2::new(nums[0], nums[1]));
-            }
-        }
+                .ok_or_else(|| err(Some("points".into()), "must be an array of [x, y]".into()))?
+                .iter()
+                .enumerate()
+                .map(|(i, p)| {
+                    numbers(p, 2)
+                        .map(|n| Point2::new(n[0], n[1]))
+                        .map_err(|r| err(Some(format!("points[{i}]")), r))
+                })
+                .collect::<Result<Vec<_>, _>>()?,
+        };
         let map = Map {
             name,
             walls,

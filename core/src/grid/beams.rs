@@ -258,8 +258,8 @@ impl DistanceField {
         (0.5 * cell_size_m).max(0.025)
     }
 
-    /// Distance to the nearest wall (or point) at the lattice point nearest `(x, y)`, centimetres (the cap
-    /// outside the field).
+    /// Distance to the nearest wall (or point) at the lattice point nearest `(x, y)`,
+    /// centimetres (the cap outside the field).
     #[inline]
     pub fn cm_at(&self, x_m: f32, y_m: f32) -> u8 {
         let i = ((x_m - self.x0_m) * self.inv_res).round();
@@ -806,12 +806,6 @@ mod tests {
             .collect()
     }
 
-    fn point_segment(px: f64, py: f64, w: &Wall) -> f64 {
-        let (dx, dy) = (w.b.x - w.a.x, w.b.y - w.a.y);
-        let t = (((px - w.a.x) * dx + (py - w.a.y) * dy) / (dx * dx + dy * dy)).clamp(0.0, 1.0);
-        (px - w.a.x - t * dx).hypot(py - w.a.y - t * dy)
-    }
-
     /// The endpoints' field adds the map's points: near a point it is the distance to it
     /// (within the chamfer's few per cent, never below the true distance), elsewhere the
     /// walls' field, and without points there is none.
@@ -831,7 +825,7 @@ mod tests {
                 let to_wall = map
                     .walls
                     .iter()
-                    .map(|w| point_segment(x, y, w))
+                    .map(|w| w.distance_m(Point2::new(x, y)))
                     .fold(f64::INFINITY, f64::min);
                 let to_point = map
                     .points
@@ -958,7 +952,7 @@ mod tests {
             let d = map
                 .walls
                 .iter()
-                .map(|w| point_segment(x, y, w))
+                .map(|w| w.distance_m(Point2::new(x, y)))
                 .fold(f64::INFINITY, f64::min);
             let want = (d * 100.0).min(255.0);
             let got = f.cm_at(x as f32, y as f32) as f64;

@@ -286,16 +286,9 @@ impl PointRaster {
         cells
             .into_iter()
             .map(|(i, j)| Point2::new(i as f64 * POINT_RASTER_M, j as f64 * POINT_RASTER_M))
-            .filter(|p| walls.iter().all(|w| distance_to_wall(w, p) > POINT_WALL_M))
+            .filter(|p| walls.iter().all(|w| w.distance_m(*p) > POINT_WALL_M))
             .collect()
     }
-}
-
-/// Distance from `p` to the segment `w`, metres.
-fn distance_to_wall(w: &Wall, p: &Point2<f64>) -> f64 {
-    let d = w.b - w.a;
-    let t = ((p - w.a).dot(&d) / d.norm_squared().max(1e-12)).clamp(0.0, 1.0);
-    (p - (w.a + t * d)).norm()
 }
 
 /// Raster of the map's non-wall points ([`PointRaster`]), metres.
@@ -565,12 +558,6 @@ mod tests {
     use super::*;
     use fuzzyloc_core::map::builtin;
 
-    fn dist_to_wall(p: Point2<f64>, w: &Wall) -> f64 {
-        let d = w.b - w.a;
-        let t = ((p - w.a).dot(&d) / d.norm_squared()).clamp(0.0, 1.0);
-        (w.a + d * t - p).norm()
-    }
-
     /// A 361-beam scan of `world` (walls and clutter) from a laser at `pose`.
     fn scan_of(world: &fuzzyloc_core::map::Map, pose: &Pose2) -> Scan {
         let inc = 0.5f64.to_radians();
@@ -649,7 +636,7 @@ mod tests {
                     _ => c
                         .edges()
                         .iter()
-                        .map(|e| dist_to_wall(*p, e))
+                        .map(|e| e.distance_m(*p))
                         .fold(f64::INFINITY, f64::min),
                 })
                 .fold(f64::INFINITY, f64::min)
@@ -658,7 +645,7 @@ mod tests {
             office
                 .walls
                 .iter()
-                .map(|w| dist_to_wall(*p, w))
+                .map(|w| w.distance_m(*p))
                 .fold(f64::INFINITY, f64::min)
         };
         let mut on_furniture = 0;
@@ -668,7 +655,7 @@ mod tests {
             let d = to_clutter(p);
             assert!(d.min(to_world_wall(p)) <= 0.04, "{p:?} is on nothing");
             on_furniture += usize::from(d <= 0.04);
-            assert!(walls.iter().all(|w| dist_to_wall(*p, w) > POINT_WALL_M));
+            assert!(walls.iter().all(|w| w.distance_m(*p) > POINT_WALL_M));
             assert!((p - person).norm() > 0.3, "{p:?}: the person was mapped");
         }
         assert!(
@@ -916,7 +903,7 @@ mod tests {
                 let d = office
                     .walls
                     .iter()
-                    .map(|ow| dist_to_wall(p, ow))
+                    .map(|ow| ow.distance_m(p))
                     .fold(f64::INFINITY, f64::min);
                 assert!(
                     d < 0.05,
